@@ -1,0 +1,475 @@
+//! Anytime regularised DESPOT (Somani et al. 2013; Ye et al. 2017).
+//!
+//! A search samples `K` scenarios (a start state from the belief and a random stream each,
+//! [`scenarios`]) and grows the Determinized Sparse Partially Observable Tree they induce:
+//! a belief node holds the scenarios consistent with its history, and expanding it steps
+//! every scenario under every action with that scenario's stream at that depth. Each trial
+//! descends by the action with the highest regularised upper bound `μ` and the child with
+//! the largest weighted excess uncertainty, expands the leaf, values new nodes with a
+//! default-policy lower bound and an upper bound ([`bounds`]), and backs the bounds up.
+//! Trials stop at the deadline, at the trial budget, or when the root gap `μ − l` closes.
+//! The action with the best regularised lower bound at the root is returned.
+
+pub mod bounds;
+pub mod scenarios;
+mod tree;
+
+pub use bounds::{BlindPolicy, DefaultPolicy, MdpUpperBound, TrivialUpperBound, UpperBound};
+
+use super::{
+    ActionValue, Budget, ConfidenceBasis, Decision, PlanError, Planner, SearchClock, SearchStats,
+    StopReason, argmax, oracle_confidence,
+};
+use crate::belief::Belief;
+use crate::pomdp::Pomdp;
+use crate::rng::{SimRng, rng_from_seed};
+use bounds::default_policy_value;
+use rand::Rng;
+use scenarios::ScenarioStreams;
+use serde::{Deserialize, Serialize};
+use std::time::Duration;
+use tree::{ActionNode, BeliefNode, DespotTree, UNEXPANDED};
+
+/// Settings of [`DespotPlanner`]; the defaults are the paper's (32 scenarios, depth 4, a
+/// 50 ms deadline) with Ye et al.'s λ and ξ.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DespotConfig {
+    /// Trials and wall-clock time per decision, whichever ends first.
+    pub budget: Budget,
+    /// Number of sampled scenarios `K`.
+    pub scenarios: usize,
+    /// Search depth `D`: the tree and the default policy look this many steps ahead.
+    pub max_depth: usize,
+    /// Regularisation `λ`: the penalty per scenario-weighted node of a policy.
+    pub lambda: f64,
+    /// Target gap fraction `ξ` of the weighted excess uncertainty.
+    pub xi: f64,
+    /// Stop when the root gap `μ − l` is at most this.
+    pub gap: f64,
+    /// Seed of the planner's random stream.
+    pub seed: u64,
+}
+
+impl Default for DespotConfig {
+    fn default() -> Self {
+        DespotConfig {
+            budget: Budget::deadline(Duration::from_millis(50)),
+            scenarios: 32,
+            max_depth: 4,
+            lambda: 0.01,
+            xi: 0.95,
+            gap: 1e-3,
+            seed: 0,
+        }
+    }
+}
+
+impl DespotConfig {
+    fn check(&self) -> Result<(), PlanError> {
+        self.budget.check()?;
+        if self.scenarios == 0 || self.scenarios > u32::MAX as usize {
+            return Err(PlanError::InvalidConfig(format!(
+                "scenarios is {}, not in 1..=2^32-1",
+                self.scenarios
+            )));
+        }
+        if self.max_depth == 0 {
+            return Err(PlanError::InvalidConfig(
+                "max_depth must be at least 1".into(),
+            ));
+        }
+        for (name, v) in [("lambda", self.lambda), ("xi", self.xi), ("gap", self.gap)] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(PlanError::InvalidConfig(format!(
+                    "{name} is {v}, not a finite non-negative number"
+                )));
+            }
+        }
+        if self.xi > 1.0 {
+            return Err(PlanError::InvalidConfig(format!(
+                "xi is {}, above 1",
+                self.xi
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// The DESPOT planner, generic over the model, its default policy and its upper bound.
+pub struct DespotPlanner<L, U> {
+    config: DespotConfig,
+    lower: L,
+    upper: U,
+    rng: SimRng,
+}
+
+impl<L, U> DespotPlanner<L, U> {
+    /// DESPOT with the given default policy (lower bound) and upper bound.
+    pub fn new(config: DespotConfig, lower: L, upper: U) -> Result<Self, PlanError> {
+        config.check()?;
+        Ok(DespotPlanner {
+            rng: rng_from_seed(config.seed),
+            config,
+            lower,
+            upper,
+        })
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &DespotConfig {
+        &self.config
+    }
+}
+
+/// One search over one tree.
+struct Search<'a, M: Pomdp, L, U> {
+    model: &'a M,
+    lower: &'a L,
+    upper: &'a U,
+    config: &'a DespotConfig,
+    streams: ScenarioStreams,
+    tree: DespotTree<M::State>,
+    depth_reached: usize,
+}
+
+impl<M: Pomdp, L: DefaultPolicy<M>, U: UpperBound<M>> Search<'_, M, L, U> {
+    /// Initial bounds `(l0, mu0, lower0, upper0)` of a node with these scenarios at `depth`.
+    fn initial_bounds(&self, scenarios: &[(u32, M::State)], depth: usize) -> (f64, f64, f64, f64) {
+        let k = self.config.scenarios as f64;
+        let weight = self.model.discount().powi(depth as i32) / k;
+        let lower_sum = default_policy_value(
+            self.model,
+            self.lower,
+            &self.streams,
+            scenarios,
+            depth,
+            self.config.max_depth,
+        );
+        let upper_sum: f64 = scenarios
+            .iter()
+            .filter(|(_, s)| !self.model.is_terminal(s))
+            .map(|(_, s)| self.upper.value(self.model, s))
+            .sum();
+        let lower = weight * lower_sum;
+        let upper = (weight * upper_sum).max(lower);
+        (lower, upper, lower, upper)
+    }
+
+    fn new_node(
+        &mut self,
+        scenarios: Vec<(u32, M::State)>,
+        parent: u32,
+        parent_action: u32,
+        depth: usize,
+    ) -> u32 {
+        let (l0, mu, lower0, upper) = self.initial_bounds(&scenarios, depth);
+        self.tree.beliefs.push(BeliefNode {
+            scenarios,
+            parent,
+            parent_action,
+            depth,
+            first_action: UNEXPANDED,
+            l0,
+            l: l0,
+            mu,
+            lower0,
+            lower: lower0,
+            upper,
+        });
+        self.depth_reached = self.depth_reached.max(depth);
+        (self.tree.beliefs.len() - 1) as u32
+    }
+
+    fn expand(&mut self, b: u32) {
+        let k = self.config.scenarios as f64;
+        let depth = self.tree.beliefs[b as usize].depth;
+        let discount = self.model.discount().powi(depth as i32);
+        let first = self.tree.actions.len() as u32;
+        let scenarios = std::mem::take(&mut self.tree.beliefs[b as usize].scenarios);
+        for &action in self.model.actions() {
+            let mut groups: Vec<(M::Observation, Vec<(u32, M::State)>)> = Vec::new();
+            let mut rewards = 0.0;
+            for (id, s) in &scenarios {
+                if self.model.is_terminal(s) {
+                    continue;
+                }
+                let step = self
+                    .model
+                    .step(s, action, &mut self.streams.rng(*id, depth));
+                rewards += step.reward;
+                match groups.iter_mut().find(|(o, _)| *o == step.observation) {
+                    Some((_, g)) => g.push((*id, step.next)),
+                    None => groups.push((step.observation, vec![(*id, step.next)])),
+                }
+            }
+            let reward = discount * rewards / k;
+            let rho = reward - self.config.lambda * scenarios.len() as f64 / k;
+            let ba = self.tree.actions.len() as u32;
+            self.tree.actions.push(ActionNode {
+                children: Vec::with_capacity(groups.len()),
+                rho,
+                reward,
+                mu: 0.0,
+                l: 0.0,
+                lower: 0.0,
+                upper: 0.0,
+                visits: 0,
+            });
+            for (_, group) in groups {
+                let child = self.new_node(group, b, ba, depth + 1);
+                self.tree.actions[ba as usize].children.push(child);
+            }
+            self.tree.refresh_action(ba as usize);
+        }
+        let node = &mut self.tree.beliefs[b as usize];
+        node.scenarios = scenarios;
+        node.first_action = first;
+    }
+
+    fn excess_uncertainty(&self, b: u32) -> f64 {
+        let n = &self.tree.beliefs[b as usize];
+        let root = &self.tree.beliefs[0];
+        (n.mu - n.l)
+            - n.scenarios.len() as f64 / self.config.scenarios as f64
+                * self.config.xi
+                * (root.mu - root.l)
+    }
+
+    /// The ancestor of `b` (below the root) whose subtree no longer pays for its size, if
+    /// any: `μ(b') − l0(b') ≤ λ · |path from b' to b|`.
+    fn find_blocker(&self, b: u32) -> Option<u32> {
+        let mut len = 1.0;
+        let mut bp = self.tree.beliefs[b as usize].parent;
+        while bp != 0 {
+            let n = &self.tree.beliefs[bp as usize];
+            if n.mu - n.l0 <= self.config.lambda * len {
+                return Some(bp);
+            }
+            bp = n.parent;
+            len += 1.0;
+        }
+        None
+    }
+
+    fn prune(&mut self, mut b: u32) -> bool {
+        let mut blocked = false;
+        while b != 0 {
+            match self.find_blocker(b) {
+                Some(n) => {
+                    self.tree.make_default(n);
+                    self.tree.backup(n);
+                    blocked = true;
+                }
+                None => break,
+            }
+            b = self.tree.beliefs[b as usize].parent;
+        }
+        blocked
+    }
+
+    /// One trial from the root; returns the leaf it stopped at.
+    fn explore(&mut self) -> u32 {
+        let mut b = 0u32;
+        loop {
+            let node = &self.tree.beliefs[b as usize];
+            if node.depth > self.config.max_depth
+                || self.excess_uncertainty(b) <= 0.0
+                || self.prune(b)
+            {
+                break;
+            }
+            if self.tree.beliefs[b as usize].first_action == UNEXPANDED {
+                self.expand(b);
+            }
+            let range = self.tree.action_range(b);
+            let best =
+                argmax(range.clone().map(|a| self.tree.actions[a].mu)).expect("actions exist");
+            let ba = range.start + best;
+            self.tree.actions[ba].visits += 1;
+            let children = &self.tree.actions[ba].children;
+            let Some(next) =
+                argmax(children.iter().map(|&c| self.excess_uncertainty(c))).map(|i| children[i])
+            else {
+                // Every scenario ended: the action has no children to refine.
+                break;
+            };
+            b = next;
+        }
+        if self.tree.beliefs[b as usize].depth > self.config.max_depth {
+            self.tree.make_default(b);
+        }
+        b
+    }
+}
+
+impl<M, L, U> Planner<M> for DespotPlanner<L, U>
+where
+    M: Pomdp,
+    L: DefaultPolicy<M>,
+    U: UpperBound<M>,
+{
+    fn name(&self) -> &'static str {
+        "despot"
+    }
+
+    fn plan(
+        &mut self,
+        model: &M,
+        belief: &dyn Belief<M::State>,
+    ) -> Result<Decision<M::Action>, PlanError> {
+        let actions = model.actions();
+        if actions.is_empty() {
+            return Err(PlanError::NoActions);
+        }
+        let mut live = false;
+        belief.for_each_weighted(&mut |s, _| live |= !model.is_terminal(s));
+        if !live {
+            return Err(PlanError::TerminalBelief);
+        }
+        let mut clock = SearchClock::start(self.config.budget);
+        let k = self.config.scenarios;
+        let scenarios: Vec<(u32, M::State)> = (0..k as u32)
+            .map(|i| (i, belief.sample(&mut self.rng)))
+            .collect();
+        let mut search = Search {
+            model,
+            lower: &self.lower,
+            upper: &self.upper,
+            config: &self.config,
+            streams: ScenarioStreams::new(self.rng.next_u64(), k),
+            tree: DespotTree {
+                beliefs: Vec::new(),
+                actions: Vec::new(),
+                num_actions: actions.len(),
+            },
+            depth_reached: 0,
+        };
+        search.new_node(scenarios, 0, u32::MAX, 0);
+        let stop = loop {
+            let root = &search.tree.beliefs[0];
+            if root.mu - root.l <= self.config.gap && root.first_action != UNEXPANDED {
+                break StopReason::Converged;
+            }
+            if let Some(reason) = clock.exhausted() {
+                break reason;
+            }
+            let leaf = search.explore();
+            search.tree.backup(leaf);
+            clock.tick();
+        };
+        if search.tree.beliefs[0].first_action == UNEXPANDED {
+            search.expand(0);
+        }
+        let range = search.tree.action_range(0);
+        let nodes = &search.tree.actions[range];
+        let chosen = argmax(nodes.iter().map(|n| n.l)).expect("actions exist");
+        let action = actions[chosen];
+        let (confidence, confidence_basis) = match oracle_confidence(model, belief, action) {
+            Some(c) => (c, ConfidenceBasis::OracleMass),
+            None => {
+                let total: u64 = nodes.iter().map(|n| n.visits).sum();
+                let share = if total == 0 {
+                    1.0 / nodes.len() as f64
+                } else {
+                    nodes[chosen].visits as f64 / total as f64
+                };
+                (share, ConfidenceBasis::VisitShare)
+            }
+        };
+        Ok(Decision {
+            action,
+            confidence,
+            confidence_basis,
+            action_values: actions
+                .iter()
+                .zip(nodes)
+                .map(|(a, n)| ActionValue {
+                    action: *a,
+                    value: Some(n.lower),
+                    visits: n.visits,
+                })
+                .collect(),
+            stats: SearchStats {
+                simulations: clock.done(),
+                depth_reached: search.depth_reached,
+                tree_nodes: search.tree.len(),
+                elapsed: clock.elapsed(),
+                stop,
+            },
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::belief::DiscreteBelief;
+    use crate::pomdp::tiger::{Tiger, TigerAction, TigerObservation};
+
+    fn planner(
+        trials: u64,
+        seed: u64,
+    ) -> DespotPlanner<BlindPolicy<TigerAction>, TrivialUpperBound> {
+        let cfg = DespotConfig {
+            budget: Budget::simulations(trials),
+            scenarios: 500,
+            max_depth: 20,
+            seed,
+            ..Default::default()
+        };
+        DespotPlanner::new(cfg, BlindPolicy(TigerAction::Listen), TrivialUpperBound).unwrap()
+    }
+
+    #[test]
+    fn tiger_listens_then_opens_the_other_door() {
+        let t = Tiger::default();
+        let mut p = planner(2_000, 1);
+        let mut b = DiscreteBelief::initial(&t).unwrap();
+        assert_eq!(p.plan(&t, &b).unwrap().action, TigerAction::Listen);
+        b.update(&t, TigerAction::Listen, &TigerObservation::HearRight);
+        b.update(&t, TigerAction::Listen, &TigerObservation::HearRight);
+        let d = p.plan(&t, &b).unwrap();
+        assert_eq!(d.action, TigerAction::OpenLeft);
+        assert!(d.stats.simulations > 0);
+        assert!(d.stats.depth_reached >= 1);
+    }
+
+    #[test]
+    fn bounds_bracket_the_values() {
+        let t = Tiger::default();
+        let mut p = planner(300, 2);
+        let b = DiscreteBelief::initial(&t).unwrap();
+        let d = p.plan(&t, &b).unwrap();
+        // Listening forever is the default policy; no action can be worth less than it.
+        let floor = -(1.0 - 0.95f64.powi(20)) / 0.05;
+        assert!(d.action_values[0].value.unwrap() >= floor - 1e-9);
+    }
+
+    #[test]
+    fn same_seed_same_decision() {
+        let t = Tiger::default();
+        let b = DiscreteBelief::initial(&t).unwrap();
+        let a = planner(200, 7).plan(&t, &b).unwrap();
+        let c = planner(200, 7).plan(&t, &b).unwrap();
+        assert_eq!(a.action_values, c.action_values);
+        assert_eq!(a.stats.tree_nodes, c.stats.tree_nodes);
+    }
+
+    #[test]
+    fn bad_settings_are_refused() {
+        let cfg = DespotConfig {
+            scenarios: 0,
+            ..Default::default()
+        };
+        assert!(
+            DespotPlanner::new(cfg, BlindPolicy(TigerAction::Listen), TrivialUpperBound).is_err()
+        );
+        let cfg = DespotConfig {
+            lambda: f64::INFINITY,
+            ..Default::default()
+        };
+        assert!(
+            DespotPlanner::new(cfg, BlindPolicy(TigerAction::Listen), TrivialUpperBound).is_err()
+        );
+    }
+}

@@ -1,0 +1,317 @@
+//! Planners: from a belief to a recommended action, behind one [`Planner`] trait.
+//!
+//! * [`qmdp::QmdpPlanner`]: value iteration on the enumerable model, then
+//!   `Q(b, a) = Σ_s b(s) Q(s, a)`.
+//! * [`pomcp::PomcpPlanner`]: Silver & Veness (2010), UCT over action-observation
+//!   histories with particle beliefs at the nodes.
+//! * [`despot::DespotPlanner`]: anytime regularised DESPOT (Somani et al. 2013; Ye et al.
+//!   2017) over K determinised scenarios with lower and upper bounds.
+//!
+//! Solvers see a problem only through the traits of [`crate::pomdp`], plus optional
+//! problem knowledge passed in as values: rollout policies and node priors
+//! ([`heuristics`]), DESPOT default policies and upper bounds ([`despot`]).
+//!
+//! Every planner honours a [`Budget`] of simulations and wall-clock time, whichever ends
+//! first, draws all its randomness from the seed it was built with, and returns a
+//! [`Decision`] with the action, a confidence, per-action values and [`SearchStats`].
+
+pub mod despot;
+pub mod heuristics;
+pub mod pomcp;
+pub mod qmdp;
+pub mod value_iteration;
+
+use crate::belief::Belief;
+use crate::pomdp::Pomdp;
+use serde::{Deserialize, Serialize};
+use std::time::{Duration, Instant};
+
+/// The decision-making interface every planner implements.
+pub trait Planner<M: Pomdp> {
+    /// Short name (`"pomcp"`), as used on the command line and in reports.
+    fn name(&self) -> &'static str;
+
+    /// Chooses an action for `belief` within the planner's budget.
+    fn plan(
+        &mut self,
+        model: &M,
+        belief: &dyn Belief<M::State>,
+    ) -> Result<Decision<M::Action>, PlanError>;
+
+    /// Tells the planner the action taken and the observation received, so that it may
+    /// reuse its search tree or update history-based knowledge. Default: nothing.
+    fn advance(&mut self, _model: &M, _action: M::Action, _observation: &M::Observation) {}
+
+    /// Forgets the episode so far (tree, history); keeps settings and the seed stream.
+    fn reset(&mut self) {}
+}
+
+/// How long a planner may search: a simulation count, a wall-clock deadline, or both
+/// (whichever is reached first).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Budget {
+    /// Maximum number of simulations (POMCP), trials (DESPOT) or belief states evaluated
+    /// (QMDP).
+    pub simulations: Option<u64>,
+    /// Maximum wall-clock time for one decision.
+    pub deadline: Option<Duration>,
+}
+
+impl Budget {
+    /// A budget of `n` simulations and no deadline (deterministic under a seed).
+    pub fn simulations(n: u64) -> Self {
+        Budget {
+            simulations: Some(n),
+            deadline: None,
+        }
+    }
+
+    /// A wall-clock budget only.
+    pub fn deadline(d: Duration) -> Self {
+        Budget {
+            simulations: None,
+            deadline: Some(d),
+        }
+    }
+
+    /// Both limits.
+    pub fn new(simulations: u64, deadline: Duration) -> Self {
+        Budget {
+            simulations: Some(simulations),
+            deadline: Some(deadline),
+        }
+    }
+
+    /// Checks that the budget ends: at least one limit, and neither is zero.
+    pub fn check(&self) -> Result<(), PlanError> {
+        match (self.simulations, self.deadline) {
+            (None, None) => Err(PlanError::InvalidConfig(
+                "the budget needs a simulation count, a deadline or both".into(),
+            )),
+            (Some(0), _) => Err(PlanError::InvalidConfig(
+                "simulations must be at least 1".into(),
+            )),
+            (_, Some(d)) if d.is_zero() => Err(PlanError::InvalidConfig(
+                "the deadline must be positive".into(),
+            )),
+            _ => Ok(()),
+        }
+    }
+}
+
+/// Why a search stopped.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StopReason {
+    /// The simulation budget was used up.
+    SimulationBudget,
+    /// The wall-clock deadline was reached.
+    Deadline,
+    /// The search finished early: DESPOT's bounds met, or QMDP evaluated the whole belief.
+    Converged,
+}
+
+/// What a search did.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SearchStats {
+    /// Simulations (POMCP), trials (DESPOT) or belief states evaluated (QMDP).
+    pub simulations: u64,
+    /// Deepest tree level reached below the root.
+    pub depth_reached: usize,
+    /// Nodes in the search tree at the end (0 for planners without a tree).
+    pub tree_nodes: usize,
+    /// Wall-clock time of the decision.
+    pub elapsed: Duration,
+    /// Why the search stopped.
+    pub stop: StopReason,
+}
+
+/// The estimated value of one action at the root.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ActionValue<A> {
+    /// The action.
+    pub action: A,
+    /// Estimated discounted return of taking it now; `None` if never tried.
+    pub value: Option<f64>,
+    /// How often the search tried it at the root.
+    pub visits: u64,
+}
+
+/// Where a confidence figure comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ConfidenceBasis {
+    /// Belief mass of the states whose oracle action equals the chosen one
+    /// ([`Pomdp::oracle_action`]): the probability, under the belief, that the action is
+    /// the right one.
+    OracleMass,
+    /// QMDP without an oracle: belief mass of the states whose own best action
+    /// (`argmax_a Q(s, a)`) is the chosen one.
+    StateArgmaxMass,
+    /// Tree search without an oracle: the chosen action's share of root visits.
+    VisitShare,
+}
+
+/// A planner's answer.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Decision<A> {
+    /// The recommended action.
+    pub action: A,
+    /// Probability in `[0, 1]` that `action` is right; see [`ConfidenceBasis`].
+    pub confidence: f64,
+    /// How `confidence` was computed.
+    pub confidence_basis: ConfidenceBasis,
+    /// Per-action value estimates, in the model's action order.
+    pub action_values: Vec<ActionValue<A>>,
+    /// Search statistics.
+    pub stats: SearchStats,
+}
+
+/// Errors a planner returns instead of a decision.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum PlanError {
+    /// The model has no actions.
+    #[error("the model has no actions")]
+    NoActions,
+    /// A setting is out of range.
+    #[error("invalid planner setting: {0}")]
+    InvalidConfig(String),
+    /// Every state of the belief is terminal: there is nothing to decide.
+    #[error("every state of the belief is terminal")]
+    TerminalBelief,
+    /// QMDP was given a state outside its value table.
+    #[error("state index {index} is outside the solved model's {states} states")]
+    UnknownState {
+        /// The index.
+        index: usize,
+        /// States in the solved model.
+        states: usize,
+    },
+}
+
+/// The clock of one search: checks the budget cheaply (the time is read every few
+/// simulations, not every one).
+#[derive(Debug)]
+pub(crate) struct SearchClock {
+    start: Instant,
+    budget: Budget,
+    done: u64,
+}
+
+impl SearchClock {
+    const TIME_CHECK_EVERY: u64 = 8;
+
+    pub(crate) fn start(budget: Budget) -> Self {
+        SearchClock {
+            start: Instant::now(),
+            budget,
+            done: 0,
+        }
+    }
+
+    /// Counts one finished simulation.
+    pub(crate) fn tick(&mut self) {
+        self.done += 1;
+    }
+
+    /// Simulations counted so far.
+    pub(crate) fn done(&self) -> u64 {
+        self.done
+    }
+
+    /// Time since the start.
+    pub(crate) fn elapsed(&self) -> Duration {
+        self.start.elapsed()
+    }
+
+    /// Returns why the search must stop now, if it must.
+    pub(crate) fn exhausted(&self) -> Option<StopReason> {
+        if let Some(n) = self.budget.simulations
+            && self.done >= n
+        {
+            return Some(StopReason::SimulationBudget);
+        }
+        if let Some(d) = self.budget.deadline
+            && self.done % Self::TIME_CHECK_EVERY == 0
+            && self.start.elapsed() >= d
+        {
+            return Some(StopReason::Deadline);
+        }
+        None
+    }
+}
+
+/// Belief mass of the states whose oracle action is `action`, if the model defines an
+/// oracle for every state in the support.
+pub(crate) fn oracle_confidence<M: Pomdp>(
+    model: &M,
+    belief: &dyn Belief<M::State>,
+    action: M::Action,
+) -> Option<f64> {
+    let mut mass = 0.0;
+    let mut defined = true;
+    belief.for_each_weighted(&mut |s, w| match model.oracle_action(s) {
+        Some(a) if a == action => mass += w,
+        Some(_) => {}
+        None => defined = false,
+    });
+    defined.then_some(mass.clamp(0.0, 1.0))
+}
+
+/// Index of the largest value; ties go to the lowest index (deterministic).
+pub(crate) fn argmax(values: impl IntoIterator<Item = f64>) -> Option<usize> {
+    let mut best: Option<(usize, f64)> = None;
+    for (i, v) in values.into_iter().enumerate() {
+        if v.is_nan() {
+            continue;
+        }
+        if best.is_none_or(|(_, b)| v > b) {
+            best = Some((i, v));
+        }
+    }
+    best.map(|(i, _)| i)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn budget_must_end() {
+        assert!(
+            Budget {
+                simulations: None,
+                deadline: None
+            }
+            .check()
+            .is_err()
+        );
+        assert!(Budget::simulations(0).check().is_err());
+        assert!(Budget::deadline(Duration::ZERO).check().is_err());
+        assert!(Budget::new(10, Duration::from_millis(5)).check().is_ok());
+    }
+
+    #[test]
+    fn clock_stops_on_simulations() {
+        let mut c = SearchClock::start(Budget::simulations(3));
+        for _ in 0..3 {
+            assert_eq!(c.exhausted(), None);
+            c.tick();
+        }
+        assert_eq!(c.exhausted(), Some(StopReason::SimulationBudget));
+    }
+
+    #[test]
+    fn clock_stops_on_deadline() {
+        let c = SearchClock::start(Budget::deadline(Duration::from_millis(1)));
+        std::thread::sleep(Duration::from_millis(3));
+        assert_eq!(c.exhausted(), Some(StopReason::Deadline));
+    }
+
+    #[test]
+    fn argmax_breaks_ties_low_and_skips_nan() {
+        assert_eq!(argmax([1.0, 3.0, 3.0]), Some(1));
+        assert_eq!(argmax([f64::NAN, 2.0]), Some(1));
+        assert_eq!(argmax(Vec::<f64>::new()), None);
+    }
+}

@@ -1,0 +1,178 @@
+//! The model interface: everything a planner or a belief filter may ask of a problem.
+//!
+//! A problem is the POMDP tuple `<S, A, T, R, Ω, O, γ, b0>` offered in up to three layers,
+//! following POMDPs.jl and the C++ DESPOT `DSPOMDP`:
+//!
+//! * [`Pomdp`], the generative interface every planner needs: sample an initial state, and
+//!   from a state, an action and a random stream sample the next state, the observation and
+//!   the reward; a terminal test and the discount.
+//! * [`ObservationModel`], the observation likelihood `O(o | s, a, s')`, which a weighted
+//!   particle filter needs to weight its particles.
+//! * [`EnumerablePomdp`], the explicit form (states by index, transition distributions,
+//!   expected rewards, the initial distribution) that QMDP's value iteration and the exact
+//!   Bayes filter need.
+//!
+//! A new problem is one file in this folder; it never touches a solver. Reference problems
+//! with published values live here too: [`tiger`] and [`rocksample`].
+
+pub mod rocksample;
+pub mod tiger;
+
+use rand::Rng;
+use std::fmt::Debug;
+use std::hash::Hash;
+
+/// One sampled transition: the next state, what the agent observes, and the reward.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Step<S, O> {
+    /// The state after the action.
+    pub next: S,
+    /// The observation the agent receives on arriving in `next`.
+    pub observation: O,
+    /// The immediate reward of the transition.
+    pub reward: f64,
+}
+
+/// The generative model: the only view of a problem that POMCP and DESPOT have.
+///
+/// All randomness comes from the `rng` argument, so a solver that replays the same stream
+/// (as DESPOT does with its scenarios) gets the same transition.
+pub trait Pomdp {
+    /// A full (hidden) state of the world.
+    type State: Clone + Debug;
+    /// An action; the solver refers to actions by their position in [`Pomdp::actions`].
+    type Action: Copy + Eq + Hash + Debug;
+    /// An observation; solvers branch on equal observations, so it must be discrete.
+    type Observation: Clone + Eq + Hash + Debug;
+
+    /// Every action, in a fixed order. Never empty.
+    fn actions(&self) -> &[Self::Action];
+
+    /// The position of `action` in [`Pomdp::actions`].
+    fn action_index(&self, action: Self::Action) -> Option<usize> {
+        self.actions().iter().position(|a| *a == action)
+    }
+
+    /// Draws a state from the initial belief `b0`.
+    fn sample_initial_state<R: Rng + ?Sized>(&self, rng: &mut R) -> Self::State;
+
+    /// Samples `(s', o, r)` from `T(· | s, a)`, `O(· | s, a, s')` and `R(s, a, s')`.
+    fn step<R: Rng + ?Sized>(
+        &self,
+        state: &Self::State,
+        action: Self::Action,
+        rng: &mut R,
+    ) -> Step<Self::State, Self::Observation>;
+
+    /// Whether `state` ends the episode (no further reward is possible).
+    fn is_terminal(&self, state: &Self::State) -> bool;
+
+    /// The discount factor γ in `[0, 1)`.
+    fn discount(&self) -> f64;
+
+    /// The smallest and largest immediate reward the model can give; solvers use it to
+    /// scale exploration and to build trivial bounds.
+    fn reward_range(&self) -> (f64, f64);
+
+    /// The action that is right in `state` when the state is known, if the problem defines
+    /// one (the suite's oracle does). Planners use it to report confidence as the belief
+    /// mass on which their action is the right one; the default says "not defined".
+    fn oracle_action(&self, _state: &Self::State) -> Option<Self::Action> {
+        None
+    }
+}
+
+/// The observation likelihood, for filters that weight particles instead of rejecting them.
+pub trait ObservationModel: Pomdp {
+    /// `O(o | s, a, s')`: the probability (or density) of `observation` after `action` took
+    /// `state` to `next`. Must be finite and non-negative.
+    fn observation_probability(
+        &self,
+        state: &Self::State,
+        action: Self::Action,
+        next: &Self::State,
+        observation: &Self::Observation,
+    ) -> f64;
+}
+
+/// The explicit form of a finite POMDP: QMDP's value iteration and the exact Bayes filter
+/// work on it.
+pub trait EnumerablePomdp: ObservationModel {
+    /// The number of states; states are numbered `0..num_states()`.
+    fn num_states(&self) -> usize;
+
+    /// The number of `state`.
+    fn state_index(&self, state: &Self::State) -> usize;
+
+    /// The state numbered `index` (`index < num_states()`).
+    fn state(&self, index: usize) -> Self::State;
+
+    /// Appends `(s', T(s' | s, a))` for every successor with non-zero probability to `out`
+    /// (which the caller has cleared). Probabilities sum to one.
+    fn transitions(&self, state: usize, action: Self::Action, out: &mut Vec<(usize, f64)>);
+
+    /// The expected immediate reward `R(s, a)`.
+    fn reward(&self, state: usize, action: Self::Action) -> f64;
+
+    /// The initial belief `b0` as `(state, probability)` pairs summing to one.
+    fn initial_distribution(&self) -> Vec<(usize, f64)>;
+}
+
+#[cfg(test)]
+pub(crate) mod checks {
+    //! Consistency checks every enumerable model must pass: its generative and explicit
+    //! forms describe the same process.
+    use super::*;
+    use crate::rng::rng_from_seed;
+    use std::collections::HashMap;
+
+    /// Checks that the sampled transition frequencies and mean rewards of `step` agree with
+    /// `transitions` and `reward` from the states in `states`, within `tol`.
+    pub fn generative_matches_explicit<M: EnumerablePomdp>(
+        model: &M,
+        states: &[usize],
+        samples: usize,
+        tol: f64,
+    ) {
+        let mut rng = rng_from_seed(11);
+        let mut buf = Vec::new();
+        for &si in states {
+            let s = model.state(si);
+            if model.is_terminal(&s) {
+                continue;
+            }
+            for &a in model.actions() {
+                buf.clear();
+                model.transitions(si, a, &mut buf);
+                let total: f64 = buf.iter().map(|(_, p)| p).sum();
+                assert!(
+                    (total - 1.0).abs() < 1e-9,
+                    "T(.|{si},{a:?}) sums to {total}"
+                );
+                let mut counts: HashMap<usize, usize> = HashMap::new();
+                let mut reward = 0.0;
+                for _ in 0..samples {
+                    let step = model.step(&s, a, &mut rng);
+                    *counts.entry(model.state_index(&step.next)).or_default() += 1;
+                    reward += step.reward;
+                    let p = model.observation_probability(&s, a, &step.next, &step.observation);
+                    assert!(p > 0.0, "sampled observation has zero likelihood");
+                }
+                for &(sp, p) in &buf {
+                    let freq = *counts.get(&sp).unwrap_or(&0) as f64 / samples as f64;
+                    assert!(
+                        (freq - p).abs() < tol,
+                        "T({sp}|{si},{a:?}) = {p}, sampled {freq}"
+                    );
+                }
+                let mean = reward / samples as f64;
+                let expected = model.reward(si, a);
+                let scale = 1.0 + expected.abs();
+                assert!(
+                    (mean - expected).abs() < tol * scale * 10.0,
+                    "R({si},{a:?}) = {expected}, sampled {mean}"
+                );
+            }
+        }
+    }
+}
