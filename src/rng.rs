@@ -11,6 +11,10 @@ use rand::SeedableRng;
 /// seed gives the same numbers on every platform and every `rand` release).
 pub type SimRng = rand_xoshiro::Xoshiro256PlusPlus;
 
+/// A generator that is nearly free to seed (SplitMix64), for the many short streams DESPOT
+/// creates: one per scenario and depth, used for one model step each.
+pub type StreamRng = rand_xoshiro::SplitMix64;
+
 /// Creates a generator from a 64-bit seed.
 pub fn rng_from_seed(seed: u64) -> SimRng {
     SimRng::seed_from_u64(seed)

@@ -286,7 +286,7 @@ mod tests {
             0
         }
         fn step<R: Rng + ?Sized>(&self, s: &i32, _a: u8, rng: &mut R) -> Step<i32, i32> {
-            let next = if rng.next_u32() % 10 == 0 {
+            let next = if rng.next_u32().is_multiple_of(10) {
                 s + 5
             } else {
                 s + 1

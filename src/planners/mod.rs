@@ -232,7 +232,7 @@ impl SearchClock {
             return Some(StopReason::SimulationBudget);
         }
         if let Some(d) = self.budget.deadline
-            && self.done % Self::TIME_CHECK_EVERY == 0
+            && self.done.is_multiple_of(Self::TIME_CHECK_EVERY)
             && self.start.elapsed() >= d
         {
             return Some(StopReason::Deadline);

@@ -99,7 +99,8 @@ pub struct RockSample {
     /// Rock id per cell (`-1` for none), row-major from the south-west corner.
     grid: Vec<i8>,
     actions: Vec<RockAction>,
-    half_efficiency_distance: f64,
+    /// Check efficiency per (cell, rock), precomputed: `efficiency[cell * k + rock]`.
+    efficiency: Vec<f64>,
     discount: f64,
 }
 
@@ -205,13 +206,22 @@ impl RockSample {
             RockAction::Sample,
         ];
         actions.extend((0..rocks.len()).map(|i| RockAction::Check(i as u8)));
+        let half_efficiency_distance = 20.0;
+        let mut efficiency = Vec::with_capacity(size * size * rocks.len());
+        for cell in 0..(n * n) {
+            let (x, y) = (cell % n, cell / n);
+            for r in &rocks {
+                let d = (((x - r.x).pow(2) + (y - r.y).pow(2)) as f64).sqrt();
+                efficiency.push((1.0 + (-d / half_efficiency_distance).exp2()) / 2.0);
+            }
+        }
         Ok(RockSample {
             size: n,
             rocks,
             start,
             grid,
             actions,
-            half_efficiency_distance: 20.0,
+            efficiency,
             discount: 0.95,
         })
     }
@@ -244,11 +254,11 @@ impl RockSample {
         c.x >= 0 && c.y >= 0 && c.x < self.size && c.y < self.size
     }
 
-    /// Probability that checking `rock` from `from` reports its true value.
+    /// Probability that checking `rock` from `from` (a cell inside the grid) reports its
+    /// true value: `(1 + 2^(−d/20)) / 2` at Euclidean distance `d`.
     pub fn check_efficiency(&self, from: Cell, rock: usize) -> f64 {
-        let r = self.rocks[rock];
-        let d = (((from.x - r.x).pow(2) + (from.y - r.y).pow(2)) as f64).sqrt();
-        (1.0 + (-d / self.half_efficiency_distance).exp2()) / 2.0
+        let cell = (from.y * self.size + from.x) as usize;
+        self.efficiency[cell * self.rocks.len() + rock]
     }
 
     /// The deterministic part of a step: next state and reward.
@@ -530,6 +540,55 @@ impl DefaultPolicy<RockSample> for NearestGoodRockPolicy {
             Some((_, c)) => step_towards(rover, *c),
         }
     }
+
+    /// The same policy's value in closed form. Walking towards the nearest rock with a
+    /// positive mean never makes another rock nearer than it, so the policy visits rocks in
+    /// a fixed tour; moves and samples are deterministic, so each scenario's return is the
+    /// tour's discounted sampling rewards plus the exit.
+    fn closed_form_value(
+        &self,
+        model: &RockSample,
+        scenarios: &[(u32, RockState)],
+        depth: usize,
+        max_depth: usize,
+    ) -> Option<f64> {
+        let rover = scenarios.first()?.1.rover;
+        if scenarios.iter().any(|(_, s)| s.rover != rover || s.exited) {
+            return None;
+        }
+        let n = scenarios.len() as i32;
+        let mut count = [0i32; MAX_ROCKS];
+        for (_, s) in scenarios {
+            for (r, c) in count.iter_mut().enumerate().take(model.rocks.len()) {
+                *c += if s.good & (1 << r) != 0 { 1 } else { -1 };
+            }
+        }
+        let steps = max_depth.saturating_sub(depth) as i32;
+        let g = model.discount;
+        let (mut t, mut pos, mut total) = (0i32, rover, 0.0);
+        loop {
+            let target = model
+                .rocks
+                .iter()
+                .enumerate()
+                .filter(|(r, _)| count[*r] > 0)
+                .min_by_key(|(_, c)| (c.x - pos.x).abs() + (c.y - pos.y).abs());
+            let Some((r, cell)) = target else { break };
+            let at = t + (cell.x - pos.x).abs() + (cell.y - pos.y).abs();
+            if at >= steps {
+                return Some(total);
+            }
+            total += g.powi(at) * 10.0 * count[r] as f64;
+            count[r] = -n;
+            t = at + 1;
+            pos = *cell;
+        }
+        let exit_at = t + model.size - pos.x - 1;
+        if exit_at < steps {
+            total += g.powi(exit_at) * 10.0 * n as f64;
+        }
+        Some(total)
+    }
 }
 
 fn step_towards(from: Cell, to: Cell) -> RockAction {
@@ -785,6 +844,45 @@ mod tests {
                 ub + 1e-6 >= mdp.value(i),
                 "state {i}: {ub} < {}",
                 mdp.value(i)
+            );
+        }
+    }
+
+    #[test]
+    fn nearest_rock_closed_form_equals_simulation() {
+        use crate::planners::despot::bounds::simulated_policy_value;
+        use crate::planners::despot::scenarios::ScenarioStreams;
+        let rs = RockSample::new(7, 8).unwrap();
+        let mut rng = rng_from_seed(8);
+        let streams = ScenarioStreams::new(1, 64);
+        for trial in 0..200 {
+            let rover = Cell {
+                x: rng.random_range(0..7),
+                y: rng.random_range(0..7),
+            };
+            let n = 1 + trial % 40;
+            let mut scen: Vec<(u32, RockState)> = (0..n as u32)
+                .map(|i| {
+                    let mut s = rs.sample_initial_state(&mut rng);
+                    s.rover = rover;
+                    (i, s)
+                })
+                .collect();
+            let (depth, max_depth) = (trial % 7, 5 + trial % 40);
+            let closed = NearestGoodRockPolicy
+                .closed_form_value(&rs, &scen, depth, max_depth)
+                .unwrap();
+            let sim = simulated_policy_value(
+                &rs,
+                &NearestGoodRockPolicy,
+                &streams,
+                &mut scen,
+                depth,
+                max_depth,
+            );
+            assert!(
+                (closed - sim).abs() < 1e-9,
+                "trial {trial}: {closed} vs {sim}"
             );
         }
     }

@@ -9,6 +9,8 @@
 //! Reference values (infinite horizon, b0 = ½): the optimal policy is worth about 19.37.
 
 use super::{EnumerablePomdp, ObservationModel, Pomdp, Step};
+use crate::planners::heuristics::{ActionPreference, RolloutPolicy};
+use crate::rng::SimRng;
 use rand::{Rng, RngExt};
 
 /// Where the tiger is.
@@ -221,6 +223,48 @@ impl EnumerablePomdp for Tiger {
     }
 }
 
+/// A history-based rollout policy for Tiger: listen until one side has been heard twice
+/// more often than the other since the last opening, then open the other door.
+///
+/// Uniformly random rollouts value the future after an opening far below its true worth
+/// (random openings cost 45 a step on average), which makes a tree search postpone every
+/// opening; this policy's value is close to the optimum's, so the search compares actions
+/// on an honest continuation.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct TigerCountingRollout;
+
+impl RolloutPolicy<Tiger> for TigerCountingRollout {
+    /// Growls heard on the left minus growls heard on the right since the last opening.
+    type Knowledge = i32;
+
+    fn initial_knowledge(&self, _model: &Tiger) -> i32 {
+        0
+    }
+
+    fn update_knowledge(&self, _m: &Tiger, k: &mut i32, a: TigerAction, o: &TigerObservation) {
+        match (a, o) {
+            (TigerAction::Listen, TigerObservation::HearLeft) => *k += 1,
+            (TigerAction::Listen, TigerObservation::HearRight) => *k -= 1,
+            _ => *k = 0,
+        }
+    }
+
+    fn rollout_action(
+        &self,
+        _model: &Tiger,
+        _state: &TigerState,
+        k: &i32,
+        _prefs: &mut [ActionPreference],
+        _rng: &mut SimRng,
+    ) -> usize {
+        match *k {
+            k if k >= 2 => 2,
+            k if k <= -2 => 1,
+            _ => 0,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -229,6 +273,32 @@ mod tests {
     #[test]
     fn explicit_and_generative_forms_agree() {
         generative_matches_explicit(&Tiger::default(), &[0, 1], 20_000, 0.02);
+    }
+
+    #[test]
+    fn counting_rollout_opens_after_two_net_growls() {
+        let t = Tiger::default();
+        let p = TigerCountingRollout;
+        let mut k = p.initial_knowledge(&t);
+        let mut rng = crate::rng::rng_from_seed(0);
+        let mut prefs = [ActionPreference::Legal; 3];
+        let act = |k: &i32, rng: &mut SimRng, prefs: &mut [ActionPreference]| {
+            p.rollout_action(&t, &TigerState::Left, k, prefs, rng)
+        };
+        p.update_knowledge(&t, &mut k, TigerAction::Listen, &TigerObservation::HearLeft);
+        assert_eq!(act(&k, &mut rng, &mut prefs), 0);
+        p.update_knowledge(&t, &mut k, TigerAction::Listen, &TigerObservation::HearLeft);
+        assert_eq!(
+            t.actions()[act(&k, &mut rng, &mut prefs)],
+            TigerAction::OpenRight
+        );
+        p.update_knowledge(
+            &t,
+            &mut k,
+            TigerAction::OpenRight,
+            &TigerObservation::HearLeft,
+        );
+        assert_eq!(k, 0);
     }
 
     #[test]

@@ -6,7 +6,7 @@
 //! [`DefaultPolicy::leaf_value`] is added. The upper bound is the mean of an
 //! [`UpperBound`] over the node's states.
 
-use super::scenarios::ScenarioStreams;
+use super::scenarios::{ScenarioStreams, step_and_group};
 use crate::planners::value_iteration::ValueIteration;
 use crate::pomdp::{EnumerablePomdp, Pomdp};
 
@@ -21,6 +21,20 @@ pub trait DefaultPolicy<M: Pomdp> {
     /// Value credited to a non-terminal state where the search depth ends. Default 0.
     fn leaf_value(&self, _model: &M, _state: &M::State) -> f64 {
         0.0
+    }
+
+    /// The policy's total discounted return over the non-terminal `scenarios`, from
+    /// `depth` to `max_depth`, computed without simulating, when the problem knows a closed
+    /// form (as the C++ DESPOT's scenario lower bounds do). It must equal the simulated
+    /// value. Default: `None`, simulate.
+    fn closed_form_value(
+        &self,
+        _model: &M,
+        _scenarios: &[(u32, M::State)],
+        _depth: usize,
+        _max_depth: usize,
+    ) -> Option<f64> {
+        None
     }
 }
 
@@ -83,6 +97,16 @@ impl<M: Pomdp, T: DefaultPolicy<M> + ?Sized> DefaultPolicy<M> for &T {
     fn leaf_value(&self, model: &M, state: &M::State) -> f64 {
         (**self).leaf_value(model, state)
     }
+
+    fn closed_form_value(
+        &self,
+        model: &M,
+        scenarios: &[(u32, M::State)],
+        depth: usize,
+        max_depth: usize,
+    ) -> Option<f64> {
+        (**self).closed_form_value(model, scenarios, depth, max_depth)
+    }
 }
 
 impl<M: Pomdp, T: UpperBound<M> + ?Sized> UpperBound<M> for &T {
@@ -101,34 +125,56 @@ pub(crate) fn default_policy_value<M: Pomdp, P: DefaultPolicy<M>>(
     depth: usize,
     max_depth: usize,
 ) -> f64 {
-    let live: Vec<&(u32, M::State)> = scenarios
+    let mut live: Vec<(u32, M::State)> = scenarios
         .iter()
         .filter(|(_, s)| !model.is_terminal(s))
+        .cloned()
         .collect();
-    if live.is_empty() {
-        return 0.0;
+    if let Some(v) = policy.closed_form_value(model, &live, depth, max_depth) {
+        return v;
+    }
+    simulated_policy_value(model, policy, streams, &mut live, depth, max_depth)
+}
+
+/// [`default_policy_value`] by simulation only, ignoring any closed form.
+pub(crate) fn simulated_policy_value<M: Pomdp, P: DefaultPolicy<M>>(
+    model: &M,
+    policy: &P,
+    streams: &ScenarioStreams,
+    live: &mut [(u32, M::State)],
+    depth: usize,
+    max_depth: usize,
+) -> f64 {
+    branch_value(model, policy, streams, live, depth, max_depth)
+}
+
+/// [`default_policy_value`] on non-terminal scenarios, stepped in place: after each step
+/// the slice is partitioned by observation (and terminal states moved out), and each part
+/// continues on its own, so the policy acts on what a history can tell apart.
+fn branch_value<M: Pomdp, P: DefaultPolicy<M>>(
+    model: &M,
+    policy: &P,
+    streams: &ScenarioStreams,
+    live: &mut [(u32, M::State)],
+    depth: usize,
+    max_depth: usize,
+) -> f64 {
+    match live.len() {
+        0 => return 0.0,
+        1 => {
+            let (id, s) = &live[0];
+            return single_rollout(model, policy, streams, *id, s.clone(), depth, max_depth);
+        }
+        _ => {}
     }
     if depth >= max_depth {
         return live.iter().map(|(_, s)| policy.leaf_value(model, s)).sum();
     }
-    if live.len() == 1 {
-        let (id, s) = live[0];
-        return single_rollout(model, policy, streams, *id, s.clone(), depth, max_depth);
-    }
     let action = policy.action(model, &mut live.iter().map(|(_, s)| s));
-    let mut groups: Vec<(M::Observation, Vec<(u32, M::State)>)> = Vec::new();
-    let mut rewards = 0.0;
-    for (id, s) in live {
-        let step = model.step(s, action, &mut streams.rng(*id, depth));
-        rewards += step.reward;
-        match groups.iter_mut().find(|(o, _)| *o == step.observation) {
-            Some((_, g)) => g.push((*id, step.next)),
-            None => groups.push((step.observation, vec![(*id, step.next)])),
-        }
-    }
+    let (rewards, groups) = step_and_group(model, streams, action, live, depth);
     let future: f64 = groups
-        .iter()
-        .map(|(_, g)| default_policy_value(model, policy, streams, g, depth + 1, max_depth))
+        .into_iter()
+        .map(|g| branch_value(model, policy, streams, &mut live[g], depth + 1, max_depth))
         .sum();
     rewards + model.discount() * future
 }

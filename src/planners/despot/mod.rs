@@ -25,7 +25,7 @@ use crate::pomdp::Pomdp;
 use crate::rng::{SimRng, rng_from_seed};
 use bounds::default_policy_value;
 use rand::Rng;
-use scenarios::ScenarioStreams;
+use scenarios::{ScenarioStreams, step_and_group};
 use serde::{Deserialize, Serialize};
 use std::time::Duration;
 use tree::{ActionNode, BeliefNode, DespotTree, UNEXPANDED};
@@ -186,22 +186,16 @@ impl<M: Pomdp, L: DefaultPolicy<M>, U: UpperBound<M>> Search<'_, M, L, U> {
         let discount = self.model.discount().powi(depth as i32);
         let first = self.tree.actions.len() as u32;
         let scenarios = std::mem::take(&mut self.tree.beliefs[b as usize].scenarios);
+        let live: Vec<(u32, M::State)> = scenarios
+            .iter()
+            .filter(|(_, s)| !self.model.is_terminal(s))
+            .cloned()
+            .collect();
+        let mut buffer = live.clone();
         for &action in self.model.actions() {
-            let mut groups: Vec<(M::Observation, Vec<(u32, M::State)>)> = Vec::new();
-            let mut rewards = 0.0;
-            for (id, s) in &scenarios {
-                if self.model.is_terminal(s) {
-                    continue;
-                }
-                let step = self
-                    .model
-                    .step(s, action, &mut self.streams.rng(*id, depth));
-                rewards += step.reward;
-                match groups.iter_mut().find(|(o, _)| *o == step.observation) {
-                    Some((_, g)) => g.push((*id, step.next)),
-                    None => groups.push((step.observation, vec![(*id, step.next)])),
-                }
-            }
+            buffer.clone_from(&live);
+            let (rewards, groups) =
+                step_and_group(self.model, &self.streams, action, &mut buffer, depth);
             let reward = discount * rewards / k;
             let rho = reward - self.config.lambda * scenarios.len() as f64 / k;
             let ba = self.tree.actions.len() as u32;
@@ -215,8 +209,8 @@ impl<M: Pomdp, L: DefaultPolicy<M>, U: UpperBound<M>> Search<'_, M, L, U> {
                 upper: 0.0,
                 visits: 0,
             });
-            for (_, group) in groups {
-                let child = self.new_node(group, b, ba, depth + 1);
+            for g in groups {
+                let child = self.new_node(buffer[g].to_vec(), b, ba, depth + 1);
                 self.tree.actions[ba as usize].children.push(child);
             }
             self.tree.refresh_action(ba as usize);

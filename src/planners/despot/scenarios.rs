@@ -4,7 +4,10 @@
 //! policies are compared on the same random numbers (common random numbers), as the
 //! per-scenario random streams of the C++ DESPOT and ARDESPOT.jl's `MemorizingSource` do.
 
-use crate::rng::{SimRng, derive_seed, rng_from_seed};
+use crate::pomdp::Pomdp;
+use crate::rng::{StreamRng, derive_seed};
+use rand::SeedableRng;
+use std::ops::Range;
 
 /// The random streams of one search: one seed per scenario, one generator per depth.
 #[derive(Clone, Debug)]
@@ -21,8 +24,8 @@ impl ScenarioStreams {
     }
 
     /// The generator of `scenario` at `depth`.
-    pub fn rng(&self, scenario: u32, depth: usize) -> SimRng {
-        rng_from_seed(derive_seed(self.seeds[scenario as usize], depth as u64))
+    pub fn rng(&self, scenario: u32, depth: usize) -> StreamRng {
+        StreamRng::seed_from_u64(derive_seed(self.seeds[scenario as usize], depth as u64))
     }
 
     /// Number of scenarios.
@@ -34,6 +37,52 @@ impl ScenarioStreams {
     pub fn is_empty(&self) -> bool {
         self.seeds.is_empty()
     }
+}
+
+/// Steps every scenario in `live` under `action` with its own stream at `depth`, in place,
+/// then reorders `live` so that the scenarios still running come first, grouped by the
+/// observation they produced. Returns the sum of the rewards and the range of each group.
+pub(crate) fn step_and_group<M: Pomdp>(
+    model: &M,
+    streams: &ScenarioStreams,
+    action: M::Action,
+    live: &mut [(u32, M::State)],
+    depth: usize,
+) -> (f64, Vec<Range<usize>>) {
+    let mut observations = Vec::with_capacity(live.len());
+    let mut rewards = 0.0;
+    for (id, s) in live.iter_mut() {
+        let step = model.step(s, action, &mut streams.rng(*id, depth));
+        rewards += step.reward;
+        *s = step.next;
+        observations.push(step.observation);
+    }
+    let mut end = live.len();
+    let mut i = 0;
+    while i < end {
+        if model.is_terminal(&live[i].1) {
+            end -= 1;
+            live.swap(i, end);
+            observations.swap(i, end);
+        } else {
+            i += 1;
+        }
+    }
+    let mut groups = Vec::new();
+    let mut start = 0;
+    while start < end {
+        let mut split = start + 1;
+        for j in start + 1..end {
+            if observations[j] == observations[start] {
+                live.swap(j, split);
+                observations.swap(j, split);
+                split += 1;
+            }
+        }
+        groups.push(start..split);
+        start = split;
+    }
+    (rewards, groups)
 }
 
 #[cfg(test)]

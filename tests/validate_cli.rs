@@ -1,0 +1,101 @@
+//! The `rowguard validate` command as a user runs it: the real binary, its table, its JSON
+//! and its exit codes.
+
+use std::process::Command;
+
+fn rowguard() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_rowguard"))
+}
+
+#[test]
+fn validate_writes_a_table_and_json_and_passes_tiger_qmdp() {
+    let dir = std::env::temp_dir().join(format!("rowguard-validate-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let json = dir.join("report.json");
+    let out = rowguard()
+        .args([
+            "validate",
+            "--quick",
+            "--only",
+            "tiger/qmdp",
+            "--no-progress",
+            "--json",
+        ])
+        .arg(&json)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "stdout: {stdout}\nstderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.contains("tiger/qmdp"));
+    assert!(
+        stdout.contains("19.16"),
+        "the reference is printed beside the result"
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let row = &report["results"][0];
+    assert_eq!(row["id"], "tiger/qmdp");
+    assert_eq!(row["episodes"], 2000);
+    assert_eq!(row["passed"], true);
+    let mean = row["mean"].as_f64().unwrap();
+    assert!((mean - 19.157).abs() < 1.5, "{mean}");
+    assert!(row["std_error"].as_f64().unwrap() > 0.0);
+}
+
+#[test]
+fn same_seed_same_numbers_other_seed_other_numbers() {
+    let run = |seed: &str| {
+        let out = rowguard()
+            .args([
+                "validate",
+                "--only",
+                "tiger/pomcp",
+                "--episodes",
+                "6",
+                "--no-progress",
+                "--quick",
+                "--seed",
+                seed,
+            ])
+            .output()
+            .unwrap();
+        let s = String::from_utf8_lossy(&out.stdout).to_string();
+        s.lines()
+            .find(|l| l.contains("tiger/pomcp "))
+            .unwrap()
+            .split('|')
+            .nth(3)
+            .unwrap()
+            .to_string()
+    };
+    assert_eq!(run("5"), run("5"));
+    assert_ne!(run("5"), run("6"));
+}
+
+#[test]
+fn unknown_case_is_a_clear_error() {
+    let out = rowguard()
+        .args(["validate", "--only", "no-such-case"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("no validation case matches \"no-such-case\""),
+        "{err}"
+    );
+}
+
+#[test]
+fn zero_episodes_is_refused_by_the_parser() {
+    let out = rowguard()
+        .args(["validate", "--episodes", "0"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--episodes"));
+}
