@@ -866,6 +866,57 @@ mod tests {
         assert_eq!(summarise(case, effort, &[ep(30.0)]).passed, Some(true));
     }
 
+    /// Exact value of Tiger's "open after net ±`threshold` growls" policy over `steps` steps
+    /// (`None`: to convergence), by dynamic programming on the net growl count.
+    fn tiger_threshold_policy_value(threshold: i32, steps: Option<usize>) -> f64 {
+        let (acc, g) = (0.85f64, 0.95f64);
+        let p_left = |n: i32| 1.0 / (1.0 + ((1.0 - acc) / acc).powi(n));
+        let idx = |n: i32| (n + threshold) as usize;
+        let mut v = vec![0.0; (2 * threshold + 1) as usize];
+        for _ in 0..steps.unwrap_or(10_000) {
+            let mut next = v.clone();
+            for n in -threshold..=threshold {
+                next[idx(n)] = if n.abs() >= threshold {
+                    let right = p_left(n.abs());
+                    right * 10.0 + (1.0 - right) * -100.0 + g * v[idx(0)]
+                } else {
+                    let hear_left = p_left(n) * acc + (1.0 - p_left(n)) * (1.0 - acc);
+                    -1.0 + g * (hear_left * v[idx(n + 1)] + (1.0 - hear_left) * v[idx(n - 1)])
+                };
+            }
+            v = next;
+        }
+        v[idx(0)]
+    }
+
+    #[test]
+    fn tiger_reference_is_the_exact_value_of_the_optimal_policy() {
+        let infinite = tiger_threshold_policy_value(2, None);
+        assert!((infinite - 19.37).abs() < 0.005, "{infinite}");
+        for other in [1, 3, 4] {
+            assert!(tiger_threshold_policy_value(other, None) < infinite);
+        }
+        let ninety = tiger_threshold_policy_value(2, Some(90));
+        assert!((ninety - TIGER_OPTIMAL.value).abs() < 5e-4, "{ninety}");
+    }
+
+    #[test]
+    fn qmdp_on_tiger_is_the_threshold_two_policy() {
+        use crate::planners::Planner;
+        use crate::pomdp::tiger::TigerObservation;
+        let t = Tiger::default();
+        let mut q = QmdpPlanner::new(&t, QmdpConfig::default()).unwrap();
+        for net in 0..4 {
+            let mut b = DiscreteBelief::initial(&t).unwrap();
+            for _ in 0..net {
+                b.update(&t, TigerAction::Listen, &TigerObservation::HearLeft);
+            }
+            let a = q.plan(&t, &b).unwrap().action;
+            let expected = if net >= 2 { TigerAction::OpenRight } else { TigerAction::Listen };
+            assert_eq!(a, expected, "after {net} net growls on the left");
+        }
+    }
+
     #[test]
     fn filter_must_match() {
         let o = ValidateOptions {
