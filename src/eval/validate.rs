@@ -912,7 +912,11 @@ mod tests {
                 b.update(&t, TigerAction::Listen, &TigerObservation::HearLeft);
             }
             let a = q.plan(&t, &b).unwrap().action;
-            let expected = if net >= 2 { TigerAction::OpenRight } else { TigerAction::Listen };
+            let expected = if net >= 2 {
+                TigerAction::OpenRight
+            } else {
+                TigerAction::Listen
+            };
             assert_eq!(a, expected, "after {net} net growls on the left");
         }
     }
