@@ -27,3 +27,4 @@ pub mod eval;
 pub mod planners;
 pub mod pomdp;
 pub mod rng;
+pub mod sim;
