@@ -15,6 +15,7 @@
 //! A new problem is one file in this folder; it never touches a solver. Reference problems
 //! with published values live here too: [`tiger`] and [`rocksample`].
 
+pub mod right_of_way;
 pub mod rocksample;
 pub mod tiger;
 

@@ -1,3 +1,6 @@
 //! The closed-loop intersection simulator: geometry, world, agents, scenarios, the oracle.
 
+pub mod agents;
 pub mod geometry;
+pub mod rules;
+pub mod world;

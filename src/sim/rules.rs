@@ -1,0 +1,254 @@
+//! Right of way: who goes first at the intersection.
+//!
+//! The same rules drive the compliant drivers of the simulator, the oracle's labels and the
+//! FSM baseline, so all three agree on what the law says:
+//!
+//! 1. Pedestrians on a crosswalk in a vehicle's path go first.
+//! 2. A vehicle already in the box goes first (it is committed).
+//! 3. Otherwise the earlier arrival at the line goes first ("first come, first served";
+//!    at an all-way stop, arrival counts once the vehicle has stopped). Arrivals within
+//!    [`TIE_WINDOW`] seconds are a tie.
+//! 4. On a tie the vehicle on the right goes first; between opposite approaches, a left
+//!    turn yields to traffic going straight or turning right; a remaining tie goes to the
+//!    approach that comes first clockwise from north.
+//!
+//! Rules 2–4 apply only between vehicles whose paths conflict.
+
+use super::geometry::{Approach, Route};
+use super::world::{Control, Vehicle, World};
+use std::cmp::Ordering;
+
+/// Arrivals closer than this (seconds) count as simultaneous.
+pub const TIE_WINDOW: f64 = 1.0;
+
+/// A vehicle whose expected arrival is more than this many seconds away does not yet take
+/// part in the order.
+pub const ORDER_HORIZON: f64 = 4.0;
+
+/// When `v` arrives or arrived at its line: the recorded arrival, or for a vehicle still
+/// approaching, `now` plus its distance over its speed (at least 1 m/s).
+pub fn expected_arrival(v: &Vehicle, now: f64, control: Control) -> f64 {
+    match (control, v.arrived_at) {
+        // At an all-way stop a vehicle has its place in the order once it has stopped.
+        (Control::AllWayStop, Some(t)) if v.stopped_at_line => t,
+        (Control::Uncontrolled, Some(t)) => t,
+        _ => {
+            now + v.distance_to_line().max(0.0) / v.v.max(1.0)
+                + if control == Control::AllWayStop {
+                    1.0
+                } else {
+                    0.0
+                }
+        }
+    }
+}
+
+/// Tie-break between two vehicles that arrived together: `Less` if `a` goes first.
+pub fn tie_break(a: Approach, ra: Route, b: Approach, rb: Route) -> Ordering {
+    if b == a.right_hand() {
+        return Ordering::Greater;
+    }
+    if a == b.right_hand() {
+        return Ordering::Less;
+    }
+    if b == a.opposite() {
+        match (ra == Route::Left, rb == Route::Left) {
+            (true, false) => return Ordering::Greater,
+            (false, true) => return Ordering::Less,
+            _ => {}
+        }
+    }
+    a.index().cmp(&b.index())
+}
+
+/// Whether vehicle `i` must let vehicle `j` go first (their paths conflict, `j` has not
+/// passed the conflict, and `j` has precedence by the rules above).
+pub fn must_yield_to(world: &World, i: usize, j: usize) -> bool {
+    if i == j {
+        return false;
+    }
+    let (a, b) = (&world.vehicles[i], &world.vehicles[j]);
+    if b.cleared() || a.cleared() {
+        return false;
+    }
+    let Some(cp) = world
+        .conflicts
+        .conflict(a.approach, a.route, b.approach, b.route)
+    else {
+        return false;
+    };
+    // `j` has passed the conflict point with its whole length.
+    if b.s > cp.s_b + 5.0 {
+        return false;
+    }
+    // `i` itself already committed and is past the point where it could stop.
+    if a.s >= world.path(i).box_entry && b.s < world.path(j).box_entry {
+        return false;
+    }
+    // A vehicle in the box goes first.
+    let b_in_box = b.s >= world.path(j).box_entry;
+    let a_in_box = a.s >= world.path(i).box_entry;
+    if b_in_box && !a_in_box {
+        return true;
+    }
+    let ta = expected_arrival(a, world.time, world.control);
+    let tb = expected_arrival(b, world.time, world.control);
+    if tb > world.time + ORDER_HORIZON {
+        return false;
+    }
+    if tb + TIE_WINDOW < ta {
+        return true;
+    }
+    if ta + TIE_WINDOW < tb {
+        return false;
+    }
+    tie_break(a.approach, a.route, b.approach, b.route) == Ordering::Greater
+}
+
+/// Whether a pedestrian is on, or about to step onto, a crosswalk that vehicle `i` has
+/// still to cross.
+pub fn pedestrian_blocks(world: &World, i: usize) -> bool {
+    let v = &world.vehicles[i];
+    let path = world.path(i);
+    world.pedestrians.iter().enumerate().any(|(p, ped)| {
+        let Some((_, end)) = path.crosswalk_span(ped.road) else {
+            return false;
+        };
+        let soon = ped.start - world.time < 1.0 && ped.walked < world.crossing_length();
+        (world.pedestrian_on_crosswalk(p) || soon) && v.s < end
+    })
+}
+
+/// Whether vehicle `i` may go now under the rules: no pedestrian in its way and no
+/// conflicting vehicle with precedence.
+pub fn may_proceed(world: &World, i: usize) -> bool {
+    !pedestrian_blocks(world, i) && (0..world.vehicles.len()).all(|j| !must_yield_to(world, i, j))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::geometry::{ConflictTable, Layout};
+    use crate::sim::world::{Kinematics, Pedestrian};
+
+    fn at_line(id: usize, approach: Approach, route: Route, arrived: f64) -> Vehicle {
+        Vehicle {
+            id,
+            approach,
+            route,
+            s: -0.5,
+            v: 0.0,
+            cruise: 8.0,
+            stop_runner: false,
+            arrived_at: Some(arrived),
+            stopped_at_line: true,
+            entered_at: None,
+            cleared_at: None,
+            free_arrival: arrived,
+        }
+    }
+
+    fn world(control: Control, vehicles: Vec<Vehicle>) -> World {
+        let layout = Layout::default();
+        World {
+            time: 5.0,
+            conflicts: ConflictTable::new(&layout),
+            layout,
+            control,
+            slippery: false,
+            kinematics: Kinematics::default(),
+            vehicles,
+            pedestrians: Vec::new(),
+            collisions: Vec::new(),
+            near_misses: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn simultaneous_arrival_yields_to_the_right() {
+        // Ego from the south; a vehicle from the east is on its right.
+        let w = world(
+            Control::AllWayStop,
+            vec![
+                at_line(0, Approach::South, Route::Straight, 4.0),
+                at_line(1, Approach::East, Route::Straight, 4.2),
+            ],
+        );
+        assert!(must_yield_to(&w, 0, 1));
+        assert!(!must_yield_to(&w, 1, 0));
+        assert!(!may_proceed(&w, 0));
+        assert!(may_proceed(&w, 1));
+    }
+
+    #[test]
+    fn first_come_first_served() {
+        let w = world(
+            Control::Uncontrolled,
+            vec![
+                at_line(0, Approach::South, Route::Straight, 2.0),
+                at_line(1, Approach::East, Route::Straight, 4.0),
+            ],
+        );
+        assert!(may_proceed(&w, 0));
+        assert!(must_yield_to(&w, 1, 0));
+    }
+
+    #[test]
+    fn left_turn_yields_to_oncoming() {
+        let w = world(
+            Control::Uncontrolled,
+            vec![
+                at_line(0, Approach::South, Route::Left, 4.0),
+                at_line(1, Approach::North, Route::Straight, 4.3),
+            ],
+        );
+        assert!(must_yield_to(&w, 0, 1));
+        assert!(!must_yield_to(&w, 1, 0));
+    }
+
+    #[test]
+    fn non_conflicting_paths_never_yield() {
+        let w = world(
+            Control::Uncontrolled,
+            vec![
+                at_line(0, Approach::South, Route::Straight, 4.0),
+                at_line(1, Approach::North, Route::Straight, 1.0),
+            ],
+        );
+        assert!(may_proceed(&w, 0) && may_proceed(&w, 1));
+    }
+
+    #[test]
+    fn pedestrians_go_first() {
+        let mut w = world(
+            Control::Uncontrolled,
+            vec![at_line(0, Approach::South, Route::Straight, 4.0)],
+        );
+        w.pedestrians.push(Pedestrian {
+            road: Approach::North,
+            start: 4.0,
+            speed: 1.3,
+            from_right: true,
+            occluded_until_start: false,
+            walked: 1.0,
+        });
+        assert!(
+            pedestrian_blocks(&w, 0),
+            "the ego's exit crosswalk is occupied"
+        );
+        assert!(!may_proceed(&w, 0));
+    }
+
+    #[test]
+    fn a_vehicle_in_the_box_goes_first() {
+        let mut late = at_line(1, Approach::East, Route::Straight, 4.9);
+        late.s = 5.0;
+        late.v = 6.0;
+        late.entered_at = Some(4.9);
+        let w = world(
+            Control::Uncontrolled,
+            vec![at_line(0, Approach::South, Route::Straight, 1.0), late],
+        );
+        assert!(must_yield_to(&w, 0, 1));
+    }
+}
