@@ -3,4 +3,5 @@
 pub mod agents;
 pub mod geometry;
 pub mod rules;
+pub mod scenario;
 pub mod world;
