@@ -2,7 +2,7 @@
 //! simulated ego driver who follows the latest recommendation after a reaction time.
 //! Pedestrians simply walk (see [`super::world::World::move_pedestrians`]).
 
-use super::rules::{may_proceed, must_yield_to};
+use super::rules::{committed, may_proceed, must_yield_to};
 use super::world::{Control, World, braking_to_stop_in};
 use crate::pomdp::right_of_way::RowAction;
 use serde::{Deserialize, Serialize};
@@ -65,7 +65,7 @@ fn deadlocked(world: &World, i: usize) -> bool {
 pub fn other_driver_accel(world: &World, i: usize) -> f64 {
     let v = &world.vehicles[i];
     let k = &world.kinematics;
-    if v.stop_runner || v.s >= 0.0 {
+    if v.stop_runner || committed(world, v) {
         return toward(v.v, v.cruise, k.accel, k.comfort_brake);
     }
     let must_stop = world.control == Control::AllWayStop && !v.stopped_at_line;

@@ -2,6 +2,8 @@
 
 pub mod agents;
 pub mod geometry;
+pub mod oracle;
 pub mod rules;
 pub mod scenario;
+pub mod simulation;
 pub mod world;

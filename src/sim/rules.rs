@@ -4,7 +4,7 @@
 //! FSM baseline, so all three agree on what the law says:
 //!
 //! 1. Pedestrians on a crosswalk in a vehicle's path go first.
-//! 2. A vehicle already in the box goes first (it is committed).
+//! 2. A vehicle already past its stop line goes first (it is committed).
 //! 3. Otherwise the earlier arrival at the line goes first ("first come, first served";
 //!    at an all-way stop, arrival counts once the vehicle has stopped). Arrivals within
 //!    [`TIE_WINDOW`] seconds are a tie.
@@ -41,6 +41,15 @@ pub fn expected_arrival(v: &Vehicle, now: f64, control: Control) -> f64 {
                 }
         }
     }
+}
+
+/// Whether `v` is past its line or cannot stop before it with the hardest braking.
+pub fn committed(world: &World, v: &Vehicle) -> bool {
+    if v.s >= 0.0 {
+        return true;
+    }
+    let gap = (v.distance_to_line() - 0.3).max(0.01);
+    v.v * v.v / (2.0 * gap) > world.max_brake()
 }
 
 /// Tie-break between two vehicles that arrived together: `Less` if `a` goes first.
@@ -81,14 +90,13 @@ pub fn must_yield_to(world: &World, i: usize, j: usize) -> bool {
     if b.s > cp.s_b + 5.0 {
         return false;
     }
-    // `i` itself already committed and is past the point where it could stop.
-    if a.s >= world.path(i).box_entry && b.s < world.path(j).box_entry {
+    // A vehicle past its line, or too fast to stop before it, has committed: it goes
+    // first, and it no longer yields to anyone who has not.
+    let (a_in, b_in) = (committed(world, a), committed(world, b));
+    if a_in && !b_in {
         return false;
     }
-    // A vehicle in the box goes first.
-    let b_in_box = b.s >= world.path(j).box_entry;
-    let a_in_box = a.s >= world.path(i).box_entry;
-    if b_in_box && !a_in_box {
+    if b_in && !a_in {
         return true;
     }
     let ta = expected_arrival(a, world.time, world.control);

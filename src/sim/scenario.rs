@@ -196,6 +196,10 @@ impl FromStr for SuiteSeed {
     }
 }
 
+/// Earliest arrival of another vehicle, seconds: far enough out that it can still stop
+/// comfortably for the vehicles it meets.
+pub const MIN_ARRIVAL: f64 = 2.5;
+
 fn pick(weights: &[f64], rng: &mut SimRng) -> usize {
     let total: f64 = weights.iter().sum();
     let mut u = rng.random::<f64>() * total;
@@ -220,7 +224,7 @@ pub fn generate(config: &GeneratorConfig, seed: u64, index: usize, adversarial: 
     let slippery = rng.random_bool(config.slippery);
     let ego_approach = Approach::ALL[rng.random_range(0..4)];
     let ego_route = Route::ALL[pick(&config.ego_route, &mut rng)];
-    let ego_arrival: f64 = rng.random_range(2.0..4.0);
+    let ego_arrival: f64 = rng.random_range(3.0..5.0);
     let ego_cruise = rng.random_range(8.0..10.0);
     let count = pick(&config.other_count, &mut rng);
     // The other approaches, in random order; the first `count` get a vehicle.
@@ -241,9 +245,9 @@ pub fn generate(config: &GeneratorConfig, seed: u64, index: usize, adversarial: 
         .map(|(i, approach)| {
             let simultaneous = adversarial && rng.random_bool(config.adversarial_simultaneous);
             let arrival = if simultaneous {
-                ego_arrival + rng.random_range(-0.5..0.5)
+                (ego_arrival + rng.random_range(-0.5..0.5)).max(MIN_ARRIVAL)
             } else {
-                (ego_arrival + rng.random_range(-3.0..4.0)).max(0.5)
+                (ego_arrival + rng.random_range(-3.0..4.0)).max(MIN_ARRIVAL)
             };
             VehicleSpec {
                 approach,
