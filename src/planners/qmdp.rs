@@ -10,7 +10,7 @@ use super::{
     StopReason, argmax, oracle_confidence,
 };
 use crate::belief::Belief;
-use crate::pomdp::EnumerablePomdp;
+use crate::pomdp::{EnumerablePomdp, Pomdp};
 use serde::Serialize;
 use std::time::Duration;
 
@@ -94,6 +94,151 @@ impl<M: EnumerablePomdp> Planner<M> for QmdpPlanner {
                 *qa += w * r;
             }
             if let Some(a) = argmax(row.iter().copied()) {
+                best_mass[a] += w;
+            }
+            mass += w;
+            clock.tick();
+        });
+        if let Some(e) = error {
+            return Err(e);
+        }
+        if mass > 0.0 {
+            q.iter_mut().for_each(|v| *v /= mass);
+            best_mass.iter_mut().for_each(|v| *v /= mass);
+        }
+        let chosen = argmax(q.iter().copied()).expect("at least one action");
+        let action = actions[chosen];
+        let (confidence, confidence_basis) = match oracle_confidence(model, belief, action) {
+            Some(c) => (c, ConfidenceBasis::OracleMass),
+            None => (
+                best_mass[chosen].clamp(0.0, 1.0),
+                ConfidenceBasis::StateArgmaxMass,
+            ),
+        };
+        Ok(Decision {
+            action,
+            confidence,
+            confidence_basis,
+            action_values: actions
+                .iter()
+                .zip(&q)
+                .map(|(a, v)| ActionValue {
+                    action: *a,
+                    value: Some(*v),
+                    visits: clock.done(),
+                })
+                .collect(),
+            stats: SearchStats {
+                simulations: clock.done(),
+                depth_reached: 1,
+                tree_nodes: 0,
+                elapsed: clock.elapsed(),
+                stop,
+            },
+        })
+    }
+}
+
+/// How a full state projects onto the states of enumerable component models, for
+/// [`FactoredQmdpPlanner`].
+pub trait Decomposition<M: Pomdp> {
+    /// Appends `(component, state index)` for each component instance `s` projects onto.
+    fn project(&self, s: &M::State, out: &mut Vec<(usize, usize)>);
+}
+
+/// QMDP on a model too large to enumerate: each component model is solved exactly, and a
+/// full state's Q value is the minimum over its components' (utility decomposition with min
+/// fusion: the most constraining part governs).
+#[derive(Clone, Debug)]
+pub struct FactoredQmdpPlanner<D> {
+    solutions: Vec<ValueIteration>,
+    decomposition: D,
+    config: QmdpConfig,
+}
+
+impl<D> FactoredQmdpPlanner<D> {
+    /// A planner over already solved components (component `c` is `solutions[c]`).
+    pub fn new(
+        solutions: Vec<ValueIteration>,
+        decomposition: D,
+        config: QmdpConfig,
+    ) -> Result<Self, PlanError> {
+        config.budget.check()?;
+        if solutions.is_empty() {
+            return Err(PlanError::InvalidConfig(
+                "a factored QMDP needs at least one component".into(),
+            ));
+        }
+        Ok(FactoredQmdpPlanner {
+            solutions,
+            decomposition,
+            config,
+        })
+    }
+
+    /// Solves `component` for use as one of the components.
+    pub fn solve_component<E: EnumerablePomdp>(
+        component: &E,
+        config: &QmdpConfig,
+    ) -> Result<ValueIteration, PlanError> {
+        ValueIteration::solve(component, &config.value_iteration)
+    }
+}
+
+impl<M: Pomdp, D: Decomposition<M>> Planner<M> for FactoredQmdpPlanner<D> {
+    fn name(&self) -> &'static str {
+        "qmdp"
+    }
+
+    fn plan(
+        &mut self,
+        model: &M,
+        belief: &dyn Belief<M::State>,
+    ) -> Result<Decision<M::Action>, PlanError> {
+        let actions = model.actions();
+        let na = actions.len();
+        if na == 0 {
+            return Err(PlanError::NoActions);
+        }
+        let mut clock = SearchClock::start(self.config.budget);
+        let mut q = vec![0.0; na];
+        let mut best_mass = vec![0.0; na];
+        let mut mass = 0.0;
+        let mut stop = StopReason::Converged;
+        let mut error = None;
+        let mut parts = Vec::new();
+        let mut qs = vec![0.0; na];
+        belief.for_each_weighted(&mut |s, w| {
+            if error.is_some() || stop != StopReason::Converged {
+                return;
+            }
+            if let Some(reason) = clock.exhausted() {
+                stop = reason;
+                return;
+            }
+            parts.clear();
+            self.decomposition.project(s, &mut parts);
+            qs.iter_mut().for_each(|v| *v = f64::INFINITY);
+            for &(c, index) in &parts {
+                let Some(solution) = self.solutions.get(c) else {
+                    error = Some(PlanError::InvalidConfig(format!("no solved component {c}")));
+                    return;
+                };
+                if index >= solution.num_states() {
+                    error = Some(PlanError::UnknownState {
+                        index,
+                        states: solution.num_states(),
+                    });
+                    return;
+                }
+                for (v, r) in qs.iter_mut().zip(solution.q_row(index)) {
+                    *v = v.min(*r);
+                }
+            }
+            for (qa, v) in q.iter_mut().zip(&qs) {
+                *qa += w * v;
+            }
+            if let Some(a) = argmax(qs.iter().copied()) {
                 best_mass[a] += w;
             }
             mass += w;

@@ -1,0 +1,350 @@
+//! The transition `T` and reward `R` of the right-of-way POMDP.
+//!
+//! A step factors, given the current state, into independent outcomes for the ego, each
+//! other vehicle and each crosswalk ([`ego_outcomes`], [`other_outcomes`],
+//! [`crosswalk_outcomes`]); the reward and the collision flag then follow from the combined
+//! result ([`settle`]). The generative model samples each factor; the enumerable one
+//! multiplies them out. Both use these functions, so they agree by construction.
+
+use super::RowAction;
+use super::model::RowModel;
+use super::state::{Agent, CLEARED, EXITING, FAR, IN_BOX, LINE, NEAR, Other, RowState};
+use crate::sim::geometry::{Approach, Route};
+use crate::sim::rules::tie_break;
+use crate::sim::world::Control;
+use std::cmp::Ordering;
+
+/// A vehicle as the precedence rules see it.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Party<'a> {
+    pub agent: &'a Agent,
+    pub approach: Approach,
+    pub route: Route,
+}
+
+/// The step at which `a` reached or is expected to reach its line (zones count as steps).
+fn expected_arrival(a: &Agent, t: u8, control: Control) -> i32 {
+    match a.arrival {
+        Some(step) if control == Control::Uncontrolled || a.stopped_once => step as i32,
+        _ => t as i32 + a.zone.max(0) as i32,
+    }
+}
+
+/// Whether `x` must let `y` go first (the rules of [`crate::sim::rules`], on zones).
+pub(crate) fn must_yield(model: &RowModel, t: u8, x: Party, y: Party) -> bool {
+    if model
+        .conflicts()
+        .conflict(x.approach, x.route, y.approach, y.route)
+        .is_none()
+    {
+        return false;
+    }
+    if y.agent.zone <= EXITING || x.agent.zone <= EXITING {
+        return false;
+    }
+    match (x.agent.entered(), y.agent.entered()) {
+        (true, _) => return false,
+        (false, true) => return true,
+        _ => {}
+    }
+    let control = model.context.control;
+    let (ex, ey) = (
+        expected_arrival(x.agent, t, control),
+        expected_arrival(y.agent, t, control),
+    );
+    if ey > t as i32 + 4 {
+        return false;
+    }
+    match ey.cmp(&ex) {
+        Ordering::Less => true,
+        Ordering::Greater => false,
+        Ordering::Equal => tie_break(x.approach, x.route, y.approach, y.route) == Ordering::Greater,
+    }
+}
+
+/// The ego as a party.
+pub(crate) fn ego_party<'a>(model: &RowModel, s: &'a RowState) -> Party<'a> {
+    Party {
+        agent: &s.ego,
+        approach: model.context.ego_approach,
+        route: model.context.ego_route,
+    }
+}
+
+/// Other vehicle `k` as a party.
+pub(crate) fn other_party<'a>(model: &RowModel, k: usize, o: &'a Other) -> Party<'a> {
+    Party {
+        agent: &o.agent,
+        approach: model.slot_approach(k),
+        route: o.route,
+    }
+}
+
+/// Whether the ego must yield to someone in `s`.
+pub(crate) fn ego_must_yield(model: &RowModel, s: &RowState) -> bool {
+    let ego = ego_party(model, s);
+    s.active_others()
+        .any(|(k, o)| must_yield(model, s.t, ego, other_party(model, k, o)))
+}
+
+/// Whether a stop-runner on a conflicting path will reach the intersection about when the
+/// ego would.
+pub(crate) fn runner_threat(model: &RowModel, s: &RowState) -> bool {
+    let ego = ego_party(model, s);
+    s.active_others().any(|(k, o)| {
+        let p = other_party(model, k, o);
+        o.runner
+            && o.agent.zone >= IN_BOX
+            && model
+                .conflicts()
+                .conflict(ego.approach, ego.route, p.approach, p.route)
+                .is_some()
+            && o.agent.zone <= s.ego.zone.max(0) + 2
+    })
+}
+
+fn arrive(mut a: Agent, t: u8) -> Agent {
+    if a.zone <= LINE && a.arrival.is_none() {
+        a.arrival = Some(t.saturating_add(1));
+    }
+    if a.zone == LINE && !a.moving {
+        a.stopped_once = true;
+    }
+    a
+}
+
+fn advanced(a: &Agent, moving: bool) -> Agent {
+    Agent {
+        zone: a.zone - 1,
+        moving,
+        ..*a
+    }
+}
+
+fn held(a: &Agent) -> Agent {
+    Agent {
+        moving: false,
+        ..*a
+    }
+}
+
+/// The ego's possible next agent states under `action`, with probabilities.
+pub(crate) fn ego_outcomes(model: &RowModel, s: &RowState, action: RowAction) -> Vec<(Agent, f64)> {
+    let d = &model.config.dynamics;
+    let e = &s.ego;
+    let t = s.t;
+    let out: Vec<(Agent, f64)> = match e.zone {
+        CLEARED => vec![(*e, 1.0)],
+        EXITING | IN_BOX if action == RowAction::Stop => vec![(held(e), 1.0)],
+        EXITING | IN_BOX => vec![(advanced(e, true), d.advance), (*e, 1.0 - d.advance)],
+        LINE => match action {
+            RowAction::Go => {
+                let p = if e.moving { d.advance } else { d.restart };
+                vec![(advanced(e, true), p), (held(e), 1.0 - p)]
+            }
+            _ => vec![(held(e), 1.0)],
+        },
+        zone => match action {
+            RowAction::Go | RowAction::Yield => {
+                let base = if zone == FAR {
+                    d.far_advance
+                } else {
+                    d.advance
+                };
+                let p = if e.moving { base } else { base * d.restart };
+                // Rolling up on YIELD: the ego reaches the line still moving and halts there
+                // on the next step.
+                vec![
+                    (advanced(e, true), p),
+                    (Agent { moving: true, ..*e }, 1.0 - p),
+                ]
+            }
+            RowAction::Stop => {
+                let slide = if !e.moving {
+                    0.0
+                } else if s.slippery {
+                    d.slippery_slide
+                } else {
+                    d.dry_slide
+                };
+                let mut v = vec![(held(e), 1.0 - slide)];
+                if slide > 0.0 {
+                    v.push((advanced(e, false), slide));
+                }
+                v
+            }
+        },
+    };
+    out.into_iter()
+        .map(|(a, p)| (arrive(a, t), p))
+        .filter(|(_, p)| *p > 0.0)
+        .collect()
+}
+
+/// Whether other vehicle `k` may leave its line now.
+fn other_may_go(model: &RowModel, s: &RowState, k: usize, o: &Other) -> bool {
+    if o.runner {
+        return true;
+    }
+    if model.context.control == Control::AllWayStop && !o.agent.stopped_once {
+        return false;
+    }
+    let me = other_party(model, k, o);
+    if must_yield(model, s.t, me, ego_party(model, s)) {
+        return false;
+    }
+    !s.active_others()
+        .any(|(j, other)| j != k && must_yield(model, s.t, me, other_party(model, j, other)))
+}
+
+/// The possible next states of slot `k` (a vehicle, or an empty approach where one may
+/// appear), with probabilities.
+pub(crate) fn other_outcomes(
+    model: &RowModel,
+    s: &RowState,
+    k: usize,
+) -> Vec<(Option<Other>, f64)> {
+    let d = &model.config.dynamics;
+    let t = s.t;
+    let Some(o) = s.others[k].filter(|o| !o.agent.cleared()) else {
+        // An empty approach: a vehicle may come into view far out.
+        let mut v = vec![(None, 1.0 - d.spawn)];
+        for (route, pr) in Route::ALL.iter().zip(d.route_prior) {
+            for (runner, pc) in [(false, 1.0 - d.runner_prior), (true, d.runner_prior)] {
+                let agent = Agent {
+                    zone: FAR,
+                    moving: true,
+                    stopped_once: false,
+                    arrival: None,
+                };
+                v.push((
+                    Some(Other {
+                        agent,
+                        route: *route,
+                        runner,
+                    }),
+                    d.spawn * pr * pc,
+                ));
+            }
+        }
+        return v;
+    };
+    let a = &o.agent;
+    let with = |agent: Agent| {
+        Some(Other {
+            agent: arrive(agent, t),
+            ..o
+        })
+    };
+    let v = match a.zone {
+        EXITING | IN_BOX => vec![
+            (with(advanced(a, true)), d.advance),
+            (with(*a), 1.0 - d.advance),
+        ],
+        LINE => {
+            if other_may_go(model, s, k, &o) {
+                let p = if a.moving || o.runner {
+                    d.advance
+                } else {
+                    d.other_go
+                };
+                vec![(with(advanced(a, true)), p), (with(held(a)), 1.0 - p)]
+            } else {
+                vec![(with(held(a)), 1.0)]
+            }
+        }
+        zone => {
+            let p = if zone == FAR {
+                d.far_advance
+            } else {
+                d.advance
+            };
+            vec![
+                (with(advanced(a, true)), p),
+                (with(Agent { moving: true, ..*a }), 1.0 - p),
+            ]
+        }
+    };
+    v.into_iter().filter(|(_, p)| *p > 0.0).collect()
+}
+
+/// The possible next states of crosswalk `c` (steps a pedestrian still needs).
+pub(crate) fn crosswalk_outcomes(model: &RowModel, s: &RowState, c: usize) -> Vec<(u8, f64)> {
+    let d = &model.config.dynamics;
+    match s.crosswalks[c] {
+        0 => vec![
+            (0, 1.0 - d.pedestrian_spawn),
+            (d.pedestrian_steps, d.pedestrian_spawn),
+        ],
+        r => vec![(r - 1, 1.0)],
+    }
+}
+
+/// Completes a transition: given the state before, the action and the factor outcomes
+/// already placed in `next`, sets the collision flag and returns the reward.
+pub(crate) fn settle(
+    model: &RowModel,
+    s: &RowState,
+    action: RowAction,
+    next: &mut RowState,
+) -> f64 {
+    let r = &model.config.rewards;
+    next.t = s.t.saturating_add(1);
+    next.slippery = s.slippery;
+    if s.crashed || s.ego.cleared() {
+        next.crashed = s.crashed;
+        return 0.0;
+    }
+    let mut reward = -r.time;
+    if next.ego.cleared() {
+        reward += r.cleared;
+    }
+    let entering = !s.ego.entered() && next.ego.entered();
+    if entering {
+        if ego_must_yield(model, s) {
+            reward += r.violation;
+        }
+        if model.context.control == Control::AllWayStop && !s.ego.stopped_once {
+            reward += r.violation;
+        }
+    }
+    // A collision: the ego in the box with a conflicting vehicle, or crossing a crosswalk a
+    // pedestrian is on.
+    let ego = ego_party(model, next);
+    let hit_vehicle = next.ego.zone == IN_BOX
+        && next.active_others().any(|(k, o)| {
+            let p = other_party(model, k, o);
+            o.agent.zone == IN_BOX
+                && model
+                    .conflicts()
+                    .conflict(ego.approach, ego.route, p.approach, p.route)
+                    .is_some()
+        });
+    let hit_pedestrian = (entering && (s.crosswalks[0] > 0 || next.crosswalks[0] > 0))
+        || (s.ego.zone == IN_BOX
+            && next.ego.zone == EXITING
+            && (s.crosswalks[1] > 0 || next.crosswalks[1] > 0));
+    if hit_vehicle || hit_pedestrian {
+        reward += r.collision;
+        next.crashed = true;
+    }
+    let near_line = s.ego.zone == NEAR || s.ego.zone == LINE;
+    let pedestrian = s.crosswalks.iter().any(|c| *c > 0);
+    match action {
+        RowAction::Yield if near_line && pedestrian => reward += r.creep,
+        RowAction::Yield
+            if near_line && model.context.control == Control::AllWayStop && !s.ego.stopped_once =>
+        {
+            reward += r.rolling_stop
+        }
+        RowAction::Stop if s.ego.entered() => reward += r.blocking,
+        RowAction::Stop
+            if !pedestrian
+                && !(model.context.control == Control::AllWayStop && !s.ego.stopped_once) =>
+        {
+            reward += r.needless_stop
+        }
+        _ => {}
+    }
+    reward
+}

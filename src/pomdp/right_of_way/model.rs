@@ -1,0 +1,593 @@
+//! [`RowModel`]: the right-of-way POMDP of one session, with every probability and reward
+//! as a documented setting (`docs/MODEL.md` lists them with their values).
+
+use super::RowAction;
+use super::dynamics::{
+    crosswalk_outcomes, ego_must_yield, ego_outcomes, ego_party, must_yield, other_outcomes,
+    other_party, runner_threat, settle,
+};
+use super::observation::{CrosswalkView, Cue, RowObservation, VehicleView, likelihood};
+use super::state::{Agent, CLEARED, FAR, IN_BOX, LINE, Other, RowState};
+use crate::belief::{BeliefError, WeightedStates};
+use crate::pomdp::{ObservationModel, Pomdp, Step};
+use crate::rng::SimRng;
+use crate::sim::geometry::{Approach, ConflictTable, Layout, Route};
+use crate::sim::oracle::Intent;
+use crate::sim::world::Control;
+use rand::{Rng, RngExt};
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+
+/// What is known about the session and does not change: the sign control and the ego's
+/// approach and intended route.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RowContext {
+    /// Sign control.
+    pub control: Control,
+    /// The ego's approach.
+    pub ego_approach: Approach,
+    /// The driver's intended route.
+    pub ego_route: Route,
+}
+
+/// Transition probabilities, per one-second step.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DynamicsConfig {
+    /// A moving vehicle advances one zone. Default 0.85.
+    pub advance: f64,
+    /// A vehicle in the far zone advances (the far zone is long). Default 0.5.
+    pub far_advance: f64,
+    /// A stopped ego gets going again within the step (multiplies the advance). Default 0.6.
+    pub restart: f64,
+    /// A compliant driver whose turn it is leaves the line. Default 0.8.
+    pub other_go: f64,
+    /// STOP from moving overshoots one zone on a dry road. Default 0.1.
+    pub dry_slide: f64,
+    /// ... and on a slippery road. Default 0.4.
+    pub slippery_slide: f64,
+    /// A vehicle comes into view on an empty approach. Default 0.03.
+    pub spawn: f64,
+    /// Route of a vehicle that comes into view: straight, left, right. Default 0.5/0.3/0.2.
+    pub route_prior: [f64; 3],
+    /// A vehicle that comes into view is a stop-runner. Default 0.05.
+    pub runner_prior: f64,
+    /// A pedestrian steps onto a clear crosswalk of the ego's. Default 0.03.
+    pub pedestrian_spawn: f64,
+    /// Steps a pedestrian takes to cross. Default 6.
+    pub pedestrian_steps: u8,
+}
+
+impl Default for DynamicsConfig {
+    fn default() -> Self {
+        DynamicsConfig {
+            advance: 0.85,
+            far_advance: 0.5,
+            restart: 0.6,
+            other_go: 0.8,
+            dry_slide: 0.1,
+            slippery_slide: 0.4,
+            spawn: 0.03,
+            route_prior: [0.5, 0.3, 0.2],
+            runner_prior: 0.05,
+            pedestrian_spawn: 0.03,
+            pedestrian_steps: 6,
+        }
+    }
+}
+
+/// Rewards: `r_safety < 0`, `r_efficiency > 0` and a small cost of time.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RewardConfig {
+    /// Cost of each step before the ego clears. Default 1.
+    pub time: f64,
+    /// The ego clears the intersection. Default +20.
+    pub cleared: f64,
+    /// A collision with a vehicle or a pedestrian. Default −200.
+    pub collision: f64,
+    /// Entering against the right of way, or without the all-way stop. Default −30.
+    pub violation: f64,
+    /// YIELD (rolling up) towards an occupied crosswalk. Default −5.
+    pub creep: f64,
+    /// YIELD (rolling) where an all-way stop demands a full stop. Default −5.
+    pub rolling_stop: f64,
+    /// STOP inside the box. Default −5.
+    pub blocking: f64,
+    /// STOP with no pedestrian and no stop sign to demand it (alarm fatigue). Default −0.5.
+    pub needless_stop: f64,
+}
+
+impl Default for RewardConfig {
+    fn default() -> Self {
+        RewardConfig {
+            time: 1.0,
+            cleared: 20.0,
+            collision: -200.0,
+            violation: -30.0,
+            creep: -5.0,
+            rolling_stop: -5.0,
+            blocking: -5.0,
+            needless_stop: -0.5,
+        }
+    }
+}
+
+/// The observation model's probabilities (the paper's noise, in zone terms).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct NoiseConfig {
+    /// A frame is lost. Paper: 2 %.
+    pub dropout: f64,
+    /// A vehicle or crosswalk is hidden from view. Paper: 15 %.
+    pub occlusion: f64,
+    /// The observed zone is right (σ = 1 m position noise against 6.5–8 m zones). 0.85.
+    pub zone_correct: f64,
+    /// It is a neighbouring zone. 0.07.
+    pub zone_adjacent: f64,
+    /// Moving or stopped is seen right. 0.95.
+    pub motion_correct: f64,
+    /// A compliant driver's turn signal matches their route. 0.8.
+    pub cue_correct: f64,
+    /// A stop-runner's does. 0.5.
+    pub runner_cue_correct: f64,
+    /// The arrival order is right (the paper's ±1 step arrival error). 0.7.
+    pub order_correct: f64,
+    /// A vehicle in view is missed. 0.01.
+    pub miss: f64,
+    /// A far vehicle is missed (out of range). 0.3.
+    pub far_miss: f64,
+    /// A vehicle is reported on an empty approach. 0.002.
+    pub false_positive: f64,
+    /// A pedestrian is missed, or reported on a clear crosswalk. 0.01.
+    pub pedestrian_miss: f64,
+    /// The road-condition hint is right. 0.8.
+    pub road_hint_correct: f64,
+}
+
+impl Default for NoiseConfig {
+    fn default() -> Self {
+        NoiseConfig {
+            dropout: 0.02,
+            occlusion: 0.15,
+            zone_correct: 0.85,
+            zone_adjacent: 0.07,
+            motion_correct: 0.95,
+            cue_correct: 0.8,
+            runner_cue_correct: 0.5,
+            order_correct: 0.7,
+            miss: 0.01,
+            far_miss: 0.3,
+            false_positive: 0.002,
+            pedestrian_miss: 0.01,
+            road_hint_correct: 0.8,
+        }
+    }
+}
+
+/// Everything configurable about the model.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RowConfig {
+    /// `T`.
+    pub dynamics: DynamicsConfig,
+    /// `R`.
+    pub rewards: RewardConfig,
+    /// `O`.
+    pub noise: NoiseConfig,
+    /// γ. Default 0.95.
+    pub discount: f64,
+    /// Prior probability that a vehicle is a stop-runner. Default 0.1.
+    pub runner_prior: f64,
+    /// Prior probability of a slippery road. Paper: 12 %.
+    pub slippery_prior: f64,
+    /// Episodes end after this many steps. Default 60.
+    pub max_steps: u8,
+}
+
+impl Default for RowConfig {
+    fn default() -> Self {
+        RowConfig {
+            dynamics: DynamicsConfig::default(),
+            rewards: RewardConfig::default(),
+            noise: NoiseConfig::default(),
+            discount: 0.95,
+            runner_prior: 0.1,
+            slippery_prior: 0.12,
+            max_steps: 60,
+        }
+    }
+}
+
+/// The right-of-way POMDP of one session.
+#[derive(Clone, Debug)]
+pub struct RowModel {
+    /// The fixed facts of the session.
+    pub context: RowContext,
+    /// Probabilities and rewards.
+    pub config: RowConfig,
+    conflicts: Arc<ConflictTable>,
+}
+
+impl RowModel {
+    /// A model for `context` with `config`, on the default intersection layout.
+    pub fn new(context: RowContext, config: RowConfig) -> Self {
+        Self::with_conflicts(
+            context,
+            config,
+            Arc::new(ConflictTable::new(&Layout::default())),
+        )
+    }
+
+    /// A model sharing an existing conflict table.
+    pub fn with_conflicts(
+        context: RowContext,
+        config: RowConfig,
+        conflicts: Arc<ConflictTable>,
+    ) -> Self {
+        RowModel {
+            context,
+            config,
+            conflicts,
+        }
+    }
+
+    /// The conflict table.
+    pub fn conflicts(&self) -> &ConflictTable {
+        &self.conflicts
+    }
+
+    /// The absolute approach of slot `k`.
+    pub fn slot_approach(&self, k: usize) -> Approach {
+        self.context.ego_approach.rotated(k + 1)
+    }
+
+    /// The slot of an absolute approach (`None` for the ego's own).
+    pub fn slot_of(&self, approach: Approach) -> Option<usize> {
+        (0..3).find(|&k| self.slot_approach(k) == approach)
+    }
+
+    /// The true intent of the vehicle in slot `k` relative to the ego, if there is one.
+    pub fn intent(&self, s: &RowState, k: usize) -> Option<Intent> {
+        let o = s.others[k].filter(|o| !o.agent.cleared())?;
+        let yields = !o.runner
+            && !o.agent.entered()
+            && must_yield(self, s.t, other_party(self, k, &o), ego_party(self, s));
+        Some(if yields {
+            Intent::Yield
+        } else {
+            Intent::going(o.route)
+        })
+    }
+
+    fn sample_from(outcomes: &[(impl Copy, f64)], rng: &mut (impl Rng + ?Sized)) -> usize {
+        let u: f64 = rng.random::<f64>();
+        let mut acc = 0.0;
+        for (i, (_, p)) in outcomes.iter().enumerate() {
+            acc += p;
+            if u < acc {
+                return i;
+            }
+        }
+        outcomes.len() - 1
+    }
+
+    /// A belief of `n` particles consistent with a first observation: each seen vehicle
+    /// placed as seen (its zone perturbed by the zone noise), its route drawn from its turn
+    /// signal, its compliance from the prior; occluded approaches and crosswalks filled at
+    /// random.
+    pub fn initial_belief(
+        &self,
+        obs: &RowObservation,
+        n: usize,
+        rng: &mut SimRng,
+    ) -> Result<WeightedStates<RowState>, BeliefError> {
+        let noise = &self.config.noise;
+        let d = &self.config.dynamics;
+        let particles = (0..n)
+            .map(|_| {
+                let mut s = RowState {
+                    t: 0,
+                    ego: Agent {
+                        zone: obs.ego_zone,
+                        moving: obs.ego_moving,
+                        stopped_once: false,
+                        arrival: (obs.ego_zone <= LINE).then_some(0),
+                    },
+                    others: [None; 3],
+                    crosswalks: [0; 2],
+                    slippery: rng.random_bool(if obs.slippery_hint { 0.35 } else { 0.04 }),
+                    crashed: false,
+                };
+                for (k, view) in obs.vehicles.iter().enumerate() {
+                    let vehicle = |zone: i8, moving: bool, cue: Cue, rng: &mut SimRng| {
+                        let weights: Vec<f64> = Route::ALL
+                            .iter()
+                            .zip(d.route_prior)
+                            .map(|(r, p)| {
+                                p * super::observation::cue_likelihood(noise, cue, *r, false)
+                            })
+                            .collect();
+                        let total: f64 = weights.iter().sum();
+                        let mut u = rng.random::<f64>() * total;
+                        let mut route = Route::Straight;
+                        for (r, w) in Route::ALL.iter().zip(&weights) {
+                            if u < *w {
+                                route = *r;
+                                break;
+                            }
+                            u -= w;
+                        }
+                        let jitter = rng.random::<f64>();
+                        let zone = if jitter < noise.zone_adjacent {
+                            (zone + 1).min(FAR)
+                        } else if jitter < 2.0 * noise.zone_adjacent {
+                            (zone - 1).max(CLEARED + 1)
+                        } else {
+                            zone
+                        };
+                        Some(Other {
+                            agent: Agent {
+                                zone,
+                                moving,
+                                stopped_once: zone == LINE && !moving,
+                                arrival: (zone <= LINE).then_some(0),
+                            },
+                            route,
+                            runner: rng.random_bool(self.config.runner_prior),
+                        })
+                    };
+                    s.others[k] = match view {
+                        VehicleView::Absent => None,
+                        VehicleView::Seen {
+                            zone, moving, cue, ..
+                        } => vehicle(*zone, *moving, *cue, rng),
+                        VehicleView::Occluded if obs.dropout || rng.random_bool(0.5) => {
+                            let zone = rng.random_range(IN_BOX..=FAR);
+                            vehicle(zone, true, Cue::None, rng)
+                        }
+                        VehicleView::Occluded => None,
+                    };
+                }
+                for (c, view) in obs.crosswalks.iter().enumerate() {
+                    let occupied = match view {
+                        CrosswalkView::Occupied => true,
+                        CrosswalkView::Occluded => rng.random_bool(0.3),
+                        CrosswalkView::Clear => false,
+                    };
+                    if occupied {
+                        s.crosswalks[c] = rng.random_range(1..=d.pedestrian_steps);
+                    }
+                }
+                s
+            })
+            .collect();
+        WeightedStates::uniform(particles)
+    }
+}
+
+impl Pomdp for RowModel {
+    type State = RowState;
+    type Action = RowAction;
+    type Observation = RowObservation;
+
+    fn actions(&self) -> &[RowAction] {
+        &RowAction::ALL
+    }
+
+    fn action_index(&self, action: RowAction) -> Option<usize> {
+        Some(action.index())
+    }
+
+    fn sample_initial_state<R: Rng + ?Sized>(&self, rng: &mut R) -> RowState {
+        let mut others = [None; 3];
+        for o in others.iter_mut() {
+            if rng.random_bool(0.5) {
+                let zone = rng.random_range(LINE..=FAR);
+                *o = Some(Other {
+                    agent: Agent {
+                        zone,
+                        moving: zone != LINE,
+                        stopped_once: zone == LINE,
+                        arrival: (zone == LINE).then_some(0),
+                    },
+                    route: Route::ALL[rng.random_range(0..3)],
+                    runner: rng.random_bool(self.config.runner_prior),
+                });
+            }
+        }
+        RowState {
+            t: 0,
+            ego: Agent {
+                zone: FAR,
+                moving: true,
+                stopped_once: false,
+                arrival: None,
+            },
+            others,
+            crosswalks: [0; 2],
+            slippery: rng.random_bool(self.config.slippery_prior),
+            crashed: false,
+        }
+    }
+
+    fn step<R: Rng + ?Sized>(
+        &self,
+        s: &RowState,
+        action: RowAction,
+        rng: &mut R,
+    ) -> Step<RowState, RowObservation> {
+        let mut next = *s;
+        let ego = ego_outcomes(self, s, action);
+        next.ego = ego[Self::sample_from(&ego, rng)].0;
+        for k in 0..3 {
+            let o = other_outcomes(self, s, k);
+            next.others[k] = o[Self::sample_from(&o, rng)].0;
+        }
+        for c in 0..2 {
+            let o = crosswalk_outcomes(self, s, c);
+            next.crosswalks[c] = o[Self::sample_from(&o, rng)].0;
+        }
+        let reward = settle(self, s, action, &mut next);
+        let observation = self.sample_observation(&next, rng);
+        Step {
+            next,
+            observation,
+            reward,
+        }
+    }
+
+    fn is_terminal(&self, s: &RowState) -> bool {
+        s.crashed || s.ego.cleared() || s.t >= self.config.max_steps
+    }
+
+    fn discount(&self) -> f64 {
+        self.config.discount
+    }
+
+    fn reward_range(&self) -> (f64, f64) {
+        let r = &self.config.rewards;
+        (r.collision + 2.0 * r.violation - r.time, r.cleared - r.time)
+    }
+
+    fn oracle_action(&self, s: &RowState) -> Option<RowAction> {
+        Some(if s.ego.zone <= IN_BOX {
+            RowAction::Go
+        } else if s.crosswalks.iter().any(|c| *c > 0)
+            || (self.context.control == Control::AllWayStop && !s.ego.stopped_once)
+        {
+            RowAction::Stop
+        } else if ego_must_yield(self, s) || runner_threat(self, s) {
+            RowAction::Yield
+        } else {
+            RowAction::Go
+        })
+    }
+}
+
+impl RowModel {
+    /// Draws an observation of `s` from the observation model (what the planners imagine
+    /// perception would report).
+    pub fn sample_observation<R: Rng + ?Sized>(&self, s: &RowState, rng: &mut R) -> RowObservation {
+        use super::observation::Order;
+        let noise = &self.config.noise;
+        let mut obs = RowObservation {
+            ego_zone: s.ego.zone,
+            ego_moving: s.ego.moving,
+            vehicles: [VehicleView::Occluded; 3],
+            crosswalks: [CrosswalkView::Occluded; 2],
+            slippery_hint: false,
+            dropout: rng.random_bool(noise.dropout),
+        };
+        if obs.dropout {
+            return obs;
+        }
+        for (k, view) in obs.vehicles.iter_mut().enumerate() {
+            let present = s.others[k].filter(|o| !o.agent.cleared());
+            let u: f64 = rng.random::<f64>();
+            *view = match present {
+                None if u < noise.occlusion => VehicleView::Occluded,
+                None => VehicleView::Absent,
+                Some(_) if u < noise.occlusion => VehicleView::Occluded,
+                Some(o) => {
+                    let miss = if o.agent.zone == FAR {
+                        noise.far_miss
+                    } else {
+                        noise.miss
+                    };
+                    if u < noise.occlusion + miss {
+                        VehicleView::Absent
+                    } else {
+                        let j: f64 = rng.random::<f64>();
+                        let zone = if j < noise.zone_adjacent {
+                            (o.agent.zone + 1).min(FAR)
+                        } else if j < 2.0 * noise.zone_adjacent {
+                            (o.agent.zone - 1).max(CLEARED)
+                        } else {
+                            o.agent.zone
+                        };
+                        let moving = if rng.random_bool(noise.motion_correct) {
+                            o.agent.moving
+                        } else {
+                            !o.agent.moving
+                        };
+                        let right = if o.runner {
+                            noise.runner_cue_correct
+                        } else {
+                            noise.cue_correct
+                        };
+                        let cue = if rng.random_bool(right) {
+                            Cue::of(o.route)
+                        } else {
+                            let wrong: Vec<Cue> = Cue::ALL
+                                .iter()
+                                .copied()
+                                .filter(|c| *c != Cue::of(o.route))
+                                .collect();
+                            wrong[rng.random_range(0..2)]
+                        };
+                        let truth = Order::between(o.agent.arrival, s.ego.arrival);
+                        let order = match truth {
+                            Order::Unknown => Order::Unknown,
+                            t => {
+                                let v: f64 = rng.random::<f64>();
+                                if v < noise.order_correct {
+                                    t
+                                } else {
+                                    let shifted = if v < (1.0 + noise.order_correct) / 2.0 {
+                                        -1
+                                    } else {
+                                        1
+                                    };
+                                    match (t, shifted) {
+                                        (Order::Earlier, 1) | (Order::Later, -1) => Order::Tie,
+                                        (Order::Tie, -1) => Order::Earlier,
+                                        (Order::Tie, _) => Order::Later,
+                                        (t, _) => t,
+                                    }
+                                }
+                            }
+                        };
+                        VehicleView::Seen {
+                            zone,
+                            moving,
+                            cue,
+                            order,
+                        }
+                    }
+                }
+            };
+        }
+        for (c, view) in obs.crosswalks.iter_mut().enumerate() {
+            let occupied = s.crosswalks[c] > 0;
+            let u: f64 = rng.random::<f64>();
+            *view = if u < noise.occlusion {
+                CrosswalkView::Occluded
+            } else if u < noise.occlusion + noise.pedestrian_miss {
+                if occupied {
+                    CrosswalkView::Clear
+                } else {
+                    CrosswalkView::Occupied
+                }
+            } else if occupied {
+                CrosswalkView::Occupied
+            } else {
+                CrosswalkView::Clear
+            };
+        }
+        obs.slippery_hint = if rng.random_bool(noise.road_hint_correct) {
+            s.slippery
+        } else {
+            !s.slippery
+        };
+        obs
+    }
+}
+
+impl ObservationModel for RowModel {
+    fn observation_probability(
+        &self,
+        _s: &RowState,
+        _a: RowAction,
+        next: &RowState,
+        obs: &RowObservation,
+    ) -> f64 {
+        likelihood(&self.config.noise, obs, next)
+    }
+}
