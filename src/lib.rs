@@ -24,6 +24,7 @@
 
 pub mod belief;
 pub mod eval;
+pub mod perception;
 pub mod planners;
 pub mod pomdp;
 pub mod rng;

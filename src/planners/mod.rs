@@ -16,6 +16,7 @@
 //! [`Decision`] with the action, a confidence, per-action values and [`SearchStats`].
 
 pub mod despot;
+pub mod fsm;
 pub mod heuristics;
 pub mod pomcp;
 pub mod qmdp;
@@ -152,6 +153,61 @@ pub enum ConfidenceBasis {
     VisitShare,
 }
 
+/// The belief's distribution over one road user's intent.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct IntentMarginal {
+    /// The road user (the model's numbering).
+    pub subject: usize,
+    /// Belief mass on the road user being there at all.
+    pub presence: f64,
+    /// `P(intent = class | present)`, by class.
+    pub probabilities: Vec<f64>,
+}
+
+impl IntentMarginal {
+    /// The most likely class.
+    pub fn most_likely(&self) -> Option<usize> {
+        argmax(self.probabilities.iter().copied())
+    }
+}
+
+/// The intent marginals of `belief` under `model` (empty if the model has no intents).
+pub fn intent_marginals<M: Pomdp>(model: &M, belief: &dyn Belief<M::State>) -> Vec<IntentMarginal> {
+    let classes = model.intent_classes();
+    if classes == 0 {
+        return Vec::new();
+    }
+    let mut out: Vec<IntentMarginal> = Vec::new();
+    belief.for_each_weighted(&mut |s, w| {
+        for (subject, class) in model.intents(s) {
+            if class >= classes {
+                continue;
+            }
+            let m = match out.iter_mut().position(|m| m.subject == subject) {
+                Some(i) => &mut out[i],
+                None => {
+                    out.push(IntentMarginal {
+                        subject,
+                        presence: 0.0,
+                        probabilities: vec![0.0; classes],
+                    });
+                    out.last_mut().expect("just pushed")
+                }
+            };
+            m.presence += w;
+            m.probabilities[class] += w;
+        }
+    });
+    for m in &mut out {
+        if m.presence > 0.0 {
+            m.probabilities.iter_mut().for_each(|p| *p /= m.presence);
+        }
+        m.presence = m.presence.clamp(0.0, 1.0);
+    }
+    out.sort_by_key(|m| m.subject);
+    out
+}
+
 /// A planner's answer.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Decision<A> {
@@ -163,6 +219,8 @@ pub struct Decision<A> {
     pub confidence_basis: ConfidenceBasis,
     /// Per-action value estimates, in the model's action order.
     pub action_values: Vec<ActionValue<A>>,
+    /// The belief's intent marginals of the other road users (empty for models without).
+    pub intents: Vec<IntentMarginal>,
     /// Search statistics.
     pub stats: SearchStats,
 }

@@ -7,7 +7,7 @@
 use super::value_iteration::{ValueIteration, ValueIterationConfig};
 use super::{
     ActionValue, Budget, ConfidenceBasis, Decision, PlanError, Planner, SearchClock, SearchStats,
-    StopReason, argmax, oracle_confidence,
+    StopReason, argmax, intent_marginals, oracle_confidence,
 };
 use crate::belief::Belief;
 use crate::pomdp::{EnumerablePomdp, Pomdp};
@@ -119,6 +119,7 @@ impl<M: EnumerablePomdp> Planner<M> for QmdpPlanner {
             action,
             confidence,
             confidence_basis,
+            intents: intent_marginals(model, belief),
             action_values: actions
                 .iter()
                 .zip(&q)
@@ -264,6 +265,7 @@ impl<M: Pomdp, D: Decomposition<M>> Planner<M> for FactoredQmdpPlanner<D> {
             action,
             confidence,
             confidence_basis,
+            intents: intent_marginals(model, belief),
             action_values: actions
                 .iter()
                 .zip(&q)

@@ -81,6 +81,18 @@ pub trait Pomdp {
     fn oracle_action(&self, _state: &Self::State) -> Option<Self::Action> {
         None
     }
+
+    /// The intent of each road user in `state` that has one, as `(subject, class)` with
+    /// `class < intent_classes()`. Planners report the belief's marginals over them. The
+    /// default: none.
+    fn intents(&self, _state: &Self::State) -> Vec<(usize, usize)> {
+        Vec::new()
+    }
+
+    /// The number of intent classes. The default: 0.
+    fn intent_classes(&self) -> usize {
+        0
+    }
 }
 
 /// The observation likelihood, for filters that weight particles instead of rejecting them.

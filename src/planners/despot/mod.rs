@@ -18,7 +18,7 @@ pub use bounds::{BlindPolicy, DefaultPolicy, MdpUpperBound, TrivialUpperBound, U
 
 use super::{
     ActionValue, Budget, ConfidenceBasis, Decision, PlanError, Planner, SearchClock, SearchStats,
-    StopReason, argmax, oracle_confidence,
+    StopReason, argmax, intent_marginals, oracle_confidence,
 };
 use crate::belief::Belief;
 use crate::pomdp::Pomdp;
@@ -374,6 +374,7 @@ where
             action,
             confidence,
             confidence_basis,
+            intents: intent_marginals(model, belief),
             action_values: actions
                 .iter()
                 .zip(nodes)

@@ -14,7 +14,7 @@ mod tree;
 use super::heuristics::{ActionPreference, RolloutPolicy, UniformRollout};
 use super::{
     ActionValue, Budget, ConfidenceBasis, Decision, PlanError, Planner, SearchClock, SearchStats,
-    argmax, oracle_confidence,
+    argmax, intent_marginals, oracle_confidence,
 };
 use crate::belief::Belief;
 use crate::pomdp::Pomdp;
@@ -343,6 +343,7 @@ impl<M: Pomdp, P: RolloutPolicy<M>> Planner<M> for PomcpPlanner<M, P> {
             action,
             confidence,
             confidence_basis,
+            intents: intent_marginals(model, belief),
             action_values: actions
                 .iter()
                 .zip(nodes)

@@ -446,6 +446,16 @@ impl Pomdp for RowModel {
         (r.collision + 2.0 * r.violation - r.time, r.cleared - r.time)
     }
 
+    fn intents(&self, s: &RowState) -> Vec<(usize, usize)> {
+        (0..3)
+            .filter_map(|k| self.intent(s, k).map(|i| (k, i as usize)))
+            .collect()
+    }
+
+    fn intent_classes(&self) -> usize {
+        Intent::ALL.len()
+    }
+
     fn oracle_action(&self, s: &RowState) -> Option<RowAction> {
         Some(if s.ego.zone <= IN_BOX {
             RowAction::Go
