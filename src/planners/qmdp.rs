@@ -11,11 +11,11 @@ use super::{
 };
 use crate::belief::Belief;
 use crate::pomdp::{EnumerablePomdp, Pomdp};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::time::Duration;
 
 /// Settings of [`QmdpPlanner`].
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct QmdpConfig {
     /// Caps the belief states evaluated per decision and the time spent; the default is
     /// the paper's 50 ms deadline and no cap on states.
@@ -152,7 +152,7 @@ pub trait Decomposition<M: Pomdp> {
 /// fusion: the most constraining part governs).
 #[derive(Clone, Debug)]
 pub struct FactoredQmdpPlanner<D> {
-    solutions: Vec<ValueIteration>,
+    solutions: std::sync::Arc<Vec<ValueIteration>>,
     decomposition: D,
     config: QmdpConfig,
 }
@@ -160,7 +160,7 @@ pub struct FactoredQmdpPlanner<D> {
 impl<D> FactoredQmdpPlanner<D> {
     /// A planner over already solved components (component `c` is `solutions[c]`).
     pub fn new(
-        solutions: Vec<ValueIteration>,
+        solutions: std::sync::Arc<Vec<ValueIteration>>,
         decomposition: D,
         config: QmdpConfig,
     ) -> Result<Self, PlanError> {

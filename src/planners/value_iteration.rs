@@ -4,10 +4,10 @@
 
 use super::PlanError;
 use crate::pomdp::EnumerablePomdp;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Settings of [`ValueIteration::solve`].
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ValueIterationConfig {
     /// Stop when the guaranteed distance to the optimal values, `γ/(1−γ) · max|ΔV|`, is
     /// below this. Default 1e-6.

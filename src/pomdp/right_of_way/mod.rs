@@ -16,6 +16,7 @@
 mod action;
 pub mod components;
 pub mod dynamics;
+pub mod heuristics;
 pub mod model;
 pub mod observation;
 pub mod state;

@@ -1,0 +1,541 @@
+//! The scenario suite: every planner on every scenario in closed loop, recorded step by
+//! step.
+//!
+//! For each scenario the world is simulated at 10 Hz; once per decision interval the
+//! perception path observes it, a particle filter updates the belief with the model's
+//! observation likelihood, the planner recommends, the oracle labels the moment, and the
+//! simulated driver acts on the recommendation after its reaction time. The first
+//! `scored_steps` decisions are scored; the loop runs until everyone has cleared or the time
+//! cap. A reference run per scenario with the ego driven by the oracle gives the "ideal
+//! flow" each vehicle's clearance time is compared with.
+//!
+//! Planning uses simulation budgets, so every quality figure is a function of the seed;
+//! wall-clock time is measured and compared with the deadline, not used to stop a search.
+
+use crate::belief::{ParticleFilter, ParticleFilterConfig};
+use crate::perception::ideal::{IdealPerception, IdealPerceptionConfig};
+use crate::planners::despot::{DespotConfig, DespotPlanner};
+use crate::planners::fsm::FsmPlanner;
+use crate::planners::pomcp::{PomcpConfig, PomcpPlanner};
+use crate::planners::qmdp::{FactoredQmdpPlanner, QmdpConfig};
+use crate::planners::value_iteration::ValueIteration;
+use crate::planners::{Budget, Decision, PlanError, Planner};
+use crate::pomdp::right_of_way::components::RowDecomposition;
+use crate::pomdp::right_of_way::heuristics::{
+    ClearingUpperBound, MajorityOraclePolicy, OracleRollout,
+};
+use crate::pomdp::right_of_way::{RowAction, RowConfig, RowContext, RowModel};
+use crate::rng::{child_rng, derive_seed};
+use crate::sim::geometry::{ConflictTable, Route};
+use crate::sim::oracle::{self, Intent};
+use crate::sim::scenario::Scenario;
+use crate::sim::simulation::{SimConfig, Simulation};
+use crate::sim::world::Control;
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::str::FromStr;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// The planners of the suite.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PlannerKind {
+    /// The traffic-law state machine.
+    Fsm,
+    /// Factored QMDP.
+    Qmdp,
+    /// POMCP.
+    Pomcp,
+    /// DESPOT.
+    Despot,
+}
+
+impl PlannerKind {
+    /// All four, in the paper's column order.
+    pub const ALL: [PlannerKind; 4] = [
+        PlannerKind::Fsm,
+        PlannerKind::Qmdp,
+        PlannerKind::Pomcp,
+        PlannerKind::Despot,
+    ];
+
+    /// The name used on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            PlannerKind::Fsm => "fsm",
+            PlannerKind::Qmdp => "qmdp",
+            PlannerKind::Pomcp => "pomcp",
+            PlannerKind::Despot => "despot",
+        }
+    }
+
+    /// The name in the paper's Table 1.
+    pub fn title(self) -> &'static str {
+        match self {
+            PlannerKind::Fsm => "FSM",
+            PlannerKind::Qmdp => "QMDP",
+            PlannerKind::Pomcp => "POMCP",
+            PlannerKind::Despot => "DESPOT",
+        }
+    }
+}
+
+impl FromStr for PlannerKind {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        PlannerKind::ALL
+            .iter()
+            .copied()
+            .find(|p| p.name().eq_ignore_ascii_case(s.trim()))
+            .ok_or_else(|| format!("unknown planner {s:?}: expected fsm, qmdp, pomcp or despot"))
+    }
+}
+
+/// Planner settings; the defaults are the paper's.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PlannerSettings {
+    /// POMCP: 150 simulations at depth 6.
+    pub pomcp: PomcpConfig,
+    /// DESPOT: 32 scenarios at depth 4 (and a trial budget, for determinism).
+    pub despot: DespotConfig,
+    /// QMDP's value iteration and per-decision budget.
+    pub qmdp: QmdpConfig,
+}
+
+impl Default for PlannerSettings {
+    fn default() -> Self {
+        PlannerSettings {
+            pomcp: PomcpConfig {
+                budget: Budget::simulations(150),
+                max_depth: 6,
+                exploration: 25.0,
+                ..PomcpConfig::default()
+            },
+            despot: DespotConfig {
+                budget: Budget::simulations(100),
+                scenarios: 32,
+                max_depth: 4,
+                ..DespotConfig::default()
+            },
+            qmdp: QmdpConfig {
+                budget: Budget::simulations(u64::MAX),
+                ..QmdpConfig::default()
+            },
+        }
+    }
+}
+
+/// Settings of a suite run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SuiteConfig {
+    /// The closed loop.
+    pub sim: SimConfig,
+    /// The perception noise.
+    pub perception: IdealPerceptionConfig,
+    /// The POMDP.
+    pub model: RowConfig,
+    /// The planners.
+    pub planners: PlannerSettings,
+    /// The belief filter.
+    pub filter: ParticleFilterConfig,
+    /// The real-time deadline decisions are measured against. Paper: 50 ms.
+    pub deadline: Duration,
+}
+
+impl Default for SuiteConfig {
+    fn default() -> Self {
+        SuiteConfig {
+            sim: SimConfig::default(),
+            perception: IdealPerceptionConfig::default(),
+            model: RowConfig::default(),
+            planners: PlannerSettings::default(),
+            filter: ParticleFilterConfig {
+                particles: 500,
+                ..ParticleFilterConfig::default()
+            },
+            deadline: Duration::from_millis(50),
+        }
+    }
+}
+
+/// One decision.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StepRecord {
+    /// Decision number from 0.
+    pub step: usize,
+    /// Simulated time, seconds.
+    pub time_s: f64,
+    /// Whether it counts for the per-step scores.
+    pub scored: bool,
+    /// The oracle's action (`None` once the ego has cleared).
+    pub true_action: Option<RowAction>,
+    /// The planner's action (what the driver was told).
+    pub chosen_action: RowAction,
+    /// The planner's confidence.
+    pub confidence: f64,
+    /// Wall-clock time of the planner's decision, seconds.
+    pub latency_s: f64,
+    /// Wall-clock time of the belief update, seconds.
+    pub belief_update_s: f64,
+    /// Simulations (or trials) the planner ran.
+    pub simulations: u64,
+    /// `(slot, true intent, predicted intent)` of each other vehicle present.
+    pub intents: Vec<(usize, Intent, Option<Intent>)>,
+    /// Whether the belief update needed its recovery path.
+    pub belief_recovered: bool,
+    /// Set when the planner failed and the safe fallback (YIELD) was used.
+    pub fallback: Option<String>,
+}
+
+/// One scenario under one planner.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ScenarioRecord {
+    /// Position in the suite.
+    pub scenario: usize,
+    /// Whether it is adversarial.
+    pub adversarial: bool,
+    /// What happens in it.
+    pub description: String,
+    /// The planner.
+    pub planner: PlannerKind,
+    /// Every decision.
+    pub steps: Vec<StepRecord>,
+    /// Collisions the ego was in.
+    pub ego_collisions: usize,
+    /// Near misses of the ego that did not become collisions.
+    pub ego_near_misses: usize,
+    /// When everyone had cleared (the time cap if someone had not), seconds.
+    pub completion_time_s: f64,
+    /// Whether everyone cleared before the cap.
+    pub all_cleared: bool,
+    /// Clearance time of each vehicle (the ego first), seconds.
+    pub clear_times: Vec<Option<f64>>,
+    /// The same in the oracle-driven reference run.
+    pub reference_clear_times: Vec<Option<f64>>,
+}
+
+/// Everything a suite run recorded.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct SuiteRun {
+    /// The suite's seed as given.
+    pub seed: String,
+    /// Its scenarios.
+    pub scenarios: Vec<Scenario>,
+    /// The settings.
+    pub config: SuiteConfig,
+    /// One record per scenario and planner, scenario-major.
+    pub records: Vec<ScenarioRecord>,
+}
+
+/// Errors of a suite run.
+#[derive(Debug, thiserror::Error)]
+pub enum SuiteError {
+    /// A planner could not be built.
+    #[error("building {planner}: {source}")]
+    Planner {
+        /// Which.
+        planner: &'static str,
+        /// Why.
+        source: PlanError,
+    },
+    /// The belief could not be built.
+    #[error("scenario {scenario}: {source}")]
+    Belief {
+        /// Which scenario.
+        scenario: usize,
+        /// Why.
+        source: crate::belief::BeliefError,
+    },
+    /// No planners or no scenarios.
+    #[error("{0}")]
+    Empty(&'static str),
+}
+
+/// The solved QMDP components, shared by every scenario with the same control and route.
+#[derive(Default)]
+pub struct QmdpCache {
+    solved: Mutex<HashMap<(Control, Route), Arc<Vec<ValueIteration>>>>,
+}
+
+impl QmdpCache {
+    fn get(
+        &self,
+        model: &RowModel,
+        config: &QmdpConfig,
+    ) -> Result<Arc<Vec<ValueIteration>>, PlanError> {
+        let key = (model.context.control, model.context.ego_route);
+        if let Some(v) = self.solved.lock().expect("no poisoning").get(&key) {
+            return Ok(v.clone());
+        }
+        let d = RowDecomposition::new(model);
+        let solved = Arc::new(vec![
+            FactoredQmdpPlanner::<RowDecomposition>::solve_component(&d.vehicle, config)?,
+            FactoredQmdpPlanner::<RowDecomposition>::solve_component(&d.pedestrian, config)?,
+        ]);
+        self.solved
+            .lock()
+            .expect("no poisoning")
+            .insert(key, solved.clone());
+        Ok(solved)
+    }
+}
+
+/// Builds planner `kind` for a session of `model`, seeded with `seed`.
+pub fn build_planner(
+    kind: PlannerKind,
+    model: &RowModel,
+    settings: &PlannerSettings,
+    cache: &QmdpCache,
+    seed: u64,
+) -> Result<Box<dyn Planner<RowModel> + Send>, PlanError> {
+    Ok(match kind {
+        PlannerKind::Fsm => Box::new(FsmPlanner::default()),
+        PlannerKind::Qmdp => Box::new(FactoredQmdpPlanner::new(
+            cache.get(model, &settings.qmdp)?,
+            RowDecomposition::new(model),
+            settings.qmdp.clone(),
+        )?),
+        PlannerKind::Pomcp => Box::new(PomcpPlanner::with_policy(
+            model,
+            PomcpConfig {
+                seed,
+                ..settings.pomcp.clone()
+            },
+            OracleRollout,
+        )?),
+        PlannerKind::Despot => Box::new(DespotPlanner::new(
+            DespotConfig {
+                seed,
+                ..settings.despot.clone()
+            },
+            MajorityOraclePolicy,
+            ClearingUpperBound,
+        )?),
+    })
+}
+
+/// The model of a scenario's session.
+pub fn scenario_model(
+    scenario: &Scenario,
+    config: &RowConfig,
+    conflicts: Arc<ConflictTable>,
+) -> RowModel {
+    RowModel::with_conflicts(
+        RowContext {
+            control: scenario.control,
+            ego_approach: scenario.ego_approach,
+            ego_route: scenario.ego_route,
+        },
+        config.clone(),
+        conflicts,
+    )
+}
+
+/// The clearance times of the run with the ego driven by the oracle.
+pub fn reference_run(scenario: &Scenario, config: &SimConfig) -> Vec<Option<f64>> {
+    let mut sim = Simulation::new(scenario, config.clone());
+    while !sim.finished() {
+        let action = oracle::label(&sim.world).map_or(RowAction::Go, |l| l.action);
+        sim.recommend(action);
+        sim.run_interval();
+    }
+    sim.world.vehicles.iter().map(|v| v.cleared_at).collect()
+}
+
+fn predicted(decision: &Decision<RowAction>, slot: usize) -> Option<Intent> {
+    decision
+        .intents
+        .iter()
+        .find(|m| m.subject == slot)
+        .and_then(|m| m.most_likely())
+        .map(|i| Intent::ALL[i])
+}
+
+/// Runs one scenario under one planner.
+pub fn run_scenario(
+    scenario: &Scenario,
+    kind: PlannerKind,
+    config: &SuiteConfig,
+    conflicts: Arc<ConflictTable>,
+    cache: &QmdpCache,
+    reference: &[Option<f64>],
+) -> Result<ScenarioRecord, SuiteError> {
+    let model = scenario_model(scenario, &config.model, conflicts);
+    let seed = scenario.seed;
+    let mut planner = build_planner(
+        kind,
+        &model,
+        &config.planners,
+        cache,
+        derive_seed(seed, 10 + kind as u64),
+    )
+    .map_err(|source| SuiteError::Planner {
+        planner: kind.name(),
+        source,
+    })?;
+    let perception = IdealPerception::new(config.perception.clone());
+    let mut sensor_rng = child_rng(seed, 1);
+    let mut filter_rng = child_rng(seed, 2);
+    let mut sim = Simulation::new(scenario, config.sim.clone());
+    let mut belief: Option<ParticleFilter<_>> = None;
+    let mut last_action = RowAction::Yield;
+    let mut steps = Vec::new();
+    let mut step = 0usize;
+    while !sim.finished() {
+        let obs = perception.observe(&sim.world, &model, &mut sensor_rng);
+        let update_start = Instant::now();
+        let mut recovered = false;
+        match belief.as_mut() {
+            None => {
+                let initial = model
+                    .initial_belief(&obs, config.filter.particles, &mut filter_rng)
+                    .map_err(|source| SuiteError::Belief {
+                        scenario: scenario.index,
+                        source,
+                    })?;
+                belief = Some(
+                    ParticleFilter::from_weighted(initial, config.filter.clone()).map_err(
+                        |source| SuiteError::Belief {
+                            scenario: scenario.index,
+                            source,
+                        },
+                    )?,
+                );
+            }
+            Some(b) => {
+                recovered = b
+                    .update(&model, last_action, &obs, &mut filter_rng)
+                    .recovery
+                    .is_some();
+                planner.advance(&model, last_action, &obs);
+            }
+        }
+        let belief_update_s = update_start.elapsed().as_secs_f64();
+        let b = belief.as_ref().expect("set above");
+        let label = oracle::label(&sim.world);
+        let start = Instant::now();
+        let outcome = planner.plan(&model, b);
+        let latency_s = start.elapsed().as_secs_f64();
+        let (action, confidence, simulations, intents, fallback) = match &outcome {
+            Ok(d) => {
+                let intents = label
+                    .as_ref()
+                    .map(|l| {
+                        l.intents
+                            .iter()
+                            .filter_map(|(id, intent)| {
+                                let slot = model.slot_of(sim.world.vehicles[*id].approach)?;
+                                Some((slot, *intent, predicted(d, slot)))
+                            })
+                            .collect()
+                    })
+                    .unwrap_or_default();
+                (d.action, d.confidence, d.stats.simulations, intents, None)
+            }
+            Err(e) => (RowAction::Yield, 0.0, 0, Vec::new(), Some(e.to_string())),
+        };
+        steps.push(StepRecord {
+            step,
+            time_s: sim.world.time,
+            scored: step < config.sim.scored_steps && label.is_some(),
+            true_action: label.as_ref().map(|l| l.action),
+            chosen_action: action,
+            confidence,
+            latency_s,
+            belief_update_s,
+            simulations,
+            intents,
+            belief_recovered: recovered,
+            fallback,
+        });
+        sim.recommend(action);
+        last_action = action;
+        sim.run_interval();
+        step += 1;
+    }
+    let w = &sim.world;
+    Ok(ScenarioRecord {
+        scenario: scenario.index,
+        adversarial: scenario.adversarial,
+        description: scenario.describe(),
+        planner: kind,
+        steps,
+        ego_collisions: w.collisions.iter().filter(|e| e.involves_ego()).count(),
+        ego_near_misses: w.near_misses.iter().filter(|e| e.involves_ego()).count(),
+        completion_time_s: w
+            .vehicles
+            .iter()
+            .map(|v| v.cleared_at.unwrap_or(w.time))
+            .fold(0.0, f64::max),
+        all_cleared: w.all_cleared(),
+        clear_times: w.vehicles.iter().map(|v| v.cleared_at).collect(),
+        reference_clear_times: reference.to_vec(),
+    })
+}
+
+/// Runs every planner on every scenario on `jobs` threads, calling `progress` after each
+/// (scenario, planner) pair.
+pub fn run_suite(
+    seed: &str,
+    scenarios: Vec<Scenario>,
+    planners: &[PlannerKind],
+    config: &SuiteConfig,
+    jobs: usize,
+    progress: &(dyn Fn() + Sync),
+) -> Result<SuiteRun, SuiteError> {
+    if planners.is_empty() {
+        return Err(SuiteError::Empty("no planners to run"));
+    }
+    if scenarios.is_empty() {
+        return Err(SuiteError::Empty("no scenarios to run"));
+    }
+    let conflicts = Arc::new(ConflictTable::new(&config.sim.layout));
+    let cache = QmdpCache::default();
+    let work: Vec<(usize, PlannerKind)> = (0..scenarios.len())
+        .flat_map(|i| planners.iter().map(move |p| (i, *p)))
+        .collect();
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let results: Mutex<Vec<Option<Result<ScenarioRecord, SuiteError>>>> =
+        Mutex::new((0..work.len()).map(|_| None).collect());
+    let references: Vec<Mutex<Option<Vec<Option<f64>>>>> =
+        scenarios.iter().map(|_| Mutex::new(None)).collect();
+    std::thread::scope(|scope| {
+        for _ in 0..jobs.clamp(1, work.len()) {
+            scope.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let Some(&(s, kind)) = work.get(i) else { break };
+                    let reference = {
+                        let mut slot = references[s].lock().expect("no poisoning");
+                        slot.get_or_insert_with(|| reference_run(&scenarios[s], &config.sim))
+                            .clone()
+                    };
+                    let r = run_scenario(
+                        &scenarios[s],
+                        kind,
+                        config,
+                        conflicts.clone(),
+                        &cache,
+                        &reference,
+                    );
+                    results.lock().expect("no poisoning")[i] = Some(r);
+                    progress();
+                }
+            });
+        }
+    });
+    let records = results
+        .into_inner()
+        .expect("no poisoning")
+        .into_iter()
+        .map(|r| r.expect("every item ran"))
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(SuiteRun {
+        seed: seed.to_string(),
+        scenarios,
+        config: config.clone(),
+        records,
+    })
+}
