@@ -90,6 +90,15 @@ impl<S: Clone> ParticleFilter<S> {
         &self.belief
     }
 
+    /// Applies `f` to every particle: for parts of the state that are measured exactly
+    /// (the ego's own odometry), setting them beats weighting for them.
+    pub fn condition(&mut self, mut f: impl FnMut(&mut S)) {
+        let weights = self.belief.weights().to_vec();
+        let mut states = self.belief.states().to_vec();
+        states.iter_mut().for_each(&mut f);
+        self.belief = WeightedStates::from_weighted(states, weights).expect("weights unchanged");
+    }
+
     /// Bayes update after taking `action` and receiving `observation`.
     pub fn update<M>(
         &mut self,

@@ -252,6 +252,7 @@ mod tests {
             true_action: truth,
             chosen_action: chosen,
             confidence: conf,
+            action_values: vec![None; 3],
             latency_s: latency,
             belief_update_s: 0.001,
             simulations: 1,

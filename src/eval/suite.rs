@@ -175,6 +175,8 @@ pub struct StepRecord {
     pub chosen_action: RowAction,
     /// The planner's confidence.
     pub confidence: f64,
+    /// The planner's value of STOP, YIELD and GO (`None` where it has none).
+    pub action_values: Vec<Option<f64>>,
     /// Wall-clock time of the planner's decision, seconds.
     pub latency_s: f64,
     /// Wall-clock time of the belief update, seconds.
@@ -384,6 +386,11 @@ pub fn run_scenario(
     let mut steps = Vec::new();
     let mut step = 0usize;
     while !sim.finished() {
+        if sim.world.vehicles[0].cleared() {
+            // Nothing left to advise: the loop only runs on to time the others.
+            sim.run_interval();
+            continue;
+        }
         let obs = perception.observe(&sim.world, &model, &mut sensor_rng);
         let update_start = Instant::now();
         let mut recovered = false;
@@ -409,15 +416,23 @@ pub fn run_scenario(
                     .update(&model, last_action, &obs, &mut filter_rng)
                     .recovery
                     .is_some();
-                planner.advance(&model, last_action, &obs);
+                // The ego's own state is measured: set it rather than estimate it.
+                b.condition(|s| s.ego = obs.ego);
             }
         }
+        // What happened since the last decision (before the first one, the driver's
+        // cautious default) and what perception now reports.
+        planner.advance(&model, last_action, &obs);
         let belief_update_s = update_start.elapsed().as_secs_f64();
         let b = belief.as_ref().expect("set above");
         let label = oracle::label(&sim.world);
         let start = Instant::now();
         let outcome = planner.plan(&model, b);
         let latency_s = start.elapsed().as_secs_f64();
+        let action_values = match &outcome {
+            Ok(d) => d.action_values.iter().map(|v| v.value).collect(),
+            Err(_) => vec![None; 3],
+        };
         let (action, confidence, simulations, intents, fallback) = match &outcome {
             Ok(d) => {
                 let intents = label
@@ -443,6 +458,7 @@ pub fn run_scenario(
             true_action: label.as_ref().map(|l| l.action),
             chosen_action: action,
             confidence,
+            action_values,
             latency_s,
             belief_update_s,
             simulations,

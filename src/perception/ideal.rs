@@ -17,7 +17,7 @@ use crate::pomdp::right_of_way::model::NoiseConfig;
 use crate::pomdp::right_of_way::observation::{
     CrosswalkView, Cue, Order, RowObservation, VehicleView,
 };
-use crate::pomdp::right_of_way::state::zone_of;
+use crate::pomdp::right_of_way::state::{Agent, zone_of};
 use crate::rng::SimRng;
 use crate::sim::world::World;
 use rand::RngExt;
@@ -78,8 +78,12 @@ impl IdealPerception {
         let noise = &self.config.noise;
         let ego = &world.vehicles[0];
         let mut obs = RowObservation {
-            ego_zone: zone_of(ego.s, world.path(0)),
-            ego_moving: !ego.stopped(),
+            ego: Agent {
+                zone: zone_of(ego.s, world.path(0)),
+                moving: !ego.stopped(),
+                stopped_once: ego.stopped_at_line,
+                arrival: ego.arrived_at.map(|t| self.step_of(t)),
+            },
             vehicles: [VehicleView::Absent; 3],
             crosswalks: [CrosswalkView::Clear; 2],
             slippery_hint: false,
@@ -140,9 +144,21 @@ impl IdealPerception {
                 (step + err).clamp(0, 250) as u8
             });
             let order = Order::between(arrival, ego_arrival);
+            let braking = v.accel < -0.5;
+            let approaching = !v.stopped() && (-16.0..-1.5).contains(&s);
+            let decelerating = if approaching {
+                if rng.random_bool(noise.braking_correct) {
+                    braking
+                } else {
+                    !braking
+                }
+            } else {
+                rng.random_bool(noise.braking_elsewhere)
+            };
             obs.vehicles[k] = VehicleView::Seen {
                 zone,
                 moving,
+                decelerating,
                 cue,
                 order,
             };
@@ -211,6 +227,6 @@ mod tests {
             .count() as f64
             / frames.len() as f64;
         assert!((occluded - 0.15).abs() < 0.01, "{occluded}");
-        assert!(frames.iter().all(|o| o.ego_zone == obs[0].ego_zone));
+        assert!(frames.iter().all(|o| o.ego == obs[0].ego));
     }
 }

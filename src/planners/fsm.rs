@@ -1,33 +1,39 @@
-//! The FSM baseline: a deterministic traffic-law state machine.
+//! The FSM baseline: a deterministic traffic-law state machine on the latest observation.
 //!
-//! It acts on the single most likely interpretation of the scene (the belief's mode) and
-//! assumes every driver is compliant and every unseen approach empty. Each decision it moves
-//! to one of five phases, in this order of priority, and recommends that phase's action:
+//! It keeps no belief: it reads the most recent perception frame as the truth, takes every
+//! driver for compliant, an occluded approach or crosswalk for empty, a turn signal for the
+//! route, and on a lost frame repeats its last decision. Each decision it moves to one of
+//! five phases, in this order of priority, and recommends that phase's action:
 //!
 //! | phase | when | action |
 //! |---|---|---|
 //! | `Proceeding` | the ego is inside the box | GO |
-//! | `WaitingForPedestrian` | a pedestrian is on one of the ego's crosswalks | STOP |
+//! | `WaitingForPedestrian` | a pedestrian is seen on one of the ego's crosswalks | STOP |
 //! | `StoppingAtSign` | all-way stop, the ego has not stopped yet | STOP |
-//! | `WaitingForRightOfWay` | a vehicle has precedence (earlier arrival, on the right on a tie, oncoming when the ego turns left) | YIELD |
+//! | `WaitingForRightOfWay` | a seen vehicle has precedence: it is in the box, arrived earlier, is on the right on a tie, or is oncoming while the ego turns left | YIELD |
 //! | `Proceeding` | otherwise | GO |
 //!
-//! Intent prediction is the same heuristic: a vehicle that must yield to the ego will yield;
-//! any other goes along the route its turn signal suggests. Confidence is the belief mass on
-//! which the chosen action is right (the same definition as every other planner's).
+//! Intent prediction is the same heuristic: a seen vehicle the ego has precedence over
+//! will yield; any other goes along the route its turn signal shows. Confidence is the
+//! belief mass on which the chosen action is right, the definition every planner shares
+//! (the FSM itself does not use the belief).
 
 use super::{
     ActionValue, ConfidenceBasis, Decision, IntentMarginal, PlanError, Planner, SearchStats,
     StopReason, oracle_confidence,
 };
 use crate::belief::Belief;
-use crate::pomdp::right_of_way::dynamics::{ego_must_yield, ego_party, must_yield, other_party};
-use crate::pomdp::right_of_way::state::{IN_BOX, RowState};
+use crate::pomdp::right_of_way::observation::{
+    CrosswalkView, Cue, Order, RowObservation, VehicleView,
+};
+use crate::pomdp::right_of_way::state::{EXITING, IN_BOX, RowState};
 use crate::pomdp::right_of_way::{RowAction, RowModel};
+use crate::sim::geometry::Route;
 use crate::sim::oracle::Intent;
+use crate::sim::rules::tie_break;
 use crate::sim::world::Control;
 use serde::Serialize;
-use std::collections::HashMap;
+use std::cmp::Ordering;
 use std::time::Instant;
 
 /// The FSM's phase.
@@ -46,17 +52,70 @@ pub enum FsmPhase {
     Proceeding,
 }
 
+impl FsmPhase {
+    fn action(self) -> RowAction {
+        match self {
+            FsmPhase::WaitingForPedestrian | FsmPhase::StoppingAtSign => RowAction::Stop,
+            FsmPhase::WaitingForRightOfWay | FsmPhase::Approaching => RowAction::Yield,
+            FsmPhase::Proceeding => RowAction::Go,
+        }
+    }
+}
+
 /// The FSM planner.
 #[derive(Clone, Debug)]
 pub struct FsmPlanner {
     phase: FsmPhase,
+    last: Option<RowObservation>,
 }
 
 impl Default for FsmPlanner {
     fn default() -> Self {
         FsmPlanner {
             phase: FsmPhase::Approaching,
+            last: None,
         }
+    }
+}
+
+fn route_of(cue: Cue) -> Route {
+    match cue {
+        Cue::None => Route::Straight,
+        Cue::Left => Route::Left,
+        Cue::Right => Route::Right,
+    }
+}
+
+/// Whether the vehicle seen in slot `k` goes before the ego, by the FSM's reading.
+fn has_precedence(model: &RowModel, obs: &RowObservation, k: usize) -> bool {
+    let VehicleView::Seen {
+        zone, cue, order, ..
+    } = obs.vehicles[k]
+    else {
+        return false;
+    };
+    let (ea, er) = (model.context.ego_approach, model.context.ego_route);
+    let (va, vr) = (model.slot_approach(k), route_of(cue));
+    if model.conflicts().conflict(ea, er, va, vr).is_none()
+        || zone <= EXITING
+        || obs.ego.zone <= IN_BOX
+    {
+        return false;
+    }
+    if zone == IN_BOX {
+        return true;
+    }
+    let tie = || tie_break(ea, er, va, vr) == Ordering::Greater;
+    match order {
+        Order::Earlier => true,
+        Order::Later => false,
+        Order::Tie => tie(),
+        // Neither has arrived: first come, first served, judged by distance.
+        Order::Unknown => match zone.cmp(&obs.ego.zone.max(0)) {
+            Ordering::Less => true,
+            Ordering::Greater => false,
+            Ordering::Equal => tie(),
+        },
     }
 }
 
@@ -66,56 +125,47 @@ impl FsmPlanner {
         self.phase
     }
 
-    /// The belief's most likely state with every driver taken as compliant.
-    fn mode(belief: &dyn Belief<RowState>) -> Option<RowState> {
-        let mut mass: HashMap<RowState, f64> = HashMap::new();
-        belief.for_each_weighted(&mut |s, w| {
-            let mut s = *s;
-            for o in s.others.iter_mut().flatten() {
-                o.runner = false;
-            }
-            *mass.entry(s).or_default() += w;
-        });
-        // Ties broken by the state's debug form, so the choice never depends on hashing.
-        mass.into_iter()
-            .max_by(|(a, wa), (b, wb)| {
-                wa.total_cmp(wb)
-                    .then_with(|| format!("{b:?}").cmp(&format!("{a:?}")))
-            })
-            .map(|(s, _)| s)
-    }
-
-    fn next_phase(model: &RowModel, s: &RowState) -> FsmPhase {
-        if s.ego.zone <= IN_BOX {
+    fn next_phase(&self, model: &RowModel, obs: &RowObservation) -> FsmPhase {
+        if obs.ego.zone <= IN_BOX {
             FsmPhase::Proceeding
-        } else if s.crosswalks.iter().any(|c| *c > 0) {
+        } else if obs.dropout {
+            self.phase
+        } else if obs.crosswalks.contains(&CrosswalkView::Occupied) {
             FsmPhase::WaitingForPedestrian
-        } else if model.context.control == Control::AllWayStop && !s.ego.stopped_once {
+        } else if model.context.control == Control::AllWayStop && !obs.ego.stopped_once {
             FsmPhase::StoppingAtSign
-        } else if ego_must_yield(model, s) {
+        } else if (0..3).any(|k| has_precedence(model, obs, k)) {
             FsmPhase::WaitingForRightOfWay
         } else {
             FsmPhase::Proceeding
         }
     }
 
-    fn heuristic_intents(model: &RowModel, s: &RowState) -> Vec<IntentMarginal> {
-        s.active_others()
-            .map(|(k, o)| {
-                let yields = !o.agent.entered()
-                    && must_yield(model, s.t, other_party(model, k, o), ego_party(model, s));
+    fn heuristic_intents(model: &RowModel, obs: &RowObservation) -> Vec<IntentMarginal> {
+        let (ea, er) = (model.context.ego_approach, model.context.ego_route);
+        (0..3)
+            .filter_map(|k| {
+                let VehicleView::Seen { zone, cue, .. } = obs.vehicles[k] else {
+                    return None;
+                };
+                let route = route_of(cue);
+                let conflicts = model
+                    .conflicts()
+                    .conflict(ea, er, model.slot_approach(k), route)
+                    .is_some();
+                let yields = conflicts && zone > IN_BOX && !has_precedence(model, obs, k);
                 let intent = if yields {
                     Intent::Yield
                 } else {
-                    Intent::going(o.route)
+                    Intent::going(route)
                 };
                 let mut probabilities = vec![0.0; Intent::ALL.len()];
                 probabilities[intent as usize] = 1.0;
-                IntentMarginal {
+                Some(IntentMarginal {
                     subject: k,
                     presence: 1.0,
                     probabilities,
-                }
+                })
             })
             .collect()
     }
@@ -132,13 +182,13 @@ impl Planner<RowModel> for FsmPlanner {
         belief: &dyn Belief<RowState>,
     ) -> Result<Decision<RowAction>, PlanError> {
         let start = Instant::now();
-        let s = Self::mode(belief).ok_or(PlanError::TerminalBelief)?;
-        self.phase = Self::next_phase(model, &s);
-        let action = match self.phase {
-            FsmPhase::WaitingForPedestrian | FsmPhase::StoppingAtSign => RowAction::Stop,
-            FsmPhase::WaitingForRightOfWay | FsmPhase::Approaching => RowAction::Yield,
-            FsmPhase::Proceeding => RowAction::Go,
-        };
+        let obs = self.last.ok_or_else(|| {
+            PlanError::InvalidConfig(
+                "the FSM has not been given an observation (call advance first)".into(),
+            )
+        })?;
+        self.phase = self.next_phase(model, &obs);
+        let action = self.phase.action();
         let confidence = oracle_confidence(model, belief, action).unwrap_or(1.0);
         Ok(Decision {
             action,
@@ -152,7 +202,7 @@ impl Planner<RowModel> for FsmPlanner {
                     visits: 0,
                 })
                 .collect(),
-            intents: Self::heuristic_intents(model, &s),
+            intents: Self::heuristic_intents(model, &obs),
             stats: SearchStats {
                 simulations: 1,
                 depth_reached: 0,
@@ -163,7 +213,11 @@ impl Planner<RowModel> for FsmPlanner {
         })
     }
 
+    fn advance(&mut self, _model: &RowModel, _action: RowAction, observation: &RowObservation) {
+        self.last = Some(*observation);
+    }
+
     fn reset(&mut self) {
-        self.phase = FsmPhase::Approaching;
+        *self = FsmPlanner::default();
     }
 }

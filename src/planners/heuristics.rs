@@ -53,6 +53,12 @@ pub trait RolloutPolicy<M: Pomdp> {
         out.fill(ActionPreference::Legal);
     }
 
+    /// Value credited to a non-terminal state where a rollout reaches the maximum depth
+    /// (BasicPOMCP.jl's `estimate_value` at the horizon). Default 0.
+    fn leaf_value(&self, _model: &M, _state: &M::State) -> f64 {
+        0.0
+    }
+
     /// The rollout action: uniform among preferred actions if there are any, else among
     /// legal ones, else among all. `prefs` is scratch space of one entry per action.
     fn rollout_action(

@@ -141,15 +141,15 @@ impl<M: EnumerablePomdp> Planner<M> for QmdpPlanner {
 }
 
 /// How a full state projects onto the states of enumerable component models, for
-/// [`FactoredQmdpPlanner`].
+/// [`FactoredQmdpPlanner`]: `Q(s, a) ≈ Σ_i w_i · Q_{c_i}(x_i, a)`.
 pub trait Decomposition<M: Pomdp> {
-    /// Appends `(component, state index)` for each component instance `s` projects onto.
-    fn project(&self, s: &M::State, out: &mut Vec<(usize, usize)>);
+    /// Appends `(component c, state index x, weight w)` for each term of `s`'s Q value.
+    fn project(&self, s: &M::State, out: &mut Vec<(usize, usize, f64)>);
 }
 
 /// QMDP on a model too large to enumerate: each component model is solved exactly, and a
-/// full state's Q value is the minimum over its components' (utility decomposition with min
-/// fusion: the most constraining part governs).
+/// full state's Q value is a weighted sum of its components' (an additive utility
+/// decomposition).
 #[derive(Clone, Debug)]
 pub struct FactoredQmdpPlanner<D> {
     solutions: std::sync::Arc<Vec<ValueIteration>>,
@@ -219,8 +219,8 @@ impl<M: Pomdp, D: Decomposition<M>> Planner<M> for FactoredQmdpPlanner<D> {
             }
             parts.clear();
             self.decomposition.project(s, &mut parts);
-            qs.iter_mut().for_each(|v| *v = f64::INFINITY);
-            for &(c, index) in &parts {
+            qs.iter_mut().for_each(|v| *v = 0.0);
+            for &(c, index, weight) in &parts {
                 let Some(solution) = self.solutions.get(c) else {
                     error = Some(PlanError::InvalidConfig(format!("no solved component {c}")));
                     return;
@@ -233,7 +233,7 @@ impl<M: Pomdp, D: Decomposition<M>> Planner<M> for FactoredQmdpPlanner<D> {
                     return;
                 }
                 for (v, r) in qs.iter_mut().zip(solution.q_row(index)) {
-                    *v = v.min(*r);
+                    *v += weight * r;
                 }
             }
             for (qa, v) in q.iter_mut().zip(&qs) {

@@ -80,19 +80,16 @@ impl ValueIteration {
         for (s, is_terminal) in terminal.iter_mut().enumerate() {
             *is_terminal = model.is_terminal(&model.state(s));
             for &a in actions {
+                let mut reward = 0.0;
                 if !*is_terminal {
                     buf.clear();
-                    model.transitions(s, a, &mut buf);
+                    reward = model.transitions_and_reward(s, a, &mut buf);
                     for &(sp, p) in &buf {
                         targets.push(sp as u32);
                         probs.push(p);
                     }
                 }
-                rewards.push(if *is_terminal {
-                    0.0
-                } else {
-                    model.reward(s, a)
-                });
+                rewards.push(reward);
                 offsets.push(targets.len() as u32);
             }
         }

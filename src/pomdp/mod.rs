@@ -129,6 +129,18 @@ pub trait EnumerablePomdp: ObservationModel {
 
     /// The initial belief `b0` as `(state, probability)` pairs summing to one.
     fn initial_distribution(&self) -> Vec<(usize, f64)>;
+
+    /// [`EnumerablePomdp::transitions`] and [`EnumerablePomdp::reward`] in one call, for
+    /// models where both come from the same enumeration of outcomes.
+    fn transitions_and_reward(
+        &self,
+        state: usize,
+        action: Self::Action,
+        out: &mut Vec<(usize, f64)>,
+    ) -> f64 {
+        self.transitions(state, action, out);
+        self.reward(state, action)
+    }
 }
 
 #[cfg(test)]

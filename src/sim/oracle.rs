@@ -139,6 +139,7 @@ mod tests {
             entered_at: None,
             cleared_at: None,
             free_arrival: 0.0,
+            accel: 0.0,
         }
     }
 

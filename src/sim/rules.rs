@@ -153,6 +153,7 @@ mod tests {
             entered_at: None,
             cleared_at: None,
             free_arrival: arrived,
+            accel: 0.0,
         }
     }
 

@@ -69,6 +69,7 @@ impl Simulation {
             entered_at: None,
             cleared_at: None,
             free_arrival: scenario.ego_arrival,
+            accel: 0.0,
         }];
         for (k, o) in scenario.others.iter().enumerate() {
             vehicles.push(Vehicle {
@@ -84,6 +85,7 @@ impl Simulation {
                 entered_at: None,
                 cleared_at: None,
                 free_arrival: o.arrival,
+                accel: 0.0,
             });
         }
         let pedestrians = scenario

@@ -83,6 +83,8 @@ pub struct Vehicle {
     pub cleared_at: Option<f64>,
     /// When it would reach the line at cruise speed with no one in the way.
     pub free_arrival: f64,
+    /// Its acceleration over the last step, m/s².
+    pub accel: f64,
 }
 
 impl Vehicle {
@@ -246,6 +248,7 @@ impl World {
         }
         let ds = (v.v + speed) / 2.0 * dt;
         v.s += ds;
+        v.accel = (speed - v.v) / dt;
         v.v = speed;
         if v.arrived_at.is_none() && ((v.s > -ARRIVAL_ZONE && v.stopped()) || v.s >= 0.0) {
             v.arrived_at = Some(t + dt);
@@ -388,6 +391,7 @@ mod tests {
             entered_at: None,
             cleared_at: None,
             free_arrival: 0.0,
+            accel: 0.0,
         }
     }
 

@@ -193,8 +193,11 @@ impl<M: Pomdp, P: RolloutPolicy<M>> Search<'_, M, P> {
         depth: usize,
         knowledge: &mut P::Knowledge,
     ) -> f64 {
-        if depth >= self.config.max_depth || self.model.is_terminal(state) {
+        if self.model.is_terminal(state) {
             return 0.0;
+        }
+        if depth >= self.config.max_depth {
+            return self.policy.leaf_value(self.model, state);
         }
         self.depth_reached = self.depth_reached.max(depth);
         if self.tree.histories[h as usize].first_action == UNEXPANDED {
@@ -260,6 +263,9 @@ impl<M: Pomdp, P: RolloutPolicy<M>> Search<'_, M, P> {
             discount *= self.gamma;
             state = step.next;
             depth += 1;
+        }
+        if !self.model.is_terminal(&state) {
+            total += discount * self.policy.leaf_value(self.model, &state);
         }
         total
     }

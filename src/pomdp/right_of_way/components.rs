@@ -9,9 +9,9 @@
 //! Both use the full model's own transition and reward functions ([`super::dynamics`]) on
 //! states they can represent, so on those states they agree with the full model exactly
 //! (tested). A full state projects onto one vehicle component per vehicle present (or an
-//! empty one) and one pedestrian component; QMDP then takes, per action, the minimum of the
-//! components' Q values: the most constraining road user governs (utility decomposition
-//! with min fusion, Bouton et al. 2018).
+//! empty one) and one pedestrian component; QMDP then adds up what each road user costs
+//! the ego over the ego-alone baseline (an additive utility decomposition in the spirit of
+//! Bouton et al. 2018; see `RowDecomposition`).
 
 use super::RowAction;
 use super::dynamics::{crosswalk_outcomes, ego_outcomes, other_outcomes, settle};
@@ -347,6 +347,25 @@ impl EnumerablePomdp for ComponentModel {
         }
     }
 
+    fn transitions_and_reward(
+        &self,
+        state: usize,
+        action: RowAction,
+        out: &mut Vec<(usize, f64)>,
+    ) -> f64 {
+        let s = self.state(state);
+        let mut reward = 0.0;
+        for (n, p, r) in self.all_outcomes(&s, action) {
+            reward += p * r;
+            let i = self.canonical_index(&n);
+            match out.iter_mut().find(|(j, _)| *j == i) {
+                Some((_, q)) => *q += p,
+                None => out.push((i, p)),
+            }
+        }
+        reward
+    }
+
     fn reward(&self, state: usize, action: RowAction) -> f64 {
         let s = self.state(state);
         self.all_outcomes(&s, action)
@@ -394,16 +413,19 @@ impl RowDecomposition {
 }
 
 impl Decomposition<RowModel> for RowDecomposition {
-    fn project(&self, s: &RowState, out: &mut Vec<(usize, usize)>) {
-        let mut any = false;
+    /// `Q(s) = Q_base + Σ_vehicles (Q_vehicle − Q_base) + (Q_pedestrians − Q_base)`, where
+    /// the base is the vehicle component with no vehicle: the ego's own progress is counted
+    /// once and each road user adds what it costs.
+    fn project(&self, s: &RowState, out: &mut Vec<(usize, usize, f64)>) {
+        let base = self.vehicle.project(s, None);
+        let mut terms = 0.0;
         for (k, _) in s.active_others() {
-            out.push((0, self.vehicle.project(s, Some(k))));
-            any = true;
+            out.push((0, self.vehicle.project(s, Some(k)), 1.0));
+            terms += 1.0;
         }
-        if !any {
-            out.push((0, self.vehicle.project(s, None)));
-        }
-        out.push((1, self.pedestrian.project(s, None)));
+        out.push((1, self.pedestrian.project(s, None), 1.0));
+        terms += 1.0;
+        out.push((0, base, 1.0 - terms));
     }
 }
 

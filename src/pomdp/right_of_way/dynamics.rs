@@ -142,24 +142,9 @@ pub(crate) fn ego_outcomes(model: &RowModel, s: &RowState, action: RowAction) ->
                 let p = if e.moving { d.advance } else { d.restart };
                 vec![(advanced(e, true), p), (held(e), 1.0 - p)]
             }
-            _ => vec![(held(e), 1.0)],
-        },
-        zone => match action {
-            RowAction::Go | RowAction::Yield => {
-                let base = if zone == FAR {
-                    d.far_advance
-                } else {
-                    d.advance
-                };
-                let p = if e.moving { base } else { base * d.restart };
-                // Rolling up on YIELD: the ego reaches the line still moving and halts there
-                // on the next step.
-                vec![
-                    (advanced(e, true), p),
-                    (Agent { moving: true, ..*e }, 1.0 - p),
-                ]
-            }
-            RowAction::Stop => {
+            _ => {
+                // Braking at the line itself, still moving: on a slippery road the ego may
+                // slide into the box.
                 let slide = if !e.moving {
                     0.0
                 } else if s.slippery {
@@ -169,11 +154,31 @@ pub(crate) fn ego_outcomes(model: &RowModel, s: &RowState, action: RowAction) ->
                 };
                 let mut v = vec![(held(e), 1.0 - slide)];
                 if slide > 0.0 {
-                    v.push((advanced(e, false), slide));
+                    v.push((advanced(e, true), slide));
                 }
                 v
             }
         },
+        zone => {
+            let base = if zone == FAR {
+                d.far_advance
+            } else {
+                d.advance
+            };
+            // STOP brakes for the line at once, YIELD slows to the approach speed, GO cruises.
+            let base = match action {
+                RowAction::Stop => base * d.stop_advance,
+                RowAction::Yield => base * d.yield_advance,
+                RowAction::Go => base,
+            };
+            let p = if e.moving { base } else { base * d.restart };
+            // Braking for the line from the near zone ends at rest on it.
+            let halt_at_line = action != RowAction::Go && zone == NEAR;
+            vec![
+                (advanced(e, !halt_at_line), p),
+                (Agent { moving: true, ..*e }, 1.0 - p),
+            ]
+        }
     };
     out.into_iter()
         .map(|(a, p)| (arrive(a, t), p))
@@ -227,6 +232,7 @@ pub(crate) fn other_outcomes(
                 ));
             }
         }
+        v.retain(|(_, p)| *p > 0.0);
         return v;
     };
     let a = &o.agent;
@@ -271,13 +277,14 @@ pub(crate) fn other_outcomes(
 /// The possible next states of crosswalk `c` (steps a pedestrian still needs).
 pub(crate) fn crosswalk_outcomes(model: &RowModel, s: &RowState, c: usize) -> Vec<(u8, f64)> {
     let d = &model.config.dynamics;
-    match s.crosswalks[c] {
+    let v = match s.crosswalks[c] {
         0 => vec![
             (0, 1.0 - d.pedestrian_spawn),
             (d.pedestrian_steps, d.pedestrian_spawn),
         ],
         r => vec![(r - 1, 1.0)],
-    }
+    };
+    v.into_iter().filter(|(_, p)| *p > 0.0).collect()
 }
 
 /// Completes a transition: given the state before, the action and the factor outcomes
@@ -328,23 +335,29 @@ pub(crate) fn settle(
         reward += r.collision;
         next.crashed = true;
     }
-    let near_line = s.ego.zone == NEAR || s.ego.zone == LINE;
+    let before_line = !s.ego.entered();
     let pedestrian = s.crosswalks.iter().any(|c| *c > 0);
-    match action {
-        RowAction::Yield if near_line && pedestrian => reward += r.creep,
-        RowAction::Yield
-            if near_line && model.context.control == Control::AllWayStop && !s.ego.stopped_once =>
-        {
-            reward += r.rolling_stop
+    let must_stop = model.context.control == Control::AllWayStop && !s.ego.stopped_once;
+    if before_line && action != RowAction::Stop {
+        if pedestrian {
+            reward += r.creep;
         }
-        RowAction::Stop if s.ego.entered() => reward += r.blocking,
-        RowAction::Stop
-            if !pedestrian
-                && !(model.context.control == Control::AllWayStop && !s.ego.stopped_once) =>
-        {
-            reward += r.needless_stop
+        if must_stop {
+            reward += r.rolling_stop;
         }
-        _ => {}
+    }
+    if before_line
+        && action == RowAction::Go
+        && (ego_must_yield(model, s) || runner_threat(model, s))
+    {
+        reward += r.failure_to_yield;
+    }
+    if action == RowAction::Stop {
+        if s.ego.entered() {
+            reward += r.blocking;
+        } else if !pedestrian && !must_stop {
+            reward += r.needless_stop;
+        }
     }
     reward
 }

@@ -10,7 +10,7 @@ use crate::pomdp::Pomdp;
 use crate::rng::SimRng;
 
 /// Rollouts that act as the oracle would on the simulated state (an optimistic, fully
-/// informed continuation, like QMDP's).
+/// informed continuation, like QMDP's), valued at the horizon by the clearing value.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct OracleRollout;
 
@@ -18,6 +18,10 @@ impl RolloutPolicy<RowModel> for OracleRollout {
     type Knowledge = ();
 
     fn initial_knowledge(&self, _model: &RowModel) {}
+
+    fn leaf_value(&self, model: &RowModel, state: &RowState) -> f64 {
+        ClearingUpperBound.value(model, state)
+    }
 
     fn rollout_action(
         &self,
@@ -55,6 +59,12 @@ impl DefaultPolicy<RowModel> for MajorityOraclePolicy {
             }
         }
         RowAction::ALL[best]
+    }
+
+    /// Beyond the search depth: the value of clearing unhindered (the search depth of the
+    /// paper's DESPOT, 4 steps, is shorter than a crossing).
+    fn leaf_value(&self, model: &RowModel, state: &RowState) -> f64 {
+        ClearingUpperBound.value(model, state)
     }
 }
 

@@ -41,9 +41,13 @@ pub struct DynamicsConfig {
     pub restart: f64,
     /// A compliant driver whose turn it is leaves the line. Default 0.8.
     pub other_go: f64,
-    /// STOP from moving overshoots one zone on a dry road. Default 0.1.
+    /// STOP brakes for the line at once: it multiplies the advance probability. Default 0.4.
+    pub stop_advance: f64,
+    /// YIELD slows to the approach speed: it multiplies the advance probability. Default 0.7.
+    pub yield_advance: f64,
+    /// Braking at the line while still moving slides into the box, dry road. Default 0.02.
     pub dry_slide: f64,
-    /// ... and on a slippery road. Default 0.4.
+    /// ... and on a slippery road. Default 0.25.
     pub slippery_slide: f64,
     /// A vehicle comes into view on an empty approach. Default 0.03.
     pub spawn: f64,
@@ -51,7 +55,7 @@ pub struct DynamicsConfig {
     pub route_prior: [f64; 3],
     /// A vehicle that comes into view is a stop-runner. Default 0.05.
     pub runner_prior: f64,
-    /// A pedestrian steps onto a clear crosswalk of the ego's. Default 0.03.
+    /// A pedestrian steps onto a clear crosswalk of the ego's. Default 0.01.
     pub pedestrian_spawn: f64,
     /// Steps a pedestrian takes to cross. Default 6.
     pub pedestrian_steps: u8,
@@ -64,12 +68,14 @@ impl Default for DynamicsConfig {
             far_advance: 0.5,
             restart: 0.6,
             other_go: 0.8,
-            dry_slide: 0.1,
-            slippery_slide: 0.4,
+            stop_advance: 0.4,
+            yield_advance: 0.7,
+            dry_slide: 0.02,
+            slippery_slide: 0.25,
             spawn: 0.03,
             route_prior: [0.5, 0.3, 0.2],
             runner_prior: 0.05,
-            pedestrian_spawn: 0.03,
+            pedestrian_spawn: 0.01,
             pedestrian_steps: 6,
         }
     }
@@ -86,13 +92,18 @@ pub struct RewardConfig {
     pub collision: f64,
     /// Entering against the right of way, or without the all-way stop. Default −30.
     pub violation: f64,
-    /// YIELD (rolling up) towards an occupied crosswalk. Default −5.
+    /// Anything but STOP before the line while a pedestrian is on one of the ego's
+    /// crosswalks. Default −5.
     pub creep: f64,
-    /// YIELD (rolling) where an all-way stop demands a full stop. Default −5.
+    /// Anything but STOP before the line of an all-way stop the ego has not yet made.
+    /// Default −5.
     pub rolling_stop: f64,
+    /// GO before the line while someone has right of way or a stop-runner is coming.
+    /// Default −5.
+    pub failure_to_yield: f64,
     /// STOP inside the box. Default −5.
     pub blocking: f64,
-    /// STOP with no pedestrian and no stop sign to demand it (alarm fatigue). Default −0.5.
+    /// STOP with no pedestrian and no stop sign to demand it (alarm fatigue). Default −2.
     pub needless_stop: f64,
 }
 
@@ -105,8 +116,9 @@ impl Default for RewardConfig {
             violation: -30.0,
             creep: -5.0,
             rolling_stop: -5.0,
+            failure_to_yield: -5.0,
             blocking: -5.0,
-            needless_stop: -0.5,
+            needless_stop: -2.0,
         }
     }
 }
@@ -130,6 +142,10 @@ pub struct NoiseConfig {
     pub runner_cue_correct: f64,
     /// The arrival order is right (the paper's ±1 step arrival error). 0.7.
     pub order_correct: f64,
+    /// Braking is seen right for a vehicle approaching its line. 0.85.
+    pub braking_correct: f64,
+    /// Braking is reported for a vehicle elsewhere (uninformative). 0.3.
+    pub braking_elsewhere: f64,
     /// A vehicle in view is missed. 0.01.
     pub miss: f64,
     /// A far vehicle is missed (out of range). 0.3.
@@ -153,6 +169,8 @@ impl Default for NoiseConfig {
             cue_correct: 0.8,
             runner_cue_correct: 0.5,
             order_correct: 0.7,
+            braking_correct: 0.85,
+            braking_elsewhere: 0.3,
             miss: 0.01,
             far_miss: 0.3,
             false_positive: 0.002,
@@ -284,12 +302,7 @@ impl RowModel {
             .map(|_| {
                 let mut s = RowState {
                     t: 0,
-                    ego: Agent {
-                        zone: obs.ego_zone,
-                        moving: obs.ego_moving,
-                        stopped_once: false,
-                        arrival: (obs.ego_zone <= LINE).then_some(0),
-                    },
+                    ego: obs.ego,
                     others: [None; 3],
                     crosswalks: [0; 2],
                     slippery: rng.random_bool(if obs.slippery_hint { 0.35 } else { 0.04 }),
@@ -336,8 +349,35 @@ impl RowModel {
                     s.others[k] = match view {
                         VehicleView::Absent => None,
                         VehicleView::Seen {
-                            zone, moving, cue, ..
-                        } => vehicle(*zone, *moving, *cue, rng),
+                            zone,
+                            moving,
+                            decelerating,
+                            cue,
+                            ..
+                        } => {
+                            let mut v = vehicle(*zone, *moving, *cue, rng);
+                            // Braking (or not) on the approach says who is a stop-runner.
+                            if let Some(o) = v.as_mut() {
+                                let prior = self.config.runner_prior;
+                                let runner_like = super::observation::braking_likelihood(
+                                    noise,
+                                    *decelerating,
+                                    &Other { runner: true, ..*o },
+                                );
+                                let compliant_like = super::observation::braking_likelihood(
+                                    noise,
+                                    *decelerating,
+                                    &Other {
+                                        runner: false,
+                                        ..*o
+                                    },
+                                );
+                                let p = prior * runner_like
+                                    / (prior * runner_like + (1.0 - prior) * compliant_like);
+                                o.runner = rng.random_bool(p);
+                            }
+                            v
+                        }
                         VehicleView::Occluded if obs.dropout || rng.random_bool(0.5) => {
                             let zone = rng.random_range(IN_BOX..=FAR);
                             vehicle(zone, true, Cue::None, rng)
@@ -443,7 +483,11 @@ impl Pomdp for RowModel {
 
     fn reward_range(&self) -> (f64, f64) {
         let r = &self.config.rewards;
-        (r.collision + 2.0 * r.violation - r.time, r.cleared - r.time)
+        (
+            r.collision + 2.0 * r.violation + r.creep + r.rolling_stop + r.failure_to_yield
+                - r.time,
+            r.cleared - r.time,
+        )
     }
 
     fn intents(&self, s: &RowState) -> Vec<(usize, usize)> {
@@ -478,8 +522,7 @@ impl RowModel {
         use super::observation::Order;
         let noise = &self.config.noise;
         let mut obs = RowObservation {
-            ego_zone: s.ego.zone,
-            ego_moving: s.ego.moving,
+            ego: s.ego,
             vehicles: [VehicleView::Occluded; 3],
             crosswalks: [CrosswalkView::Occluded; 2],
             slippery_hint: false,
@@ -554,9 +597,20 @@ impl RowModel {
                                 }
                             }
                         };
+                        let decelerating = match super::observation::brakes(&o) {
+                            Some(t) => {
+                                if rng.random_bool(noise.braking_correct) {
+                                    t
+                                } else {
+                                    !t
+                                }
+                            }
+                            None => rng.random_bool(noise.braking_elsewhere),
+                        };
                         VehicleView::Seen {
                             zone,
                             moving,
+                            decelerating,
                             cue,
                             order,
                         }

@@ -1,13 +1,13 @@
 //! The observations `Ω` and their likelihood `O(o | s')`.
 //!
-//! Perception reports, once per decision step, the ego's own zone and motion (from
-//! odometry, reliable), and for each other approach whether it is empty, occluded, or holds a
+//! Perception reports, once per decision step, the ego's own state (from odometry,
+//! exact), and for each other approach whether it is empty, occluded, or holds a
 //! vehicle with its (noisy) zone, motion, turn signal and arrival order relative to the ego;
 //! for the ego's two crosswalks whether they are clear, occupied or occluded; and a road
 //! condition hint. With probability `dropout` the whole frame is lost.
 
 use super::model::NoiseConfig;
-use super::state::{Agent, CLEARED, FAR, Other, RowState};
+use super::state::{Agent, CLEARED, FAR, MID, NEAR, Other, RowState};
 use crate::sim::geometry::Route;
 use serde::Serialize;
 
@@ -86,6 +86,9 @@ pub enum VehicleView {
         zone: i8,
         /// Whether it moves.
         moving: bool,
+        /// Whether it is braking (compliant drivers brake for the line; stop-runners do
+        /// not).
+        decelerating: bool,
         /// Its turn signal.
         cue: Cue,
         /// Its arrival relative to the ego's.
@@ -108,10 +111,9 @@ pub enum CrosswalkView {
 /// One decision step's observation.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
 pub struct RowObservation {
-    /// The ego's zone (from odometry).
-    pub ego_zone: i8,
-    /// Whether the ego moves.
-    pub ego_moving: bool,
+    /// The ego's own state (from odometry: zone, motion, whether it has made its stop, and
+    /// its arrival step), measured, not estimated.
+    pub ego: Agent,
     /// Slot by slot, as in [`RowState::others`].
     pub vehicles: [VehicleView; 3],
     /// Entry and exit crosswalks.
@@ -191,6 +193,7 @@ fn vehicle_likelihood(
             VehicleView::Seen {
                 zone,
                 moving,
+                decelerating,
                 cue,
                 order,
             },
@@ -210,8 +213,31 @@ fn vehicle_likelihood(
             };
             seen * zone_likelihood(noise, *zone, o.agent.zone)
                 * motion
+                * braking_likelihood(noise, *decelerating, o)
                 * cue_likelihood(noise, *cue, o.route, o.runner)
                 * order_likelihood(noise, *order, Order::between(o.agent.arrival, ego.arrival))
+        }
+    }
+}
+
+/// Whether `o` brakes in truth: a compliant driver approaching its line (mid or near zone)
+/// does; a stop-runner does not. Elsewhere braking says nothing.
+pub fn brakes(o: &Other) -> Option<bool> {
+    let approaching = o.agent.moving && (o.agent.zone == MID || o.agent.zone == NEAR);
+    approaching.then_some(!o.runner)
+}
+
+/// `P(observed braking | vehicle)`.
+pub fn braking_likelihood(noise: &NoiseConfig, observed: bool, o: &Other) -> f64 {
+    match brakes(o) {
+        Some(truth) if truth == observed => noise.braking_correct,
+        Some(_) => 1.0 - noise.braking_correct,
+        None => {
+            if observed {
+                noise.braking_elsewhere
+            } else {
+                1.0 - noise.braking_elsewhere
+            }
         }
     }
 }
@@ -228,15 +254,9 @@ fn crosswalk_likelihood(noise: &NoiseConfig, view: CrosswalkView, occupied: bool
 
 /// `O(o | s')`: the likelihood of `obs` in state `next`.
 pub fn likelihood(noise: &NoiseConfig, obs: &RowObservation, next: &RowState) -> f64 {
-    let ego = if obs.ego_zone == next.ego.zone {
-        0.98
-    } else {
-        0.01
-    } * if obs.ego_moving == next.ego.moving {
-        0.98
-    } else {
-        0.02
-    };
+    // The ego's own state is measured; a state that disagrees is all but ruled out (not
+    // quite, so that a filter never empties on it).
+    let ego = if obs.ego == next.ego { 1.0 } else { 1e-6 };
     if obs.dropout {
         return noise.dropout * ego;
     }
