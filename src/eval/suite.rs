@@ -110,7 +110,7 @@ impl Default for PlannerSettings {
             pomcp: PomcpConfig {
                 budget: Budget::simulations(150),
                 max_depth: 6,
-                exploration: 25.0,
+                exploration: 8.0,
                 ..PomcpConfig::default()
             },
             despot: DespotConfig {

@@ -9,6 +9,7 @@
 use super::RowAction;
 use super::model::RowModel;
 use super::state::{Agent, CLEARED, EXITING, FAR, IN_BOX, LINE, NEAR, Other, RowState};
+use crate::pomdp::Pomdp;
 use crate::sim::geometry::{Approach, Route};
 use crate::sim::rules::tie_break;
 use crate::sim::world::Control;
@@ -271,7 +272,35 @@ pub(crate) fn other_outcomes(
             ]
         }
     };
-    v.into_iter().filter(|(_, p)| *p > 0.0).collect()
+    // Before it commits, a driver may change their mind: route and compliance are redrawn
+    // with a small probability (which also keeps a particle filter from losing them).
+    let change = d.intent_change;
+    if change <= 0.0 || a.entered() {
+        return v.into_iter().filter(|(_, p)| *p > 0.0).collect();
+    }
+    let mut out = Vec::with_capacity(v.len() * 6);
+    for (next, p) in v {
+        let Some(n) = next else { continue };
+        for (route, pr) in Route::ALL.iter().zip(d.route_prior) {
+            for (runner, pc) in [(false, 1.0 - d.runner_prior), (true, d.runner_prior)] {
+                let mut q = change * pr * pc;
+                if *route == n.route && runner == n.runner {
+                    q += 1.0 - change;
+                }
+                if p * q > 0.0 {
+                    out.push((
+                        Some(Other {
+                            route: *route,
+                            runner,
+                            ..n
+                        }),
+                        p * q,
+                    ));
+                }
+            }
+        }
+    }
+    out
 }
 
 /// The possible next states of crosswalk `c` (steps a pedestrian still needs).
@@ -335,29 +364,13 @@ pub(crate) fn settle(
         reward += r.collision;
         next.crashed = true;
     }
-    let before_line = !s.ego.entered();
-    let pedestrian = s.crosswalks.iter().any(|c| *c > 0);
-    let must_stop = model.context.control == Control::AllWayStop && !s.ego.stopped_once;
-    if before_line && action != RowAction::Stop {
-        if pedestrian {
-            reward += r.creep;
-        }
-        if must_stop {
-            reward += r.rolling_stop;
-        }
+    // The recommendation the right-of-way rules prescribe in the true state (what the
+    // oracle would say): a correct STOP, YIELD or GO is part of safe and efficient passage.
+    if model.oracle_action(s) == Some(action) {
+        reward += r.rule;
     }
-    if before_line
-        && action == RowAction::Go
-        && (ego_must_yield(model, s) || runner_threat(model, s))
-    {
-        reward += r.failure_to_yield;
-    }
-    if action == RowAction::Stop {
-        if s.ego.entered() {
-            reward += r.blocking;
-        } else if !pedestrian && !must_stop {
-            reward += r.needless_stop;
-        }
+    if action == RowAction::Stop && s.ego.entered() {
+        reward += r.blocking;
     }
     reward
 }

@@ -49,12 +49,15 @@ pub struct DynamicsConfig {
     pub dry_slide: f64,
     /// ... and on a slippery road. Default 0.25.
     pub slippery_slide: f64,
-    /// A vehicle comes into view on an empty approach. Default 0.03.
+    /// A vehicle comes into view on an empty approach. Default 0.01.
     pub spawn: f64,
     /// Route of a vehicle that comes into view: straight, left, right. Default 0.5/0.3/0.2.
     pub route_prior: [f64; 3],
     /// A vehicle that comes into view is a stop-runner. Default 0.05.
     pub runner_prior: f64,
+    /// A driver who has not entered redraws route and compliance from the priors (changes
+    /// their mind), per step. Default 0.03.
+    pub intent_change: f64,
     /// A pedestrian steps onto a clear crosswalk of the ego's. Default 0.01.
     pub pedestrian_spawn: f64,
     /// Steps a pedestrian takes to cross. Default 6.
@@ -72,9 +75,10 @@ impl Default for DynamicsConfig {
             yield_advance: 0.7,
             dry_slide: 0.02,
             slippery_slide: 0.25,
-            spawn: 0.03,
+            spawn: 0.01,
             route_prior: [0.5, 0.3, 0.2],
             runner_prior: 0.05,
+            intent_change: 0.03,
             pedestrian_spawn: 0.01,
             pedestrian_steps: 6,
         }
@@ -92,19 +96,11 @@ pub struct RewardConfig {
     pub collision: f64,
     /// Entering against the right of way, or without the all-way stop. Default −30.
     pub violation: f64,
-    /// Anything but STOP before the line while a pedestrian is on one of the ego's
-    /// crosswalks. Default −5.
-    pub creep: f64,
-    /// Anything but STOP before the line of an all-way stop the ego has not yet made.
-    /// Default −5.
-    pub rolling_stop: f64,
-    /// GO before the line while someone has right of way or a stop-runner is coming.
-    /// Default −5.
-    pub failure_to_yield: f64,
+    /// The recommendation matches what the right-of-way rules prescribe in the true state
+    /// (pedestrians first, the all-way stop, precedence, stop-runners). Default +5.
+    pub rule: f64,
     /// STOP inside the box. Default −5.
     pub blocking: f64,
-    /// STOP with no pedestrian and no stop sign to demand it (alarm fatigue). Default −2.
-    pub needless_stop: f64,
 }
 
 impl Default for RewardConfig {
@@ -114,11 +110,8 @@ impl Default for RewardConfig {
             cleared: 20.0,
             collision: -200.0,
             violation: -30.0,
-            creep: -5.0,
-            rolling_stop: -5.0,
-            failure_to_yield: -5.0,
+            rule: 5.0,
             blocking: -5.0,
-            needless_stop: -2.0,
         }
     }
 }
@@ -484,9 +477,8 @@ impl Pomdp for RowModel {
     fn reward_range(&self) -> (f64, f64) {
         let r = &self.config.rewards;
         (
-            r.collision + 2.0 * r.violation + r.creep + r.rolling_stop + r.failure_to_yield
-                - r.time,
-            r.cleared - r.time,
+            r.collision + 2.0 * r.violation + r.blocking - r.time,
+            r.cleared + r.rule - r.time,
         )
     }
 
