@@ -1,8 +1,13 @@
-//! The `rowguard` command line: `validate` checks the planners on the reference problems.
+//! The `rowguard` command line: `validate` checks the planners on the reference problems;
+//! `suite` runs the paper's scenario suite and writes its table, results and figures.
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
+use rowguard::eval::suite::{self, PlannerKind, SuiteConfig};
 use rowguard::eval::validate::{self, ValidateOptions};
+use rowguard::eval::{figures, report};
+use rowguard::planners::Budget;
+use rowguard::sim::scenario::{self as scenarios, GeneratorConfig, SuiteSeed};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -41,6 +46,145 @@ enum Command {
         #[arg(long)]
         no_progress: bool,
     },
+    /// Run the scenario suite (the paper's 60 by default) with every planner in closed loop
+    /// and write table.md, results.json, steps.csv and the figures to the output folder.
+    Suite(SuiteArgs),
+}
+
+/// Where the suite's observations come from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum Perception {
+    /// The noise model applied to the true state (the paper's noise).
+    Ideal,
+}
+
+#[derive(clap::Args, Debug)]
+struct SuiteArgs {
+    /// `paper60` for the paper's fixed suite, or any number for a fresh one.
+    #[arg(long, default_value = "paper60")]
+    seed: SuiteSeed,
+    /// Number of scenarios (default 60); the adversarial third comes first.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
+    scenarios: Option<u64>,
+    /// Comma-separated planners: fsm, qmdp, pomcp, despot.
+    #[arg(long, value_delimiter = ',', default_value = "fsm,qmdp,pomcp,despot")]
+    planners: Vec<PlannerKind>,
+    /// Output folder.
+    #[arg(long, default_value = "out/suite")]
+    out: PathBuf,
+    /// Perception path.
+    #[arg(long, value_enum, default_value_t = Perception::Ideal)]
+    perception: Perception,
+    /// POMCP simulations per decision (paper: 150).
+    #[arg(long, default_value_t = 150, value_parser = clap::value_parser!(u64).range(1..=10_000_000))]
+    pomcp_simulations: u64,
+    /// POMCP search depth (paper: 6).
+    #[arg(long, default_value_t = 6, value_parser = clap::value_parser!(u64).range(1..=200))]
+    pomcp_depth: u64,
+    /// POMCP UCB exploration constant.
+    #[arg(long, default_value_t = 8.0)]
+    pomcp_exploration: f64,
+    /// DESPOT scenarios K (paper: 32).
+    #[arg(long, default_value_t = 32, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+    despot_scenarios: u64,
+    /// DESPOT search depth D (paper: 4).
+    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u64).range(1..=200))]
+    despot_depth: u64,
+    /// DESPOT trials per decision (the paper gives none; a budget keeps runs deterministic).
+    #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(1..=10_000_000))]
+    despot_trials: u64,
+    /// Particles of the belief filter.
+    #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
+    particles: u64,
+    /// Worker threads (default: all cores).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=1024))]
+    jobs: Option<u64>,
+    /// Hide the progress bar.
+    #[arg(long)]
+    no_progress: bool,
+    /// Skip the figures.
+    #[arg(long)]
+    no_figures: bool,
+}
+
+fn run_suite(args: SuiteArgs) -> Result<ExitCode> {
+    if !(args.pomcp_exploration.is_finite() && args.pomcp_exploration >= 0.0) {
+        anyhow::bail!(
+            "--pomcp-exploration must be a finite non-negative number, got {}",
+            args.pomcp_exploration
+        );
+    }
+    let Perception::Ideal = args.perception;
+    let mut planners = args.planners.clone();
+    planners.sort();
+    planners.dedup();
+    let count = args
+        .scenarios
+        .map_or(args.seed.default_count(), |n| n as usize);
+    let list = scenarios::suite(&GeneratorConfig::default(), args.seed, count);
+    let mut config = SuiteConfig::default();
+    config.planners.pomcp.budget = Budget::simulations(args.pomcp_simulations);
+    config.planners.pomcp.max_depth = args.pomcp_depth as usize;
+    config.planners.pomcp.exploration = args.pomcp_exploration;
+    config.planners.despot.scenarios = args.despot_scenarios as usize;
+    config.planners.despot.max_depth = args.despot_depth as usize;
+    config.planners.despot.budget = Budget::simulations(args.despot_trials);
+    config.filter.particles = args.particles as usize;
+    let jobs = args.jobs.map_or_else(
+        || std::thread::available_parallelism().map_or(1, |n| n.get()),
+        |j| j as usize,
+    );
+    let bar = if args.no_progress {
+        indicatif::ProgressBar::hidden()
+    } else {
+        indicatif::ProgressBar::new((list.len() * planners.len()) as u64)
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "suite [{bar:40}] {pos}/{len} scenario runs {elapsed} (eta {eta})",
+        )
+        .expect("valid template")
+        .progress_chars("=> "),
+    );
+    let started = std::time::Instant::now();
+    let run = suite::run_suite(
+        &args.seed.to_string(),
+        list,
+        &planners,
+        &config,
+        jobs,
+        &|| bar.inc(1),
+    )?;
+    bar.finish_and_clear();
+    let elapsed = started.elapsed();
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let summary = report::summarise(&run);
+    let table = report::table_document(&summary);
+    let write = |name: &str, text: String| {
+        let path = args.out.join(name);
+        std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))
+    };
+    write("table.md", table.clone())?;
+    write("results.json", serde_json::to_string_pretty(&summary)?)?;
+    let steps = args.out.join("steps.csv");
+    report::write_steps_csv(&run, &steps)
+        .with_context(|| format!("writing {}", steps.display()))?;
+    println!("{table}");
+    if !args.no_figures {
+        let written = figures::write_all(&run, &summary, &args.out)?;
+        if let Some(why) = written.png_skipped {
+            eprintln!("warning: PNG figures skipped: {why}");
+        }
+    }
+    println!(
+        "{} scenarios x {} planners in {:.1} s; outputs in {}",
+        run.scenarios.len(),
+        planners.len(),
+        elapsed.as_secs_f64(),
+        args.out.display()
+    );
+    Ok(ExitCode::SUCCESS)
 }
 
 fn main() -> ExitCode {
@@ -56,6 +200,7 @@ fn main() -> ExitCode {
 fn run() -> Result<ExitCode> {
     let cli = Cli::parse();
     match cli.command {
+        Command::Suite(args) => run_suite(args),
         Command::Validate {
             quick,
             json,

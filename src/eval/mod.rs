@@ -2,8 +2,11 @@
 //!
 //! * [`validate`]: every planner on the reference problems (Tiger, RockSample), compared
 //!   with published values.
-//! * [`suite`]: the paper's scenario suite in closed loop; [`metrics`] scores its records.
+//! * [`suite`]: the paper's scenario suite in closed loop; [`metrics`] scores its records,
+//!   [`report`] writes the table, JSON and CSV, and [`figures`] draws the paper's figures.
 
+pub mod figures;
 pub mod metrics;
+pub mod report;
 pub mod suite;
 pub mod validate;

@@ -258,8 +258,11 @@ pub enum SuiteError {
 /// The solved QMDP components, shared by every scenario with the same control and route.
 #[derive(Default)]
 pub struct QmdpCache {
-    solved: Mutex<HashMap<(Control, Route), Arc<Vec<ValueIteration>>>>,
+    solved: Mutex<HashMap<(Control, Route), SolvedComponents>>,
 }
+
+/// The vehicle and pedestrian components, solved.
+type SolvedComponents = Arc<Vec<ValueIteration>>;
 
 impl QmdpCache {
     fn get(

@@ -163,7 +163,7 @@ impl SuiteSeed {
     pub fn value(self) -> u64 {
         match self {
             // "paper60" as ASCII.
-            SuiteSeed::Paper60 => 0x7061_7065_7236_30,
+            SuiteSeed::Paper60 => 0x0070_6170_6572_3630,
             SuiteSeed::Number(n) => n,
         }
     }

@@ -364,10 +364,11 @@ pub(crate) fn settle(
         reward += r.collision;
         next.crashed = true;
     }
-    // The recommendation the right-of-way rules prescribe in the true state (what the
-    // oracle would say): a correct STOP, YIELD or GO is part of safe and efficient passage.
-    if model.oracle_action(s) == Some(action) {
-        reward += r.rule;
+    // A recommendation other than the one the right-of-way rules prescribe in the true
+    // state (what the oracle would say) is a misjudgement. (A penalty, not a bonus for the
+    // right one: a bonus would pay the ego for dawdling.)
+    if model.oracle_action(s).is_some_and(|right| right != action) {
+        reward += r.misjudged;
     }
     if action == RowAction::Stop && s.ego.entered() {
         reward += r.blocking;

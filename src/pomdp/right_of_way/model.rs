@@ -96,9 +96,9 @@ pub struct RewardConfig {
     pub collision: f64,
     /// Entering against the right of way, or without the all-way stop. Default −30.
     pub violation: f64,
-    /// The recommendation matches what the right-of-way rules prescribe in the true state
-    /// (pedestrians first, the all-way stop, precedence, stop-runners). Default +5.
-    pub rule: f64,
+    /// The recommendation differs from what the right-of-way rules prescribe in the true
+    /// state (pedestrians first, the all-way stop, precedence, stop-runners). Default −5.
+    pub misjudged: f64,
     /// STOP inside the box. Default −5.
     pub blocking: f64,
 }
@@ -110,7 +110,7 @@ impl Default for RewardConfig {
             cleared: 20.0,
             collision: -200.0,
             violation: -30.0,
-            rule: 5.0,
+            misjudged: -5.0,
             blocking: -5.0,
         }
     }
@@ -477,8 +477,8 @@ impl Pomdp for RowModel {
     fn reward_range(&self) -> (f64, f64) {
         let r = &self.config.rewards;
         (
-            r.collision + 2.0 * r.violation + r.blocking - r.time,
-            r.cleared + r.rule - r.time,
+            r.collision + 2.0 * r.violation + r.blocking + r.misjudged - r.time,
+            r.cleared - r.time,
         )
     }
 
