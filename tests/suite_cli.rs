@@ -6,7 +6,15 @@ use std::process::Command;
 
 fn run_suite(out: &Path, seed: &str) -> serde_json::Value {
     let status = Command::new(env!("CARGO_BIN_EXE_rowguard"))
-        .args(["suite", "--seed", seed, "--scenarios", "9", "--no-progress", "--out"])
+        .args([
+            "suite",
+            "--seed",
+            seed,
+            "--scenarios",
+            "9",
+            "--no-progress",
+            "--out",
+        ])
         .arg(out)
         .output()
         .unwrap();
@@ -35,7 +43,12 @@ fn without_timing(mut v: serde_json::Value) -> serde_json::Value {
                     Some(k) => &mut p[k],
                 };
                 if let Some(o) = m.as_object_mut() {
-                    for k in ["processing_time_s", "p99_processing_time_s", "real_time_fraction", "belief_update_s"] {
+                    for k in [
+                        "processing_time_s",
+                        "p99_processing_time_s",
+                        "real_time_fraction",
+                        "belief_update_s",
+                    ] {
                         o.remove(k);
                     }
                 }
@@ -49,7 +62,16 @@ fn without_timing(mut v: serde_json::Value) -> serde_json::Value {
 fn writes_every_output_with_the_promised_names() {
     let out = dir("a");
     let r = run_suite(&out, "7");
-    for f in ["table.md", "results.json", "steps.csv", "radar.svg", "processing_time.svg", "heatmap.svg", "trajectories.svg", "reliability.svg"] {
+    for f in [
+        "table.md",
+        "results.json",
+        "steps.csv",
+        "radar.svg",
+        "processing_time.svg",
+        "heatmap.svg",
+        "trajectories.svg",
+        "reliability.svg",
+    ] {
         assert!(out.join(f).exists(), "{f} missing");
     }
     assert_eq!(r["seed"], "7");
@@ -70,15 +92,29 @@ fn writes_every_output_with_the_promised_names() {
         ] {
             assert!(m.get(k).is_some(), "{p}.{k} missing");
         }
-        for k in ["action_accuracy", "collision_free_rate", "flow_efficiency", "real_time_fraction", "ece"] {
+        for k in [
+            "action_accuracy",
+            "collision_free_rate",
+            "flow_efficiency",
+            "real_time_fraction",
+            "ece",
+        ] {
             let x = m[k].as_f64().unwrap();
             assert!((0.0..=1.0).contains(&x), "{p}.{k} = {x} is not a fraction");
         }
     }
     assert_eq!(r["per_scenario"].as_array().unwrap().len(), 9);
     // Adversarial scenarios come first: 3 of 9.
-    let adv: Vec<bool> = r["per_scenario"].as_array().unwrap().iter().map(|s| s["adversarial"].as_bool().unwrap()).collect();
-    assert_eq!(adv, [true, true, true, false, false, false, false, false, false]);
+    let adv: Vec<bool> = r["per_scenario"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["adversarial"].as_bool().unwrap())
+        .collect();
+    assert_eq!(
+        adv,
+        [true, true, true, false, false, false, false, false, false]
+    );
     let csv = std::fs::read_to_string(out.join("steps.csv")).unwrap();
     let header = csv.lines().next().unwrap();
     assert!(header.starts_with("scenario,adversarial,planner,step,time_s,scored,true_action,chosen_action,confidence,latency_s"));

@@ -72,11 +72,12 @@ fn font() -> Result<(), String> {
     .clone()
 }
 
-const COLORS: [RGBColor; 4] = [
+const COLORS: [RGBColor; 5] = [
     RGBColor(214, 39, 40),
     RGBColor(31, 119, 180),
     RGBColor(44, 160, 44),
     RGBColor(255, 127, 14),
+    RGBColor(100, 100, 100),
 ];
 
 fn color(p: PlannerKind) -> RGBColor {

@@ -73,7 +73,7 @@ pub fn records_of(run: &SuiteRun, planner: PlannerKind) -> Vec<&ScenarioRecord> 
 
 /// The planners present in a run, in the paper's order.
 pub fn planners_in(run: &SuiteRun) -> Vec<PlannerKind> {
-    PlannerKind::ALL
+    PlannerKind::WITH_ORACLE
         .iter()
         .copied()
         .filter(|p| run.records.iter().any(|r| r.planner == *p))
@@ -221,7 +221,7 @@ pub fn table_markdown(
     report: &SuiteReport,
     pick: fn(&PlannerSummary) -> &PlannerMetrics,
 ) -> String {
-    let names: Vec<&String> = PlannerKind::ALL
+    let names: Vec<&String> = PlannerKind::WITH_ORACLE
         .iter()
         .map(|p| p.name().to_string())
         .filter_map(|n| report.planners.keys().find(|k| **k == n))

@@ -49,15 +49,27 @@ pub enum PlannerKind {
     Pomcp,
     /// DESPOT.
     Despot,
+    /// Not a planner: the oracle's own labels from the true state, as a reference for what
+    /// perfect information achieves in the same closed loop.
+    Oracle,
 }
 
 impl PlannerKind {
-    /// All four, in the paper's column order.
+    /// The paper's four, in its column order.
     pub const ALL: [PlannerKind; 4] = [
         PlannerKind::Fsm,
         PlannerKind::Qmdp,
         PlannerKind::Pomcp,
         PlannerKind::Despot,
+    ];
+
+    /// The four and the oracle reference, in report order.
+    pub const WITH_ORACLE: [PlannerKind; 5] = [
+        PlannerKind::Fsm,
+        PlannerKind::Qmdp,
+        PlannerKind::Pomcp,
+        PlannerKind::Despot,
+        PlannerKind::Oracle,
     ];
 
     /// The name used on the command line and in reports.
@@ -67,6 +79,7 @@ impl PlannerKind {
             PlannerKind::Qmdp => "qmdp",
             PlannerKind::Pomcp => "pomcp",
             PlannerKind::Despot => "despot",
+            PlannerKind::Oracle => "oracle",
         }
     }
 
@@ -77,6 +90,7 @@ impl PlannerKind {
             PlannerKind::Qmdp => "QMDP",
             PlannerKind::Pomcp => "POMCP",
             PlannerKind::Despot => "DESPOT",
+            PlannerKind::Oracle => "Oracle",
         }
     }
 }
@@ -85,11 +99,13 @@ impl FromStr for PlannerKind {
     type Err = String;
 
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        PlannerKind::ALL
+        PlannerKind::WITH_ORACLE
             .iter()
             .copied()
             .find(|p| p.name().eq_ignore_ascii_case(s.trim()))
-            .ok_or_else(|| format!("unknown planner {s:?}: expected fsm, qmdp, pomcp or despot"))
+            .ok_or_else(|| {
+                format!("unknown planner {s:?}: expected fsm, qmdp, pomcp, despot or oracle")
+            })
     }
 }
 
@@ -287,15 +303,17 @@ impl QmdpCache {
     }
 }
 
-/// Builds planner `kind` for a session of `model`, seeded with `seed`.
+/// Builds planner `kind` for a session of `model`, seeded with `seed` (`None` for the
+/// oracle reference, which needs no planner).
 pub fn build_planner(
     kind: PlannerKind,
     model: &RowModel,
     settings: &PlannerSettings,
     cache: &QmdpCache,
     seed: u64,
-) -> Result<Box<dyn Planner<RowModel> + Send>, PlanError> {
-    Ok(match kind {
+) -> Result<Option<Box<dyn Planner<RowModel> + Send>>, PlanError> {
+    Ok(Some(match kind {
+        PlannerKind::Oracle => return Ok(None),
         PlannerKind::Fsm => Box::new(FsmPlanner::default()),
         PlannerKind::Qmdp => Box::new(FactoredQmdpPlanner::new(
             cache.get(model, &settings.qmdp)?,
@@ -318,7 +336,7 @@ pub fn build_planner(
             MajorityOraclePolicy,
             ClearingUpperBound,
         )?),
-    })
+    }))
 }
 
 /// The model of a scenario's session.
@@ -347,6 +365,53 @@ pub fn reference_run(scenario: &Scenario, config: &SimConfig) -> Vec<Option<f64>
         sim.run_interval();
     }
     sim.world.vehicles.iter().map(|v| v.cleared_at).collect()
+}
+
+/// The oracle reference's "decision": the label itself, with the true intents.
+fn oracle_decision(
+    label: Option<&oracle::Label>,
+    model: &RowModel,
+    world: &crate::sim::world::World,
+) -> Decision<RowAction> {
+    use crate::planners::{ActionValue, ConfidenceBasis, IntentMarginal, SearchStats, StopReason};
+    let action = label.map_or(RowAction::Go, |l| l.action);
+    let intents = label
+        .map(|l| {
+            l.intents
+                .iter()
+                .filter_map(|(id, intent)| {
+                    let mut probabilities = vec![0.0; Intent::ALL.len()];
+                    probabilities[*intent as usize] = 1.0;
+                    Some(IntentMarginal {
+                        subject: model.slot_of(world.vehicles[*id].approach)?,
+                        presence: 1.0,
+                        probabilities,
+                    })
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    Decision {
+        action,
+        confidence: 1.0,
+        confidence_basis: ConfidenceBasis::OracleMass,
+        action_values: RowAction::ALL
+            .iter()
+            .map(|a| ActionValue {
+                action: *a,
+                value: None,
+                visits: 0,
+            })
+            .collect(),
+        intents,
+        stats: SearchStats {
+            simulations: 0,
+            depth_reached: 0,
+            tree_nodes: 0,
+            elapsed: Duration::ZERO,
+            stop: StopReason::Converged,
+        },
+    }
 }
 
 fn predicted(decision: &Decision<RowAction>, slot: usize) -> Option<Intent> {
@@ -425,12 +490,17 @@ pub fn run_scenario(
         }
         // What happened since the last decision (before the first one, the driver's
         // cautious default) and what perception now reports.
-        planner.advance(&model, last_action, &obs);
+        if let Some(p) = planner.as_mut() {
+            p.advance(&model, last_action, &obs);
+        }
         let belief_update_s = update_start.elapsed().as_secs_f64();
         let b = belief.as_ref().expect("set above");
         let label = oracle::label(&sim.world);
         let start = Instant::now();
-        let outcome = planner.plan(&model, b);
+        let outcome = match planner.as_mut() {
+            Some(p) => p.plan(&model, b),
+            None => Ok(oracle_decision(label.as_ref(), &model, &sim.world)),
+        };
         let latency_s = start.elapsed().as_secs_f64();
         let action_values = match &outcome {
             Ok(d) => d.action_values.iter().map(|v| v.value).collect(),
