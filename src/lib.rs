@@ -25,7 +25,10 @@
 pub mod belief;
 pub mod eval;
 pub mod perception;
+pub mod pipeline;
 pub mod planners;
 pub mod pomdp;
 pub mod rng;
+pub mod sensors;
+pub mod service;
 pub mod sim;

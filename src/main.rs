@@ -3,7 +3,7 @@
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
-use rowguard::eval::suite::{self, PlannerKind, SuiteConfig};
+use rowguard::eval::suite::{self, PerceptionPath, PlannerKind, SuiteConfig};
 use rowguard::eval::validate::{self, ValidateOptions};
 use rowguard::eval::{figures, report};
 use rowguard::planners::Budget;
@@ -56,6 +56,9 @@ enum Command {
 enum Perception {
     /// The noise model applied to the true state (the paper's noise).
     Ideal,
+    /// A synthetic upstream stack's object lists through the perception stage, as the
+    /// service runs them.
+    Objects,
 }
 
 #[derive(clap::Args, Debug)]
@@ -114,7 +117,6 @@ fn run_suite(args: SuiteArgs) -> Result<ExitCode> {
             args.pomcp_exploration
         );
     }
-    let Perception::Ideal = args.perception;
     let mut planners = args.planners.clone();
     planners.sort();
     planners.dedup();
@@ -123,6 +125,10 @@ fn run_suite(args: SuiteArgs) -> Result<ExitCode> {
         .map_or(args.seed.default_count(), |n| n as usize);
     let list = scenarios::suite(&GeneratorConfig::default(), args.seed, count);
     let mut config = SuiteConfig::default();
+    config.perception_path = match args.perception {
+        Perception::Ideal => PerceptionPath::Ideal,
+        Perception::Objects => PerceptionPath::Objects,
+    };
     config.planners.pomcp.budget = Budget::simulations(args.pomcp_simulations);
     config.planners.pomcp.max_depth = args.pomcp_depth as usize;
     config.planners.pomcp.exploration = args.pomcp_exploration;

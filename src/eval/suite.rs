@@ -12,8 +12,9 @@
 //! Planning uses simulation budgets, so every quality figure is a function of the seed;
 //! wall-clock time is measured and compared with the deadline, not used to stop a search.
 
-use crate::belief::{ParticleFilter, ParticleFilterConfig};
+use crate::belief::ParticleFilterConfig;
 use crate::perception::ideal::{IdealPerception, IdealPerceptionConfig};
+use crate::pipeline::{PipelineError, SessionPipeline};
 use crate::planners::despot::{DespotConfig, DespotPlanner};
 use crate::planners::fsm::FsmPlanner;
 use crate::planners::pomcp::{PomcpConfig, PomcpPlanner};
@@ -25,7 +26,8 @@ use crate::pomdp::right_of_way::heuristics::{
     ClearingUpperBound, MajorityOraclePolicy, OracleRollout,
 };
 use crate::pomdp::right_of_way::{RowAction, RowConfig, RowContext, RowModel};
-use crate::rng::{child_rng, derive_seed};
+use crate::rng::child_rng;
+use crate::sensors::synthetic::{SyntheticObjectStack, SyntheticStackConfig};
 use crate::sim::geometry::{ConflictTable, Route};
 use crate::sim::oracle::{self, Intent};
 use crate::sim::scenario::Scenario;
@@ -143,13 +145,45 @@ impl Default for PlannerSettings {
     }
 }
 
+/// Where the suite's observations come from.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PerceptionPath {
+    /// The noise model on the true state (`--perception ideal`).
+    #[default]
+    Ideal,
+    /// A synthetic upstream stack's object lists through the perception stage, the path
+    /// the service runs (`--perception objects`).
+    Objects,
+}
+
+impl FromStr for PerceptionPath {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s.trim() {
+            "ideal" => Ok(PerceptionPath::Ideal),
+            "objects" => Ok(PerceptionPath::Objects),
+            other => Err(format!(
+                "unknown perception path {other:?}: expected ideal or objects"
+            )),
+        }
+    }
+}
+
 /// Settings of a suite run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SuiteConfig {
     /// The closed loop.
     pub sim: SimConfig,
-    /// The perception noise.
+    /// Which perception path the observations come through.
+    #[serde(default)]
+    pub perception_path: PerceptionPath,
+    /// The noise of the `ideal` path (its step length is the decision interval for both).
     pub perception: IdealPerceptionConfig,
+    /// The synthetic object-list stack of the `objects` path.
+    #[serde(default)]
+    pub objects: SyntheticStackConfig,
     /// The POMDP.
     pub model: RowConfig,
     /// The planners.
@@ -164,7 +198,9 @@ impl Default for SuiteConfig {
     fn default() -> Self {
         SuiteConfig {
             sim: SimConfig::default(),
+            perception_path: PerceptionPath::default(),
             perception: IdealPerceptionConfig::default(),
+            objects: SyntheticStackConfig::default(),
             model: RowConfig::default(),
             planners: PlannerSettings::default(),
             filter: ParticleFilterConfig {
@@ -434,23 +470,27 @@ pub fn run_scenario(
 ) -> Result<ScenarioRecord, SuiteError> {
     let model = scenario_model(scenario, &config.model, conflicts);
     let seed = scenario.seed;
-    let mut planner = build_planner(
+    let mut pipeline = SessionPipeline::new(
         kind,
-        &model,
+        model,
         &config.planners,
+        config.filter.clone(),
         cache,
-        derive_seed(seed, 10 + kind as u64),
+        seed,
+        &config.sim.layout,
+        config.perception.step_seconds,
     )
-    .map_err(|source| SuiteError::Planner {
-        planner: kind.name(),
-        source,
+    .map_err(|e| match e {
+        PipelineError::Planner { planner, source } => SuiteError::Planner { planner, source },
+        PipelineError::Belief(source) => SuiteError::Belief {
+            scenario: scenario.index,
+            source,
+        },
     })?;
     let perception = IdealPerception::new(config.perception.clone());
+    let stack = SyntheticObjectStack::new(config.objects.clone());
     let mut sensor_rng = child_rng(seed, 1);
-    let mut filter_rng = child_rng(seed, 2);
     let mut sim = Simulation::new(scenario, config.sim.clone());
-    let mut belief: Option<ParticleFilter<_>> = None;
-    let mut last_action = RowAction::Yield;
     let mut steps = Vec::new();
     let mut step = 0usize;
     while !sim.finished() {
@@ -459,47 +499,29 @@ pub fn run_scenario(
             sim.run_interval();
             continue;
         }
-        let obs = perception.observe(&sim.world, &model, &mut sensor_rng);
-        let update_start = Instant::now();
-        let mut recovered = false;
-        match belief.as_mut() {
-            None => {
-                let initial = model
-                    .initial_belief(&obs, config.filter.particles, &mut filter_rng)
-                    .map_err(|source| SuiteError::Belief {
-                        scenario: scenario.index,
-                        source,
-                    })?;
-                belief = Some(
-                    ParticleFilter::from_weighted(initial, config.filter.clone()).map_err(
-                        |source| SuiteError::Belief {
-                            scenario: scenario.index,
-                            source,
-                        },
-                    )?,
-                );
+        let obs = match config.perception_path {
+            PerceptionPath::Ideal => {
+                perception.observe(&sim.world, pipeline.model(), &mut sensor_rng)
             }
-            Some(b) => {
-                recovered = b
-                    .update(&model, last_action, &obs, &mut filter_rng)
-                    .recovery
-                    .is_some();
-                // The ego's own state is measured: set it rather than estimate it.
-                b.condition(|s| s.ego = obs.ego);
+            PerceptionPath::Objects => {
+                let frame = stack.render(&sim.world, &mut sensor_rng);
+                pipeline.perceive(&frame)
             }
-        }
-        // What happened since the last decision (before the first one, the driver's
-        // cautious default) and what perception now reports.
-        if let Some(p) = planner.as_mut() {
-            p.advance(&model, last_action, &obs);
-        }
-        let belief_update_s = update_start.elapsed().as_secs_f64();
-        let b = belief.as_ref().expect("set above");
+        };
+        let update = pipeline.update(&obs).map_err(|source| SuiteError::Belief {
+            scenario: scenario.index,
+            source,
+        })?;
+        let (recovered, belief_update_s) = (update.recovered, update.seconds);
         let label = oracle::label(&sim.world);
         let start = Instant::now();
-        let outcome = match planner.as_mut() {
-            Some(p) => p.plan(&model, b),
-            None => Ok(oracle_decision(label.as_ref(), &model, &sim.world)),
+        let outcome = match pipeline.plan() {
+            Some(r) => r,
+            None => Ok(oracle_decision(
+                label.as_ref(),
+                pipeline.model(),
+                &sim.world,
+            )),
         };
         let latency_s = start.elapsed().as_secs_f64();
         let action_values = match &outcome {
@@ -514,7 +536,8 @@ pub fn run_scenario(
                         l.intents
                             .iter()
                             .filter_map(|(id, intent)| {
-                                let slot = model.slot_of(sim.world.vehicles[*id].approach)?;
+                                let slot =
+                                    pipeline.model().slot_of(sim.world.vehicles[*id].approach)?;
                                 Some((slot, *intent, predicted(d, slot)))
                             })
                             .collect()
@@ -540,7 +563,7 @@ pub fn run_scenario(
             fallback,
         });
         sim.recommend(action);
-        last_action = action;
+        pipeline.commit(action);
         sim.run_interval();
         step += 1;
     }

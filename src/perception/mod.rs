@@ -4,3 +4,4 @@
 //!   paper's noise (`--perception ideal`).
 
 pub mod ideal;
+pub mod objects;

@@ -1,0 +1,356 @@
+//! Tracked objects to the POMDP observation: the perception stage every object list goes
+//! through, whether it comes from an upstream stack in a frame or, later, from our own
+//! fusion.
+//!
+//! Each vehicle is placed on the intersection's map (an approach's inbound lane, the box,
+//! or a road's outbound lane) and remembered by track id, so that a vehicle keeps its
+//! approach once it has entered the box. From the map position follow its zone; from its
+//! speed whether it moves; from its speed between frames whether it brakes for its line;
+//! from the first frame it stood at its line (or passed it) its arrival step, and from that
+//! its order against the ego's. Pedestrians count on a crosswalk when they stand inside
+//! its band. What the list says it could not see stays marked as occluded; a frame with no
+//! object list is a dropout.
+
+use crate::pomdp::right_of_way::RowModel;
+use crate::pomdp::right_of_way::observation::{
+    CrosswalkView, Cue, Order, RowObservation, VehicleView,
+};
+use crate::pomdp::right_of_way::state::{Agent, CLEARED, EXITING, FAR, IN_BOX, LINE, MID, NEAR};
+use crate::sensors::{Frame, ObjectClass, RoadSurface, TurnSignal};
+use crate::sim::geometry::{Approach, Layout};
+use crate::sim::world::{ARRIVAL_ZONE, STOPPED_SPEED};
+use std::collections::HashMap;
+
+/// Where a point lies on the intersection's map.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Location {
+    /// On the inbound lane of an approach, `s` metres past its stop line (negative before
+    /// it; up to the box edge).
+    Inbound {
+        /// Which approach.
+        approach: Approach,
+        /// Arc length from the stop line.
+        s: f64,
+    },
+    /// Inside the box.
+    Box,
+    /// On the outbound lane of a road, `d` metres from the centre.
+    Outbound {
+        /// Which road.
+        road: Approach,
+        /// Distance from the centre.
+        d: f64,
+    },
+    /// Nowhere on the map.
+    Off,
+}
+
+/// The map of one intersection layout.
+#[derive(Clone, Debug)]
+pub struct IntersectionMap {
+    layout: Layout,
+    /// How far from the centre a vehicle on an outbound lane counts as cleared.
+    cleared_at: f64,
+    /// Length of a crosswalk across its road.
+    crossing_length: f64,
+}
+
+impl IntersectionMap {
+    /// The map of `layout`.
+    pub fn new(layout: &Layout) -> Self {
+        IntersectionMap {
+            layout: layout.clone(),
+            cleared_at: layout.crosswalk_band().1 + 6.0,
+            crossing_length: 2.0 * layout.lane_width + 2.0,
+        }
+    }
+
+    fn along_and_across(p: (f64, f64), road: Approach) -> (f64, f64) {
+        let (ox, oy) = road.outward();
+        // Across: positive on the inbound lane (right of inbound traffic).
+        (p.0 * ox + p.1 * oy, p.0 * -oy + p.1 * ox)
+    }
+
+    /// Where `p` lies.
+    pub fn locate(&self, p: (f64, f64)) -> Location {
+        let h = self.layout.half_box();
+        let w = self.layout.lane_width;
+        if p.0.abs() <= h && p.1.abs() <= h {
+            return Location::Box;
+        }
+        for road in Approach::ALL {
+            let (d, across) = Self::along_and_across(p, road);
+            if d <= h || across.abs() > w + 1.0 {
+                continue;
+            }
+            return if across >= 0.0 {
+                Location::Inbound {
+                    approach: road,
+                    s: self.layout.stop_line() - d,
+                }
+            } else {
+                Location::Outbound { road, d }
+            };
+        }
+        Location::Off
+    }
+
+    /// The zone of a vehicle at `location`.
+    pub fn zone(&self, location: Location) -> Option<i8> {
+        Some(match location {
+            Location::Inbound { s, .. } => {
+                let d = -s;
+                if s >= 0.0 {
+                    IN_BOX
+                } else if d < 1.5 {
+                    LINE
+                } else if d < 8.0 {
+                    NEAR
+                } else if d < 16.0 {
+                    MID
+                } else {
+                    FAR
+                }
+            }
+            Location::Box => IN_BOX,
+            Location::Outbound { d, .. } if d >= self.cleared_at => CLEARED,
+            Location::Outbound { .. } => EXITING,
+            Location::Off => return None,
+        })
+    }
+
+    /// Whether a pedestrian at `p` is on the crosswalk of `road`.
+    pub fn on_crosswalk(&self, p: (f64, f64), road: Approach) -> bool {
+        let (near, far) = self.layout.crosswalk_band();
+        let (d, across) = Self::along_and_across(p, road);
+        (near..=far).contains(&d) && across.abs() < self.crossing_length / 2.0 - 0.05
+    }
+}
+
+/// What the stage remembers of one vehicle track.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct TrackMemory {
+    approach: Approach,
+    last_time: f64,
+    last_speed: f64,
+    arrival: Option<u8>,
+}
+
+/// What the stage remembers of the ego.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct EgoMemory {
+    stopped_once: bool,
+    arrival: Option<u8>,
+}
+
+/// The perception stage of one session.
+#[derive(Clone, Debug)]
+pub struct ObjectPerception {
+    map: IntersectionMap,
+    step_seconds: f64,
+    tracks: HashMap<u64, TrackMemory>,
+    ego: EgoMemory,
+}
+
+/// Braking harder than this (m/s²) while approaching counts as decelerating.
+const BRAKING: f64 = -0.5;
+
+fn arrived(location: Location, moving: bool) -> bool {
+    match location {
+        Location::Inbound { s, .. } => s >= 0.0 || (s > -ARRIVAL_ZONE && !moving),
+        Location::Box | Location::Outbound { .. } => true,
+        Location::Off => false,
+    }
+}
+
+impl ObjectPerception {
+    /// The stage for `layout`, with decisions every `step_seconds`.
+    pub fn new(layout: &Layout, step_seconds: f64) -> Self {
+        ObjectPerception {
+            map: IntersectionMap::new(layout),
+            step_seconds: if step_seconds.is_finite() && step_seconds > 0.0 {
+                step_seconds
+            } else {
+                1.0
+            },
+            tracks: HashMap::new(),
+            ego: EgoMemory::default(),
+        }
+    }
+
+    /// Vehicle tracks remembered.
+    pub fn tracks(&self) -> usize {
+        self.tracks.len()
+    }
+
+    fn step_of(&self, t: f64) -> u8 {
+        (t / self.step_seconds + 1e-9).floor().clamp(0.0, 250.0) as u8
+    }
+
+    /// The observation of a (validated) frame for the session `model` describes.
+    pub fn observe(&mut self, frame: &Frame, model: &RowModel) -> RowObservation {
+        let t = frame.timestamp_s;
+        let step = self.step_of(t);
+        let ego_location = self.map.locate((frame.ego.x, frame.ego.y));
+        let ego_moving = frame.ego.speed >= STOPPED_SPEED;
+        if let Location::Inbound { s, approach } = ego_location
+            && approach == model.context.ego_approach
+            && s > -ARRIVAL_ZONE
+            && s <= 0.5
+            && !ego_moving
+        {
+            self.ego.stopped_once = true;
+        }
+        if self.ego.arrival.is_none() && arrived(ego_location, ego_moving) {
+            self.ego.arrival = Some(step);
+        }
+        let ego = Agent {
+            zone: self.map.zone(ego_location).unwrap_or(FAR),
+            moving: ego_moving,
+            stopped_once: self.ego.stopped_once,
+            arrival: self.ego.arrival,
+        };
+        let Some(list) = &frame.objects else {
+            return RowObservation {
+                ego,
+                vehicles: [VehicleView::Occluded; 3],
+                crosswalks: [CrosswalkView::Occluded; 2],
+                slippery_hint: false,
+                dropout: true,
+            };
+        };
+        // The best candidate per slot: the vehicle farthest along, not yet cleared.
+        let mut best: [Option<(f64, VehicleView)>; 3] = [None; 3];
+        for o in list
+            .objects
+            .iter()
+            .filter(|o| o.class == ObjectClass::Vehicle)
+        {
+            let location = self.map.locate((o.x, o.y));
+            let approach = match (location, self.tracks.get(&o.id)) {
+                (Location::Inbound { approach, .. }, _) => approach,
+                (_, Some(m)) => m.approach,
+                _ => continue,
+            };
+            if approach == model.context.ego_approach {
+                continue;
+            }
+            let Some(slot) = model.slot_of(approach) else {
+                continue;
+            };
+            let speed = o.speed();
+            let moving = speed >= STOPPED_SPEED;
+            let memory = self.tracks.entry(o.id).or_insert(TrackMemory {
+                approach,
+                last_time: t,
+                last_speed: speed,
+                arrival: None,
+            });
+            let dt = t - memory.last_time;
+            let accel = if dt > 1e-6 {
+                (speed - memory.last_speed) / dt
+            } else {
+                0.0
+            };
+            memory.last_time = t;
+            memory.last_speed = speed;
+            if memory.arrival.is_none() && arrived(location, moving) {
+                memory.arrival = Some(step);
+            }
+            let arrival = memory.arrival;
+            let Some(zone) = self.map.zone(location) else {
+                continue;
+            };
+            if zone == CLEARED {
+                continue;
+            }
+            let (progress, approaching) = match location {
+                Location::Inbound { s, .. } => (s, moving && (-16.0..-1.5).contains(&s)),
+                Location::Box => (100.0, false),
+                Location::Outbound { d, .. } => (200.0 + d, false),
+                Location::Off => continue,
+            };
+            let view = VehicleView::Seen {
+                zone,
+                moving,
+                decelerating: approaching && accel < BRAKING,
+                cue: match o.turn_signal {
+                    TurnSignal::Left => Cue::Left,
+                    TurnSignal::Right => Cue::Right,
+                    TurnSignal::Off | TurnSignal::Unknown => Cue::None,
+                },
+                order: Order::between(arrival, self.ego.arrival),
+            };
+            if best[slot].is_none_or(|(p, _)| progress > p) {
+                best[slot] = Some((progress, view));
+            }
+        }
+        let mut vehicles = [VehicleView::Absent; 3];
+        for (k, v) in vehicles.iter_mut().enumerate() {
+            *v = match best[k] {
+                Some((_, view)) => view,
+                None if list.occluded_approaches.contains(&model.slot_approach(k)) => {
+                    VehicleView::Occluded
+                }
+                None => VehicleView::Absent,
+            };
+        }
+        let roads = [
+            model.context.ego_approach,
+            model.context.ego_route.exit(model.context.ego_approach),
+        ];
+        let mut crosswalks = [CrosswalkView::Clear; 2];
+        for (c, road) in roads.iter().enumerate() {
+            let occupied = list.objects.iter().any(|o| {
+                matches!(o.class, ObjectClass::Pedestrian | ObjectClass::Cyclist)
+                    && self.map.on_crosswalk((o.x, o.y), *road)
+            });
+            crosswalks[c] = if occupied {
+                CrosswalkView::Occupied
+            } else if list.occluded_crosswalks.contains(road) {
+                CrosswalkView::Occluded
+            } else {
+                CrosswalkView::Clear
+            };
+        }
+        RowObservation {
+            ego,
+            vehicles,
+            crosswalks,
+            slippery_hint: list.road_surface == RoadSurface::Slippery,
+            dropout: false,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::geometry::{Path, Route};
+
+    #[test]
+    fn the_map_agrees_with_the_paths() {
+        let layout = Layout::default();
+        let map = IntersectionMap::new(&layout);
+        for from in Approach::ALL {
+            for route in Route::ALL {
+                let path = Path::new(&layout, from, route);
+                let mut s = -40.0;
+                while s < path.end + 3.0 {
+                    let p = path.position(s);
+                    let want = crate::pomdp::right_of_way::state::zone_of(s, &path);
+                    let got = map.zone(map.locate(p)).expect("on the map");
+                    // Within a step of the zone boundaries the two may differ by one zone.
+                    let edge = [-16.0, -8.0, -1.5, 0.0, path.box_exit, path.end]
+                        .iter()
+                        .any(|b| (s - b).abs() < 0.6);
+                    assert!(
+                        got == want || edge,
+                        "{from:?} {route:?} s={s}: map {got}, path {want}"
+                    );
+                    s += 0.25;
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,2 @@
+//! The decision service.
+pub mod proto;
