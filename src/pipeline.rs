@@ -10,7 +10,7 @@ use crate::eval::suite::{PlannerKind, PlannerSettings, QmdpCache, build_planner}
 use crate::perception::objects::ObjectPerception;
 use crate::planners::{Decision, PlanError, Planner};
 use crate::pomdp::right_of_way::observation::RowObservation;
-use crate::pomdp::right_of_way::state::RowState;
+use crate::pomdp::right_of_way::state::{LINE, RowState};
 use crate::pomdp::right_of_way::{RowAction, RowModel};
 use crate::rng::{SimRng, child_rng, derive_seed};
 use crate::sensors::Frame;
@@ -42,6 +42,69 @@ pub struct UpdateOutcome {
     pub seconds: f64,
 }
 
+/// Why a decision is the conservative fallback rather than the planner's.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Fallback {
+    /// No fresh perception for longer than the staleness bound.
+    Stale {
+        /// Seconds since the last frame with perception data.
+        seconds: f64,
+    },
+    /// The planner failed.
+    Planner(String),
+    /// The planner did not answer within the deadline (decided by the service).
+    DeadlineMissed {
+        /// The deadline, milliseconds.
+        deadline_ms: f64,
+    },
+}
+
+impl std::fmt::Display for Fallback {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Fallback::Stale { seconds } => write!(
+                f,
+                "no fresh perception for {seconds:.1} s: conservative fallback"
+            ),
+            Fallback::Planner(e) => write!(f, "planner failed ({e}): conservative fallback"),
+            Fallback::DeadlineMissed { deadline_ms } => write!(
+                f,
+                "planner missed the {deadline_ms} ms deadline: conservative fallback"
+            ),
+        }
+    }
+}
+
+/// The conservative action: STOP while the ego has not entered the box, YIELD (clear with
+/// caution) once it has. Never GO.
+pub fn fallback_action(ego_zone: i8) -> RowAction {
+    if ego_zone >= LINE {
+        RowAction::Stop
+    } else {
+        RowAction::Yield
+    }
+}
+
+/// Default staleness bound: with no perception data for longer than this, seconds, the
+/// pipeline falls back.
+pub const DEFAULT_STALENESS_S: f64 = 2.5;
+
+/// One step's result.
+#[derive(Clone, Debug)]
+pub struct StepResult {
+    /// The action the driver is told.
+    pub action: RowAction,
+    /// The planner's decision (absent when it failed, or when the pipeline fell back
+    /// before planning).
+    pub decision: Option<Decision<RowAction>>,
+    /// Set when `action` is the fallback.
+    pub fallback: Option<Fallback>,
+    /// The belief update.
+    pub update: UpdateOutcome,
+    /// Wall-clock time of planning, seconds.
+    pub plan_s: f64,
+}
+
 /// The per-session state from perception to the planner.
 pub struct SessionPipeline {
     kind: PlannerKind,
@@ -52,6 +115,8 @@ pub struct SessionPipeline {
     belief: Option<ParticleFilter<RowState>>,
     perception: ObjectPerception,
     last_action: RowAction,
+    staleness_s: f64,
+    last_fresh_s: Option<f64>,
 }
 
 impl SessionPipeline {
@@ -87,6 +152,8 @@ impl SessionPipeline {
             belief: None,
             perception: ObjectPerception::new(layout, step_seconds),
             last_action: RowAction::Yield,
+            staleness_s: DEFAULT_STALENESS_S,
+            last_fresh_s: None,
         })
     }
 
@@ -156,5 +223,56 @@ impl SessionPipeline {
     /// Records the action the driver was told, which the next update conditions on.
     pub fn commit(&mut self, action: RowAction) {
         self.last_action = action;
+    }
+
+    /// Sets the staleness bound, seconds.
+    pub fn set_staleness(&mut self, seconds: f64) {
+        if seconds.is_finite() && seconds > 0.0 {
+            self.staleness_s = seconds;
+        }
+    }
+
+    /// The whole step at time `time_s`: the belief update, the staleness guard, the planner
+    /// (or `reference` where there is none, for the suite's oracle column), the fallback on
+    /// failure, and the commit of the action.
+    pub fn step(
+        &mut self,
+        obs: &RowObservation,
+        time_s: f64,
+        reference: impl FnOnce(&RowModel) -> Decision<RowAction>,
+    ) -> Result<StepResult, BeliefError> {
+        let update = self.update(obs)?;
+        if !obs.dropout {
+            self.last_fresh_s = Some(time_s);
+        }
+        let since = time_s - self.last_fresh_s.unwrap_or(f64::NEG_INFINITY);
+        let start = Instant::now();
+        let (decision, fallback) = if since > self.staleness_s {
+            (
+                None,
+                Some(Fallback::Stale {
+                    seconds: since.min(1e9),
+                }),
+            )
+        } else {
+            match self.plan() {
+                Some(Ok(d)) => (Some(d), None),
+                Some(Err(e)) => (None, Some(Fallback::Planner(e.to_string()))),
+                None => (Some(reference(&self.model)), None),
+            }
+        };
+        let plan_s = start.elapsed().as_secs_f64();
+        let action = match (&decision, &fallback) {
+            (Some(d), None) => d.action,
+            _ => fallback_action(obs.ego.zone),
+        };
+        self.commit(action);
+        Ok(StepResult {
+            action,
+            decision,
+            fallback,
+            update,
+            plan_s,
+        })
     }
 }

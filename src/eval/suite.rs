@@ -37,7 +37,7 @@ use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::str::FromStr;
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// The planners of the suite.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
@@ -508,28 +508,22 @@ pub fn run_scenario(
                 pipeline.perceive(&frame)
             }
         };
-        let update = pipeline.update(&obs).map_err(|source| SuiteError::Belief {
-            scenario: scenario.index,
-            source,
-        })?;
-        let (recovered, belief_update_s) = (update.recovered, update.seconds);
         let label = oracle::label(&sim.world);
-        let start = Instant::now();
-        let outcome = match pipeline.plan() {
-            Some(r) => r,
-            None => Ok(oracle_decision(
-                label.as_ref(),
-                pipeline.model(),
-                &sim.world,
-            )),
-        };
-        let latency_s = start.elapsed().as_secs_f64();
-        let action_values = match &outcome {
-            Ok(d) => d.action_values.iter().map(|v| v.value).collect(),
-            Err(_) => vec![None; 3],
-        };
-        let (action, confidence, simulations, intents, fallback) = match &outcome {
-            Ok(d) => {
+        let world = &sim.world;
+        let result = pipeline
+            .step(&obs, world.time, |model| {
+                oracle_decision(label.as_ref(), model, world)
+            })
+            .map_err(|source| SuiteError::Belief {
+                scenario: scenario.index,
+                source,
+            })?;
+        let (recovered, belief_update_s) = (result.update.recovered, result.update.seconds);
+        let latency_s = result.plan_s;
+        let action = result.action;
+        let fallback = result.fallback.as_ref().map(|f| f.to_string());
+        let (action_values, confidence, simulations, intents) = match &result.decision {
+            Some(d) => {
                 let intents = label
                     .as_ref()
                     .map(|l| {
@@ -537,15 +531,20 @@ pub fn run_scenario(
                             .iter()
                             .filter_map(|(id, intent)| {
                                 let slot =
-                                    pipeline.model().slot_of(sim.world.vehicles[*id].approach)?;
+                                    pipeline.model().slot_of(world.vehicles[*id].approach)?;
                                 Some((slot, *intent, predicted(d, slot)))
                             })
                             .collect()
                     })
                     .unwrap_or_default();
-                (d.action, d.confidence, d.stats.simulations, intents, None)
+                (
+                    d.action_values.iter().map(|v| v.value).collect(),
+                    d.confidence,
+                    d.stats.simulations,
+                    intents,
+                )
             }
-            Err(e) => (RowAction::Yield, 0.0, 0, Vec::new(), Some(e.to_string())),
+            None => (vec![None; 3], 0.0, 0, Vec::new()),
         };
         steps.push(StepRecord {
             step,
@@ -563,7 +562,6 @@ pub fn run_scenario(
             fallback,
         });
         sim.recommend(action);
-        pipeline.commit(action);
         sim.run_interval();
         step += 1;
     }
