@@ -1,5 +1,6 @@
 //! The `rowguard` command line: `validate` checks the planners on the reference problems;
-//! `suite` runs the paper's scenario suite and writes its table, results and figures.
+//! `suite` runs the paper's scenario suite and writes its table, results and figures;
+//! `serve` runs the decision service.
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
@@ -7,6 +8,8 @@ use rowguard::eval::suite::{self, PerceptionPath, PlannerKind, SuiteConfig};
 use rowguard::eval::validate::{self, ValidateOptions};
 use rowguard::eval::{figures, report};
 use rowguard::planners::Budget;
+use rowguard::service::server::{self, LogFormat, ServeConfig};
+use rowguard::service::telemetry;
 use rowguard::sim::scenario::{self as scenarios, GeneratorConfig, SuiteSeed};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -49,6 +52,111 @@ enum Command {
     /// Run the scenario suite (the paper's 60 by default) with every planner in closed loop
     /// and write table.md, results.json, steps.csv and the figures to the output folder.
     Suite(SuiteArgs),
+    /// Serve decisions: gRPC (default :50051) and REST (default :8080) over one core.
+    Serve(ServeArgs),
+}
+
+/// Flags of `serve`; each also reads `ROWGUARD_<NAME>` and overrides the `--config` file.
+#[derive(clap::Args, Debug)]
+struct ServeArgs {
+    /// TOML file with any of the settings (see docs/API.md).
+    #[arg(long, env = "ROWGUARD_CONFIG", value_name = "PATH")]
+    config: Option<PathBuf>,
+    /// gRPC address, HOST:PORT (port 0: a free port).
+    #[arg(long, env = "ROWGUARD_GRPC_ADDR", value_name = "HOST:PORT")]
+    grpc_addr: Option<String>,
+    /// REST address, HOST:PORT (port 0: a free port).
+    #[arg(long, env = "ROWGUARD_HTTP_ADDR", value_name = "HOST:PORT")]
+    http_addr: Option<String>,
+    /// Log format.
+    #[arg(long, env = "ROWGUARD_LOG_FORMAT", value_enum)]
+    log_format: Option<LogFormat>,
+    /// Most open sessions.
+    #[arg(long, env = "ROWGUARD_MAX_SESSIONS", value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
+    max_sessions: Option<u64>,
+    /// Idle sessions are closed after this many seconds.
+    #[arg(long, env = "ROWGUARD_IDLE_TIMEOUT_S")]
+    idle_timeout_s: Option<f64>,
+    /// Default time allowed per frame, milliseconds.
+    #[arg(long, env = "ROWGUARD_DEADLINE_MS")]
+    deadline_ms: Option<f64>,
+    /// Planning threads (0: one per core).
+    #[arg(long, env = "ROWGUARD_COMPUTE_THREADS", value_parser = clap::value_parser!(u64).range(0..=1024))]
+    compute_threads: Option<u64>,
+    /// Largest request message, bytes.
+    #[arg(long, env = "ROWGUARD_MAX_MESSAGE_BYTES", value_parser = clap::value_parser!(u64).range(1024..=1_073_741_824))]
+    max_message_bytes: Option<u64>,
+    /// Seconds shutdown waits for in-flight work.
+    #[arg(long, env = "ROWGUARD_DRAIN_TIMEOUT_S")]
+    drain_timeout_s: Option<f64>,
+}
+
+fn positive(name: &str, v: f64) -> Result<f64> {
+    if v.is_finite() && v > 0.0 {
+        Ok(v)
+    } else {
+        anyhow::bail!("{name} must be a finite positive number, got {v}")
+    }
+}
+
+fn serve_config(args: ServeArgs) -> Result<ServeConfig> {
+    let mut c = match &args.config {
+        Some(path) => ServeConfig::from_file(path)?,
+        None => ServeConfig::default(),
+    };
+    if let Some(v) = args.grpc_addr {
+        c.grpc_addr = v;
+    }
+    if let Some(v) = args.http_addr {
+        c.http_addr = v;
+    }
+    if let Some(v) = args.log_format {
+        c.log_format = v;
+    }
+    if let Some(v) = args.max_sessions {
+        c.core.max_sessions = v as usize;
+    }
+    if let Some(v) = args.idle_timeout_s {
+        c.core.idle_timeout_s = positive("--idle-timeout-s", v)?;
+    }
+    if let Some(v) = args.deadline_ms {
+        c.core.deadline_ms = positive("--deadline-ms", v)?;
+    }
+    if let Some(v) = args.compute_threads {
+        c.core.compute_threads = v as usize;
+    }
+    if let Some(v) = args.max_message_bytes {
+        c.max_message_bytes = v as usize;
+    }
+    if let Some(v) = args.drain_timeout_s {
+        c.drain_timeout_s = positive("--drain-timeout-s", v)?;
+    }
+    positive("idle_timeout_s", c.core.idle_timeout_s)?;
+    positive("deadline_ms", c.core.deadline_ms)?;
+    positive("staleness_s", c.core.staleness_s)?;
+    Ok(c)
+}
+
+fn run_serve(args: ServeArgs) -> Result<ExitCode> {
+    let config = serve_config(args)?;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("starting the Tokio runtime")?;
+    runtime.block_on(async move {
+        let telemetry = telemetry::init(config.log_format)?;
+        if telemetry.exporting() {
+            tracing::info!("exporting traces over OTLP");
+        }
+        let server = server::start(config).await?;
+        server::termination().await;
+        server.shutdown().await;
+        // The exporter's shutdown blocks; keep it off the reactor.
+        tokio::task::spawn_blocking(move || telemetry.shutdown())
+            .await
+            .context("flushing traces")?;
+        Ok(ExitCode::SUCCESS)
+    })
 }
 
 /// Where the suite's observations come from.
@@ -124,10 +232,12 @@ fn run_suite(args: SuiteArgs) -> Result<ExitCode> {
         .scenarios
         .map_or(args.seed.default_count(), |n| n as usize);
     let list = scenarios::suite(&GeneratorConfig::default(), args.seed, count);
-    let mut config = SuiteConfig::default();
-    config.perception_path = match args.perception {
-        Perception::Ideal => PerceptionPath::Ideal,
-        Perception::Objects => PerceptionPath::Objects,
+    let mut config = SuiteConfig {
+        perception_path: match args.perception {
+            Perception::Ideal => PerceptionPath::Ideal,
+            Perception::Objects => PerceptionPath::Objects,
+        },
+        ..SuiteConfig::default()
     };
     config.planners.pomcp.budget = Budget::simulations(args.pomcp_simulations);
     config.planners.pomcp.max_depth = args.pomcp_depth as usize;
@@ -207,6 +317,7 @@ fn run() -> Result<ExitCode> {
     let cli = Cli::parse();
     match cli.command {
         Command::Suite(args) => run_suite(args),
+        Command::Serve(args) => run_serve(args),
         Command::Validate {
             quick,
             json,

@@ -105,6 +105,23 @@ pub struct StepResult {
     pub plan_s: f64,
 }
 
+/// Where there is no planner (the suite's oracle column), what gives the decision.
+pub type ReferenceDecision<'a> = &'a dyn Fn(&RowModel) -> Decision<RowAction>;
+
+/// What every pipeline of a run or a service shares.
+pub struct PipelineSetup<'a> {
+    /// Planner settings.
+    pub settings: &'a PlannerSettings,
+    /// The belief filter.
+    pub filter: ParticleFilterConfig,
+    /// Solved QMDP components.
+    pub cache: &'a QmdpCache,
+    /// The intersection layout.
+    pub layout: &'a Layout,
+    /// The decision interval, seconds.
+    pub step_seconds: f64,
+}
+
 /// The per-session state from perception to the planner.
 pub struct SessionPipeline {
     kind: PlannerKind,
@@ -125,18 +142,14 @@ impl SessionPipeline {
     pub fn new(
         kind: PlannerKind,
         model: RowModel,
-        settings: &PlannerSettings,
-        filter: ParticleFilterConfig,
-        cache: &QmdpCache,
         seed: u64,
-        layout: &Layout,
-        step_seconds: f64,
+        setup: &PipelineSetup<'_>,
     ) -> Result<Self, PipelineError> {
         let planner = build_planner(
             kind,
             &model,
-            settings,
-            cache,
+            setup.settings,
+            setup.cache,
             derive_seed(seed, 10 + kind as u64),
         )
         .map_err(|source| PipelineError::Planner {
@@ -147,10 +160,10 @@ impl SessionPipeline {
             kind,
             model,
             planner,
-            filter,
+            filter: setup.filter.clone(),
             filter_rng: child_rng(seed, 2),
             belief: None,
-            perception: ObjectPerception::new(layout, step_seconds),
+            perception: ObjectPerception::new(setup.layout, setup.step_seconds),
             last_action: RowAction::Yield,
             staleness_s: DEFAULT_STALENESS_S,
             last_fresh_s: None,
@@ -233,13 +246,13 @@ impl SessionPipeline {
     }
 
     /// The whole step at time `time_s`: the belief update, the staleness guard, the planner
-    /// (or `reference` where there is none, for the suite's oracle column), the fallback on
+    /// (or `reference` where there is none: the suite's oracle column), the fallback on
     /// failure, and the commit of the action.
     pub fn step(
         &mut self,
         obs: &RowObservation,
         time_s: f64,
-        reference: impl FnOnce(&RowModel) -> Decision<RowAction>,
+        reference: Option<ReferenceDecision<'_>>,
     ) -> Result<StepResult, BeliefError> {
         let update = self.update(obs)?;
         if !obs.dropout {
@@ -258,7 +271,10 @@ impl SessionPipeline {
             match self.plan() {
                 Some(Ok(d)) => (Some(d), None),
                 Some(Err(e)) => (None, Some(Fallback::Planner(e.to_string()))),
-                None => (Some(reference(&self.model)), None),
+                None => match reference {
+                    Some(r) => (Some(r(&self.model)), None),
+                    None => (None, Some(Fallback::Planner("no planner".into()))),
+                },
             }
         };
         let plan_s = start.elapsed().as_secs_f64();

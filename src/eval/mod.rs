@@ -5,6 +5,7 @@
 //! * [`suite`]: the paper's scenario suite in closed loop; [`metrics`] scores its records,
 //!   [`report`] writes the table, JSON and CSV, and [`figures`] draws the paper's figures.
 
+pub mod closed_loop;
 pub mod figures;
 pub mod metrics;
 pub mod report;

@@ -14,7 +14,7 @@
 
 use crate::belief::ParticleFilterConfig;
 use crate::perception::ideal::{IdealPerception, IdealPerceptionConfig};
-use crate::pipeline::{PipelineError, SessionPipeline};
+use crate::pipeline::{PipelineError, PipelineSetup, SessionPipeline};
 use crate::planners::despot::{DespotConfig, DespotPlanner};
 use crate::planners::fsm::FsmPlanner;
 use crate::planners::pomcp::{PomcpConfig, PomcpPlanner};
@@ -40,7 +40,19 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 /// The planners of the suite.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    PartialEq,
+    Eq,
+    Hash,
+    PartialOrd,
+    Ord,
+    Serialize,
+    Deserialize,
+    utoipa::ToSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum PlannerKind {
     /// The traffic-law state machine.
@@ -470,17 +482,14 @@ pub fn run_scenario(
 ) -> Result<ScenarioRecord, SuiteError> {
     let model = scenario_model(scenario, &config.model, conflicts);
     let seed = scenario.seed;
-    let mut pipeline = SessionPipeline::new(
-        kind,
-        model,
-        &config.planners,
-        config.filter.clone(),
+    let setup = PipelineSetup {
+        settings: &config.planners,
+        filter: config.filter.clone(),
         cache,
-        seed,
-        &config.sim.layout,
-        config.perception.step_seconds,
-    )
-    .map_err(|e| match e {
+        layout: &config.sim.layout,
+        step_seconds: config.perception.step_seconds,
+    };
+    let mut pipeline = SessionPipeline::new(kind, model, seed, &setup).map_err(|e| match e {
         PipelineError::Planner { planner, source } => SuiteError::Planner { planner, source },
         PipelineError::Belief(source) => SuiteError::Belief {
             scenario: scenario.index,
@@ -511,9 +520,11 @@ pub fn run_scenario(
         let label = oracle::label(&sim.world);
         let world = &sim.world;
         let result = pipeline
-            .step(&obs, world.time, |model| {
-                oracle_decision(label.as_ref(), model, world)
-            })
+            .step(
+                &obs,
+                world.time,
+                Some(&|model: &RowModel| oracle_decision(label.as_ref(), model, world)),
+            )
             .map_err(|source| SuiteError::Belief {
                 scenario: scenario.index,
                 source,

@@ -160,11 +160,9 @@ pub struct ObjectList {
     pub objects: Vec<TrackedObject>,
     /// Approaches whose inbound lane could not be seen.
     #[serde(default)]
-    #[schema(value_type = Vec<String>)]
     pub occluded_approaches: Vec<Approach>,
     /// Crosswalks, named by their road, that could not be seen.
     #[serde(default)]
-    #[schema(value_type = Vec<String>)]
     pub occluded_crosswalks: Vec<Approach>,
     /// The road surface.
     #[serde(default)]
@@ -489,7 +487,7 @@ impl LidarBatch {
                 });
             }
         }
-        if self.data.len() % self.point_step as usize != 0 {
+        if !self.data.len().is_multiple_of(self.point_step as usize) {
             return Err(FrameError::Invalid {
                 field: f("data"),
                 reason: format!(

@@ -1,2 +1,12 @@
-//! The decision service.
+//! The decision service: one transport-free core ([`core::DecisionService`]) used by both
+//! the gRPC layer ([`grpc`]) and the REST facade ([`rest`]), which only translate types
+//! and errors; [`server`] runs both with health, metrics, tracing and graceful shutdown.
+
+pub mod api;
+pub mod core;
+pub mod grpc;
+pub mod metrics;
 pub mod proto;
+pub mod rest;
+pub mod server;
+pub mod telemetry;

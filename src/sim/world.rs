@@ -11,7 +11,7 @@ use super::geometry::{Approach, ConflictTable, Layout, Path, Route};
 use serde::{Deserialize, Serialize};
 
 /// How the intersection is controlled.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Control {
     /// No signs: first come, first served; yield to the right on a tie.

@@ -3,7 +3,19 @@
 use serde::{Deserialize, Serialize};
 
 /// A recommendation to the driver: the action space `A` of the right-of-way POMDP.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    PartialEq,
+    Eq,
+    Hash,
+    PartialOrd,
+    Ord,
+    Serialize,
+    Deserialize,
+    utoipa::ToSchema,
+)]
 #[serde(rename_all = "SCREAMING_SNAKE_CASE")]
 pub enum RowAction {
     /// Come to a full stop now (at the line if still before it).

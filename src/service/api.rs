@@ -1,0 +1,183 @@
+//! The service's own request and response types. The core speaks these; the REST layer
+//! serves them as JSON as they are, and the gRPC layer translates them to and from the
+//! protobuf messages.
+
+use crate::eval::suite::PlannerKind;
+use crate::pomdp::right_of_way::RowAction;
+use crate::sim::geometry::{Approach, Route};
+use crate::sim::world::Control;
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+
+/// What the service knows about the intersection and the driver's plan.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+pub struct IntersectionContext {
+    /// How the intersection is controlled.
+    pub control: Control,
+    /// The approach the driver comes from.
+    pub ego_approach: Approach,
+    /// The route the driver intends.
+    pub ego_route: Route,
+}
+
+/// Planner settings of a session; a field left out takes the default (the paper's).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SessionSettings {
+    /// Seed of every random stream of the session (default 0).
+    #[serde(default)]
+    pub seed: u64,
+    /// Belief particles (default 500, at most 20 000).
+    #[serde(default)]
+    pub particles: Option<u32>,
+    /// POMCP simulations or DESPOT trials per decision (defaults 150 and 100, at most
+    /// 100 000).
+    #[serde(default)]
+    pub simulations: Option<u32>,
+    /// Search depth (POMCP 6, DESPOT 4; at most 100).
+    #[serde(default)]
+    pub max_depth: Option<u32>,
+    /// POMCP's UCB1 exploration constant (default 8).
+    #[serde(default)]
+    pub exploration: Option<f64>,
+    /// DESPOT's scenario count K (default 32, at most 10 000).
+    #[serde(default)]
+    pub scenarios: Option<u32>,
+    /// Time allowed per frame, milliseconds (default: the server's, 50).
+    #[serde(default)]
+    pub deadline_ms: Option<f64>,
+}
+
+/// A request to open a session.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct CreateSession {
+    /// The planner: fsm, qmdp, pomcp or despot.
+    pub planner: PlannerKind,
+    /// Its settings.
+    #[serde(default)]
+    pub settings: SessionSettings,
+    /// The intersection.
+    pub context: IntersectionContext,
+}
+
+/// The probability that a road user on an approach is there, and of each intent.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct RoadUserIntent {
+    /// The approach.
+    pub approach: Approach,
+    /// Probability that someone is there.
+    pub presence: f64,
+    /// Probability of yielding to the driver.
+    #[serde(rename = "yield")]
+    pub yield_: f64,
+    /// Probability of going straight through first.
+    pub proceed: f64,
+    /// Probability of turning across the driver's path first.
+    pub turn_across: f64,
+}
+
+/// A summary of a session's belief.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct BeliefSummary {
+    /// Particles held.
+    pub particles: u32,
+    /// Effective sample size of their weights.
+    pub effective_sample_size: f64,
+    /// Probability that the road is slippery.
+    pub slippery: f64,
+    /// Presence and intent per other approach.
+    pub road_users: Vec<RoadUserIntent>,
+    /// The last action recommended.
+    pub last_action: RowAction,
+}
+
+/// A session, as the service describes it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct SessionInfo {
+    /// 128 random bits as 32 hex digits.
+    pub session_id: String,
+    /// The planner.
+    pub planner: PlannerKind,
+    /// The settings in force, defaults filled in.
+    pub settings: SessionSettings,
+    /// The intersection.
+    pub context: IntersectionContext,
+    /// Frames decided so far.
+    pub frames: u64,
+    /// Timestamp of the last frame decided, seconds.
+    pub last_timestamp_s: Option<f64>,
+    /// Seconds since the last frame or since creation.
+    pub idle_s: f64,
+    /// The belief (absent before the first frame).
+    pub belief: Option<BeliefSummary>,
+}
+
+/// The value a planner gives an action.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct ActionValueOut {
+    /// The action.
+    pub action: RowAction,
+    /// Its value, where the planner has one.
+    pub value: Option<f64>,
+    /// Visits or trials below the root.
+    pub visits: u64,
+}
+
+/// Wall-clock time of each stage of a frame, milliseconds.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct StageTimings {
+    /// Validation.
+    pub validate_ms: f64,
+    /// Perception (objects to the observation).
+    pub perception_ms: f64,
+    /// Belief update.
+    pub belief_ms: f64,
+    /// Planning.
+    pub plan_ms: f64,
+    /// The whole frame, queueing included.
+    pub total_ms: f64,
+}
+
+/// One decision.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct DecisionOut {
+    /// Which frame of the session it answers, from 0.
+    pub frame_index: u64,
+    /// The recommendation.
+    pub action: RowAction,
+    /// Confidence in [0, 1].
+    pub confidence: f64,
+    /// Per-action values.
+    pub action_values: Vec<ActionValueOut>,
+    /// The predicted intent of each road user the belief tracks.
+    pub intents: Vec<RoadUserIntent>,
+    /// Why, in words.
+    pub reason: String,
+    /// Set when the decision is a conservative fallback (never GO).
+    pub degraded: bool,
+    /// Time per stage.
+    pub timings: StageTimings,
+    /// Simulations or trials the planner ran.
+    pub simulations: u64,
+}
+
+/// A planner and its defaults.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct PlannerInfo {
+    /// The planner.
+    pub planner: PlannerKind,
+    /// What it is.
+    pub description: String,
+    /// Its default settings.
+    pub defaults: SessionSettings,
+}
+
+/// The reply to closing a session.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct ClosedSession {
+    /// The session.
+    pub session_id: String,
+    /// Frames it decided.
+    pub frames: u64,
+}

@@ -1,0 +1,709 @@
+//! The gRPC layer: `rowguard.v1.DecisionService` over the core. It translates messages and
+//! errors, nothing else.
+
+use super::api::{
+    ActionValueOut, BeliefSummary, CreateSession, DecisionOut, IntersectionContext, PlannerInfo,
+    RoadUserIntent, SessionInfo, SessionSettings,
+};
+use super::core::{DecisionService, ServiceError};
+use super::proto as pb;
+use crate::eval::suite::PlannerKind;
+use crate::pomdp::right_of_way::RowAction;
+use crate::sensors::{
+    CameraBox, CameraFrame, EgoState, Frame, LidarBatch, ObjectClass, ObjectList, PointField,
+    PointFieldType, RoadSurface, TrackedObject, TurnSignal,
+};
+use crate::sim::geometry::{Approach, Route};
+use crate::sim::world::Control;
+use std::pin::Pin;
+use std::sync::Arc;
+use tokio::sync::{mpsc, watch};
+use tokio_stream::Stream;
+use tokio_stream::wrappers::ReceiverStream;
+use tonic::{Request, Response, Status, Streaming};
+
+/// The status of a core error.
+pub fn status_of(e: &ServiceError) -> Status {
+    match e {
+        ServiceError::InvalidArgument(m) => Status::invalid_argument(m.clone()),
+        ServiceError::NotFound(_) => Status::not_found(e.to_string()),
+        ServiceError::ResourceExhausted(m) | ServiceError::TooLarge(m) => {
+            Status::resource_exhausted(m.clone())
+        }
+        ServiceError::Unavailable => Status::unavailable(e.to_string()),
+        ServiceError::Internal(m) => Status::internal(m.clone()),
+    }
+}
+
+fn invalid(field: &str, what: impl std::fmt::Display) -> Status {
+    Status::invalid_argument(format!("{field}: {what}"))
+}
+
+fn planner_from(v: i32, field: &str) -> Result<PlannerKind, Status> {
+    match pb::Planner::try_from(v) {
+        Ok(pb::Planner::Fsm) => Ok(PlannerKind::Fsm),
+        Ok(pb::Planner::Qmdp) => Ok(PlannerKind::Qmdp),
+        Ok(pb::Planner::Pomcp) => Ok(PlannerKind::Pomcp),
+        Ok(pb::Planner::Despot) => Ok(PlannerKind::Despot),
+        Ok(pb::Planner::Unspecified) => Err(invalid(field, "unspecified planner")),
+        Err(_) => Err(invalid(field, format!("unknown planner {v}"))),
+    }
+}
+
+fn planner_to(k: PlannerKind) -> pb::Planner {
+    match k {
+        PlannerKind::Fsm => pb::Planner::Fsm,
+        PlannerKind::Qmdp => pb::Planner::Qmdp,
+        PlannerKind::Pomcp => pb::Planner::Pomcp,
+        PlannerKind::Despot => pb::Planner::Despot,
+        PlannerKind::Oracle => pb::Planner::Unspecified,
+    }
+}
+
+fn approach_from(v: i32, field: &str) -> Result<Approach, Status> {
+    match pb::Approach::try_from(v) {
+        Ok(pb::Approach::North) => Ok(Approach::North),
+        Ok(pb::Approach::East) => Ok(Approach::East),
+        Ok(pb::Approach::South) => Ok(Approach::South),
+        Ok(pb::Approach::West) => Ok(Approach::West),
+        Ok(pb::Approach::Unspecified) => Err(invalid(field, "unspecified approach")),
+        Err(_) => Err(invalid(field, format!("unknown approach {v}"))),
+    }
+}
+
+fn approach_to(a: Approach) -> i32 {
+    (match a {
+        Approach::North => pb::Approach::North,
+        Approach::East => pb::Approach::East,
+        Approach::South => pb::Approach::South,
+        Approach::West => pb::Approach::West,
+    }) as i32
+}
+
+fn action_to(a: RowAction) -> i32 {
+    (match a {
+        RowAction::Stop => pb::Action::Stop,
+        RowAction::Yield => pb::Action::Yield,
+        RowAction::Go => pb::Action::Go,
+    }) as i32
+}
+
+fn context_from(c: Option<pb::IntersectionContext>) -> Result<IntersectionContext, Status> {
+    let c = c.ok_or_else(|| invalid("context", "missing"))?;
+    Ok(IntersectionContext {
+        control: match pb::Control::try_from(c.control) {
+            Ok(pb::Control::Uncontrolled) => Control::Uncontrolled,
+            Ok(pb::Control::AllWayStop) => Control::AllWayStop,
+            _ => {
+                return Err(invalid(
+                    "context.control",
+                    format!("unknown control {}", c.control),
+                ));
+            }
+        },
+        ego_approach: approach_from(c.ego_approach, "context.ego_approach")?,
+        ego_route: match pb::Route::try_from(c.ego_route) {
+            Ok(pb::Route::Straight) => Route::Straight,
+            Ok(pb::Route::Left) => Route::Left,
+            Ok(pb::Route::Right) => Route::Right,
+            _ => {
+                return Err(invalid(
+                    "context.ego_route",
+                    format!("unknown route {}", c.ego_route),
+                ));
+            }
+        },
+    })
+}
+
+fn context_to(c: &IntersectionContext) -> pb::IntersectionContext {
+    pb::IntersectionContext {
+        control: (match c.control {
+            Control::Uncontrolled => pb::Control::Uncontrolled,
+            Control::AllWayStop => pb::Control::AllWayStop,
+        }) as i32,
+        ego_approach: approach_to(c.ego_approach),
+        ego_route: (match c.ego_route {
+            Route::Straight => pb::Route::Straight,
+            Route::Left => pb::Route::Left,
+            Route::Right => pb::Route::Right,
+        }) as i32,
+    }
+}
+
+/// Settings from the wire: zero means "the default".
+fn settings_from(s: Option<pb::PlannerSettings>) -> SessionSettings {
+    let s = s.unwrap_or_default();
+    let nz = |v: u32| (v != 0).then_some(v);
+    SessionSettings {
+        seed: s.seed,
+        particles: nz(s.particles),
+        simulations: nz(s.simulations),
+        max_depth: nz(s.max_depth),
+        exploration: (s.exploration != 0.0).then_some(s.exploration),
+        scenarios: nz(s.scenarios),
+        deadline_ms: (s.deadline_ms != 0.0).then_some(s.deadline_ms),
+    }
+}
+
+fn settings_to(s: &SessionSettings) -> pb::PlannerSettings {
+    pb::PlannerSettings {
+        seed: s.seed,
+        particles: s.particles.unwrap_or(0),
+        simulations: s.simulations.unwrap_or(0),
+        max_depth: s.max_depth.unwrap_or(0),
+        exploration: s.exploration.unwrap_or(0.0),
+        scenarios: s.scenarios.unwrap_or(0),
+        deadline_ms: s.deadline_ms.unwrap_or(0.0),
+    }
+}
+
+fn class_from(v: i32, field: &str) -> Result<ObjectClass, Status> {
+    match pb::ObjectClass::try_from(v) {
+        Ok(pb::ObjectClass::Vehicle) => Ok(ObjectClass::Vehicle),
+        Ok(pb::ObjectClass::Pedestrian) => Ok(ObjectClass::Pedestrian),
+        Ok(pb::ObjectClass::Cyclist) => Ok(ObjectClass::Cyclist),
+        _ => Err(invalid(field, format!("unknown class {v}"))),
+    }
+}
+
+/// A frame from the wire; enum values are checked here, numbers by the core.
+pub fn frame_from(f: pb::Frame) -> Result<Frame, Status> {
+    let ego = f.ego.ok_or_else(|| invalid("frame.ego", "missing"))?;
+    let objects = match f.objects {
+        None => None,
+        Some(list) => Some(ObjectList {
+            objects: list
+                .objects
+                .into_iter()
+                .enumerate()
+                .map(|(i, o)| {
+                    let field = |n: &str| format!("frame.objects.objects[{i}].{n}");
+                    Ok(TrackedObject {
+                        id: o.id,
+                        class: class_from(o.object_class, &field("object_class"))?,
+                        x: o.x,
+                        y: o.y,
+                        vx: o.vx,
+                        vy: o.vy,
+                        heading: o.heading,
+                        covariance: o.covariance,
+                        turn_signal: match pb::TurnSignal::try_from(o.turn_signal) {
+                            Ok(pb::TurnSignal::Unspecified) => TurnSignal::Unknown,
+                            Ok(pb::TurnSignal::Off) => TurnSignal::Off,
+                            Ok(pb::TurnSignal::Left) => TurnSignal::Left,
+                            Ok(pb::TurnSignal::Right) => TurnSignal::Right,
+                            Err(_) => {
+                                return Err(invalid(
+                                    &field("turn_signal"),
+                                    format!("unknown turn signal {}", o.turn_signal),
+                                ));
+                            }
+                        },
+                    })
+                })
+                .collect::<Result<_, Status>>()?,
+            occluded_approaches: list
+                .occluded_approaches
+                .iter()
+                .enumerate()
+                .map(|(i, a)| approach_from(*a, &format!("frame.objects.occluded_approaches[{i}]")))
+                .collect::<Result<_, _>>()?,
+            occluded_crosswalks: list
+                .occluded_crosswalks
+                .iter()
+                .enumerate()
+                .map(|(i, a)| approach_from(*a, &format!("frame.objects.occluded_crosswalks[{i}]")))
+                .collect::<Result<_, _>>()?,
+            road_surface: match pb::RoadSurface::try_from(list.road_surface) {
+                Ok(pb::RoadSurface::Unspecified) => RoadSurface::Unknown,
+                Ok(pb::RoadSurface::Dry) => RoadSurface::Dry,
+                Ok(pb::RoadSurface::Slippery) => RoadSurface::Slippery,
+                Err(_) => {
+                    return Err(invalid(
+                        "frame.objects.road_surface",
+                        format!("unknown road surface {}", list.road_surface),
+                    ));
+                }
+            },
+        }),
+    };
+    let cameras = f
+        .cameras
+        .into_iter()
+        .enumerate()
+        .map(|(i, c)| {
+            Ok(CameraFrame {
+                camera_id: c.camera_id,
+                width: c.width,
+                height: c.height,
+                intrinsics: c.intrinsics,
+                extrinsics: c.extrinsics,
+                boxes: c
+                    .boxes
+                    .into_iter()
+                    .enumerate()
+                    .map(|(j, b)| {
+                        Ok(CameraBox {
+                            class: class_from(
+                                b.object_class,
+                                &format!("frame.cameras[{i}].boxes[{j}].object_class"),
+                            )?,
+                            score: b.score,
+                            x_min: b.x_min,
+                            y_min: b.y_min,
+                            x_max: b.x_max,
+                            y_max: b.y_max,
+                        })
+                    })
+                    .collect::<Result<_, Status>>()?,
+            })
+        })
+        .collect::<Result<_, Status>>()?;
+    let lidar = f
+        .lidar
+        .into_iter()
+        .enumerate()
+        .map(|(i, l)| {
+            Ok(LidarBatch {
+                sensor_id: l.sensor_id,
+                fields: l
+                    .fields
+                    .into_iter()
+                    .enumerate()
+                    .map(|(j, p)| match pb::PointFieldType::try_from(p.datatype) {
+                        Ok(pb::PointFieldType::Float32) => Ok(PointField {
+                            name: p.name,
+                            offset: p.offset,
+                            datatype: PointFieldType::Float32,
+                        }),
+                        _ => Err(invalid(
+                            &format!("frame.lidar[{i}].fields[{j}].datatype"),
+                            format!("unsupported point field type {}; only FLOAT32", p.datatype),
+                        )),
+                    })
+                    .collect::<Result<_, Status>>()?,
+                point_step: l.point_step,
+                point_count: l.point_count,
+                data: l.data.to_vec(),
+            })
+        })
+        .collect::<Result<_, Status>>()?;
+    Ok(Frame {
+        timestamp_s: f.timestamp_s,
+        ego: EgoState {
+            x: ego.x,
+            y: ego.y,
+            speed: ego.speed,
+            heading: ego.heading,
+        },
+        objects,
+        cameras,
+        lidar,
+    })
+}
+
+fn intent_to(i: &RoadUserIntent) -> pb::RoadUserIntent {
+    pb::RoadUserIntent {
+        approach: approach_to(i.approach),
+        presence: i.presence,
+        r#yield: i.yield_,
+        proceed: i.proceed,
+        turn_across: i.turn_across,
+    }
+}
+
+/// A decision to the wire.
+pub fn decision_to(d: &DecisionOut) -> pb::Decision {
+    pb::Decision {
+        frame_index: d.frame_index,
+        action: action_to(d.action),
+        confidence: d.confidence,
+        action_values: d
+            .action_values
+            .iter()
+            .map(|v: &ActionValueOut| pb::ActionValue {
+                action: action_to(v.action),
+                value: v.value,
+                visits: v.visits,
+            })
+            .collect(),
+        intents: d.intents.iter().map(intent_to).collect(),
+        reason: d.reason.clone(),
+        degraded: d.degraded,
+        timings: Some(pb::StageTimings {
+            validate_ms: d.timings.validate_ms,
+            perception_ms: d.timings.perception_ms,
+            belief_ms: d.timings.belief_ms,
+            plan_ms: d.timings.plan_ms,
+            total_ms: d.timings.total_ms,
+        }),
+        simulations: d.simulations,
+    }
+}
+
+fn belief_to(b: &BeliefSummary) -> pb::BeliefSummary {
+    pb::BeliefSummary {
+        particles: b.particles,
+        effective_sample_size: b.effective_sample_size,
+        slippery: b.slippery,
+        road_users: b.road_users.iter().map(intent_to).collect(),
+        last_action: action_to(b.last_action),
+    }
+}
+
+fn session_to(s: &SessionInfo) -> pb::Session {
+    pb::Session {
+        session_id: s.session_id.clone(),
+        planner: planner_to(s.planner) as i32,
+        settings: Some(settings_to(&s.settings)),
+        context: Some(context_to(&s.context)),
+        frames: s.frames,
+        last_timestamp_s: s.last_timestamp_s.unwrap_or(0.0),
+        idle_s: s.idle_s,
+        belief: s.belief.as_ref().map(belief_to),
+    }
+}
+
+fn planner_info_to(p: &PlannerInfo) -> pb::PlannerInfo {
+    pb::PlannerInfo {
+        planner: planner_to(p.planner) as i32,
+        name: p.planner.name().to_string(),
+        description: p.description.clone(),
+        defaults: Some(settings_to(&p.defaults)),
+    }
+}
+
+/// The gRPC service over the core.
+pub struct GrpcService {
+    core: Arc<DecisionService>,
+    shutdown: watch::Receiver<bool>,
+    stream_buffer: usize,
+    max_message_bytes: usize,
+}
+
+/// Rejects a message larger than `max` bytes with RESOURCE_EXHAUSTED. (tonic's own
+/// decoding limit, set higher as a hard cap, answers OUT_OF_RANGE.)
+fn check_size(core: &DecisionService, m: &impl prost::Message, max: usize) -> Result<(), Status> {
+    let n = m.encoded_len();
+    if n > max {
+        core.metrics().error("resource_exhausted");
+        return Err(Status::resource_exhausted(format!(
+            "message of {n} bytes exceeds the limit of {max} bytes"
+        )));
+    }
+    Ok(())
+}
+
+impl GrpcService {
+    /// A gRPC layer over `core`; when `shutdown` turns true, open `Drive` streams finish the
+    /// frame in flight and then close cleanly.
+    pub fn new(
+        core: Arc<DecisionService>,
+        shutdown: watch::Receiver<bool>,
+        max_message_bytes: usize,
+    ) -> Self {
+        GrpcService {
+            core,
+            shutdown,
+            stream_buffer: 16,
+            max_message_bytes,
+        }
+    }
+}
+
+type DriveStream = Pin<Box<dyn Stream<Item = Result<pb::DriveResponse, Status>> + Send>>;
+
+#[tonic::async_trait]
+impl pb::decision_service_server::DecisionService for GrpcService {
+    async fn create_session(
+        &self,
+        request: Request<pb::CreateSessionRequest>,
+    ) -> Result<Response<pb::CreateSessionResponse>, Status> {
+        let r = request.into_inner();
+        let create = CreateSession {
+            planner: planner_from(r.planner, "planner")?,
+            settings: settings_from(r.settings),
+            context: context_from(r.context)?,
+        };
+        let info = self
+            .core
+            .create_session(create)
+            .map_err(|e| status_of(&e))?;
+        Ok(Response::new(pb::CreateSessionResponse {
+            session: Some(session_to(&info)),
+        }))
+    }
+
+    async fn get_session(
+        &self,
+        request: Request<pb::GetSessionRequest>,
+    ) -> Result<Response<pb::GetSessionResponse>, Status> {
+        let info = self
+            .core
+            .get_session(&request.into_inner().session_id)
+            .map_err(|e| status_of(&e))?;
+        Ok(Response::new(pb::GetSessionResponse {
+            session: Some(session_to(&info)),
+        }))
+    }
+
+    async fn close_session(
+        &self,
+        request: Request<pb::CloseSessionRequest>,
+    ) -> Result<Response<pb::CloseSessionResponse>, Status> {
+        let closed = self
+            .core
+            .close_session(&request.into_inner().session_id)
+            .map_err(|e| status_of(&e))?;
+        Ok(Response::new(pb::CloseSessionResponse {
+            frames: closed.frames,
+        }))
+    }
+
+    async fn list_sessions(
+        &self,
+        _request: Request<pb::ListSessionsRequest>,
+    ) -> Result<Response<pb::ListSessionsResponse>, Status> {
+        Ok(Response::new(pb::ListSessionsResponse {
+            sessions: self.core.list_sessions().iter().map(session_to).collect(),
+        }))
+    }
+
+    type DriveStream = DriveStream;
+
+    async fn drive(
+        &self,
+        request: Request<Streaming<pb::DriveRequest>>,
+    ) -> Result<Response<Self::DriveStream>, Status> {
+        let mut inbound = request.into_inner();
+        let (tx, rx) = mpsc::channel(self.stream_buffer);
+        let core = self.core.clone();
+        let mut shutdown = self.shutdown.clone();
+        let max = self.max_message_bytes;
+        tokio::spawn(async move {
+            let mut session: Option<String> = None;
+            loop {
+                let next = tokio::select! {
+                    biased;
+                    _ = shutdown.wait_for(|stop| *stop) => break,
+                    m = inbound.message() => m,
+                };
+                let message = match next {
+                    Ok(Some(m)) => m,
+                    Ok(None) => break,
+                    Err(status) => {
+                        // The client went away or sent garbage; the session stays.
+                        let _ = tx.send(Err(status)).await;
+                        break;
+                    }
+                };
+                if let Err(status) = check_size(&core, &message, max) {
+                    let _ = tx.send(Err(status)).await;
+                    break;
+                }
+                let id = match (&session, message.session_id.as_str()) {
+                    (None, "") => {
+                        let _ = tx
+                            .send(Err(invalid("session_id", "required in the first message")))
+                            .await;
+                        break;
+                    }
+                    (None, id) => {
+                        session = Some(id.to_string());
+                        id.to_string()
+                    }
+                    (Some(s), id) if id.is_empty() || id == s => s.clone(),
+                    (Some(s), id) => {
+                        let _ = tx
+                            .send(Err(invalid(
+                                "session_id",
+                                format!("{id:?} differs from the stream's session {s:?}"),
+                            )))
+                            .await;
+                        break;
+                    }
+                };
+                let frame = match message
+                    .frame
+                    .ok_or_else(|| invalid("frame", "missing"))
+                    .and_then(frame_from)
+                {
+                    Ok(f) => f,
+                    Err(status) => {
+                        core.metrics().error("invalid_argument");
+                        let _ = tx.send(Err(status)).await;
+                        break;
+                    }
+                };
+                let reply = core
+                    .decide(&id, frame)
+                    .await
+                    .map(|d| pb::DriveResponse {
+                        decision: Some(decision_to(&d)),
+                    })
+                    .map_err(|e| status_of(&e));
+                let failed = reply.is_err();
+                // A bounded channel: a slow reader stops us reading frames.
+                if tx.send(reply).await.is_err() || failed {
+                    break;
+                }
+            }
+        });
+        Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
+    }
+
+    async fn decide(
+        &self,
+        request: Request<pb::DecideRequest>,
+    ) -> Result<Response<pb::DecideResponse>, Status> {
+        let r = request.into_inner();
+        check_size(&self.core, &r, self.max_message_bytes)?;
+        let frame = match r
+            .frame
+            .ok_or_else(|| invalid("frame", "missing"))
+            .and_then(frame_from)
+        {
+            Ok(f) => f,
+            Err(status) => {
+                self.core.metrics().error("invalid_argument");
+                return Err(status);
+            }
+        };
+        let d = self
+            .core
+            .decide(&r.session_id, frame)
+            .await
+            .map_err(|e| status_of(&e))?;
+        Ok(Response::new(pb::DecideResponse {
+            decision: Some(decision_to(&d)),
+        }))
+    }
+
+    async fn list_planners(
+        &self,
+        _request: Request<pb::ListPlannersRequest>,
+    ) -> Result<Response<pb::ListPlannersResponse>, Status> {
+        Ok(Response::new(pb::ListPlannersResponse {
+            planners: self.core.planners().iter().map(planner_info_to).collect(),
+        }))
+    }
+}
+
+/// A frame to the wire (for clients: the load client and the tests).
+pub fn frame_to(f: &Frame) -> pb::Frame {
+    let class = |c: ObjectClass| {
+        (match c {
+            ObjectClass::Vehicle => pb::ObjectClass::Vehicle,
+            ObjectClass::Pedestrian => pb::ObjectClass::Pedestrian,
+            ObjectClass::Cyclist => pb::ObjectClass::Cyclist,
+        }) as i32
+    };
+    pb::Frame {
+        timestamp_s: f.timestamp_s,
+        ego: Some(pb::EgoState {
+            x: f.ego.x,
+            y: f.ego.y,
+            speed: f.ego.speed,
+            heading: f.ego.heading,
+        }),
+        objects: f.objects.as_ref().map(|l| pb::ObjectList {
+            objects: l
+                .objects
+                .iter()
+                .map(|o| pb::TrackedObject {
+                    id: o.id,
+                    object_class: class(o.class),
+                    x: o.x,
+                    y: o.y,
+                    vx: o.vx,
+                    vy: o.vy,
+                    heading: o.heading,
+                    covariance: o.covariance.clone(),
+                    turn_signal: (match o.turn_signal {
+                        TurnSignal::Unknown => pb::TurnSignal::Unspecified,
+                        TurnSignal::Off => pb::TurnSignal::Off,
+                        TurnSignal::Left => pb::TurnSignal::Left,
+                        TurnSignal::Right => pb::TurnSignal::Right,
+                    }) as i32,
+                })
+                .collect(),
+            occluded_approaches: l
+                .occluded_approaches
+                .iter()
+                .map(|a| approach_to(*a))
+                .collect(),
+            occluded_crosswalks: l
+                .occluded_crosswalks
+                .iter()
+                .map(|a| approach_to(*a))
+                .collect(),
+            road_surface: (match l.road_surface {
+                RoadSurface::Unknown => pb::RoadSurface::Unspecified,
+                RoadSurface::Dry => pb::RoadSurface::Dry,
+                RoadSurface::Slippery => pb::RoadSurface::Slippery,
+            }) as i32,
+        }),
+        cameras: f
+            .cameras
+            .iter()
+            .map(|c| pb::CameraFrame {
+                camera_id: c.camera_id.clone(),
+                width: c.width,
+                height: c.height,
+                intrinsics: c.intrinsics.clone(),
+                extrinsics: c.extrinsics.clone(),
+                boxes: c
+                    .boxes
+                    .iter()
+                    .map(|b| pb::CameraBox {
+                        object_class: class(b.class),
+                        score: b.score,
+                        x_min: b.x_min,
+                        y_min: b.y_min,
+                        x_max: b.x_max,
+                        y_max: b.y_max,
+                    })
+                    .collect(),
+            })
+            .collect(),
+        lidar: f
+            .lidar
+            .iter()
+            .map(|l| pb::LidarBatch {
+                sensor_id: l.sensor_id.clone(),
+                fields: l
+                    .fields
+                    .iter()
+                    .map(|p| pb::PointField {
+                        name: p.name.clone(),
+                        offset: p.offset,
+                        datatype: pb::PointFieldType::Float32 as i32,
+                    })
+                    .collect(),
+                point_step: l.point_step,
+                point_count: l.point_count,
+                data: l.data.clone(),
+            })
+            .collect(),
+    }
+}
+
+/// A session request to the wire.
+pub fn create_session_to(c: &CreateSession) -> pb::CreateSessionRequest {
+    pb::CreateSessionRequest {
+        planner: planner_to(c.planner) as i32,
+        settings: Some(settings_to(&c.settings)),
+        context: Some(context_to(&c.context)),
+    }
+}
+
+/// The action of a decision from the wire.
+pub fn action_from(v: i32) -> Option<RowAction> {
+    match pb::Action::try_from(v) {
+        Ok(pb::Action::Stop) => Some(RowAction::Stop),
+        Ok(pb::Action::Yield) => Some(RowAction::Yield),
+        Ok(pb::Action::Go) => Some(RowAction::Go),
+        _ => None,
+    }
+}

@@ -1,0 +1,245 @@
+//! The REST facade (axum) over the same core: JSON in and out, errors as JSON bodies with a
+//! stable code, the OpenAPI document generated from the types, health and metrics.
+
+use super::api::{
+    ActionValueOut, BeliefSummary, ClosedSession, CreateSession, DecisionOut, IntersectionContext,
+    PlannerInfo, RoadUserIntent, SessionInfo, SessionSettings, StageTimings,
+};
+use super::core::{DecisionService, ServiceError};
+use crate::sensors::Frame;
+use axum::extract::rejection::JsonRejection;
+use axum::extract::{DefaultBodyLimit, Path, State};
+use axum::http::{StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use axum::{Json, Router};
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+use utoipa::{OpenApi, ToSchema};
+
+/// The body of every error response.
+#[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
+pub struct ErrorBody {
+    /// The error.
+    pub error: ErrorDetail,
+}
+
+/// What went wrong.
+#[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
+pub struct ErrorDetail {
+    /// A stable code: `invalid_argument`, `not_found`, `resource_exhausted`,
+    /// `unauthenticated`, `unavailable` or `internal`.
+    pub code: String,
+    /// A message that names the field or the limit.
+    pub message: String,
+}
+
+/// An error as the REST layer answers it.
+pub struct RestError {
+    status: StatusCode,
+    code: &'static str,
+    message: String,
+}
+
+impl From<ServiceError> for RestError {
+    fn from(e: ServiceError) -> Self {
+        let status = match e {
+            ServiceError::InvalidArgument(_) => StatusCode::BAD_REQUEST,
+            ServiceError::NotFound(_) => StatusCode::NOT_FOUND,
+            ServiceError::ResourceExhausted(_) => StatusCode::TOO_MANY_REQUESTS,
+            ServiceError::TooLarge(_) => StatusCode::PAYLOAD_TOO_LARGE,
+            ServiceError::Unavailable => StatusCode::SERVICE_UNAVAILABLE,
+            ServiceError::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
+        };
+        RestError {
+            status,
+            code: e.code(),
+            message: e.to_string(),
+        }
+    }
+}
+
+impl IntoResponse for RestError {
+    fn into_response(self) -> Response {
+        let body = ErrorBody {
+            error: ErrorDetail {
+                code: self.code.to_string(),
+                message: self.message,
+            },
+        };
+        (self.status, Json(body)).into_response()
+    }
+}
+
+struct Rejected<'a>(&'a DecisionService, JsonRejection);
+
+impl From<Rejected<'_>> for RestError {
+    fn from(Rejected(core, r): Rejected<'_>) -> Self {
+        let status = r.status();
+        let code = if status == StatusCode::PAYLOAD_TOO_LARGE {
+            "resource_exhausted"
+        } else {
+            "invalid_argument"
+        };
+        core.metrics().error(code);
+        RestError {
+            status: if status == StatusCode::PAYLOAD_TOO_LARGE {
+                status
+            } else {
+                StatusCode::BAD_REQUEST
+            },
+            code,
+            message: r.body_text(),
+        }
+    }
+}
+
+type Core = State<Arc<DecisionService>>;
+
+/// Lists the planners with their defaults.
+#[utoipa::path(get, path = "/v1/planners", responses((status = 200, body = Vec<PlannerInfo>)))]
+async fn list_planners(State(core): Core) -> Json<Vec<PlannerInfo>> {
+    Json(core.planners())
+}
+
+/// Opens a session.
+#[utoipa::path(post, path = "/v1/sessions", request_body = CreateSession, responses(
+    (status = 201, body = SessionInfo),
+    (status = 400, body = ErrorBody),
+    (status = 429, body = ErrorBody, description = "session limit reached")))]
+async fn create_session(
+    State(core): Core,
+    body: Result<Json<CreateSession>, JsonRejection>,
+) -> Result<(StatusCode, Json<SessionInfo>), RestError> {
+    let Json(request) = body.map_err(|r| Rejected(&core, r))?;
+    Ok((StatusCode::CREATED, Json(core.create_session(request)?)))
+}
+
+/// Lists the open sessions.
+#[utoipa::path(get, path = "/v1/sessions", responses((status = 200, body = Vec<SessionInfo>)))]
+async fn list_sessions(State(core): Core) -> Json<Vec<SessionInfo>> {
+    Json(core.list_sessions())
+}
+
+/// Describes a session, with a summary of its belief.
+#[utoipa::path(get, path = "/v1/sessions/{session_id}", params(("session_id" = String, Path)),
+    responses((status = 200, body = SessionInfo), (status = 404, body = ErrorBody)))]
+async fn get_session(
+    State(core): Core,
+    Path(id): Path<String>,
+) -> Result<Json<SessionInfo>, RestError> {
+    Ok(Json(core.get_session(&id)?))
+}
+
+/// Closes a session.
+#[utoipa::path(delete, path = "/v1/sessions/{session_id}", params(("session_id" = String, Path)),
+    responses((status = 200, body = ClosedSession), (status = 404, body = ErrorBody)))]
+async fn close_session(
+    State(core): Core,
+    Path(id): Path<String>,
+) -> Result<Json<ClosedSession>, RestError> {
+    Ok(Json(core.close_session(&id)?))
+}
+
+/// Decides on one frame of a session.
+#[utoipa::path(post, path = "/v1/sessions/{session_id}/frames", params(("session_id" = String, Path)),
+    request_body = Frame, responses(
+    (status = 200, body = DecisionOut),
+    (status = 400, body = ErrorBody, description = "invalid frame; the message names the field"),
+    (status = 404, body = ErrorBody),
+    (status = 413, body = ErrorBody, description = "frame larger than the limit")))]
+async fn post_frame(
+    State(core): Core,
+    Path(id): Path<String>,
+    body: Result<Json<Frame>, JsonRejection>,
+) -> Result<Json<DecisionOut>, RestError> {
+    let Json(frame) = body.map_err(|r| Rejected(&core, r))?;
+    Ok(Json(core.decide(&id, frame).await?))
+}
+
+/// Liveness: the process answers.
+#[utoipa::path(get, path = "/healthz", responses((status = 200, description = "alive")))]
+async fn healthz() -> &'static str {
+    "ok\n"
+}
+
+/// Readiness: the service takes new sessions and frames.
+#[utoipa::path(get, path = "/readyz", responses((status = 200), (status = 503)))]
+async fn readyz(State(core): Core) -> (StatusCode, &'static str) {
+    if core.is_accepting() {
+        (StatusCode::OK, "ready\n")
+    } else {
+        (StatusCode::SERVICE_UNAVAILABLE, "shutting down\n")
+    }
+}
+
+/// Prometheus metrics.
+#[utoipa::path(get, path = "/metrics", responses((status = 200, description = "text exposition")))]
+async fn metrics(State(core): Core) -> impl IntoResponse {
+    (
+        [(
+            header::CONTENT_TYPE,
+            "application/openmetrics-text; version=1.0.0; charset=utf-8",
+        )],
+        core.metrics().render(),
+    )
+}
+
+/// The OpenAPI document of this API.
+#[derive(OpenApi)]
+#[openapi(
+    info(
+        title = "rowguard",
+        description = "Right-of-way decisions at intersections without signals"
+    ),
+    paths(
+        list_planners,
+        create_session,
+        list_sessions,
+        get_session,
+        close_session,
+        post_frame,
+        healthz,
+        readyz,
+        metrics
+    ),
+    components(schemas(
+        ErrorBody,
+        ErrorDetail,
+        CreateSession,
+        SessionSettings,
+        IntersectionContext,
+        SessionInfo,
+        BeliefSummary,
+        RoadUserIntent,
+        DecisionOut,
+        ActionValueOut,
+        StageTimings,
+        PlannerInfo,
+        ClosedSession,
+        Frame
+    ))
+)]
+pub struct ApiDoc;
+
+async fn openapi() -> Json<utoipa::openapi::OpenApi> {
+    Json(ApiDoc::openapi())
+}
+
+/// The router, with request bodies bounded to `max_body` bytes.
+pub fn router(core: Arc<DecisionService>, max_body: usize) -> Router {
+    Router::new()
+        .route("/v1/planners", get(list_planners))
+        .route("/v1/sessions", post(create_session).get(list_sessions))
+        .route(
+            "/v1/sessions/{session_id}",
+            get(get_session).delete(close_session),
+        )
+        .route("/v1/sessions/{session_id}/frames", post(post_frame))
+        .route("/healthz", get(healthz))
+        .route("/readyz", get(readyz))
+        .route("/metrics", get(metrics))
+        .route("/openapi.json", get(openapi))
+        .layer(DefaultBodyLimit::max(max_body))
+        .with_state(core)
+}

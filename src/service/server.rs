@@ -1,0 +1,269 @@
+//! Runs the gRPC server and the REST facade over one core: binding, health, reflection,
+//! limits, idle expiry, and graceful shutdown.
+
+use super::core::{CoreConfig, DecisionService, ServiceError};
+use super::grpc::GrpcService;
+use super::proto::decision_service_server::DecisionServiceServer;
+use super::rest;
+use serde::{Deserialize, Serialize};
+use std::net::SocketAddr;
+use std::path::Path;
+use std::sync::Arc;
+use std::time::Duration;
+use tokio::net::TcpListener;
+use tokio::sync::watch;
+use tokio::task::JoinHandle;
+use tokio_stream::wrappers::TcpListenerStream;
+use tonic::codec::CompressionEncoding;
+use tonic_health::ServingStatus;
+
+/// How logs are written.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum LogFormat {
+    /// Human-readable lines.
+    #[default]
+    Text,
+    /// One JSON object per line.
+    Json,
+}
+
+/// Settings of `rowguard serve`, as the TOML file holds them. Every field has a default.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ServeConfig {
+    /// gRPC address, `HOST:PORT` (port 0 picks a free one).
+    pub grpc_addr: String,
+    /// REST address, `HOST:PORT`.
+    pub http_addr: String,
+    /// Log format.
+    pub log_format: LogFormat,
+    /// Largest request message or body, bytes.
+    pub max_message_bytes: usize,
+    /// How long shutdown waits for in-flight work, seconds.
+    pub drain_timeout_s: f64,
+    /// The core's limits and deadlines.
+    pub core: CoreConfig,
+}
+
+impl Default for ServeConfig {
+    fn default() -> Self {
+        ServeConfig {
+            grpc_addr: "0.0.0.0:50051".into(),
+            http_addr: "0.0.0.0:8080".into(),
+            log_format: LogFormat::Text,
+            max_message_bytes: 8 * 1024 * 1024,
+            drain_timeout_s: 10.0,
+            core: CoreConfig::default(),
+        }
+    }
+}
+
+/// Errors starting the server.
+#[derive(Debug, thiserror::Error)]
+pub enum ServerError {
+    /// The configuration file could not be read or parsed.
+    #[error("config file {path}: {reason}")]
+    Config {
+        /// The file.
+        path: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// An address could not be bound.
+    #[error("binding {addr}: {source}")]
+    Bind {
+        /// The address.
+        addr: String,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The core could not be built.
+    #[error(transparent)]
+    Core(#[from] ServiceError),
+    /// Reflection could not be built.
+    #[error("reflection: {0}")]
+    Reflection(String),
+}
+
+impl ServeConfig {
+    /// Reads a TOML file.
+    pub fn from_file(path: &Path) -> Result<Self, ServerError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ServerError::Config {
+            path: path.display().to_string(),
+            reason: e.to_string(),
+        })?;
+        toml::from_str(&text).map_err(|e| ServerError::Config {
+            path: path.display().to_string(),
+            reason: e.to_string(),
+        })
+    }
+}
+
+/// A running server.
+pub struct RunningServer {
+    /// The gRPC address actually bound.
+    pub grpc_addr: SocketAddr,
+    /// The REST address actually bound.
+    pub http_addr: SocketAddr,
+    /// The core both layers share.
+    pub core: Arc<DecisionService>,
+    shutdown: watch::Sender<bool>,
+    health: tonic_health::server::HealthReporter,
+    tasks: Vec<JoinHandle<()>>,
+    drain: Duration,
+}
+
+async fn bind(addr: &str) -> Result<TcpListener, ServerError> {
+    TcpListener::bind(addr)
+        .await
+        .map_err(|source| ServerError::Bind {
+            addr: addr.to_string(),
+            source,
+        })
+}
+
+/// Binds both addresses and starts serving.
+pub async fn start(config: ServeConfig) -> Result<RunningServer, ServerError> {
+    let core = Arc::new(DecisionService::new(config.core.clone())?);
+    let grpc_listener = bind(&config.grpc_addr).await?;
+    let http_listener = bind(&config.http_addr).await?;
+    let local = |l: &TcpListener, addr: &str| {
+        l.local_addr().map_err(|source| ServerError::Bind {
+            addr: addr.to_string(),
+            source,
+        })
+    };
+    let grpc_addr = local(&grpc_listener, &config.grpc_addr)?;
+    let http_addr = local(&http_listener, &config.http_addr)?;
+    let (shutdown, stop) = watch::channel(false);
+
+    let (health, health_service) = tonic_health::server::health_reporter();
+    health
+        .set_serving::<DecisionServiceServer<GrpcService>>()
+        .await;
+    let reflection = tonic_reflection::server::Builder::configure()
+        .register_encoded_file_descriptor_set(super::proto::FILE_DESCRIPTOR_SET)
+        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+        .build_v1()
+        .map_err(|e| ServerError::Reflection(e.to_string()))?;
+    let hard_cap = config
+        .max_message_bytes
+        .saturating_mul(2)
+        .saturating_add(1 << 20);
+    let decisions = DecisionServiceServer::new(GrpcService::new(
+        core.clone(),
+        stop.clone(),
+        config.max_message_bytes,
+    ))
+    .max_decoding_message_size(hard_cap)
+    .max_encoding_message_size(config.max_message_bytes)
+    .accept_compressed(CompressionEncoding::Gzip)
+    .send_compressed(CompressionEncoding::Gzip);
+    let mut grpc_stop = stop.clone();
+    let grpc = tokio::spawn(async move {
+        let result = tonic::transport::Server::builder()
+            .http2_keepalive_interval(Some(Duration::from_secs(20)))
+            .http2_keepalive_timeout(Some(Duration::from_secs(10)))
+            .tcp_nodelay(true)
+            .add_service(health_service)
+            .add_service(reflection)
+            .add_service(decisions)
+            .serve_with_incoming_shutdown(TcpListenerStream::new(grpc_listener), async move {
+                let _ = grpc_stop.wait_for(|s| *s).await;
+            })
+            .await;
+        if let Err(e) = result {
+            tracing::error!(error = %e, "gRPC server failed");
+        }
+    });
+
+    let app = rest::router(core.clone(), config.max_message_bytes);
+    let mut http_stop = stop.clone();
+    let http = tokio::spawn(async move {
+        let result = axum::serve(http_listener, app)
+            .with_graceful_shutdown(async move {
+                let _ = http_stop.wait_for(|s| *s).await;
+            })
+            .await;
+        if let Err(e) = result {
+            tracing::error!(error = %e, "REST server failed");
+        }
+    });
+
+    let expiry_core = core.clone();
+    let mut expiry_stop = stop.clone();
+    let period = Duration::from_secs_f64((config.core.idle_timeout_s / 4.0).clamp(0.05, 30.0));
+    let expiry = tokio::spawn(async move {
+        let mut tick = tokio::time::interval(period);
+        loop {
+            tokio::select! {
+                _ = tick.tick() => {
+                    let n = expiry_core.expire_idle();
+                    if n > 0 {
+                        tracing::info!(expired = n, "closed idle sessions");
+                    }
+                }
+                _ = expiry_stop.wait_for(|s| *s) => break,
+            }
+        }
+    });
+    tracing::info!(%grpc_addr, %http_addr, "rowguard serving");
+    Ok(RunningServer {
+        grpc_addr,
+        http_addr,
+        core,
+        shutdown,
+        health,
+        tasks: vec![grpc, http, expiry],
+        drain: Duration::from_secs_f64(config.drain_timeout_s.clamp(0.0, 3600.0)),
+    })
+}
+
+impl RunningServer {
+    /// Shuts down gracefully: health turns NOT_SERVING, streams finish the frame in flight
+    /// and close, in-flight requests complete (up to the drain timeout), listeners close.
+    pub async fn shutdown(self) {
+        self.health
+            .set_not_serving::<DecisionServiceServer<GrpcService>>()
+            .await;
+        self.health
+            .set_service_status("", ServingStatus::NotServing)
+            .await;
+        let _ = self.shutdown.send(true);
+        let all = futures_join(self.tasks);
+        if tokio::time::timeout(self.drain, all).await.is_err() {
+            tracing::warn!("drain timeout reached; closing with work in flight");
+        }
+        self.core.stop_accepting();
+        tracing::info!("rowguard stopped");
+    }
+}
+
+async fn futures_join(tasks: Vec<JoinHandle<()>>) {
+    for t in tasks {
+        let _ = t.await;
+    }
+}
+
+/// Resolves on SIGTERM or SIGINT.
+pub async fn termination() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        _ = ctrl_c => tracing::info!("SIGINT received"),
+        _ = term => tracing::info!("SIGTERM received"),
+    }
+}

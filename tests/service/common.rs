@@ -1,0 +1,95 @@
+//! Helpers shared by the service tests: a real server on loopback ports, clients, frames.
+
+use rowguard::eval::suite::PlannerKind;
+use rowguard::service::api::{CreateSession, IntersectionContext, SessionSettings};
+use rowguard::service::core::CoreConfig;
+use rowguard::service::proto as pb;
+use rowguard::service::proto::decision_service_client::DecisionServiceClient;
+use rowguard::service::server::{self, RunningServer, ServeConfig};
+use rowguard::sim::geometry::{Approach, Route};
+use rowguard::sim::world::Control;
+use tonic::transport::Channel;
+
+/// A server on ephemeral loopback ports.
+pub async fn start(core: CoreConfig) -> RunningServer {
+    start_with(ServeConfig {
+        core,
+        ..ServeConfig::default()
+    })
+    .await
+}
+
+/// A server with `config`, on ephemeral loopback ports.
+pub async fn start_with(mut config: ServeConfig) -> RunningServer {
+    config.grpc_addr = "127.0.0.1:0".into();
+    config.http_addr = "127.0.0.1:0".into();
+    server::start(config).await.expect("the server starts")
+}
+
+/// A gRPC client of `server`.
+pub async fn grpc(server: &RunningServer) -> DecisionServiceClient<Channel> {
+    DecisionServiceClient::connect(format!("http://{}", server.grpc_addr))
+        .await
+        .expect("connects")
+}
+
+/// The REST base URL of `server`.
+pub fn rest(server: &RunningServer) -> String {
+    format!("http://{}", server.http_addr)
+}
+
+/// An all-way-stop session from the south, going straight.
+pub fn create(planner: PlannerKind) -> CreateSession {
+    CreateSession {
+        planner,
+        settings: SessionSettings::default(),
+        context: IntersectionContext {
+            control: Control::AllWayStop,
+            ego_approach: Approach::South,
+            ego_route: Route::Straight,
+        },
+    }
+}
+
+/// The ego approaching from the south at time `t`, with one vehicle from the east.
+pub fn frame(t: f64) -> pb::Frame {
+    pb::Frame {
+        timestamp_s: t,
+        ego: Some(pb::EgoState {
+            x: 1.75,
+            y: -(30.0 - 2.0 * t).max(8.0),
+            speed: 4.0,
+            heading: std::f64::consts::FRAC_PI_2,
+        }),
+        objects: Some(pb::ObjectList {
+            objects: vec![pb::TrackedObject {
+                id: 7,
+                object_class: pb::ObjectClass::Vehicle as i32,
+                x: (25.0 - 2.0 * t).max(9.0),
+                y: 1.75,
+                vx: -4.0,
+                vy: 0.0,
+                heading: std::f64::consts::PI,
+                covariance: vec![1.0, 0.0, 0.0, 0.04],
+                turn_signal: pb::TurnSignal::Off as i32,
+            }],
+            occluded_approaches: vec![],
+            occluded_crosswalks: vec![],
+            road_surface: pb::RoadSurface::Dry as i32,
+        }),
+        cameras: vec![],
+        lidar: vec![],
+    }
+}
+
+/// Opens a session over gRPC and returns its id.
+pub async fn open(client: &mut DecisionServiceClient<Channel>, planner: PlannerKind) -> String {
+    client
+        .create_session(rowguard::service::grpc::create_session_to(&create(planner)))
+        .await
+        .expect("created")
+        .into_inner()
+        .session
+        .expect("a session")
+        .session_id
+}

@@ -1,0 +1,184 @@
+//! A scenario streamed through gRPC, and the same scenario posted through REST, give
+//! exactly the decisions the in-process suite gives for the same seed.
+
+use super::common;
+use rowguard::eval::closed_loop::ClosedLoop;
+use rowguard::eval::suite::{self, PerceptionPath, PlannerKind, SuiteConfig};
+use rowguard::pomdp::right_of_way::RowAction;
+use rowguard::service::api::DecisionOut;
+use rowguard::service::core::CoreConfig;
+use rowguard::service::grpc::{action_from, create_session_to, frame_to};
+use rowguard::service::proto as pb;
+use rowguard::sim::scenario::{self as scenarios, GeneratorConfig, Scenario, SuiteSeed};
+use tokio::sync::mpsc;
+use tokio_stream::wrappers::ReceiverStream;
+
+/// What is compared: the action, the confidence and the action values, bit for bit.
+type Step = (RowAction, u64, Vec<Option<u64>>);
+
+fn request(scenario: &Scenario, planner: PlannerKind) -> rowguard::service::api::CreateSession {
+    let mut r = ClosedLoop::session_request(scenario, planner);
+    // A generous deadline: a loaded CI machine must not turn a decision into a fallback.
+    r.settings.deadline_ms = Some(60_000.0);
+    r
+}
+
+async fn over_grpc(
+    server: &rowguard::service::server::RunningServer,
+    scenario: &Scenario,
+    planner: PlannerKind,
+    config: &SuiteConfig,
+) -> Vec<Step> {
+    let mut c = common::grpc(server).await;
+    let id = c
+        .create_session(create_session_to(&request(scenario, planner)))
+        .await
+        .unwrap()
+        .into_inner()
+        .session
+        .unwrap()
+        .session_id;
+    let (tx, rx) = mpsc::channel(1);
+    let mut replies = c.drive(ReceiverStream::new(rx)).await.unwrap().into_inner();
+    let mut world = ClosedLoop::new(scenario, config);
+    let mut steps = Vec::new();
+    while let Some(frame) = world.next_frame() {
+        tx.send(pb::DriveRequest {
+            session_id: id.clone(),
+            frame: Some(frame_to(&frame)),
+        })
+        .await
+        .unwrap();
+        let d = replies.message().await.unwrap().unwrap().decision.unwrap();
+        assert!(
+            !d.degraded || d.reason.contains("no fresh perception"),
+            "{}",
+            d.reason
+        );
+        let action = action_from(d.action).unwrap();
+        steps.push((
+            action,
+            d.confidence.to_bits(),
+            if d.action_values.is_empty() {
+                vec![None; 3]
+            } else {
+                d.action_values
+                    .iter()
+                    .map(|v| v.value.map(f64::to_bits))
+                    .collect()
+            },
+        ));
+        world.apply(action);
+    }
+    drop(tx);
+    assert!(
+        replies.message().await.unwrap().is_none(),
+        "the stream ends cleanly"
+    );
+    steps
+}
+
+async fn over_rest(
+    server: &rowguard::service::server::RunningServer,
+    scenario: &Scenario,
+    planner: PlannerKind,
+    config: &SuiteConfig,
+) -> Vec<Step> {
+    let base = common::rest(server);
+    let http = reqwest::Client::new();
+    let info: serde_json::Value = http
+        .post(format!("{base}/v1/sessions"))
+        .json(&request(scenario, planner))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let id = info["session_id"].as_str().unwrap().to_string();
+    let mut world = ClosedLoop::new(scenario, config);
+    let mut steps = Vec::new();
+    while let Some(frame) = world.next_frame() {
+        let d: DecisionOut = http
+            .post(format!("{base}/v1/sessions/{id}/frames"))
+            .json(&frame)
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
+        steps.push((
+            d.action,
+            d.confidence.to_bits(),
+            if d.action_values.is_empty() {
+                vec![None; 3]
+            } else {
+                d.action_values
+                    .iter()
+                    .map(|v| v.value.map(f64::to_bits))
+                    .collect()
+            },
+        ));
+        world.apply(d.action);
+    }
+    steps
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_service_decides_as_the_suite_does() {
+    let all = scenarios::suite(&GeneratorConfig::default(), SuiteSeed::Paper60, 60);
+    // Adversarial ones (first) and normal ones, both controls.
+    let chosen: Vec<Scenario> = [0usize, 1, 2, 25, 40, 59]
+        .iter()
+        .map(|&i| all[i].clone())
+        .collect();
+    let config = SuiteConfig {
+        perception_path: PerceptionPath::Objects,
+        ..SuiteConfig::default()
+    };
+    let run = suite::run_suite(
+        "paper60",
+        chosen.clone(),
+        &PlannerKind::ALL,
+        &config,
+        2,
+        &|| {},
+    )
+    .unwrap();
+    let server = common::start(CoreConfig::default()).await;
+    let mut compared = 0;
+    for record in &run.records {
+        let scenario = chosen.iter().find(|s| s.index == record.scenario).unwrap();
+        let expected: Vec<Step> = record
+            .steps
+            .iter()
+            .map(|s| {
+                (
+                    s.chosen_action,
+                    s.confidence.to_bits(),
+                    s.action_values
+                        .iter()
+                        .map(|v| v.map(f64::to_bits))
+                        .collect(),
+                )
+            })
+            .collect();
+        assert!(!expected.is_empty());
+        let grpc = over_grpc(&server, scenario, record.planner, &config).await;
+        assert_eq!(
+            grpc, expected,
+            "gRPC, scenario {} {:?}",
+            record.scenario, record.planner
+        );
+        let rest = over_rest(&server, scenario, record.planner, &config).await;
+        assert_eq!(
+            rest, expected,
+            "REST, scenario {} {:?}",
+            record.scenario, record.planner
+        );
+        compared += expected.len();
+    }
+    assert!(compared > 100, "{compared} decisions compared");
+    server.shutdown().await;
+}

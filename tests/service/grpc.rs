@@ -1,0 +1,252 @@
+//! The gRPC API: lifecycle, streaming order, concurrency, health and reflection.
+
+use super::common::{self, frame, open};
+use rowguard::eval::suite::PlannerKind;
+use rowguard::service::core::CoreConfig;
+use rowguard::service::proto as pb;
+use tokio_stream::StreamExt;
+use tonic_health::pb::health_check_response::ServingStatus;
+use tonic_health::pb::health_client::HealthClient;
+use tonic_reflection::pb::v1::ServerReflectionRequest;
+use tonic_reflection::pb::v1::server_reflection_client::ServerReflectionClient;
+use tonic_reflection::pb::v1::server_reflection_request::MessageRequest;
+use tonic_reflection::pb::v1::server_reflection_response::MessageResponse;
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_session_lives_from_create_to_close() {
+    let server = common::start(CoreConfig::default()).await;
+    let mut c = common::grpc(&server).await;
+    let planners = c
+        .list_planners(pb::ListPlannersRequest {})
+        .await
+        .unwrap()
+        .into_inner()
+        .planners;
+    let names: Vec<&str> = planners.iter().map(|p| p.name.as_str()).collect();
+    assert_eq!(names, ["fsm", "qmdp", "pomcp", "despot"]);
+
+    let id = open(&mut c, PlannerKind::Qmdp).await;
+    assert_eq!(id.len(), 32, "128 bits as hex: {id}");
+    assert!(id.chars().all(|ch| ch.is_ascii_hexdigit()));
+    let before = c
+        .get_session(pb::GetSessionRequest {
+            session_id: id.clone(),
+        })
+        .await
+        .unwrap()
+        .into_inner()
+        .session
+        .unwrap();
+    assert_eq!(before.frames, 0);
+    assert!(before.belief.is_none());
+
+    for t in 0..3 {
+        let d = c
+            .decide(pb::DecideRequest {
+                session_id: id.clone(),
+                frame: Some(frame(t as f64)),
+            })
+            .await
+            .unwrap()
+            .into_inner()
+            .decision
+            .unwrap();
+        assert_eq!(d.frame_index, t);
+        assert!((0.0..=1.0).contains(&d.confidence));
+        assert_eq!(d.action_values.len(), 3);
+        assert!(!d.degraded, "{}", d.reason);
+        // The east vehicle is tracked, so its intent is reported.
+        assert!(
+            d.intents
+                .iter()
+                .any(|i| i.approach == pb::Approach::East as i32 && i.presence > 0.5),
+            "{:?}",
+            d.intents
+        );
+    }
+    let after = c
+        .get_session(pb::GetSessionRequest {
+            session_id: id.clone(),
+        })
+        .await
+        .unwrap()
+        .into_inner()
+        .session
+        .unwrap();
+    assert_eq!(after.frames, 3);
+    assert_eq!(after.last_timestamp_s, 2.0);
+    let belief = after.belief.expect("a belief after frames");
+    assert_eq!(belief.particles, 500);
+    assert_eq!(belief.road_users.len(), 3);
+
+    let listed = c
+        .list_sessions(pb::ListSessionsRequest {})
+        .await
+        .unwrap()
+        .into_inner()
+        .sessions;
+    assert_eq!(listed.len(), 1);
+    assert_eq!(listed[0].session_id, id);
+
+    let closed = c
+        .close_session(pb::CloseSessionRequest {
+            session_id: id.clone(),
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(closed.frames, 3);
+    let gone = c
+        .get_session(pb::GetSessionRequest { session_id: id })
+        .await
+        .unwrap_err();
+    assert_eq!(gone.code(), tonic::Code::NotFound);
+    server.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stream_answers_every_frame_in_order() {
+    let server = common::start(CoreConfig::default()).await;
+    let mut c = common::grpc(&server).await;
+    let id = open(&mut c, PlannerKind::Pomcp).await;
+    let n = 40;
+    let frames: Vec<pb::DriveRequest> = (0..n)
+        .map(|t| pb::DriveRequest {
+            session_id: if t == 0 { id.clone() } else { String::new() },
+            frame: Some(frame(t as f64 * 0.5)),
+        })
+        .collect();
+    let mut out = c
+        .drive(tokio_stream::iter(frames))
+        .await
+        .unwrap()
+        .into_inner();
+    let mut seen = Vec::new();
+    while let Some(r) = out.next().await {
+        seen.push(r.unwrap().decision.unwrap().frame_index);
+    }
+    assert_eq!(seen, (0..n).collect::<Vec<u64>>());
+    server.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_hundred_and_twenty_sessions_stream_at_once() {
+    let server = common::start(CoreConfig::default()).await;
+    let c = common::grpc(&server).await;
+    let planners = [
+        PlannerKind::Fsm,
+        PlannerKind::Qmdp,
+        PlannerKind::Pomcp,
+        PlannerKind::Despot,
+    ];
+    let tasks: Vec<_> = (0..120)
+        .map(|i| {
+            let mut c = c.clone();
+            let planner = planners[i % 4];
+            tokio::spawn(async move {
+                let id = open(&mut c, planner).await;
+                let frames: Vec<pb::DriveRequest> = (0..10)
+                    .map(|t| pb::DriveRequest {
+                        session_id: id.clone(),
+                        frame: Some(frame(t as f64)),
+                    })
+                    .collect();
+                let mut out = c
+                    .drive(tokio_stream::iter(frames))
+                    .await
+                    .unwrap()
+                    .into_inner();
+                let mut n = 0u64;
+                while let Some(r) = out.next().await {
+                    assert_eq!(r.unwrap().decision.unwrap().frame_index, n);
+                    n += 1;
+                }
+                (id, n)
+            })
+        })
+        .collect();
+    let mut ids = std::collections::HashSet::new();
+    for t in tasks {
+        let (id, n) = t.await.unwrap();
+        assert_eq!(n, 10);
+        ids.insert(id);
+    }
+    assert_eq!(ids.len(), 120, "session ids are distinct");
+    let mut c = c;
+    let listed = c
+        .list_sessions(pb::ListSessionsRequest {})
+        .await
+        .unwrap()
+        .into_inner()
+        .sessions;
+    assert_eq!(listed.len(), 120);
+    assert!(listed.iter().all(|s| s.frames == 10));
+    server.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn health_serves_and_reflection_lists_the_service() {
+    let server = common::start(CoreConfig::default()).await;
+    let url = format!("http://{}", server.grpc_addr);
+    let channel = tonic::transport::Channel::from_shared(url)
+        .unwrap()
+        .connect()
+        .await
+        .unwrap();
+    let mut health = HealthClient::new(channel.clone());
+    for service in ["", "rowguard.v1.DecisionService"] {
+        let status = health
+            .check(tonic_health::pb::HealthCheckRequest {
+                service: service.into(),
+            })
+            .await
+            .unwrap()
+            .into_inner()
+            .status;
+        assert_eq!(status, ServingStatus::Serving as i32, "{service:?}");
+    }
+    let mut reflection = ServerReflectionClient::new(channel);
+    let request = ServerReflectionRequest {
+        host: String::new(),
+        message_request: Some(MessageRequest::ListServices(String::new())),
+    };
+    let mut replies = reflection
+        .server_reflection_info(tokio_stream::iter(vec![request]))
+        .await
+        .unwrap()
+        .into_inner();
+    let reply = replies.next().await.unwrap().unwrap();
+    let Some(MessageResponse::ListServicesResponse(list)) = reply.message_response else {
+        panic!("not a service list: {reply:?}");
+    };
+    let names: Vec<String> = list.service.into_iter().map(|s| s.name).collect();
+    assert!(
+        names.contains(&"rowguard.v1.DecisionService".to_string()),
+        "{names:?}"
+    );
+    assert!(
+        names.contains(&"grpc.health.v1.Health".to_string()),
+        "{names:?}"
+    );
+
+    // Health turns NOT_SERVING on shutdown; a watcher sees it before the stream ends.
+    let mut watch = health
+        .watch(tonic_health::pb::HealthCheckRequest {
+            service: String::new(),
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    let first = watch.next().await.unwrap().unwrap();
+    assert_eq!(first.status, ServingStatus::Serving as i32);
+    let stopping = tokio::spawn(server.shutdown());
+    let mut saw_not_serving = false;
+    while let Some(Ok(m)) = watch.next().await {
+        if m.status == ServingStatus::NotServing as i32 {
+            saw_not_serving = true;
+            break;
+        }
+    }
+    assert!(saw_not_serving);
+    stopping.await.unwrap();
+}

@@ -1,0 +1,8 @@
+//! Tests of the decision service against a real server over real loopback sockets.
+
+mod common;
+mod equivalence;
+mod errors;
+mod grpc;
+mod rest;
+mod shutdown;

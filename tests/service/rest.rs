@@ -1,0 +1,260 @@
+//! The REST facade: lifecycle, OpenAPI, health and the metrics exposition.
+
+use super::common;
+use rowguard::eval::suite::PlannerKind;
+use rowguard::service::api::{ClosedSession, DecisionOut, SessionInfo};
+use rowguard::service::core::CoreConfig;
+use serde_json::{Value, json};
+
+fn frame(t: f64) -> Value {
+    json!({
+        "timestamp_s": t,
+        "ego": {"x": 1.75, "y": -30.0 + 2.0 * t, "speed": 4.0},
+        "objects": {"objects": [
+            {"id": 7, "class": "vehicle", "x": 25.0 - 2.0 * t, "y": 1.75, "vx": -4.0, "vy": 0.0,
+             "turn_signal": "off"}
+        ], "road_surface": "dry"}
+    })
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_session_lives_over_rest() {
+    let server = common::start(CoreConfig::default()).await;
+    let base = common::rest(&server);
+    let http = reqwest::Client::new();
+    let planners: Value = http
+        .get(format!("{base}/v1/planners"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(planners.as_array().unwrap().len(), 4);
+
+    let r = http
+        .post(format!("{base}/v1/sessions"))
+        .json(&common::create(PlannerKind::Despot))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 201);
+    let info: SessionInfo = r.json().await.unwrap();
+    assert_eq!(info.settings.scenarios, Some(32), "defaults are filled in");
+    let id = info.session_id;
+    for t in 0..4 {
+        let r = http
+            .post(format!("{base}/v1/sessions/{id}/frames"))
+            .json(&frame(t as f64))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 200);
+        let d: DecisionOut = r.json().await.unwrap();
+        assert_eq!(d.frame_index, t);
+        assert!(d.timings.total_ms >= d.timings.plan_ms);
+        assert!(d.simulations > 0);
+    }
+    let info: SessionInfo = http
+        .get(format!("{base}/v1/sessions/{id}"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(info.frames, 4);
+    assert!(info.belief.is_some());
+    let listed: Vec<SessionInfo> = http
+        .get(format!("{base}/v1/sessions"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(listed.len(), 1);
+    let closed: ClosedSession = http
+        .delete(format!("{base}/v1/sessions/{id}"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(closed.frames, 4);
+    let r = http
+        .get(format!("{base}/v1/sessions/{id}"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 404);
+    server.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn openapi_documents_every_route_and_health_answers() {
+    let server = common::start(CoreConfig::default()).await;
+    let base = common::rest(&server);
+    let doc: Value = reqwest::get(format!("{base}/openapi.json"))
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let paths = doc["paths"].as_object().unwrap();
+    for p in [
+        "/v1/planners",
+        "/v1/sessions",
+        "/v1/sessions/{session_id}",
+        "/v1/sessions/{session_id}/frames",
+        "/healthz",
+        "/readyz",
+        "/metrics",
+    ] {
+        assert!(paths.contains_key(p), "{p} missing from {:?}", paths.keys());
+    }
+    for schema in ["Frame", "DecisionOut", "CreateSession", "ErrorBody"] {
+        assert!(doc["components"]["schemas"][schema].is_object(), "{schema}");
+    }
+    assert_eq!(
+        reqwest::get(format!("{base}/healthz"))
+            .await
+            .unwrap()
+            .status(),
+        200
+    );
+    assert_eq!(
+        reqwest::get(format!("{base}/readyz"))
+            .await
+            .unwrap()
+            .status(),
+        200
+    );
+    server.shutdown().await;
+}
+
+fn sample(text: &str, name: &str, labels: &[&str]) -> Option<f64> {
+    text.lines()
+        .filter(|l| l.starts_with(name) && labels.iter().all(|x| l.contains(x)))
+        .find_map(|l| l.rsplit(' ').next()?.parse().ok())
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn metrics_count_decisions_stages_sessions_and_errors() {
+    let server = common::start(CoreConfig::default()).await;
+    let base = common::rest(&server);
+    let http = reqwest::Client::new();
+    let info: SessionInfo = http
+        .post(format!("{base}/v1/sessions"))
+        .json(&common::create(PlannerKind::Fsm))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    for t in 0..5 {
+        let r = http
+            .post(format!("{}/v1/sessions/{}/frames", base, info.session_id))
+            .json(&frame(t as f64))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 200);
+    }
+    let r = http
+        .post(format!("{base}/v1/sessions/nope/frames"))
+        .json(&frame(0.0))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 404);
+    let text = reqwest::get(format!("{base}/metrics"))
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let decisions: f64 = text
+        .lines()
+        .filter(|l| l.starts_with("rowguard_decisions_total{") && l.contains("planner=\"fsm\""))
+        .filter_map(|l| l.rsplit(' ').next()?.parse::<f64>().ok())
+        .sum();
+    assert_eq!(decisions, 5.0, "{text}");
+    for stage in ["validate", "perception", "belief", "plan", "total"] {
+        let count = sample(
+            &text,
+            "rowguard_stage_seconds_count",
+            &[&format!("stage=\"{stage}\"")],
+        );
+        assert_eq!(count, Some(5.0), "{stage}");
+    }
+    assert_eq!(
+        sample(&text, "rowguard_sessions ", &[]),
+        Some(1.0),
+        "{text}"
+    );
+    assert_eq!(
+        sample(&text, "rowguard_errors_total", &["code=\"not_found\""]),
+        Some(1.0)
+    );
+    server.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_missed_deadline_gives_a_flagged_conservative_fallback() {
+    let server = common::start(CoreConfig::default()).await;
+    let base = common::rest(&server);
+    let http = reqwest::Client::new();
+    let mut create = serde_json::to_value(common::create(PlannerKind::Pomcp)).unwrap();
+    create["settings"] = json!({"simulations": 100000, "max_depth": 30, "deadline_ms": 1.0});
+    let info: SessionInfo = http
+        .post(format!("{base}/v1/sessions"))
+        .json(&create)
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    for t in 0..3 {
+        let d: DecisionOut = http
+            .post(format!("{}/v1/sessions/{}/frames", base, info.session_id))
+            .json(&frame(t as f64))
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
+        assert_eq!(
+            d.frame_index, t,
+            "frames keep their order through fallbacks"
+        );
+        assert!(d.degraded, "{}", d.reason);
+        assert!(d.reason.contains("deadline"), "{}", d.reason);
+        assert_ne!(d.action, rowguard::pomdp::right_of_way::RowAction::Go);
+        assert_eq!(d.confidence, 0.0);
+    }
+    let text = reqwest::get(format!("{base}/metrics"))
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert_eq!(
+        sample(
+            &text,
+            "rowguard_deadline_misses_total",
+            &["planner=\"pomcp\""]
+        ),
+        Some(3.0),
+        "{text}"
+    );
+    assert_eq!(
+        sample(&text, "rowguard_decisions_total", &["degraded=\"true\""]),
+        Some(3.0)
+    );
+    server.shutdown().await;
+}

@@ -1,0 +1,144 @@
+//! Shutdown of the real binary on SIGTERM: the decision in flight is delivered, the stream
+//! closes cleanly, health turns NOT_SERVING, and the process exits 0.
+
+use super::common::frame;
+use rowguard::service::proto as pb;
+use rowguard::service::proto::decision_service_client::DecisionServiceClient;
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Stdio};
+use std::time::Duration;
+use tokio::sync::mpsc;
+use tokio_stream::wrappers::ReceiverStream;
+
+/// Starts `rowguard serve` on free ports and reads the bound addresses from its log.
+fn spawn_server() -> (
+    std::process::Child,
+    String,
+    String,
+    std::thread::JoinHandle<Vec<String>>,
+) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_rowguard"))
+        .args([
+            "serve",
+            "--grpc-addr",
+            "127.0.0.1:0",
+            "--http-addr",
+            "127.0.0.1:0",
+        ])
+        .env_remove("OTEL_EXPORTER_OTLP_ENDPOINT")
+        .stderr(Stdio::piped())
+        .stdout(Stdio::null())
+        .spawn()
+        .expect("the binary starts");
+    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+    let mut grpc = None;
+    let mut http = None;
+    let mut log = Vec::new();
+    for line in lines.by_ref() {
+        let line = line.unwrap();
+        let field = |name: &str| {
+            line.split_whitespace()
+                .find_map(|w| w.strip_prefix(&format!("{name}=")).map(str::to_string))
+        };
+        if line.contains("rowguard serving") {
+            grpc = field("grpc_addr");
+            http = field("http_addr");
+            log.push(line);
+            break;
+        }
+        log.push(line);
+    }
+    let rest = std::thread::spawn(move || {
+        let mut log = log;
+        log.extend(lines.map_while(Result::ok));
+        log
+    });
+    (
+        child,
+        grpc.expect("the gRPC address is logged"),
+        http.expect("the REST address is logged"),
+        rest,
+    )
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sigterm_drains_the_stream_and_exits_cleanly() {
+    let (mut child, grpc, http, log) = spawn_server();
+    let mut c = DecisionServiceClient::connect(format!("http://{grpc}"))
+        .await
+        .unwrap();
+    // A slow planner, so that a frame is in flight when the signal arrives.
+    let id = c
+        .create_session(pb::CreateSessionRequest {
+            planner: pb::Planner::Pomcp as i32,
+            settings: Some(pb::PlannerSettings {
+                simulations: 100_000,
+                max_depth: 20,
+                deadline_ms: 30_000.0,
+                ..Default::default()
+            }),
+            context: Some(pb::IntersectionContext {
+                control: pb::Control::AllWayStop as i32,
+                ego_approach: pb::Approach::South as i32,
+                ego_route: pb::Route::Straight as i32,
+            }),
+        })
+        .await
+        .unwrap()
+        .into_inner()
+        .session
+        .unwrap()
+        .session_id;
+    let (tx, rx) = mpsc::channel(4);
+    let mut replies = c.drive(ReceiverStream::new(rx)).await.unwrap().into_inner();
+    tx.send(pb::DriveRequest {
+        session_id: id.clone(),
+        frame: Some(frame(0.0)),
+    })
+    .await
+    .unwrap();
+    let first = replies.message().await.unwrap().unwrap().decision.unwrap();
+    assert_eq!(first.frame_index, 0);
+    assert!(
+        first.timings.unwrap().plan_ms > 5.0,
+        "the planner is slow enough"
+    );
+    tx.send(pb::DriveRequest {
+        session_id: id.clone(),
+        frame: Some(frame(1.0)),
+    })
+    .await
+    .unwrap();
+    tokio::time::sleep(Duration::from_millis(3)).await;
+    let status = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    // The frame in flight is answered, then the stream ends with OK.
+    let second = replies.message().await.unwrap().unwrap().decision.unwrap();
+    assert_eq!(second.frame_index, 1);
+    assert!(!second.degraded);
+    let end = tokio::time::timeout(Duration::from_secs(20), replies.message())
+        .await
+        .expect("the stream closes");
+    assert!(matches!(end, Ok(None)), "{end:?}");
+    let exit = tokio::task::spawn_blocking(move || child.wait().unwrap())
+        .await
+        .unwrap();
+    assert!(exit.success(), "{exit:?}");
+    let log = log.join().unwrap();
+    assert!(
+        log.iter().any(|l| l.contains("SIGTERM received")),
+        "{log:?}"
+    );
+    assert!(
+        log.iter().any(|l| l.contains("rowguard stopped")),
+        "{log:?}"
+    );
+    assert!(
+        reqwest::get(format!("http://{http}/healthz"))
+            .await
+            .is_err()
+    );
+}
