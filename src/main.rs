@@ -89,6 +89,9 @@ struct ServeArgs {
     /// Seconds shutdown waits for in-flight work.
     #[arg(long, env = "ROWGUARD_DRAIN_TIMEOUT_S")]
     drain_timeout_s: Option<f64>,
+    /// Solve QMDP for every context before reporting ready (`true` or `false`).
+    #[arg(long, env = "ROWGUARD_WARM_UP", value_name = "BOOL")]
+    warm_up: Option<bool>,
 }
 
 fn positive(name: &str, v: f64) -> Result<f64> {
@@ -127,6 +130,9 @@ fn serve_config(args: ServeArgs) -> Result<ServeConfig> {
     }
     if let Some(v) = args.max_message_bytes {
         c.max_message_bytes = v as usize;
+    }
+    if let Some(v) = args.warm_up {
+        c.core.warm_up = v;
     }
     if let Some(v) = args.drain_timeout_s {
         c.drain_timeout_s = positive("--drain-timeout-s", v)?;

@@ -47,8 +47,9 @@ pub struct UpdateOutcome {
 pub enum Fallback {
     /// No fresh perception for longer than the staleness bound.
     Stale {
-        /// Seconds since the last frame with perception data.
-        seconds: f64,
+        /// Seconds since the last frame with perception data (`None`: there has been none
+        /// yet).
+        seconds: Option<f64>,
     },
     /// The planner failed.
     Planner(String),
@@ -62,10 +63,12 @@ pub enum Fallback {
 impl std::fmt::Display for Fallback {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
-            Fallback::Stale { seconds } => write!(
-                f,
-                "no fresh perception for {seconds:.1} s: conservative fallback"
-            ),
+            Fallback::Stale { seconds: Some(s) } => {
+                write!(f, "no fresh perception for {s:.1} s: conservative fallback")
+            }
+            Fallback::Stale { seconds: None } => {
+                write!(f, "no perception data yet: conservative fallback")
+            }
             Fallback::Planner(e) => write!(f, "planner failed ({e}): conservative fallback"),
             Fallback::DeadlineMissed { deadline_ms } => write!(
                 f,
@@ -258,15 +261,10 @@ impl SessionPipeline {
         if !obs.dropout {
             self.last_fresh_s = Some(time_s);
         }
-        let since = time_s - self.last_fresh_s.unwrap_or(f64::NEG_INFINITY);
+        let since = self.last_fresh_s.map(|t| time_s - t);
         let start = Instant::now();
-        let (decision, fallback) = if since > self.staleness_s {
-            (
-                None,
-                Some(Fallback::Stale {
-                    seconds: since.min(1e9),
-                }),
-            )
+        let (decision, fallback) = if since.is_none_or(|s| s > self.staleness_s) {
+            (None, Some(Fallback::Stale { seconds: since }))
         } else {
             match self.plan() {
                 Some(Ok(d)) => (Some(d), None),

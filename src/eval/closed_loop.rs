@@ -1,32 +1,70 @@
-//! The closed loop from outside the service: a scenario simulated here, rendered as the
-//! object-list frames a vehicle would send, with the driver acting on whatever decisions
-//! come back. The equivalence tests and the load client drive the service with it.
+//! One scenario's closed loop, shared by the in-process suite and the clients that drive
+//! the service: the simulated world, what perception reports of it once per decision
+//! interval (the ideal noise model, or the object-list frames a vehicle would send), the
+//! oracle's label of each moment, and the record of every decision the driver acted on.
 
-use super::suite::SuiteConfig;
-use crate::eval::suite::PlannerKind;
+use super::suite::{PerceptionPath, PlannerKind, ScenarioRecord, StepRecord, SuiteConfig};
+use crate::perception::ideal::IdealPerception;
 use crate::pomdp::right_of_way::RowAction;
+use crate::pomdp::right_of_way::RowModel;
+use crate::pomdp::right_of_way::observation::RowObservation;
 use crate::rng::{SimRng, child_rng};
 use crate::sensors::Frame;
 use crate::sensors::synthetic::SyntheticObjectStack;
 use crate::service::api::{CreateSession, IntersectionContext, SessionSettings};
+use crate::sim::geometry::Approach;
+use crate::sim::oracle::{self, Intent, Label};
 use crate::sim::scenario::Scenario;
 use crate::sim::simulation::Simulation;
+use crate::sim::world::World;
 
-/// One scenario's closed loop, one frame per decision interval.
+/// What the driver was told at one decision, and how it was reached.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DecisionRecord {
+    /// The action the driver acts on.
+    pub action: RowAction,
+    /// Its confidence.
+    pub confidence: f64,
+    /// The values of STOP, YIELD and GO.
+    pub action_values: Vec<Option<f64>>,
+    /// Planning time, seconds (for a remote decision: the round trip).
+    pub latency_s: f64,
+    /// Belief-update time, seconds.
+    pub belief_update_s: f64,
+    /// Simulations or trials.
+    pub simulations: u64,
+    /// Whether the belief update needed its recovery path.
+    pub belief_recovered: bool,
+    /// Why the action is a fallback, if it is.
+    pub fallback: Option<String>,
+}
+
+/// One scenario's closed loop, one decision per interval.
 pub struct ClosedLoop {
+    scenario: Scenario,
     sim: Simulation,
     stack: SyntheticObjectStack,
+    ideal: IdealPerception,
     rng: SimRng,
+    scored_steps: usize,
+    steps: Vec<StepRecord>,
+    label: Option<Label>,
 }
 
 impl ClosedLoop {
-    /// The loop of `scenario` with the suite's settings; the frames are the ones the suite's
-    /// `objects` path renders for the same scenario.
+    /// The loop of `scenario` with the suite's settings. Perception draws from the
+    /// scenario's sensor stream, so the in-process suite and a client of the service see
+    /// the same frames.
     pub fn new(scenario: &Scenario, config: &SuiteConfig) -> Self {
         ClosedLoop {
+            scenario: scenario.clone(),
             sim: Simulation::new(scenario, config.sim.clone()),
             stack: SyntheticObjectStack::new(config.objects.clone()),
+            ideal: IdealPerception::new(config.perception.clone()),
             rng: child_rng(scenario.seed, 1),
+            scored_steps: config.sim.scored_steps,
+            steps: Vec::new(),
+            label: None,
         }
     }
 
@@ -47,27 +85,121 @@ impl ClosedLoop {
         }
     }
 
-    /// The next frame to send, or `None` once the driver has cleared the intersection (the
-    /// rest of the scenario runs on to its end without decisions).
-    pub fn next_frame(&mut self) -> Option<Frame> {
+    /// Runs on to the next decision; `false` once the scenario is over. After the driver
+    /// has cleared there is nothing left to advise, and the world runs on to time the
+    /// others.
+    pub fn next_decision(&mut self) -> bool {
         while !self.sim.finished() {
             if self.sim.world.vehicles[0].cleared() {
                 self.sim.run_interval();
                 continue;
             }
-            return Some(self.stack.render(&self.sim.world, &mut self.rng));
+            self.label = oracle::label(&self.sim.world);
+            return true;
         }
-        None
+        false
     }
 
-    /// The driver acts on `action`, and the world runs one decision interval.
-    pub fn apply(&mut self, action: RowAction) {
-        self.sim.recommend(action);
+    /// The object-list frame a vehicle would send now.
+    pub fn frame(&mut self) -> Frame {
+        self.stack.render(&self.sim.world, &mut self.rng)
+    }
+
+    /// The ideal path's observation now, for the session `model` describes.
+    pub fn ideal_observation(&mut self, model: &RowModel) -> RowObservation {
+        self.ideal.observe(&self.sim.world, model, &mut self.rng)
+    }
+
+    /// The observation through `path` (the `objects` path runs `perceive` on the frame).
+    pub fn observe(
+        &mut self,
+        path: PerceptionPath,
+        model: &RowModel,
+        perceive: impl FnOnce(&Frame) -> RowObservation,
+    ) -> RowObservation {
+        match path {
+            PerceptionPath::Ideal => self.ideal_observation(model),
+            PerceptionPath::Objects => {
+                let frame = self.frame();
+                perceive(&frame)
+            }
+        }
+    }
+
+    /// The world now.
+    pub fn world(&self) -> &World {
+        &self.sim.world
+    }
+
+    /// The oracle's label of this moment.
+    pub fn label(&self) -> Option<&Label> {
+        self.label.as_ref()
+    }
+
+    /// Records `decision`, with `predicted(approach)` the decision's most likely intent of
+    /// the road user on an approach, then lets the driver act on it for one interval.
+    pub fn apply(
+        &mut self,
+        decision: DecisionRecord,
+        predicted: &dyn Fn(Approach) -> Option<Intent>,
+    ) {
+        let world = &self.sim.world;
+        let ego = self.scenario.ego_approach;
+        let slot = |a: Approach| (a.index() + 4 - ego.index()) % 4;
+        let intents = self
+            .label
+            .as_ref()
+            .map(|l| {
+                l.intents
+                    .iter()
+                    .filter_map(|(id, intent)| {
+                        let approach = world.vehicles[*id].approach;
+                        let k = slot(approach).checked_sub(1)?;
+                        Some((k, *intent, predicted(approach)))
+                    })
+                    .collect()
+            })
+            .unwrap_or_default();
+        let step = self.steps.len();
+        self.steps.push(StepRecord {
+            step,
+            time_s: world.time,
+            scored: step < self.scored_steps && self.label.is_some(),
+            true_action: self.label.as_ref().map(|l| l.action),
+            chosen_action: decision.action,
+            confidence: decision.confidence,
+            action_values: decision.action_values,
+            latency_s: decision.latency_s,
+            belief_update_s: decision.belief_update_s,
+            simulations: decision.simulations,
+            intents,
+            belief_recovered: decision.belief_recovered,
+            fallback: decision.fallback,
+        });
+        self.sim.recommend(decision.action);
         self.sim.run_interval();
     }
 
-    /// The simulation (for scoring).
-    pub fn simulation(&self) -> &Simulation {
-        &self.sim
+    /// The scenario's record under `planner`, with the oracle-driven run's clearance times
+    /// as the `reference`.
+    pub fn finish(self, planner: PlannerKind, reference: &[Option<f64>]) -> ScenarioRecord {
+        let w = &self.sim.world;
+        ScenarioRecord {
+            scenario: self.scenario.index,
+            adversarial: self.scenario.adversarial,
+            description: self.scenario.describe(),
+            planner,
+            ego_collisions: w.collisions.iter().filter(|e| e.involves_ego()).count(),
+            ego_near_misses: w.near_misses.iter().filter(|e| e.involves_ego()).count(),
+            completion_time_s: w
+                .vehicles
+                .iter()
+                .map(|v| v.cleared_at.unwrap_or(w.time))
+                .fold(0.0, f64::max),
+            all_cleared: w.all_cleared(),
+            clear_times: w.vehicles.iter().map(|v| v.cleared_at).collect(),
+            reference_clear_times: reference.to_vec(),
+            steps: self.steps,
+        }
     }
 }

@@ -12,8 +12,9 @@
 //! Planning uses simulation budgets, so every quality figure is a function of the seed;
 //! wall-clock time is measured and compared with the deadline, not used to stop a search.
 
+use super::closed_loop::{ClosedLoop, DecisionRecord};
 use crate::belief::ParticleFilterConfig;
-use crate::perception::ideal::{IdealPerception, IdealPerceptionConfig};
+use crate::perception::ideal::IdealPerceptionConfig;
 use crate::pipeline::{PipelineError, PipelineSetup, SessionPipeline};
 use crate::planners::despot::{DespotConfig, DespotPlanner};
 use crate::planners::fsm::FsmPlanner;
@@ -26,8 +27,8 @@ use crate::pomdp::right_of_way::heuristics::{
     ClearingUpperBound, MajorityOraclePolicy, OracleRollout,
 };
 use crate::pomdp::right_of_way::{RowAction, RowConfig, RowContext, RowModel};
-use crate::rng::child_rng;
-use crate::sensors::synthetic::{SyntheticObjectStack, SyntheticStackConfig};
+use crate::sensors::synthetic::SyntheticStackConfig;
+use crate::sim::geometry::Approach;
 use crate::sim::geometry::{ConflictTable, Route};
 use crate::sim::oracle::{self, Intent};
 use crate::sim::scenario::Scenario;
@@ -329,7 +330,8 @@ pub struct QmdpCache {
 type SolvedComponents = Arc<Vec<ValueIteration>>;
 
 impl QmdpCache {
-    fn get(
+    /// The solved components for `model`'s control and route, solving them on first use.
+    pub fn get(
         &self,
         model: &RowModel,
         config: &QmdpConfig,
@@ -496,104 +498,58 @@ pub fn run_scenario(
             source,
         },
     })?;
-    let perception = IdealPerception::new(config.perception.clone());
-    let stack = SyntheticObjectStack::new(config.objects.clone());
-    let mut sensor_rng = child_rng(seed, 1);
-    let mut sim = Simulation::new(scenario, config.sim.clone());
-    let mut steps = Vec::new();
-    let mut step = 0usize;
-    while !sim.finished() {
-        if sim.world.vehicles[0].cleared() {
-            // Nothing left to advise: the loop only runs on to time the others.
-            sim.run_interval();
-            continue;
-        }
-        let obs = match config.perception_path {
-            PerceptionPath::Ideal => {
-                perception.observe(&sim.world, pipeline.model(), &mut sensor_rng)
-            }
-            PerceptionPath::Objects => {
-                let frame = stack.render(&sim.world, &mut sensor_rng);
-                pipeline.perceive(&frame)
-            }
+    let mut world = ClosedLoop::new(scenario, config);
+    while world.next_decision() {
+        let obs = {
+            let model = pipeline.model().clone();
+            world.observe(config.perception_path, &model, |frame| {
+                pipeline.perceive(frame)
+            })
         };
-        let label = oracle::label(&sim.world);
-        let world = &sim.world;
-        let result = pipeline
-            .step(
-                &obs,
-                world.time,
-                Some(&|model: &RowModel| oracle_decision(label.as_ref(), model, world)),
-            )
-            .map_err(|source| SuiteError::Belief {
-                scenario: scenario.index,
-                source,
-            })?;
-        let (recovered, belief_update_s) = (result.update.recovered, result.update.seconds);
-        let latency_s = result.plan_s;
-        let action = result.action;
-        let fallback = result.fallback.as_ref().map(|f| f.to_string());
-        let (action_values, confidence, simulations, intents) = match &result.decision {
-            Some(d) => {
-                let intents = label
-                    .as_ref()
-                    .map(|l| {
-                        l.intents
-                            .iter()
-                            .filter_map(|(id, intent)| {
-                                let slot =
-                                    pipeline.model().slot_of(world.vehicles[*id].approach)?;
-                                Some((slot, *intent, predicted(d, slot)))
-                            })
-                            .collect()
-                    })
-                    .unwrap_or_default();
-                (
-                    d.action_values.iter().map(|v| v.value).collect(),
-                    d.confidence,
-                    d.stats.simulations,
-                    intents,
+        let label = world.label().cloned();
+        let result = {
+            let w = world.world();
+            pipeline
+                .step(
+                    &obs,
+                    w.time,
+                    Some(&|model: &RowModel| oracle_decision(label.as_ref(), model, w)),
                 )
-            }
-            None => (vec![None; 3], 0.0, 0, Vec::new()),
+                .map_err(|source| SuiteError::Belief {
+                    scenario: scenario.index,
+                    source,
+                })?
         };
-        steps.push(StepRecord {
-            step,
-            time_s: sim.world.time,
-            scored: step < config.sim.scored_steps && label.is_some(),
-            true_action: label.as_ref().map(|l| l.action),
-            chosen_action: action,
-            confidence,
-            action_values,
-            latency_s,
-            belief_update_s,
-            simulations,
-            intents,
-            belief_recovered: recovered,
-            fallback,
-        });
-        sim.recommend(action);
-        sim.run_interval();
-        step += 1;
+        let model = pipeline.model();
+        let predicted_of = |a: Approach| {
+            let slot = model.slot_of(a)?;
+            result.decision.as_ref().and_then(|d| predicted(d, slot))
+        };
+        let decision = match &result.decision {
+            Some(d) => DecisionRecord {
+                action: result.action,
+                confidence: d.confidence,
+                action_values: d.action_values.iter().map(|v| v.value).collect(),
+                latency_s: result.plan_s,
+                belief_update_s: result.update.seconds,
+                simulations: d.stats.simulations,
+                belief_recovered: result.update.recovered,
+                fallback: result.fallback.as_ref().map(|f| f.to_string()),
+            },
+            None => DecisionRecord {
+                action: result.action,
+                confidence: 0.0,
+                action_values: vec![None; 3],
+                latency_s: result.plan_s,
+                belief_update_s: result.update.seconds,
+                simulations: 0,
+                belief_recovered: result.update.recovered,
+                fallback: result.fallback.as_ref().map(|f| f.to_string()),
+            },
+        };
+        world.apply(decision, &predicted_of);
     }
-    let w = &sim.world;
-    Ok(ScenarioRecord {
-        scenario: scenario.index,
-        adversarial: scenario.adversarial,
-        description: scenario.describe(),
-        planner: kind,
-        steps,
-        ego_collisions: w.collisions.iter().filter(|e| e.involves_ego()).count(),
-        ego_near_misses: w.near_misses.iter().filter(|e| e.involves_ego()).count(),
-        completion_time_s: w
-            .vehicles
-            .iter()
-            .map(|v| v.cleared_at.unwrap_or(w.time))
-            .fold(0.0, f64::max),
-        all_cleared: w.all_cleared(),
-        clear_times: w.vehicles.iter().map(|v| v.cleared_at).collect(),
-        reference_clear_times: reference.to_vec(),
-    })
+    Ok(world.finish(kind, reference))
 }
 
 /// Runs every planner on every scenario on `jobs` threads, calling `progress` after each

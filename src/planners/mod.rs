@@ -317,7 +317,7 @@ pub(crate) fn oracle_confidence<M: Pomdp>(
 }
 
 /// Index of the largest value; ties go to the lowest index (deterministic).
-pub(crate) fn argmax(values: impl IntoIterator<Item = f64>) -> Option<usize> {
+pub fn argmax(values: impl IntoIterator<Item = f64>) -> Option<usize> {
     let mut best: Option<(usize, f64)> = None;
     for (i, v) in values.into_iter().enumerate() {
         if v.is_nan() {

@@ -77,6 +77,14 @@ pub struct RoadUserIntent {
     pub turn_across: f64,
 }
 
+impl RoadUserIntent {
+    /// The most likely intent (ties to the lower class, as the planners break them).
+    pub fn most_likely(&self) -> Option<crate::sim::oracle::Intent> {
+        crate::planners::argmax([self.yield_, self.proceed, self.turn_across])
+            .map(|k| crate::sim::oracle::Intent::ALL[k])
+    }
+}
+
 /// A summary of a session's belief.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct BeliefSummary {

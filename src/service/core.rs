@@ -17,8 +17,9 @@ use crate::planners::{Budget, Decision};
 use crate::pomdp::right_of_way::state::{FAR, RowState};
 use crate::pomdp::right_of_way::{RowAction, RowConfig, RowContext, RowModel};
 use crate::sensors::{Frame, FrameError, FrameLimits};
-use crate::sim::geometry::{ConflictTable, Layout};
+use crate::sim::geometry::{Approach, ConflictTable, Layout, Route};
 use crate::sim::oracle::Intent;
+use crate::sim::world::Control;
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
@@ -44,6 +45,9 @@ pub struct CoreConfig {
     pub compute_threads: usize,
     /// Bounds on a frame.
     pub frame_limits: FrameLimits,
+    /// Solve QMDP's components for every control and route at start (about 2 s of CPU
+    /// each), reporting not ready until done, so that no session waits for them.
+    pub warm_up: bool,
 }
 
 impl Default for CoreConfig {
@@ -55,6 +59,7 @@ impl Default for CoreConfig {
             staleness_s: DEFAULT_STALENESS_S,
             compute_threads: 0,
             frame_limits: FrameLimits::default(),
+            warm_up: true,
         }
     }
 }
@@ -150,6 +155,8 @@ pub struct DecisionService {
     sessions: Mutex<HashMap<String, Arc<Session>>>,
     metrics: ServiceMetrics,
     accepting: AtomicBool,
+    /// Warm-up jobs still running.
+    warming: Arc<std::sync::atomic::AtomicUsize>,
 }
 
 /// Planner defaults, as the suite runs them.
@@ -315,17 +322,46 @@ impl DecisionService {
             .build()
             .map_err(|e| ServiceError::Internal(format!("planning pool: {e}")))?;
         let layout = Layout::default();
+        let conflicts = Arc::new(ConflictTable::new(&layout));
+        let cache = Arc::new(QmdpCache::default());
+        let model_config = RowConfig::default();
+        let warming = Arc::new(std::sync::atomic::AtomicUsize::new(0));
+        if config.warm_up {
+            for control in [Control::Uncontrolled, Control::AllWayStop] {
+                for route in Route::ALL {
+                    let model = RowModel::with_conflicts(
+                        RowContext {
+                            control,
+                            ego_approach: Approach::South,
+                            ego_route: route,
+                        },
+                        model_config.clone(),
+                        conflicts.clone(),
+                    );
+                    let (cache, warming) = (cache.clone(), warming.clone());
+                    let qmdp = PlannerSettings::default().qmdp;
+                    warming.fetch_add(1, Ordering::SeqCst);
+                    pool.spawn(move || {
+                        if let Err(e) = cache.get(&model, &qmdp) {
+                            tracing::error!(error = %e, "QMDP warm-up failed");
+                        }
+                        warming.fetch_sub(1, Ordering::SeqCst);
+                    });
+                }
+            }
+        }
         Ok(DecisionService {
+            warming,
             map: IntersectionMap::new(&layout),
-            conflicts: Arc::new(ConflictTable::new(&layout)),
+            conflicts,
             layout,
             config,
-            model_config: RowConfig::default(),
+            model_config,
             filter: ParticleFilterConfig {
                 particles: 500,
                 ..ParticleFilterConfig::default()
             },
-            cache: Arc::new(QmdpCache::default()),
+            cache,
             pool,
             sessions: Mutex::new(HashMap::new()),
             metrics: ServiceMetrics::default(),
@@ -351,6 +387,11 @@ impl DecisionService {
     /// Whether the core takes new work.
     pub fn is_accepting(&self) -> bool {
         self.accepting.load(Ordering::SeqCst)
+    }
+
+    /// Whether the warm-up has finished (always, without one).
+    pub fn is_warm(&self) -> bool {
+        self.warming.load(Ordering::SeqCst) == 0
     }
 
     fn sessions(&self) -> std::sync::MutexGuard<'_, HashMap<String, Arc<Session>>> {
@@ -388,10 +429,21 @@ impl DecisionService {
             .collect()
     }
 
-    /// Opens a session.
-    pub fn create_session(&self, request: CreateSession) -> Result<SessionInfo, ServiceError> {
+    /// Opens a session. Building its planner can take a while (QMDP solves its
+    /// components the first time a control and route are seen), so it runs on the
+    /// planning pool, not on the caller's thread.
+    pub async fn create_session(
+        &self,
+        request: CreateSession,
+    ) -> Result<SessionInfo, ServiceError> {
         if !self.is_accepting() {
             return self.fail(ServiceError::Unavailable);
+        }
+        if self.sessions().len() >= self.config.max_sessions {
+            return self.fail(ServiceError::ResourceExhausted(format!(
+                "session limit of {} reached",
+                self.config.max_sessions
+            )));
         }
         if request.planner == PlannerKind::Oracle {
             return self.fail(ServiceError::InvalidArgument(
@@ -417,19 +469,30 @@ impl DecisionService {
             ..self.filter.clone()
         };
         let planners = planner_settings(&settings);
-        let setup = PipelineSetup {
-            settings: &planners,
-            filter,
-            cache: &self.cache,
-            layout: &self.layout,
-            step_seconds: 1.0,
+        let (cache, layout) = (self.cache.clone(), self.layout.clone());
+        let (kind, seed, staleness) = (request.planner, settings.seed, self.config.staleness_s);
+        let (tx, rx) = oneshot::channel();
+        self.pool.spawn(move || {
+            let setup = PipelineSetup {
+                settings: &planners,
+                filter,
+                cache: &cache,
+                layout: &layout,
+                step_seconds: 1.0,
+            };
+            let built = SessionPipeline::new(kind, model, seed, &setup).map(|mut p| {
+                p.set_staleness(staleness);
+                p
+            });
+            let _ = tx.send(built);
+        });
+        let pipeline = match rx.await {
+            Ok(Ok(p)) => p,
+            Ok(Err(e)) => {
+                return self.fail(ServiceError::InvalidArgument(format!("settings: {e}")));
+            }
+            Err(_) => return self.fail(ServiceError::Internal("the build job was lost".into())),
         };
-        let mut pipeline = match SessionPipeline::new(request.planner, model, settings.seed, &setup)
-        {
-            Ok(p) => p,
-            Err(e) => return self.fail(ServiceError::InvalidArgument(format!("settings: {e}"))),
-        };
-        pipeline.set_staleness(self.config.staleness_s);
         let id = format!("{:032x}", rand::rng().random::<u128>());
         let session = Arc::new(Session {
             id: id.clone(),

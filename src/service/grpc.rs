@@ -429,6 +429,7 @@ impl pb::decision_service_server::DecisionService for GrpcService {
         let info = self
             .core
             .create_session(create)
+            .await
             .map_err(|e| status_of(&e))?;
         Ok(Response::new(pb::CreateSessionResponse {
             session: Some(session_to(&info)),
@@ -706,4 +707,49 @@ pub fn action_from(v: i32) -> Option<RowAction> {
         Ok(pb::Action::Go) => Some(RowAction::Go),
         _ => None,
     }
+}
+
+/// A decision from the wire (for clients); `None` if an enum value is unknown.
+pub fn decision_from(d: &pb::Decision) -> Option<DecisionOut> {
+    let approach = |v: i32| approach_from(v, "").ok();
+    let t = d.timings.unwrap_or_default();
+    Some(DecisionOut {
+        frame_index: d.frame_index,
+        action: action_from(d.action)?,
+        confidence: d.confidence,
+        action_values: d
+            .action_values
+            .iter()
+            .map(|v| {
+                Some(ActionValueOut {
+                    action: action_from(v.action)?,
+                    value: v.value,
+                    visits: v.visits,
+                })
+            })
+            .collect::<Option<_>>()?,
+        intents: d
+            .intents
+            .iter()
+            .map(|i| {
+                Some(RoadUserIntent {
+                    approach: approach(i.approach)?,
+                    presence: i.presence,
+                    yield_: i.r#yield,
+                    proceed: i.proceed,
+                    turn_across: i.turn_across,
+                })
+            })
+            .collect::<Option<_>>()?,
+        reason: d.reason.clone(),
+        degraded: d.degraded,
+        timings: super::api::StageTimings {
+            validate_ms: t.validate_ms,
+            perception_ms: t.perception_ms,
+            belief_ms: t.belief_ms,
+            plan_ms: t.plan_ms,
+            total_ms: t.total_ms,
+        },
+        simulations: d.simulations,
+    })
 }

@@ -112,7 +112,10 @@ async fn create_session(
     body: Result<Json<CreateSession>, JsonRejection>,
 ) -> Result<(StatusCode, Json<SessionInfo>), RestError> {
     let Json(request) = body.map_err(|r| Rejected(&core, r))?;
-    Ok((StatusCode::CREATED, Json(core.create_session(request)?)))
+    Ok((
+        StatusCode::CREATED,
+        Json(core.create_session(request).await?),
+    ))
 }
 
 /// Lists the open sessions.
@@ -163,13 +166,15 @@ async fn healthz() -> &'static str {
     "ok\n"
 }
 
-/// Readiness: the service takes new sessions and frames.
+/// Readiness: warmed up and taking new sessions and frames.
 #[utoipa::path(get, path = "/readyz", responses((status = 200), (status = 503)))]
 async fn readyz(State(core): Core) -> (StatusCode, &'static str) {
-    if core.is_accepting() {
-        (StatusCode::OK, "ready\n")
-    } else {
+    if !core.is_accepting() {
         (StatusCode::SERVICE_UNAVAILABLE, "shutting down\n")
+    } else if !core.is_warm() {
+        (StatusCode::SERVICE_UNAVAILABLE, "warming up\n")
+    } else {
+        (StatusCode::OK, "ready\n")
     }
 }
 

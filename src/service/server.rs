@@ -100,6 +100,18 @@ impl ServeConfig {
     }
 }
 
+async fn set_health(health: &tonic_health::server::HealthReporter, serving: bool) {
+    let status = if serving {
+        ServingStatus::Serving
+    } else {
+        ServingStatus::NotServing
+    };
+    health
+        .set_service_status("rowguard.v1.DecisionService", status)
+        .await;
+    health.set_service_status("", status).await;
+}
+
 /// A running server.
 pub struct RunningServer {
     /// The gRPC address actually bound.
@@ -139,9 +151,26 @@ pub async fn start(config: ServeConfig) -> Result<RunningServer, ServerError> {
     let (shutdown, stop) = watch::channel(false);
 
     let (health, health_service) = tonic_health::server::health_reporter();
-    health
-        .set_serving::<DecisionServiceServer<GrpcService>>()
-        .await;
+    // NOT_SERVING until the warm-up is done; then SERVING until shutdown.
+    let warm = core.is_warm();
+    set_health(&health, warm).await;
+    let warm_task = (!warm).then(|| {
+        let (core, health, mut stop) = (core.clone(), health.clone(), stop.clone());
+        tokio::spawn(async move {
+            let started = std::time::Instant::now();
+            while !core.is_warm() {
+                tokio::select! {
+                    _ = tokio::time::sleep(Duration::from_millis(50)) => {}
+                    _ = stop.wait_for(|s| *s) => return,
+                }
+            }
+            set_health(&health, true).await;
+            tracing::info!(
+                seconds = started.elapsed().as_secs_f64(),
+                "warm-up done: serving"
+            );
+        })
+    });
     let reflection_builder = || {
         tonic_reflection::server::Builder::configure()
             .register_encoded_file_descriptor_set(super::proto::FILE_DESCRIPTOR_SET)
@@ -223,7 +252,7 @@ pub async fn start(config: ServeConfig) -> Result<RunningServer, ServerError> {
         core,
         shutdown,
         health,
-        tasks: vec![grpc, http, expiry],
+        tasks: [grpc, http, expiry].into_iter().chain(warm_task).collect(),
         drain: Duration::from_secs_f64(config.drain_timeout_s.clamp(0.0, 3600.0)),
     })
 }

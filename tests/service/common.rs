@@ -21,6 +21,8 @@ pub async fn start(core: CoreConfig) -> RunningServer {
 
 /// A server with `config`, on ephemeral loopback ports.
 pub async fn start_with(mut config: ServeConfig) -> RunningServer {
+    // Each test pays QMDP's solve only for the contexts it uses.
+    config.core.warm_up = false;
     config.grpc_addr = "127.0.0.1:0".into();
     config.http_addr = "127.0.0.1:0".into();
     server::start(config).await.expect("the server starts")

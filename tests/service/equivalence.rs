@@ -2,7 +2,7 @@
 //! exactly the decisions the in-process suite gives for the same seed.
 
 use super::common;
-use rowguard::eval::closed_loop::ClosedLoop;
+use rowguard::eval::closed_loop::{ClosedLoop, DecisionRecord};
 use rowguard::eval::suite::{self, PerceptionPath, PlannerKind, SuiteConfig};
 use rowguard::pomdp::right_of_way::RowAction;
 use rowguard::service::api::DecisionOut;
@@ -12,6 +12,20 @@ use rowguard::service::proto as pb;
 use rowguard::sim::scenario::{self as scenarios, GeneratorConfig, Scenario, SuiteSeed};
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
+
+/// The driver acts on `action`; nothing else is scored here.
+fn acted(action: RowAction) -> DecisionRecord {
+    DecisionRecord {
+        action,
+        confidence: 0.0,
+        action_values: vec![None; 3],
+        latency_s: 0.0,
+        belief_update_s: 0.0,
+        simulations: 0,
+        belief_recovered: false,
+        fallback: None,
+    }
+}
 
 /// What is compared: the action, the confidence and the action values, bit for bit.
 type Step = (RowAction, u64, Vec<Option<u64>>);
@@ -42,7 +56,8 @@ async fn over_grpc(
     let mut replies = c.drive(ReceiverStream::new(rx)).await.unwrap().into_inner();
     let mut world = ClosedLoop::new(scenario, config);
     let mut steps = Vec::new();
-    while let Some(frame) = world.next_frame() {
+    while world.next_decision() {
+        let frame = world.frame();
         tx.send(pb::DriveRequest {
             session_id: id.clone(),
             frame: Some(frame_to(&frame)),
@@ -51,7 +66,7 @@ async fn over_grpc(
         .unwrap();
         let d = replies.message().await.unwrap().unwrap().decision.unwrap();
         assert!(
-            !d.degraded || d.reason.contains("no fresh perception"),
+            !d.degraded || d.reason.contains("perception"),
             "{}",
             d.reason
         );
@@ -68,7 +83,7 @@ async fn over_grpc(
                     .collect()
             },
         ));
-        world.apply(action);
+        world.apply(acted(action), &|_| None);
     }
     drop(tx);
     assert!(
@@ -98,7 +113,8 @@ async fn over_rest(
     let id = info["session_id"].as_str().unwrap().to_string();
     let mut world = ClosedLoop::new(scenario, config);
     let mut steps = Vec::new();
-    while let Some(frame) = world.next_frame() {
+    while world.next_decision() {
+        let frame = world.frame();
         let d: DecisionOut = http
             .post(format!("{base}/v1/sessions/{id}/frames"))
             .json(&frame)
@@ -120,7 +136,7 @@ async fn over_rest(
                     .collect()
             },
         ));
-        world.apply(d.action);
+        world.apply(acted(d.action), &|_| None);
     }
     steps
 }

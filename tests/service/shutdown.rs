@@ -24,6 +24,8 @@ fn spawn_server() -> (
             "127.0.0.1:0",
             "--http-addr",
             "127.0.0.1:0",
+            "--warm-up",
+            "false",
         ])
         .env_remove("OTEL_EXPORTER_OTLP_ENDPOINT")
         .stderr(Stdio::piped())

@@ -1,0 +1,645 @@
+//! `rowguard-load`: replays a scenario suite as live sessions against a running rowguard
+//! server, over gRPC streams or REST, and reports latency percentiles, decisions per
+//! second, deadline misses, errors by code, and the same quality metrics table as
+//! `rowguard suite`.
+//!
+//! Each (scenario, planner) pair is one session. The scenario is simulated here, in the
+//! suite's closed loop ([`rowguard::eval::closed_loop::ClosedLoop`]): every decision
+//! interval the world is rendered as an object-list frame, sent, and the simulated driver
+//! acts on the decision that comes back. `concurrency` sessions run at once; `rate` caps
+//! the frames sent per second over all of them.
+
+use hdrhistogram::Histogram;
+use indicatif::{ProgressBar, ProgressStyle};
+use rowguard::eval::closed_loop::{ClosedLoop, DecisionRecord};
+use rowguard::eval::report::{self, SuiteReport};
+use rowguard::eval::suite::{
+    PerceptionPath, PlannerKind, ScenarioRecord, SuiteConfig, SuiteRun, reference_run,
+};
+use rowguard::service::api::{CreateSession, DecisionOut, SessionInfo};
+use rowguard::service::grpc::{create_session_to, decision_from, frame_to};
+use rowguard::service::proto as pb;
+use rowguard::service::proto::decision_service_client::DecisionServiceClient;
+use rowguard::sim::oracle::Intent;
+use rowguard::sim::scenario::{self as scenarios, GeneratorConfig, Scenario, SuiteSeed};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+use tokio::sync::mpsc;
+use tokio_stream::wrappers::ReceiverStream;
+use tonic::transport::Channel;
+
+/// How frames travel.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum Transport {
+    /// One gRPC `Drive` stream per session.
+    Grpc,
+    /// One REST `POST .../frames` per frame.
+    Rest,
+}
+
+/// What to run.
+#[derive(Clone, Debug)]
+pub struct LoadConfig {
+    /// The server: `http://HOST:PORT` (the gRPC or the REST address).
+    pub target: String,
+    /// gRPC or REST.
+    pub transport: Transport,
+    /// The suite's seed.
+    pub seed: SuiteSeed,
+    /// Scenarios in the suite.
+    pub scenarios: usize,
+    /// The planners; each scenario runs once under each.
+    pub planners: Vec<PlannerKind>,
+    /// Sessions at once.
+    pub concurrency: usize,
+    /// Most frames per second over all sessions (`None`: as fast as answers come).
+    pub rate: Option<f64>,
+    /// Passes over the suite.
+    pub repeat: usize,
+    /// Run for this long instead (passes repeat until it is up; a session in progress
+    /// finishes).
+    pub duration: Option<Duration>,
+    /// Each session's deadline, milliseconds (`None`: the server's default).
+    pub deadline_ms: Option<f64>,
+    /// Show a progress bar.
+    pub progress: bool,
+}
+
+/// Latency percentiles, milliseconds.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Percentiles {
+    /// Median.
+    pub p50: f64,
+    /// 90th.
+    pub p90: f64,
+    /// 99th.
+    pub p99: f64,
+    /// 99.9th.
+    pub p999: f64,
+    /// Largest.
+    pub max: f64,
+    /// Mean.
+    pub mean: f64,
+}
+
+fn percentiles(h: &Histogram<u64>) -> Percentiles {
+    let ms = |us: u64| us as f64 / 1e3;
+    if h.is_empty() {
+        return Percentiles::default();
+    }
+    Percentiles {
+        p50: ms(h.value_at_quantile(0.5)),
+        p90: ms(h.value_at_quantile(0.9)),
+        p99: ms(h.value_at_quantile(0.99)),
+        p999: ms(h.value_at_quantile(0.999)),
+        max: ms(h.max()),
+        mean: h.mean() / 1e3,
+    }
+}
+
+/// The load figures of one planner.
+#[derive(Clone, Debug, Serialize)]
+pub struct PlannerLoad {
+    /// Decisions received.
+    pub decisions: u64,
+    /// Decisions per second over the run's wall-clock time.
+    pub decisions_per_s: f64,
+    /// Round-trip latency of a frame.
+    pub latency_ms: Percentiles,
+    /// Decisions that were the deadline fallback.
+    pub deadline_misses: u64,
+    /// Decisions flagged degraded for any reason.
+    pub degraded: u64,
+}
+
+/// Everything a run measured.
+#[derive(Clone, Debug, Serialize)]
+pub struct LoadReport {
+    /// The transport.
+    pub transport: Transport,
+    /// The server.
+    pub target: String,
+    /// Sessions at once.
+    pub concurrency: usize,
+    /// The rate cap, if any.
+    pub rate: Option<f64>,
+    /// Sessions run to the end.
+    pub sessions: u64,
+    /// Wall-clock seconds.
+    pub elapsed_s: f64,
+    /// Decisions received.
+    pub decisions: u64,
+    /// Decisions per second.
+    pub decisions_per_s: f64,
+    /// Round-trip latency of a frame, all planners.
+    pub latency_ms: Percentiles,
+    /// Per planner.
+    pub planners: BTreeMap<String, PlannerLoad>,
+    /// Deadline fallbacks.
+    pub deadline_misses: u64,
+    /// Failed calls by status code (`grpc:InvalidArgument`, `http:404`, `transport`).
+    pub errors: BTreeMap<String, u64>,
+    /// The suite's quality metrics, from the first run of every (scenario, planner).
+    pub quality: SuiteReport,
+}
+
+/// A failed call.
+#[derive(Clone, Debug, thiserror::Error)]
+#[error("{code}: {message}")]
+pub struct CallError {
+    /// `grpc:<Code>`, `http:<status>` or `transport`.
+    pub code: String,
+    /// What the server or the transport said.
+    pub message: String,
+}
+
+impl From<tonic::Status> for CallError {
+    fn from(s: tonic::Status) -> Self {
+        CallError {
+            code: format!("grpc:{:?}", s.code()),
+            message: s.message().to_string(),
+        }
+    }
+}
+
+impl From<reqwest::Error> for CallError {
+    fn from(e: reqwest::Error) -> Self {
+        CallError {
+            code: e.status().map_or_else(
+                || "transport".to_string(),
+                |s| format!("http:{}", s.as_u16()),
+            ),
+            message: e.to_string(),
+        }
+    }
+}
+
+/// A connection to the server.
+#[derive(Clone)]
+enum Client {
+    Grpc(DecisionServiceClient<Channel>),
+    Rest(reqwest::Client, String),
+}
+
+/// One live session.
+enum Session {
+    Grpc {
+        id: String,
+        tx: mpsc::Sender<pb::DriveRequest>,
+        replies: Box<tonic::Streaming<pb::DriveResponse>>,
+        client: DecisionServiceClient<Channel>,
+    },
+    Rest {
+        id: String,
+        http: reqwest::Client,
+        base: String,
+    },
+}
+
+async fn rest_json<T: serde::de::DeserializeOwned>(
+    r: reqwest::RequestBuilder,
+) -> Result<T, CallError> {
+    let response = r.send().await?;
+    let status = response.status();
+    if !status.is_success() {
+        let body = response.text().await.unwrap_or_default();
+        return Err(CallError {
+            code: format!("http:{}", status.as_u16()),
+            message: body,
+        });
+    }
+    Ok(response.json().await?)
+}
+
+impl Client {
+    async fn open(&self, request: &CreateSession) -> Result<Session, CallError> {
+        match self {
+            Client::Grpc(c) => {
+                let mut c = c.clone();
+                let id = c
+                    .create_session(create_session_to(request))
+                    .await?
+                    .into_inner()
+                    .session
+                    .ok_or_else(|| CallError {
+                        code: "protocol".into(),
+                        message: "no session in the reply".into(),
+                    })?
+                    .session_id;
+                let (tx, rx) = mpsc::channel(1);
+                let replies = Box::new(c.drive(ReceiverStream::new(rx)).await?.into_inner());
+                Ok(Session::Grpc {
+                    id,
+                    tx,
+                    replies,
+                    client: c,
+                })
+            }
+            Client::Rest(http, base) => {
+                let info: SessionInfo =
+                    rest_json(http.post(format!("{base}/v1/sessions")).json(request)).await?;
+                Ok(Session::Rest {
+                    id: info.session_id,
+                    http: http.clone(),
+                    base: base.clone(),
+                })
+            }
+        }
+    }
+}
+
+impl Session {
+    async fn decide(&mut self, frame: &rowguard::sensors::Frame) -> Result<DecisionOut, CallError> {
+        match self {
+            Session::Grpc {
+                id, tx, replies, ..
+            } => {
+                tx.send(pb::DriveRequest {
+                    session_id: id.clone(),
+                    frame: Some(frame_to(frame)),
+                })
+                .await
+                .map_err(|_| CallError {
+                    code: "transport".into(),
+                    message: "the stream closed".into(),
+                })?;
+                let reply = replies.message().await?.ok_or_else(|| CallError {
+                    code: "protocol".into(),
+                    message: "the stream ended early".into(),
+                })?;
+                reply
+                    .decision
+                    .as_ref()
+                    .and_then(decision_from)
+                    .ok_or_else(|| CallError {
+                        code: "protocol".into(),
+                        message: "a reply without a readable decision".into(),
+                    })
+            }
+            Session::Rest { id, http, base } => {
+                rest_json(
+                    http.post(format!("{base}/v1/sessions/{id}/frames"))
+                        .json(frame),
+                )
+                .await
+            }
+        }
+    }
+
+    async fn close(self) -> Result<(), CallError> {
+        match self {
+            Session::Grpc {
+                id,
+                tx,
+                mut replies,
+                mut client,
+            } => {
+                drop(tx);
+                while replies.message().await?.is_some() {}
+                client
+                    .close_session(pb::CloseSessionRequest { session_id: id })
+                    .await?;
+                Ok(())
+            }
+            Session::Rest { id, http, base } => {
+                let _: serde_json::Value =
+                    rest_json(http.delete(format!("{base}/v1/sessions/{id}"))).await?;
+                Ok(())
+            }
+        }
+    }
+}
+
+/// Shared counters of a run.
+struct Tally {
+    latency: BTreeMap<PlannerKind, Mutex<Histogram<u64>>>,
+    decisions: BTreeMap<PlannerKind, AtomicU64>,
+    deadline_misses: BTreeMap<PlannerKind, AtomicU64>,
+    degraded: BTreeMap<PlannerKind, AtomicU64>,
+    errors: Mutex<BTreeMap<String, u64>>,
+    records: Mutex<BTreeMap<(usize, PlannerKind), ScenarioRecord>>,
+    sessions: AtomicU64,
+    sent: AtomicU64,
+}
+
+fn new_histogram() -> Histogram<u64> {
+    // 1 µs to 60 s, 3 significant digits.
+    Histogram::new_with_bounds(1, 60_000_000, 3).expect("valid bounds")
+}
+
+fn predicted(d: &DecisionOut) -> impl Fn(rowguard::sim::geometry::Approach) -> Option<Intent> + '_ {
+    move |a| d.intents.iter().find(|i| i.approach == a)?.most_likely()
+}
+
+/// Paces frames to `rate` per second over all sessions.
+struct Pacer {
+    start: tokio::time::Instant,
+    rate: Option<f64>,
+}
+
+impl Pacer {
+    async fn wait(&self, n: u64) {
+        if let Some(r) = self.rate.filter(|r| r.is_finite() && *r > 0.0) {
+            let at = self.start + Duration::from_secs_f64(n as f64 / r);
+            tokio::time::sleep_until(at).await;
+        }
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+async fn run_session(
+    client: &Client,
+    scenario: &Scenario,
+    planner: PlannerKind,
+    config: &SuiteConfig,
+    reference: &[Option<f64>],
+    deadline_ms: Option<f64>,
+    tally: &Tally,
+    pacer: &Pacer,
+) -> Result<(), CallError> {
+    let mut request = ClosedLoop::session_request(scenario, planner);
+    request.settings.deadline_ms = deadline_ms;
+    let mut session = client.open(&request).await?;
+    let mut world = ClosedLoop::new(scenario, config);
+    while world.next_decision() {
+        let frame = world.frame();
+        pacer.wait(tally.sent.fetch_add(1, Ordering::Relaxed)).await;
+        let start = Instant::now();
+        let d = session.decide(&frame).await?;
+        let latency = start.elapsed();
+        let us = (latency.as_micros() as u64).clamp(1, 60_000_000);
+        if let Some(h) = tally.latency.get(&planner) {
+            let _ = h.lock().unwrap_or_else(|e| e.into_inner()).record(us);
+        }
+        let count = |m: &BTreeMap<PlannerKind, AtomicU64>| {
+            if let Some(c) = m.get(&planner) {
+                c.fetch_add(1, Ordering::Relaxed);
+            }
+        };
+        count(&tally.decisions);
+        if d.degraded {
+            count(&tally.degraded);
+            if d.reason.contains("deadline") {
+                count(&tally.deadline_misses);
+            }
+        }
+        let values = if d.action_values.is_empty() {
+            vec![None; 3]
+        } else {
+            d.action_values.iter().map(|v| v.value).collect()
+        };
+        let record = DecisionRecord {
+            action: d.action,
+            confidence: d.confidence,
+            action_values: values,
+            latency_s: latency.as_secs_f64(),
+            belief_update_s: d.timings.belief_ms / 1e3,
+            simulations: d.simulations,
+            belief_recovered: false,
+            fallback: d.degraded.then(|| d.reason.clone()),
+        };
+        world.apply(record, &predicted(&d));
+    }
+    session.close().await?;
+    tally.sessions.fetch_add(1, Ordering::Relaxed);
+    tally
+        .records
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .entry((scenario.index, planner))
+        .or_insert_with(|| world.finish(planner, reference));
+    Ok(())
+}
+
+/// Errors that stop a run before it starts.
+#[derive(Debug, thiserror::Error)]
+pub enum LoadError {
+    /// The settings make no run.
+    #[error("{0}")]
+    Config(String),
+    /// The server could not be reached.
+    #[error("connecting to {target}: {reason}")]
+    Connect {
+        /// The server.
+        target: String,
+        /// Why.
+        reason: String,
+    },
+}
+
+/// Runs the load and returns its report.
+pub async fn run(config: LoadConfig) -> Result<LoadReport, LoadError> {
+    if config.planners.is_empty() || config.scenarios == 0 || config.concurrency == 0 {
+        return Err(LoadError::Config(
+            "need at least one planner, one scenario and a concurrency of 1".into(),
+        ));
+    }
+    if config.planners.contains(&PlannerKind::Oracle) {
+        return Err(LoadError::Config(
+            "the oracle is the suite's reference, not a planner the service runs".into(),
+        ));
+    }
+    let target = config.target.trim_end_matches('/').to_string();
+    let client = match config.transport {
+        Transport::Grpc => Client::Grpc(
+            DecisionServiceClient::connect(target.clone())
+                .await
+                .map_err(|e| LoadError::Connect {
+                    target: target.clone(),
+                    reason: e.to_string(),
+                })?,
+        ),
+        Transport::Rest => Client::Rest(reqwest::Client::new(), target.clone()),
+    };
+    let suite_config = SuiteConfig {
+        perception_path: PerceptionPath::Objects,
+        ..SuiteConfig::default()
+    };
+    let list = scenarios::suite(&GeneratorConfig::default(), config.seed, config.scenarios);
+    let references: Vec<Vec<Option<f64>>> = list
+        .iter()
+        .map(|s| reference_run(s, &suite_config.sim))
+        .collect();
+    let mut planners = config.planners.clone();
+    planners.sort();
+    planners.dedup();
+    let per_pass: Vec<(usize, PlannerKind)> = (0..list.len())
+        .flat_map(|i| planners.iter().map(move |p| (i, *p)))
+        .collect();
+    let total_items = per_pass.len() * config.repeat.max(1);
+    let tally = Tally {
+        latency: planners
+            .iter()
+            .map(|p| (*p, Mutex::new(new_histogram())))
+            .collect(),
+        decisions: planners.iter().map(|p| (*p, AtomicU64::new(0))).collect(),
+        deadline_misses: planners.iter().map(|p| (*p, AtomicU64::new(0))).collect(),
+        degraded: planners.iter().map(|p| (*p, AtomicU64::new(0))).collect(),
+        errors: Mutex::new(BTreeMap::new()),
+        records: Mutex::new(BTreeMap::new()),
+        sessions: AtomicU64::new(0),
+        sent: AtomicU64::new(0),
+    };
+    let bar = if config.progress {
+        let bar = match config.duration {
+            Some(d) => ProgressBar::new(d.as_secs().max(1)),
+            None => ProgressBar::new(total_items as u64),
+        };
+        bar.set_style(
+            ProgressStyle::with_template(
+                "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} {msg}",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        );
+        bar
+    } else {
+        ProgressBar::hidden()
+    };
+    let pacer = Pacer {
+        start: tokio::time::Instant::now(),
+        rate: config.rate,
+    };
+    let start = Instant::now();
+    let next = AtomicUsize::new(0);
+    let shared = Arc::new((
+        client,
+        list,
+        references,
+        per_pass,
+        suite_config,
+        tally,
+        pacer,
+        next,
+        bar,
+    ));
+    let workers: Vec<_> = (0..config.concurrency)
+        .map(|_| {
+            let shared = shared.clone();
+            let duration = config.duration;
+            let deadline_ms = config.deadline_ms;
+            tokio::spawn(async move {
+                let (client, list, references, per_pass, suite_config, tally, pacer, next, bar) =
+                    &*shared;
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    match duration {
+                        Some(d) if start.elapsed() >= d => break,
+                        None if i >= total_items => break,
+                        _ => {}
+                    }
+                    let (s, planner) = per_pass[i % per_pass.len()];
+                    let outcome = run_session(
+                        client,
+                        &list[s],
+                        planner,
+                        suite_config,
+                        &references[s],
+                        deadline_ms,
+                        tally,
+                        pacer,
+                    )
+                    .await;
+                    if let Err(e) = outcome {
+                        *tally
+                            .errors
+                            .lock()
+                            .unwrap_or_else(|e| e.into_inner())
+                            .entry(e.code)
+                            .or_insert(0) += 1;
+                    }
+                    match duration {
+                        Some(_) => bar.set_position(start.elapsed().as_secs()),
+                        None => bar.inc(1),
+                    }
+                }
+            })
+        })
+        .collect();
+    for w in workers {
+        let _ = w.await;
+    }
+    let elapsed = start.elapsed().as_secs_f64().max(1e-9);
+    let (_, list, _, _, suite_config, tally, _, _, bar) = &*shared;
+    bar.finish_and_clear();
+    let mut all = new_histogram();
+    let mut per_planner = BTreeMap::new();
+    let mut decisions = 0;
+    let mut misses = 0;
+    for p in &planners {
+        let h = tally.latency[p].lock().unwrap_or_else(|e| e.into_inner());
+        let _ = all.add(&*h);
+        let n = tally.decisions[p].load(Ordering::Relaxed);
+        let m = tally.deadline_misses[p].load(Ordering::Relaxed);
+        decisions += n;
+        misses += m;
+        per_planner.insert(
+            p.name().to_string(),
+            PlannerLoad {
+                decisions: n,
+                decisions_per_s: n as f64 / elapsed,
+                latency_ms: percentiles(&h),
+                deadline_misses: m,
+                degraded: tally.degraded[p].load(Ordering::Relaxed),
+            },
+        );
+    }
+    let records: Vec<ScenarioRecord> = tally
+        .records
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .values()
+        .cloned()
+        .collect();
+    let run = SuiteRun {
+        seed: config.seed.to_string(),
+        scenarios: list.clone(),
+        config: suite_config.clone(),
+        records,
+    };
+    Ok(LoadReport {
+        transport: config.transport,
+        target,
+        concurrency: config.concurrency,
+        rate: config.rate,
+        sessions: tally.sessions.load(Ordering::Relaxed),
+        elapsed_s: elapsed,
+        decisions,
+        decisions_per_s: decisions as f64 / elapsed,
+        latency_ms: percentiles(&all),
+        planners: per_planner,
+        deadline_misses: misses,
+        errors: tally
+            .errors
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .clone(),
+        quality: report::summarise(&run),
+    })
+}
+
+/// The load table: one row per planner.
+pub fn load_table(report: &LoadReport) -> String {
+    let mut out = String::from(
+        "| Planner | Concurrency | Decisions | Decisions/s | p50 (ms) | p90 (ms) | p99 (ms) | p99.9 (ms) | max (ms) | Deadline misses |\n|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for (name, p) in &report.planners {
+        let l = &p.latency_ms;
+        out.push_str(&format!(
+            "| {name} | {} | {} | {:.0} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {} |\n",
+            report.concurrency,
+            p.decisions,
+            p.decisions_per_s,
+            l.p50,
+            l.p90,
+            l.p99,
+            l.p999,
+            l.max,
+            p.deadline_misses
+        ));
+    }
+    out
+}

@@ -1,0 +1,103 @@
+//! The `rowguard-load` command line.
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use rowguard::eval::report;
+use rowguard::eval::suite::PlannerKind;
+use rowguard::sim::scenario::SuiteSeed;
+use rowguard_load::{LoadConfig, Transport, load_table, run};
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// Replay a scenario suite as live sessions against a rowguard server.
+#[derive(Parser, Debug)]
+#[command(name = "rowguard-load", version, about)]
+struct Args {
+    /// The server: the gRPC address (default transport) or, with `--transport rest`, the
+    /// REST one.
+    #[arg(long, default_value = "http://127.0.0.1:50051")]
+    target: String,
+    /// gRPC streams or REST.
+    #[arg(long, value_enum, default_value_t = Transport::Grpc)]
+    transport: Transport,
+    /// `paper60` or any number.
+    #[arg(long, default_value = "paper60")]
+    seed: SuiteSeed,
+    /// Scenarios in the suite.
+    #[arg(long, default_value_t = 60, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
+    scenarios: u64,
+    /// Planners (repeat the flag or separate with commas).
+    #[arg(long = "planner", value_delimiter = ',', default_value = "fsm")]
+    planners: Vec<PlannerKind>,
+    /// Sessions at once.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+    concurrency: u64,
+    /// Most frames per second, over all sessions.
+    #[arg(long)]
+    rate: Option<f64>,
+    /// Passes over the suite.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=1_000_000), conflicts_with = "duration")]
+    repeat: u64,
+    /// Run for this many seconds instead of a number of passes.
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Each session's deadline, milliseconds (default: the server's).
+    #[arg(long)]
+    deadline_ms: Option<f64>,
+    /// Write the report as JSON here.
+    #[arg(long, value_name = "PATH")]
+    json: Option<PathBuf>,
+    /// Hide the progress bar.
+    #[arg(long)]
+    no_progress: bool,
+}
+
+fn main() -> Result<()> {
+    let args = Args::parse();
+    for (name, v) in [
+        ("--rate", args.rate),
+        ("--duration", args.duration),
+        ("--deadline-ms", args.deadline_ms),
+    ] {
+        if let Some(v) = v {
+            anyhow::ensure!(
+                v.is_finite() && v > 0.0,
+                "{name} must be a finite positive number, got {v}"
+            );
+        }
+    }
+    let config = LoadConfig {
+        target: args.target,
+        transport: args.transport,
+        seed: args.seed,
+        scenarios: args.scenarios as usize,
+        planners: args.planners,
+        concurrency: args.concurrency as usize,
+        rate: args.rate,
+        repeat: args.repeat as usize,
+        duration: args.duration.map(Duration::from_secs_f64),
+        deadline_ms: args.deadline_ms,
+        progress: !args.no_progress,
+    };
+    let runtime = tokio::runtime::Runtime::new().context("starting the Tokio runtime")?;
+    let report = runtime.block_on(run(config))?;
+    println!(
+        "{} sessions, {} decisions in {:.1} s over {:?}: {:.0} decisions/s; p50 {:.2} ms, p99 {:.2} ms; {} deadline misses; errors {:?}\n",
+        report.sessions,
+        report.decisions,
+        report.elapsed_s,
+        report.transport,
+        report.decisions_per_s,
+        report.latency_ms.p50,
+        report.latency_ms.p99,
+        report.deadline_misses,
+        report.errors
+    );
+    println!("{}", load_table(&report));
+    println!("{}", report::table_document(&report.quality));
+    if let Some(path) = args.json {
+        std::fs::write(&path, serde_json::to_string_pretty(&report)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(())
+}

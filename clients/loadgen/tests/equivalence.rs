@@ -1,0 +1,87 @@
+//! `rowguard-load` against a local server gives the quality metrics `rowguard suite
+//! --perception objects` gives for the same seed and planners (timing fields exempt).
+
+use rowguard::eval::metrics::PlannerMetrics;
+use rowguard::eval::report;
+use rowguard::eval::suite::{self, PerceptionPath, PlannerKind, SuiteConfig};
+use rowguard::service::core::CoreConfig;
+use rowguard::service::server::{self, ServeConfig};
+use rowguard::sim::scenario::{self as scenarios, GeneratorConfig, SuiteSeed};
+use rowguard_load::{LoadConfig, Transport, run};
+
+/// The quality fields, timing ones left out.
+fn quality(m: &PlannerMetrics) -> serde_json::Value {
+    let mut v = serde_json::to_value(m).unwrap();
+    let o = v.as_object_mut().unwrap();
+    for timing in [
+        "processing_time_s",
+        "p99_processing_time_s",
+        "real_time_fraction",
+        "belief_update_s",
+    ] {
+        assert!(o.remove(timing).is_some(), "{timing} is a field");
+    }
+    v
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_load_client_scores_as_the_suite_does() {
+    let n = 60;
+    let planners = PlannerKind::ALL.to_vec();
+    let config = SuiteConfig {
+        perception_path: PerceptionPath::Objects,
+        ..SuiteConfig::default()
+    };
+    let list = scenarios::suite(&GeneratorConfig::default(), SuiteSeed::Paper60, n);
+    let local = suite::run_suite("paper60", list, &planners, &config, 2, &|| {}).unwrap();
+    let expected = report::summarise(&local);
+
+    let mut serve = ServeConfig {
+        grpc_addr: "127.0.0.1:0".into(),
+        http_addr: "127.0.0.1:0".into(),
+        core: CoreConfig::default(),
+        ..ServeConfig::default()
+    };
+    serve.core.warm_up = false;
+    let server = server::start(serve).await.unwrap();
+    for (transport, target) in [
+        (Transport::Grpc, format!("http://{}", server.grpc_addr)),
+        (Transport::Rest, format!("http://{}", server.http_addr)),
+    ] {
+        let got = run(LoadConfig {
+            target,
+            transport,
+            seed: SuiteSeed::Paper60,
+            scenarios: n,
+            planners: planners.clone(),
+            concurrency: 8,
+            rate: None,
+            repeat: 1,
+            duration: None,
+            deadline_ms: Some(60_000.0),
+            progress: false,
+        })
+        .await
+        .unwrap();
+        assert!(got.errors.is_empty(), "{:?}", got.errors);
+        assert_eq!(got.sessions, (n * planners.len()) as u64);
+        assert_eq!(got.deadline_misses, 0);
+        for p in &planners {
+            let name = p.name();
+            let (want, have) = (&expected.planners[name], &got.quality.planners[name]);
+            assert_eq!(
+                quality(&have.all),
+                quality(&want.all),
+                "{transport:?} {name}"
+            );
+            assert_eq!(quality(&have.adversarial), quality(&want.adversarial));
+            assert_eq!(quality(&have.normal), quality(&want.normal));
+        }
+        assert_eq!(
+            serde_json::to_value(&got.quality.per_scenario).unwrap(),
+            serde_json::to_value(&expected.per_scenario).unwrap(),
+            "{transport:?}"
+        );
+    }
+    server.shutdown().await;
+}
