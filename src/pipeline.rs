@@ -290,3 +290,88 @@ impl SessionPipeline {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pomdp::right_of_way::{RowConfig, RowContext};
+    use crate::sensors::{EgoState, ObjectList};
+    use crate::sim::geometry::{Approach, Route};
+    use crate::sim::world::Control;
+
+    fn pipeline(kind: PlannerKind) -> SessionPipeline {
+        let model = RowModel::new(
+            RowContext {
+                control: Control::Uncontrolled,
+                ego_approach: Approach::South,
+                ego_route: Route::Straight,
+            },
+            RowConfig::default(),
+        );
+        let settings = PlannerSettings::default();
+        let cache = QmdpCache::default();
+        let setup = PipelineSetup {
+            settings: &settings,
+            filter: ParticleFilterConfig {
+                particles: 200,
+                ..ParticleFilterConfig::default()
+            },
+            cache: &cache,
+            layout: &Layout::default(),
+            step_seconds: 1.0,
+        };
+        SessionPipeline::new(kind, model, 3, &setup).unwrap()
+    }
+
+    fn frame(t: f64, y: f64, seen: bool) -> Frame {
+        Frame {
+            timestamp_s: t,
+            ego: EgoState {
+                x: 1.75,
+                y,
+                speed: 3.0,
+                heading: 0.0,
+            },
+            objects: seen.then(ObjectList::default),
+            ..Frame::default()
+        }
+    }
+
+    fn step(p: &mut SessionPipeline, f: &Frame) -> StepResult {
+        let obs = p.perceive(f);
+        p.step(&obs, f.timestamp_s, None).unwrap()
+    }
+
+    #[test]
+    fn stale_perception_falls_back_and_never_goes() {
+        for kind in [PlannerKind::Fsm, PlannerKind::Pomcp] {
+            let mut p = pipeline(kind);
+            // No data yet: conservative from the first frame.
+            let r = step(&mut p, &frame(0.0, -30.0, false));
+            assert_eq!(r.fallback, Some(Fallback::Stale { seconds: None }));
+            assert_eq!(r.action, RowAction::Stop);
+            // Fresh data: the planner decides.
+            let r = step(&mut p, &frame(1.0, -28.0, true));
+            assert!(r.fallback.is_none() && r.decision.is_some(), "{kind:?}");
+            // Two seconds of dropouts are within the bound ...
+            for t in [2.0, 3.0] {
+                let r = step(&mut p, &frame(t, -26.0, false));
+                assert!(r.fallback.is_none(), "{kind:?} at {t}");
+            }
+            // ... three are not: STOP before the line, YIELD inside the box, never GO.
+            let r = step(&mut p, &frame(4.0, -24.0, false));
+            assert_eq!(r.fallback, Some(Fallback::Stale { seconds: Some(3.0) }));
+            assert_eq!(r.action, RowAction::Stop);
+            let r = step(&mut p, &frame(5.0, 0.0, false));
+            assert_eq!(r.action, RowAction::Yield);
+            assert_eq!(
+                p.last_action(),
+                RowAction::Yield,
+                "the fallback is committed"
+            );
+            // Fresh data again: back to the planner.
+            let r = step(&mut p, &frame(6.0, 2.0, true));
+            assert!(r.fallback.is_none(), "{kind:?}");
+        }
+    }
+}

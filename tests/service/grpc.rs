@@ -250,3 +250,30 @@ async fn health_serves_and_reflection_lists_the_service() {
     assert!(saw_not_serving);
     stopping.await.unwrap();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn gzip_works_both_ways() {
+    let server = common::start(CoreConfig::default()).await;
+    let mut c = common::grpc(&server)
+        .await
+        .send_compressed(tonic::codec::CompressionEncoding::Gzip)
+        .accept_compressed(tonic::codec::CompressionEncoding::Gzip);
+    let id = open(&mut c, PlannerKind::Fsm).await;
+    let response = c
+        .decide(pb::DecideRequest {
+            session_id: id,
+            frame: Some(frame(0.0)),
+        })
+        .await
+        .unwrap();
+    assert_eq!(
+        response
+            .metadata()
+            .get("grpc-encoding")
+            .and_then(|v| v.to_str().ok()),
+        Some("gzip"),
+        "the reply is compressed"
+    );
+    assert_eq!(response.into_inner().decision.unwrap().frame_index, 0);
+    server.shutdown().await;
+}

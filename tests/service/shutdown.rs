@@ -144,3 +144,75 @@ async fn sigterm_drains_the_stream_and_exits_cleanly() {
             .is_err()
     );
 }
+
+#[test]
+fn configuration_comes_from_file_environment_and_flags() {
+    let dir = std::env::temp_dir().join(format!("rowguard-config-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("rowguard.toml");
+    std::fs::write(
+        &file,
+        "grpc_addr = \"127.0.0.1:1\"\nlog_format = \"json\"\n[core]\nwarm_up = false\nmax_sessions = 3\n",
+    )
+    .unwrap();
+    // The flag beats the file for the gRPC address; the environment gives the REST one.
+    let mut child = Command::new(env!("CARGO_BIN_EXE_rowguard"))
+        .args([
+            "serve",
+            "--config",
+            file.to_str().unwrap(),
+            "--grpc-addr",
+            "127.0.0.1:0",
+        ])
+        .env("ROWGUARD_HTTP_ADDR", "127.0.0.1:0")
+        .env_remove("OTEL_EXPORTER_OTLP_ENDPOINT")
+        .stderr(Stdio::piped())
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+    let line = lines
+        .by_ref()
+        .map_while(Result::ok)
+        .find(|l| l.contains("rowguard serving"))
+        .expect("the serving line");
+    let log: serde_json::Value = serde_json::from_str(&line).expect("JSON logs");
+    let http = log["fields"]["http_addr"].as_str().unwrap().to_string();
+    let grpc = log["fields"]["grpc_addr"].as_str().unwrap().to_string();
+    assert_ne!(grpc, "127.0.0.1:1");
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    rt.block_on(async {
+        let http_client = reqwest::Client::new();
+        let body = serde_json::to_value(super::common::create(
+            rowguard::eval::suite::PlannerKind::Fsm,
+        ))
+        .unwrap();
+        let mut statuses = Vec::new();
+        for _ in 0..4 {
+            let r = http_client
+                .post(format!("http://{http}/v1/sessions"))
+                .json(&body)
+                .send()
+                .await
+                .unwrap();
+            statuses.push(r.status().as_u16());
+        }
+        // max_sessions = 3 from the file.
+        assert_eq!(statuses, [201, 201, 201, 429]);
+    });
+    Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(child.wait().unwrap().success());
+    // A bad file is a clear error, not a panic.
+    std::fs::write(&file, "max_sesions = 3\n").unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_rowguard"))
+        .args(["serve", "--config", file.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("max_sesions"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
