@@ -14,6 +14,15 @@ use rowguard::sim::scenario::{self as scenarios, GeneratorConfig, SuiteSeed};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+/// Prints a line to stdout; a closed pipe (`| head`) ends the output quietly instead of
+/// panicking.
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout().lock(), $($arg)*);
+    }};
+}
+
 /// Right-of-way decisions for unsignalised intersections.
 #[derive(Parser, Debug)]
 #[command(name = "rowguard", version, about)]
@@ -292,14 +301,14 @@ fn run_suite(args: SuiteArgs) -> Result<ExitCode> {
     let steps = args.out.join("steps.csv");
     report::write_steps_csv(&run, &steps)
         .with_context(|| format!("writing {}", steps.display()))?;
-    println!("{table}");
+    say!("{table}");
     if !args.no_figures {
         let written = figures::write_all(&run, &summary, &args.out)?;
         if let Some(why) = written.png_skipped {
             eprintln!("warning: PNG figures skipped: {why}");
         }
     }
-    println!(
+    say!(
         "{} scenarios x {} planners in {:.1} s; outputs in {}",
         run.scenarios.len(),
         planners.len(),
@@ -344,14 +353,14 @@ fn run() -> Result<ExitCode> {
                 options.jobs = j as usize;
             }
             let report = validate::run(&options, !no_progress)?;
-            println!("{}", report.table());
+            say!("{}", report.table());
             if let Some(path) = json {
                 let text = serde_json::to_string_pretty(&report)?;
                 std::fs::write(&path, text)
                     .with_context(|| format!("writing {}", path.display()))?;
             }
             if report.passed() {
-                println!("all judged cases pass");
+                say!("all judged cases pass");
                 Ok(ExitCode::SUCCESS)
             } else {
                 let failed: Vec<&str> = report
@@ -360,7 +369,7 @@ fn run() -> Result<ExitCode> {
                     .filter(|r| r.passed == Some(false))
                     .map(|r| r.id.as_str())
                     .collect();
-                println!("failed: {}", failed.join(", "));
+                say!("failed: {}", failed.join(", "));
                 Ok(ExitCode::FAILURE)
             }
         }

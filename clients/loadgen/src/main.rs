@@ -9,6 +9,15 @@ use rowguard_load::{LoadConfig, Transport, load_table, run};
 use std::path::PathBuf;
 use std::time::Duration;
 
+/// Prints a line to stdout; a closed pipe (`| head`) ends the output quietly instead of
+/// panicking.
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout().lock(), $($arg)*);
+    }};
+}
+
 /// Replay a scenario suite as live sessions against a rowguard server.
 #[derive(Parser, Debug)]
 #[command(name = "rowguard-load", version, about)]
@@ -81,7 +90,7 @@ fn main() -> Result<()> {
     };
     let runtime = tokio::runtime::Runtime::new().context("starting the Tokio runtime")?;
     let report = runtime.block_on(run(config))?;
-    println!(
+    say!(
         "{} sessions, {} decisions in {:.1} s over {:?}: {:.0} decisions/s; p50 {:.2} ms, p99 {:.2} ms; {} deadline misses; errors {:?}\n",
         report.sessions,
         report.decisions,
@@ -93,8 +102,8 @@ fn main() -> Result<()> {
         report.deadline_misses,
         report.errors
     );
-    println!("{}", load_table(&report));
-    println!("{}", report::table_document(&report.quality));
+    say!("{}", load_table(&report));
+    say!("{}", report::table_document(&report.quality));
     if let Some(path) = args.json {
         std::fs::write(&path, serde_json::to_string_pretty(&report)?)
             .with_context(|| format!("writing {}", path.display()))?;
