@@ -263,7 +263,10 @@ impl SessionPipeline {
         }
         let since = self.last_fresh_s.map(|t| time_s - t);
         let start = Instant::now();
-        let (decision, fallback) = if since.is_none_or(|s| s > self.staleness_s) {
+        // The guard is for planners, which decide on perception; the suite's oracle
+        // reference reads the true state.
+        let stale = self.planner.is_some() && since.is_none_or(|s| s > self.staleness_s);
+        let (decision, fallback) = if stale {
             (None, Some(Fallback::Stale { seconds: since }))
         } else {
             match self.plan() {
