@@ -257,7 +257,7 @@ impl SessionPipeline {
         time_s: f64,
         reference: Option<ReferenceDecision<'_>>,
     ) -> Result<StepResult, BeliefError> {
-        let update = self.update(obs)?;
+        let update = tracing::info_span!("belief").in_scope(|| self.update(obs))?;
         if !obs.dropout {
             self.last_fresh_s = Some(time_s);
         }
@@ -269,7 +269,7 @@ impl SessionPipeline {
         let (decision, fallback) = if stale {
             (None, Some(Fallback::Stale { seconds: since }))
         } else {
-            match self.plan() {
+            match tracing::info_span!("plan").in_scope(|| self.plan()) {
                 Some(Ok(d)) => (Some(d), None),
                 Some(Err(e)) => (None, Some(Fallback::Planner(e.to_string()))),
                 None => match reference {

@@ -6,3 +6,4 @@ mod errors;
 mod grpc;
 mod rest;
 mod shutdown;
+mod tracing;
