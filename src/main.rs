@@ -63,6 +63,55 @@ enum Command {
     Suite(SuiteArgs),
     /// Serve decisions: gRPC (default :50051) and REST (default :8080) over one core.
     Serve(ServeArgs),
+    /// Record one scenario of a suite as JSON lines: the session request, then one frame
+    /// per decision interval (the world driven by the oracle), for clients to replay.
+    Record {
+        /// `paper60` or any number.
+        #[arg(long, default_value = "paper60")]
+        seed: SuiteSeed,
+        /// Which scenario of the suite (from 0).
+        #[arg(long, default_value_t = 0)]
+        scenario: usize,
+        /// The planner the recorded session asks for.
+        #[arg(long, default_value = "qmdp")]
+        planner: PlannerKind,
+        /// Output file.
+        #[arg(long, value_name = "PATH")]
+        out: PathBuf,
+    },
+}
+
+fn run_record(seed: SuiteSeed, index: usize, planner: PlannerKind, out: &std::path::Path) -> Result<ExitCode> {
+    use rowguard::eval::closed_loop::{ClosedLoop, DecisionRecord};
+    let count = seed.default_count().max(index + 1);
+    let list = scenarios::suite(&GeneratorConfig::default(), seed, count);
+    let scenario = &list[index];
+    let config = SuiteConfig {
+        perception_path: PerceptionPath::Objects,
+        ..SuiteConfig::default()
+    };
+    let mut lines = vec![serde_json::to_string(&ClosedLoop::session_request(scenario, planner))?];
+    let mut world = ClosedLoop::new(scenario, &config);
+    while world.next_decision() {
+        lines.push(serde_json::to_string(&world.frame())?);
+        let action = world.label().map_or(rowguard::pomdp::right_of_way::RowAction::Go, |l| l.action);
+        world.apply(
+            DecisionRecord {
+                action,
+                confidence: 1.0,
+                action_values: vec![None; 3],
+                latency_s: 0.0,
+                belief_update_s: 0.0,
+                simulations: 0,
+                belief_recovered: false,
+                fallback: None,
+            },
+            &|_| None,
+        );
+    }
+    std::fs::write(out, lines.join("\n") + "\n").with_context(|| format!("writing {}", out.display()))?;
+    say!("{} frames of scenario {index} ({}) written to {}", lines.len() - 1, scenario.describe(), out.display());
+    Ok(ExitCode::SUCCESS)
 }
 
 /// Flags of `serve`; each also reads `ROWGUARD_<NAME>` and overrides the `--config` file.
@@ -333,6 +382,12 @@ fn run() -> Result<ExitCode> {
     match cli.command {
         Command::Suite(args) => run_suite(args),
         Command::Serve(args) => run_serve(args),
+        Command::Record {
+            seed,
+            scenario,
+            planner,
+            out,
+        } => run_record(seed, scenario, planner, &out),
         Command::Validate {
             quick,
             json,

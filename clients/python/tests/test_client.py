@@ -1,0 +1,94 @@
+"""The Python client against a real rowguard server (started from ROWGUARD_BIN, default
+the repository's target/release/rowguard) on free loopback ports."""
+import os
+import pathlib
+import re
+import signal
+import subprocess
+import sys
+
+import grpc
+import pytest
+
+from rowguard_client import GrpcClient, RestClient, RestError, action_name, read_recording, pb
+
+HERE = pathlib.Path(__file__).resolve().parent
+ROOT = HERE.parent.parent.parent
+EXAMPLES = HERE.parent / "examples"
+RECORDING = EXAMPLES / "paper60-scenario0.jsonl"
+sys.path.insert(0, str(EXAMPLES))
+
+import post_rest  # noqa: E402
+import stream_grpc  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def server():
+    binary = os.environ.get("ROWGUARD_BIN", str(ROOT / "target" / "release" / "rowguard"))
+    proc = subprocess.Popen(
+        [binary, "serve", "--grpc-addr", "127.0.0.1:0", "--http-addr", "127.0.0.1:0",
+         "--warm-up", "false"],
+        stderr=subprocess.PIPE, text=True,
+        env={k: v for k, v in os.environ.items() if not k.startswith("OTEL_")},
+    )
+    addresses = None
+    for line in proc.stderr:
+        m = re.search(r"grpc_addr=(\S+) http_addr=(\S+)", line)
+        if m:
+            addresses = m.group(1), m.group(2)
+            break
+    assert addresses, "the server logs its addresses"
+    yield addresses
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=30) == 0
+
+
+def test_the_grpc_example_streams_every_frame_in_order(server):
+    _, frames = read_recording(RECORDING)
+    session_id, decisions = stream_grpc.run(server[0], RECORDING)
+    assert len(session_id) == 32
+    assert [d.frame_index for d in decisions] == list(range(len(frames)))
+    assert all(action_name(d) in ("STOP", "YIELD", "GO") for d in decisions)
+    assert all(0.0 <= d.confidence <= 1.0 for d in decisions)
+    # QMDP values every action.
+    assert all(len(d.action_values) == 3 for d in decisions if not d.degraded)
+
+
+def test_rest_and_grpc_give_the_same_decisions(server):
+    _, grpc_decisions = stream_grpc.run(server[0], RECORDING)
+    _, rest_decisions = post_rest.run("http://" + server[1], RECORDING)
+    assert [action_name(d) for d in grpc_decisions] == [d["action"] for d in rest_decisions]
+    assert [d.confidence for d in grpc_decisions] == [d["confidence"] for d in rest_decisions]
+
+
+def test_errors_carry_status_and_field(server):
+    client = GrpcClient(server[0])
+    request, frames = read_recording(RECORDING)
+    session = client.create_session(request)
+    bad = dict(frames[0], ego=dict(frames[0]["ego"], x=float("nan")))
+    with pytest.raises(grpc.RpcError) as e:
+        client.decide(session.session_id, bad)
+    assert e.value.code() == grpc.StatusCode.INVALID_ARGUMENT
+    assert "frame.ego.x" in e.value.details()
+    with pytest.raises(grpc.RpcError) as e:
+        client.decide("0" * 32, frames[0])
+    assert e.value.code() == grpc.StatusCode.NOT_FOUND
+    # The rejected frame left the session as it was.
+    assert client.session(session.session_id).frames == 0
+    assert client.decide(session.session_id, frames[0]).frame_index == 0
+    client.close()
+
+    rest = RestClient("http://" + server[1])
+    with pytest.raises(RestError) as e:
+        rest.decide("nope", frames[0])
+    assert (e.value.status, e.value.code) == (404, "not_found")
+    planners = [p["planner"] for p in rest.planners()]
+    assert planners == ["fsm", "qmdp", "pomcp", "despot"]
+
+
+def test_gzip_and_planner_list_over_grpc(server):
+    client = GrpcClient(server[0], gzip=True)
+    names = [p.name for p in client.planners()]
+    assert names == ["fsm", "qmdp", "pomcp", "despot"]
+    assert client.planners()[2].planner == pb.PLANNER_POMCP
+    client.close()
