@@ -81,7 +81,12 @@ enum Command {
     },
 }
 
-fn run_record(seed: SuiteSeed, index: usize, planner: PlannerKind, out: &std::path::Path) -> Result<ExitCode> {
+fn run_record(
+    seed: SuiteSeed,
+    index: usize,
+    planner: PlannerKind,
+    out: &std::path::Path,
+) -> Result<ExitCode> {
     use rowguard::eval::closed_loop::{ClosedLoop, DecisionRecord};
     let count = seed.default_count().max(index + 1);
     let list = scenarios::suite(&GeneratorConfig::default(), seed, count);
@@ -90,11 +95,15 @@ fn run_record(seed: SuiteSeed, index: usize, planner: PlannerKind, out: &std::pa
         perception_path: PerceptionPath::Objects,
         ..SuiteConfig::default()
     };
-    let mut lines = vec![serde_json::to_string(&ClosedLoop::session_request(scenario, planner))?];
+    let mut lines = vec![serde_json::to_string(&ClosedLoop::session_request(
+        scenario, planner,
+    ))?];
     let mut world = ClosedLoop::new(scenario, &config);
     while world.next_decision() {
         lines.push(serde_json::to_string(&world.frame())?);
-        let action = world.label().map_or(rowguard::pomdp::right_of_way::RowAction::Go, |l| l.action);
+        let action = world
+            .label()
+            .map_or(rowguard::pomdp::right_of_way::RowAction::Go, |l| l.action);
         world.apply(
             DecisionRecord {
                 action,
@@ -109,8 +118,14 @@ fn run_record(seed: SuiteSeed, index: usize, planner: PlannerKind, out: &std::pa
             &|_| None,
         );
     }
-    std::fs::write(out, lines.join("\n") + "\n").with_context(|| format!("writing {}", out.display()))?;
-    say!("{} frames of scenario {index} ({}) written to {}", lines.len() - 1, scenario.describe(), out.display());
+    std::fs::write(out, lines.join("\n") + "\n")
+        .with_context(|| format!("writing {}", out.display()))?;
+    say!(
+        "{} frames of scenario {index} ({}) written to {}",
+        lines.len() - 1,
+        scenario.describe(),
+        out.display()
+    );
     Ok(ExitCode::SUCCESS)
 }
 
