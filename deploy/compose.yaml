@@ -1,0 +1,50 @@
+# rowguard with its observability stack:
+#   docker compose -f deploy/compose.yaml up --build
+# gRPC :50051, REST :8080, Jaeger UI :16686, Prometheus :9090.
+version: "3.8"
+services:
+  rowguard:
+    build:
+      context: ..
+      dockerfile: deploy/Dockerfile
+      target: runtime
+    image: rowguard:latest
+    environment:
+      OTEL_EXPORTER_OTLP_ENDPOINT: http://otel-collector:4317
+      OTEL_SERVICE_NAME: rowguard
+      ROWGUARD_LOG_FORMAT: json
+    ports:
+      - "50051:50051"
+      - "8080:8080"
+    read_only: true
+    user: "65532:65532"
+    depends_on:
+      - otel-collector
+    stop_grace_period: 30s
+
+  otel-collector:
+    image: otel/opentelemetry-collector:0.115.0
+    command: ["--config=/etc/otelcol/config.yaml"]
+    volumes:
+      - ./otel/collector.yaml:/etc/otelcol/config.yaml:ro
+    ports:
+      - "4317:4317"
+    depends_on:
+      - jaeger
+
+  jaeger:
+    image: jaegertracing/all-in-one:1.63.0
+    environment:
+      COLLECTOR_OTLP_ENABLED: "true"
+    ports:
+      - "16686:16686"
+
+  prometheus:
+    image: prom/prometheus:v3.0.1
+    command: ["--config.file=/etc/prometheus/prometheus.yml"]
+    volumes:
+      - ./prometheus/prometheus.yml:/etc/prometheus/prometheus.yml:ro
+    ports:
+      - "9090:9090"
+    depends_on:
+      - rowguard

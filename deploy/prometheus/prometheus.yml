@@ -1,0 +1,8 @@
+# Prometheus scrapes rowguard's /metrics.
+global:
+  scrape_interval: 5s
+scrape_configs:
+  - job_name: rowguard
+    metrics_path: /metrics
+    static_configs:
+      - targets: ["rowguard:8080"]
