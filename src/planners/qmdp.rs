@@ -64,80 +64,102 @@ impl<M: EnumerablePomdp> Planner<M> for QmdpPlanner {
         model: &M,
         belief: &dyn Belief<M::State>,
     ) -> Result<Decision<M::Action>, PlanError> {
-        let actions = model.actions();
-        let na = actions.len();
-        if na == 0 {
-            return Err(PlanError::NoActions);
-        }
-        let mut clock = SearchClock::start(self.config.budget);
-        let mut q = vec![0.0; na];
-        let mut best_mass = vec![0.0; na];
-        let mut mass = 0.0;
-        let mut stop = StopReason::Converged;
-        let mut error = None;
-        let states = self.solution.num_states();
-        belief.for_each_weighted(&mut |s, w| {
-            if error.is_some() || stop != StopReason::Converged {
-                return;
-            }
-            if let Some(reason) = clock.exhausted() {
-                stop = reason;
-                return;
-            }
+        let solution = &self.solution;
+        let states = solution.num_states();
+        belief_q_decision(model, belief, self.config.budget, |s, row| {
             let index = model.state_index(s);
             if index >= states {
-                error = Some(PlanError::UnknownState { index, states });
-                return;
+                return Err(PlanError::UnknownState { index, states });
             }
-            let row = self.solution.q_row(index);
-            for (qa, r) in q.iter_mut().zip(row) {
-                *qa += w * r;
+            for (v, r) in row.iter_mut().zip(solution.q_row(index)) {
+                *v = *r;
             }
-            if let Some(a) = argmax(row.iter().copied()) {
-                best_mass[a] += w;
-            }
-            mass += w;
-            clock.tick();
-        });
-        if let Some(e) = error {
-            return Err(e);
-        }
-        if mass > 0.0 {
-            q.iter_mut().for_each(|v| *v /= mass);
-            best_mass.iter_mut().for_each(|v| *v /= mass);
-        }
-        let chosen = argmax(q.iter().copied()).expect("at least one action");
-        let action = actions[chosen];
-        let (confidence, confidence_basis) = match oracle_confidence(model, belief, action) {
-            Some(c) => (c, ConfidenceBasis::OracleMass),
-            None => (
-                best_mass[chosen].clamp(0.0, 1.0),
-                ConfidenceBasis::StateArgmaxMass,
-            ),
-        };
-        Ok(Decision {
-            action,
-            confidence,
-            confidence_basis,
-            intents: intent_marginals(model, belief),
-            action_values: actions
-                .iter()
-                .zip(&q)
-                .map(|(a, v)| ActionValue {
-                    action: *a,
-                    value: Some(*v),
-                    visits: clock.done(),
-                })
-                .collect(),
-            stats: SearchStats {
-                simulations: clock.done(),
-                depth_reached: 1,
-                tree_nodes: 0,
-                elapsed: clock.elapsed(),
-                stop,
-            },
+            Ok(())
         })
     }
+}
+
+/// The QMDP decision both planners share: `Q(b, a) = Σ_s b(s) Q(s, a)` over the belief's
+/// weighted states within `budget`, with `q_of(s, row)` writing `Q(s, ·)` into `row`. The
+/// confidence is the belief's mass on states whose oracle action is the chosen one, or,
+/// for models without an oracle, on states whose own best action it is.
+fn belief_q_decision<M: Pomdp>(
+    model: &M,
+    belief: &dyn Belief<M::State>,
+    budget: Budget,
+    mut q_of: impl FnMut(&M::State, &mut [f64]) -> Result<(), PlanError>,
+) -> Result<Decision<M::Action>, PlanError> {
+    let actions = model.actions();
+    let na = actions.len();
+    if na == 0 {
+        return Err(PlanError::NoActions);
+    }
+    let mut clock = SearchClock::start(budget);
+    let mut q = vec![0.0; na];
+    let mut best_mass = vec![0.0; na];
+    let mut mass = 0.0;
+    let mut stop = StopReason::Converged;
+    let mut error = None;
+    let mut row = vec![0.0; na];
+    belief.for_each_weighted(&mut |s, w| {
+        if error.is_some() || stop != StopReason::Converged {
+            return;
+        }
+        if let Some(reason) = clock.exhausted() {
+            stop = reason;
+            return;
+        }
+        if let Err(e) = q_of(s, &mut row) {
+            error = Some(e);
+            return;
+        }
+        for (qa, r) in q.iter_mut().zip(&row) {
+            *qa += w * r;
+        }
+        if let Some(a) = argmax(row.iter().copied()) {
+            best_mass[a] += w;
+        }
+        mass += w;
+        clock.tick();
+    });
+    if let Some(e) = error {
+        return Err(e);
+    }
+    if mass > 0.0 {
+        q.iter_mut().for_each(|v| *v /= mass);
+        best_mass.iter_mut().for_each(|v| *v /= mass);
+    }
+    let chosen = argmax(q.iter().copied()).expect("at least one action");
+    let action = actions[chosen];
+    let (confidence, confidence_basis) = match oracle_confidence(model, belief, action) {
+        Some(c) => (c, ConfidenceBasis::OracleMass),
+        None => (
+            best_mass[chosen].clamp(0.0, 1.0),
+            ConfidenceBasis::StateArgmaxMass,
+        ),
+    };
+    Ok(Decision {
+        action,
+        confidence,
+        confidence_basis,
+        intents: intent_marginals(model, belief),
+        action_values: actions
+            .iter()
+            .zip(&q)
+            .map(|(a, v)| ActionValue {
+                action: *a,
+                value: Some(*v),
+                visits: clock.done(),
+            })
+            .collect(),
+        stats: SearchStats {
+            simulations: clock.done(),
+            depth_reached: 1,
+            tree_nodes: 0,
+            elapsed: clock.elapsed(),
+            stop,
+        },
+    })
 }
 
 /// How a full state projects onto the states of enumerable component models, for
@@ -196,92 +218,27 @@ impl<M: Pomdp, D: Decomposition<M>> Planner<M> for FactoredQmdpPlanner<D> {
         model: &M,
         belief: &dyn Belief<M::State>,
     ) -> Result<Decision<M::Action>, PlanError> {
-        let actions = model.actions();
-        let na = actions.len();
-        if na == 0 {
-            return Err(PlanError::NoActions);
-        }
-        let mut clock = SearchClock::start(self.config.budget);
-        let mut q = vec![0.0; na];
-        let mut best_mass = vec![0.0; na];
-        let mut mass = 0.0;
-        let mut stop = StopReason::Converged;
-        let mut error = None;
         let mut parts = Vec::new();
-        let mut qs = vec![0.0; na];
-        belief.for_each_weighted(&mut |s, w| {
-            if error.is_some() || stop != StopReason::Converged {
-                return;
-            }
-            if let Some(reason) = clock.exhausted() {
-                stop = reason;
-                return;
-            }
+        let (solutions, decomposition) = (&self.solutions, &self.decomposition);
+        belief_q_decision(model, belief, self.config.budget, |s, row| {
             parts.clear();
-            self.decomposition.project(s, &mut parts);
-            qs.iter_mut().for_each(|v| *v = 0.0);
+            decomposition.project(s, &mut parts);
+            row.iter_mut().for_each(|v| *v = 0.0);
             for &(c, index, weight) in &parts {
-                let Some(solution) = self.solutions.get(c) else {
-                    error = Some(PlanError::InvalidConfig(format!("no solved component {c}")));
-                    return;
+                let Some(solution) = solutions.get(c) else {
+                    return Err(PlanError::InvalidConfig(format!("no solved component {c}")));
                 };
                 if index >= solution.num_states() {
-                    error = Some(PlanError::UnknownState {
+                    return Err(PlanError::UnknownState {
                         index,
                         states: solution.num_states(),
                     });
-                    return;
                 }
-                for (v, r) in qs.iter_mut().zip(solution.q_row(index)) {
+                for (v, r) in row.iter_mut().zip(solution.q_row(index)) {
                     *v += weight * r;
                 }
             }
-            for (qa, v) in q.iter_mut().zip(&qs) {
-                *qa += w * v;
-            }
-            if let Some(a) = argmax(qs.iter().copied()) {
-                best_mass[a] += w;
-            }
-            mass += w;
-            clock.tick();
-        });
-        if let Some(e) = error {
-            return Err(e);
-        }
-        if mass > 0.0 {
-            q.iter_mut().for_each(|v| *v /= mass);
-            best_mass.iter_mut().for_each(|v| *v /= mass);
-        }
-        let chosen = argmax(q.iter().copied()).expect("at least one action");
-        let action = actions[chosen];
-        let (confidence, confidence_basis) = match oracle_confidence(model, belief, action) {
-            Some(c) => (c, ConfidenceBasis::OracleMass),
-            None => (
-                best_mass[chosen].clamp(0.0, 1.0),
-                ConfidenceBasis::StateArgmaxMass,
-            ),
-        };
-        Ok(Decision {
-            action,
-            confidence,
-            confidence_basis,
-            intents: intent_marginals(model, belief),
-            action_values: actions
-                .iter()
-                .zip(&q)
-                .map(|(a, v)| ActionValue {
-                    action: *a,
-                    value: Some(*v),
-                    visits: clock.done(),
-                })
-                .collect(),
-            stats: SearchStats {
-                simulations: clock.done(),
-                depth_reached: 1,
-                tree_nodes: 0,
-                elapsed: clock.elapsed(),
-                stop,
-            },
+            Ok(())
         })
     }
 }
