@@ -70,8 +70,8 @@ enum Command {
         #[arg(long, default_value = "paper60")]
         seed: SuiteSeed,
         /// Which scenario of the suite (from 0).
-        #[arg(long, default_value_t = 0)]
-        scenario: usize,
+        #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u64).range(0..1_000_000))]
+        scenario: u64,
         /// The planner the recorded session asks for.
         #[arg(long, default_value = "qmdp")]
         planner: PlannerKind,
@@ -87,7 +87,7 @@ fn run_record(
     planner: PlannerKind,
     out: &std::path::Path,
 ) -> Result<ExitCode> {
-    use rowguard::eval::closed_loop::{ClosedLoop, DecisionRecord};
+    use rowguard::eval::closed_loop::ClosedLoop;
     let count = seed.default_count().max(index + 1);
     let list = scenarios::suite(&GeneratorConfig::default(), seed, count);
     let scenario = &list[index];
@@ -98,25 +98,8 @@ fn run_record(
     let mut lines = vec![serde_json::to_string(&ClosedLoop::session_request(
         scenario, planner,
     ))?];
-    let mut world = ClosedLoop::new(scenario, &config);
-    while world.next_decision() {
-        lines.push(serde_json::to_string(&world.frame())?);
-        let action = world
-            .label()
-            .map_or(rowguard::pomdp::right_of_way::RowAction::Go, |l| l.action);
-        world.apply(
-            DecisionRecord {
-                action,
-                confidence: 1.0,
-                action_values: vec![None; 3],
-                latency_s: 0.0,
-                belief_update_s: 0.0,
-                simulations: 0,
-                belief_recovered: false,
-                fallback: None,
-            },
-            &|_| None,
-        );
+    for frame in ClosedLoop::oracle_frames(scenario, &config) {
+        lines.push(serde_json::to_string(&frame)?);
     }
     std::fs::write(out, lines.join("\n") + "\n")
         .with_context(|| format!("writing {}", out.display()))?;
@@ -402,7 +385,7 @@ fn run() -> Result<ExitCode> {
             scenario,
             planner,
             out,
-        } => run_record(seed, scenario, planner, &out),
+        } => run_record(seed, scenario as usize, planner, &out),
         Command::Validate {
             quick,
             json,

@@ -3,7 +3,7 @@
 //! session's recommendation takes to agree again with an uninterrupted session's fed the
 //! same frames, and checks it settles. The figures are in docs/DEPLOY.md.
 
-use rowguard::eval::closed_loop::{ClosedLoop, DecisionRecord};
+use rowguard::eval::closed_loop::ClosedLoop;
 use rowguard::eval::suite::{PerceptionPath, PlannerKind, QmdpCache, SuiteConfig, scenario_model};
 use rowguard::pipeline::{PipelineSetup, SessionPipeline};
 use rowguard::pomdp::right_of_way::RowAction;
@@ -11,30 +11,6 @@ use rowguard::sensors::Frame;
 use rowguard::sim::geometry::ConflictTable;
 use rowguard::sim::scenario::{self as scenarios, GeneratorConfig, Scenario, SuiteSeed};
 use std::sync::Arc;
-
-/// The frames of `scenario` with the oracle driving (open loop: the same for both sessions).
-fn recorded(scenario: &Scenario, config: &SuiteConfig) -> Vec<Frame> {
-    let mut world = ClosedLoop::new(scenario, config);
-    let mut frames = Vec::new();
-    while world.next_decision() {
-        frames.push(world.frame());
-        let action = world.label().map_or(RowAction::Go, |l| l.action);
-        world.apply(
-            DecisionRecord {
-                action,
-                confidence: 1.0,
-                action_values: vec![None; 3],
-                latency_s: 0.0,
-                belief_update_s: 0.0,
-                simulations: 0,
-                belief_recovered: false,
-                fallback: None,
-            },
-            &|_| None,
-        );
-    }
-    frames
-}
 
 fn actions(
     scenario: &Scenario,
@@ -77,7 +53,7 @@ fn a_recreated_session_settles_within_a_few_frames() {
         let mut settle = Vec::new();
         let mut never = 0;
         for scenario in &list {
-            let frames = recorded(scenario, &config);
+            let frames = ClosedLoop::oracle_frames(scenario, &config);
             let cut = 4;
             if frames.len() <= cut + 3 {
                 continue;

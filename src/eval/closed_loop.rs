@@ -3,7 +3,7 @@
 //! interval (the ideal noise model, or the object-list frames a vehicle would send), the
 //! oracle's label of each moment, and the record of every decision the driver acted on.
 
-use super::suite::{PerceptionPath, PlannerKind, ScenarioRecord, StepRecord, SuiteConfig};
+use super::suite::{PlannerKind, ScenarioRecord, StepRecord, SuiteConfig};
 use crate::perception::ideal::IdealPerception;
 use crate::pomdp::right_of_way::RowAction;
 use crate::pomdp::right_of_way::RowModel;
@@ -37,6 +37,22 @@ pub struct DecisionRecord {
     pub belief_recovered: bool,
     /// Why the action is a fallback, if it is.
     pub fallback: Option<String>,
+}
+
+impl DecisionRecord {
+    /// The driver acts on `action`; no values, timings or fallback recorded. Confidence 1.
+    pub fn acted(action: RowAction) -> Self {
+        DecisionRecord {
+            action,
+            confidence: 1.0,
+            action_values: vec![None; 3],
+            latency_s: 0.0,
+            belief_update_s: 0.0,
+            simulations: 0,
+            belief_recovered: false,
+            fallback: None,
+        }
+    }
 }
 
 /// One scenario's closed loop, one decision per interval.
@@ -110,20 +126,17 @@ impl ClosedLoop {
         self.ideal.observe(&self.sim.world, model, &mut self.rng)
     }
 
-    /// The observation through `path` (the `objects` path runs `perceive` on the frame).
-    pub fn observe(
-        &mut self,
-        path: PerceptionPath,
-        model: &RowModel,
-        perceive: impl FnOnce(&Frame) -> RowObservation,
-    ) -> RowObservation {
-        match path {
-            PerceptionPath::Ideal => self.ideal_observation(model),
-            PerceptionPath::Objects => {
-                let frame = self.frame();
-                perceive(&frame)
-            }
+    /// The frames of `scenario` with the oracle's labels driving the ego: an open-loop
+    /// recording, the same whoever replays it (`rowguard record`, the failover test).
+    pub fn oracle_frames(scenario: &Scenario, config: &SuiteConfig) -> Vec<Frame> {
+        let mut world = ClosedLoop::new(scenario, config);
+        let mut frames = Vec::new();
+        while world.next_decision() {
+            frames.push(world.frame());
+            let action = world.label().map_or(RowAction::Go, |l| l.action);
+            world.apply(DecisionRecord::acted(action), &|_| None);
         }
+        frames
     }
 
     /// The world now.

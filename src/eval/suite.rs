@@ -500,11 +500,12 @@ pub fn run_scenario(
     })?;
     let mut world = ClosedLoop::new(scenario, config);
     while world.next_decision() {
-        let obs = {
-            let model = pipeline.model().clone();
-            world.observe(config.perception_path, &model, |frame| {
-                pipeline.perceive(frame)
-            })
+        let obs = match config.perception_path {
+            PerceptionPath::Ideal => world.ideal_observation(pipeline.model()),
+            PerceptionPath::Objects => {
+                let frame = world.frame();
+                pipeline.perceive(&frame)
+            }
         };
         let label = world.label().cloned();
         let result = {
@@ -525,27 +526,23 @@ pub fn run_scenario(
             let slot = model.slot_of(a)?;
             result.decision.as_ref().and_then(|d| predicted(d, slot))
         };
-        let decision = match &result.decision {
-            Some(d) => DecisionRecord {
-                action: result.action,
-                confidence: d.confidence,
-                action_values: d.action_values.iter().map(|v| v.value).collect(),
-                latency_s: result.plan_s,
-                belief_update_s: result.update.seconds,
-                simulations: d.stats.simulations,
-                belief_recovered: result.update.recovered,
-                fallback: result.fallback.as_ref().map(|f| f.to_string()),
-            },
-            None => DecisionRecord {
-                action: result.action,
-                confidence: 0.0,
-                action_values: vec![None; 3],
-                latency_s: result.plan_s,
-                belief_update_s: result.update.seconds,
-                simulations: 0,
-                belief_recovered: result.update.recovered,
-                fallback: result.fallback.as_ref().map(|f| f.to_string()),
-            },
+        let decision = DecisionRecord {
+            latency_s: result.plan_s,
+            belief_update_s: result.update.seconds,
+            belief_recovered: result.update.recovered,
+            fallback: result.fallback.as_ref().map(|f| f.to_string()),
+            ..match &result.decision {
+                Some(d) => DecisionRecord {
+                    confidence: d.confidence,
+                    action_values: d.action_values.iter().map(|v| v.value).collect(),
+                    simulations: d.stats.simulations,
+                    ..DecisionRecord::acted(result.action)
+                },
+                None => DecisionRecord {
+                    confidence: 0.0,
+                    ..DecisionRecord::acted(result.action)
+                },
+            }
         };
         world.apply(decision, &predicted_of);
     }

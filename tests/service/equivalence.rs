@@ -13,20 +13,6 @@ use rowguard::sim::scenario::{self as scenarios, GeneratorConfig, Scenario, Suit
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
 
-/// The driver acts on `action`; nothing else is scored here.
-fn acted(action: RowAction) -> DecisionRecord {
-    DecisionRecord {
-        action,
-        confidence: 0.0,
-        action_values: vec![None; 3],
-        latency_s: 0.0,
-        belief_update_s: 0.0,
-        simulations: 0,
-        belief_recovered: false,
-        fallback: None,
-    }
-}
-
 /// What is compared: the action, the confidence and the action values, bit for bit.
 type Step = (RowAction, u64, Vec<Option<u64>>);
 
@@ -83,7 +69,7 @@ async fn over_grpc(
                     .collect()
             },
         ));
-        world.apply(acted(action), &|_| None);
+        world.apply(DecisionRecord::acted(action), &|_| None);
     }
     drop(tx);
     assert!(
@@ -136,7 +122,7 @@ async fn over_rest(
                     .collect()
             },
         ));
-        world.apply(acted(d.action), &|_| None);
+        world.apply(DecisionRecord::acted(d.action), &|_| None);
     }
     steps
 }

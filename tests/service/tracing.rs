@@ -139,19 +139,7 @@ async fn frame_and_stage_spans_reach_an_otlp_receiver() {
         let d = replies.message().await.unwrap().unwrap().decision.unwrap();
         let action = action_from(d.action).unwrap();
         actions.push(action.label().to_string());
-        world.apply(
-            DecisionRecord {
-                action,
-                confidence: d.confidence,
-                action_values: vec![None; 3],
-                latency_s: 0.0,
-                belief_update_s: 0.0,
-                simulations: 0,
-                belief_recovered: false,
-                fallback: None,
-            },
-            &|_| None,
-        );
+        world.apply(DecisionRecord::acted(action), &|_| None);
     }
     drop(tx);
     // Shutdown flushes the spans still batched.
