@@ -8,16 +8,16 @@ use super::api::{
 };
 use super::metrics::{DecisionLabels, PlannerLabels, ServiceMetrics};
 use crate::belief::ParticleFilterConfig;
-use crate::eval::suite::{PlannerKind, PlannerSettings, QmdpCache};
+use crate::eval::suite::{PlannerKind, PlannerSettings, QmdpCache, SuiteConfig};
 use crate::perception::objects::IntersectionMap;
 use crate::pipeline::{
     DEFAULT_STALENESS_S, Fallback, PipelineSetup, SessionPipeline, fallback_action,
 };
 use crate::planners::{Budget, Decision};
 use crate::pomdp::right_of_way::state::{FAR, RowState};
-use crate::pomdp::right_of_way::{RowAction, RowConfig, RowContext, RowModel};
+use crate::pomdp::right_of_way::{RowAction, RowContext, RowModel};
 use crate::sensors::{Frame, FrameError, FrameLimits};
-use crate::sim::geometry::{Approach, ConflictTable, Layout, Route};
+use crate::sim::geometry::{Approach, ConflictTable, Route};
 use crate::sim::oracle::Intent;
 use crate::sim::world::Control;
 use rand::RngExt;
@@ -145,9 +145,9 @@ impl Session {
 /// The decision service's core.
 pub struct DecisionService {
     config: CoreConfig,
-    model_config: RowConfig,
-    filter: ParticleFilterConfig,
-    layout: Layout,
+    /// The suite's settings (model, belief filter, layout, planner defaults, decision
+    /// interval): sessions decide exactly as the suite does.
+    suite: SuiteConfig,
     map: IntersectionMap,
     conflicts: Arc<ConflictTable>,
     cache: Arc<QmdpCache>,
@@ -160,8 +160,12 @@ pub struct DecisionService {
 }
 
 /// Planner defaults, as the suite runs them.
-fn default_settings(kind: PlannerKind, config: &CoreConfig) -> SessionSettings {
-    let p = PlannerSettings::default();
+fn default_settings(
+    kind: PlannerKind,
+    config: &CoreConfig,
+    suite: &SuiteConfig,
+) -> SessionSettings {
+    let p = &suite.planners;
     let (simulations, max_depth) = match kind {
         PlannerKind::Pomcp => (p.pomcp.budget.simulations, p.pomcp.max_depth),
         PlannerKind::Despot => (p.despot.budget.simulations, p.despot.max_depth),
@@ -169,7 +173,7 @@ fn default_settings(kind: PlannerKind, config: &CoreConfig) -> SessionSettings {
     };
     SessionSettings {
         seed: 0,
-        particles: Some(500),
+        particles: Some(suite.filter.particles.min(u32::MAX as usize) as u32),
         simulations: simulations.map(|s| s.min(u32::MAX as u64) as u32),
         max_depth: (max_depth > 0).then_some(max_depth as u32),
         exploration: (kind == PlannerKind::Pomcp).then_some(p.pomcp.exploration),
@@ -197,6 +201,7 @@ fn resolve_settings(
     kind: PlannerKind,
     given: SessionSettings,
     config: &CoreConfig,
+    suite: &SuiteConfig,
 ) -> Result<SessionSettings, ServiceError> {
     check_range("particles", given.particles, 1, 20_000)?;
     check_range("simulations", given.simulations, 1, 100_000)?;
@@ -216,7 +221,7 @@ fn resolve_settings(
             "settings.deadline_ms: {d} is not a finite number in (0, 60000]"
         )));
     }
-    let d = default_settings(kind, config);
+    let d = default_settings(kind, config, suite);
     Ok(SessionSettings {
         seed: given.seed,
         particles: given.particles.or(d.particles),
@@ -228,8 +233,8 @@ fn resolve_settings(
     })
 }
 
-fn planner_settings(s: &SessionSettings) -> PlannerSettings {
-    let mut p = PlannerSettings::default();
+fn planner_settings(s: &SessionSettings, defaults: &PlannerSettings) -> PlannerSettings {
+    let mut p = defaults.clone();
     if let Some(n) = s.simulations {
         p.pomcp.budget = Budget::simulations(n as u64);
         p.despot.budget = Budget::simulations(n as u64);
@@ -321,10 +326,9 @@ impl DecisionService {
             .thread_name(|i| format!("rowguard-plan-{i}"))
             .build()
             .map_err(|e| ServiceError::Internal(format!("planning pool: {e}")))?;
-        let layout = Layout::default();
-        let conflicts = Arc::new(ConflictTable::new(&layout));
+        let suite = SuiteConfig::default();
+        let conflicts = Arc::new(ConflictTable::new(&suite.sim.layout));
         let cache = Arc::new(QmdpCache::default());
-        let model_config = RowConfig::default();
         let warming = Arc::new(std::sync::atomic::AtomicUsize::new(0));
         if config.warm_up {
             for control in [Control::Uncontrolled, Control::AllWayStop] {
@@ -335,11 +339,11 @@ impl DecisionService {
                             ego_approach: Approach::South,
                             ego_route: route,
                         },
-                        model_config.clone(),
+                        suite.model.clone(),
                         conflicts.clone(),
                     );
                     let (cache, warming) = (cache.clone(), warming.clone());
-                    let qmdp = PlannerSettings::default().qmdp;
+                    let qmdp = suite.planners.qmdp.clone();
                     warming.fetch_add(1, Ordering::SeqCst);
                     pool.spawn(move || {
                         if let Err(e) = cache.get(&model, &qmdp) {
@@ -352,15 +356,10 @@ impl DecisionService {
         }
         Ok(DecisionService {
             warming,
-            map: IntersectionMap::new(&layout),
+            map: IntersectionMap::new(&suite.sim.layout),
             conflicts,
-            layout,
+            suite,
             config,
-            model_config,
-            filter: ParticleFilterConfig {
-                particles: 500,
-                ..ParticleFilterConfig::default()
-            },
             cache,
             pool,
             sessions: Mutex::new(HashMap::new()),
@@ -424,7 +423,7 @@ impl DecisionService {
             .map(|&k| PlannerInfo {
                 planner: k,
                 description: describe(k).to_string(),
-                defaults: default_settings(k, &self.config),
+                defaults: default_settings(k, &self.config, &self.suite),
             })
             .collect()
     }
@@ -450,10 +449,11 @@ impl DecisionService {
                 "planner: oracle is the suite's reference, not a planner; use fsm, qmdp, pomcp or despot".into(),
             ));
         }
-        let settings = match resolve_settings(request.planner, request.settings, &self.config) {
-            Ok(s) => s,
-            Err(e) => return self.fail(e),
-        };
+        let settings =
+            match resolve_settings(request.planner, request.settings, &self.config, &self.suite) {
+                Ok(s) => s,
+                Err(e) => return self.fail(e),
+            };
         let c = request.context;
         let model = RowModel::with_conflicts(
             RowContext {
@@ -461,15 +461,18 @@ impl DecisionService {
                 ego_approach: c.ego_approach,
                 ego_route: c.ego_route,
             },
-            self.model_config.clone(),
+            self.suite.model.clone(),
             self.conflicts.clone(),
         );
         let filter = ParticleFilterConfig {
-            particles: settings.particles.unwrap_or(500) as usize,
-            ..self.filter.clone()
+            particles: settings
+                .particles
+                .map_or(self.suite.filter.particles, |n| n as usize),
+            ..self.suite.filter.clone()
         };
-        let planners = planner_settings(&settings);
-        let (cache, layout) = (self.cache.clone(), self.layout.clone());
+        let planners = planner_settings(&settings, &self.suite.planners);
+        let (cache, layout) = (self.cache.clone(), self.suite.sim.layout.clone());
+        let step_seconds = self.suite.perception.step_seconds;
         let (kind, seed, staleness) = (request.planner, settings.seed, self.config.staleness_s);
         let (tx, rx) = oneshot::channel();
         self.pool.spawn(move || {
@@ -478,7 +481,7 @@ impl DecisionService {
                 filter,
                 cache: &cache,
                 layout: &layout,
-                step_seconds: 1.0,
+                step_seconds,
             };
             let built = SessionPipeline::new(kind, model, seed, &setup).map(|mut p| {
                 p.set_staleness(staleness);
