@@ -382,6 +382,15 @@ pub struct GrpcService {
     max_message_bytes: usize,
 }
 
+/// The frame of a request, translated; a missing or untranslatable frame is counted as
+/// an `invalid_argument` error, as the core counts its own rejections.
+fn request_frame(core: &DecisionService, frame: Option<pb::Frame>) -> Result<Frame, Status> {
+    frame
+        .ok_or_else(|| invalid("frame", "missing"))
+        .and_then(frame_from)
+        .inspect_err(|_| core.metrics().error("invalid_argument"))
+}
+
 /// Rejects a message larger than `max` bytes with RESOURCE_EXHAUSTED. (tonic's own
 /// decoding limit, set higher as a hard cap, answers OUT_OF_RANGE.)
 fn check_size(core: &DecisionService, m: &impl prost::Message, max: usize) -> Result<(), Status> {
@@ -525,14 +534,9 @@ impl pb::decision_service_server::DecisionService for GrpcService {
                         break;
                     }
                 };
-                let frame = match message
-                    .frame
-                    .ok_or_else(|| invalid("frame", "missing"))
-                    .and_then(frame_from)
-                {
+                let frame = match request_frame(&core, message.frame) {
                     Ok(f) => f,
                     Err(status) => {
-                        core.metrics().error("invalid_argument");
                         let _ = tx.send(Err(status)).await;
                         break;
                     }
@@ -560,17 +564,7 @@ impl pb::decision_service_server::DecisionService for GrpcService {
     ) -> Result<Response<pb::DecideResponse>, Status> {
         let r = request.into_inner();
         check_size(&self.core, &r, self.max_message_bytes)?;
-        let frame = match r
-            .frame
-            .ok_or_else(|| invalid("frame", "missing"))
-            .and_then(frame_from)
-        {
-            Ok(f) => f,
-            Err(status) => {
-                self.core.metrics().error("invalid_argument");
-                return Err(status);
-            }
-        };
+        let frame = request_frame(&self.core, r.frame)?;
         let d = self
             .core
             .decide(&r.session_id, frame)

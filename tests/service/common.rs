@@ -95,3 +95,82 @@ pub async fn open(client: &mut DecisionServiceClient<Channel>, planner: PlannerK
         .expect("a session")
         .session_id
 }
+
+/// A `rowguard serve` process started by a test.
+pub struct Spawned {
+    /// The process.
+    pub child: std::process::Child,
+    /// The gRPC address it logged.
+    pub grpc: String,
+    /// The REST address it logged.
+    pub http: String,
+    /// The rest of its log, collected until it exits.
+    pub log: std::thread::JoinHandle<Vec<String>>,
+}
+
+/// The `serve` arguments of most tests: free loopback ports, no warm-up.
+pub const FREE_PORTS: [&str; 6] = [
+    "--grpc-addr",
+    "127.0.0.1:0",
+    "--http-addr",
+    "127.0.0.1:0",
+    "--warm-up",
+    "false",
+];
+
+/// Starts the real binary as `rowguard serve ARGS` with `env` added (and no OTLP unless
+/// `env` sets it), and reads the bound addresses from its log, text or JSON.
+pub fn spawn_binary(args: &[&str], env: &[(&str, &str)]) -> Spawned {
+    use std::io::{BufRead, BufReader};
+    use std::process::{Command, Stdio};
+    let mut command = Command::new(env!("CARGO_BIN_EXE_rowguard"));
+    command
+        .arg("serve")
+        .args(args)
+        .env_remove("OTEL_EXPORTER_OTLP_ENDPOINT")
+        .stderr(Stdio::piped())
+        .stdout(Stdio::null());
+    for (k, v) in env {
+        command.env(k, v);
+    }
+    let mut child = command.spawn().expect("the binary starts");
+    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+    let mut log = Vec::new();
+    let mut addresses = None;
+    for line in lines.by_ref().map_while(Result::ok) {
+        let serving = line.contains("rowguard serving");
+        log.push(line.clone());
+        if !serving {
+            continue;
+        }
+        let field = |name: &str| match serde_json::from_str::<serde_json::Value>(&line) {
+            Ok(json) => json["fields"][name].as_str().map(str::to_string),
+            Err(_) => line
+                .split_whitespace()
+                .find_map(|w| w.strip_prefix(&format!("{name}=")).map(str::to_string)),
+        };
+        addresses = Some((field("grpc_addr"), field("http_addr")));
+        break;
+    }
+    let (grpc, http) = addresses.expect("the serving line");
+    let log = std::thread::spawn(move || {
+        let mut log = log;
+        log.extend(lines.map_while(Result::ok));
+        log
+    });
+    Spawned {
+        child,
+        grpc: grpc.expect("the gRPC address is logged"),
+        http: http.expect("the REST address is logged"),
+        log,
+    }
+}
+
+/// Sends SIGTERM to `child`.
+pub fn terminate(child: &std::process::Child) {
+    let status = std::process::Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .expect("kill runs");
+    assert!(status.success());
+}

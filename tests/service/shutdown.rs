@@ -1,71 +1,22 @@
 //! Shutdown of the real binary on SIGTERM: the decision in flight is delivered, the stream
 //! closes cleanly, health turns NOT_SERVING, and the process exits 0.
 
-use super::common::frame;
+use super::common::{FREE_PORTS, Spawned, frame, spawn_binary, terminate};
 use rowguard::service::proto as pb;
 use rowguard::service::proto::decision_service_client::DecisionServiceClient;
-use std::io::{BufRead, BufReader};
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::time::Duration;
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
 
-/// Starts `rowguard serve` on free ports and reads the bound addresses from its log.
-fn spawn_server() -> (
-    std::process::Child,
-    String,
-    String,
-    std::thread::JoinHandle<Vec<String>>,
-) {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_rowguard"))
-        .args([
-            "serve",
-            "--grpc-addr",
-            "127.0.0.1:0",
-            "--http-addr",
-            "127.0.0.1:0",
-            "--warm-up",
-            "false",
-        ])
-        .env_remove("OTEL_EXPORTER_OTLP_ENDPOINT")
-        .stderr(Stdio::piped())
-        .stdout(Stdio::null())
-        .spawn()
-        .expect("the binary starts");
-    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
-    let mut grpc = None;
-    let mut http = None;
-    let mut log = Vec::new();
-    for line in lines.by_ref() {
-        let line = line.unwrap();
-        let field = |name: &str| {
-            line.split_whitespace()
-                .find_map(|w| w.strip_prefix(&format!("{name}=")).map(str::to_string))
-        };
-        if line.contains("rowguard serving") {
-            grpc = field("grpc_addr");
-            http = field("http_addr");
-            log.push(line);
-            break;
-        }
-        log.push(line);
-    }
-    let rest = std::thread::spawn(move || {
-        let mut log = log;
-        log.extend(lines.map_while(Result::ok));
-        log
-    });
-    (
-        child,
-        grpc.expect("the gRPC address is logged"),
-        http.expect("the REST address is logged"),
-        rest,
-    )
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sigterm_drains_the_stream_and_exits_cleanly() {
-    let (mut child, grpc, http, log) = spawn_server();
+    let Spawned {
+        mut child,
+        grpc,
+        http,
+        log,
+    } = spawn_binary(&FREE_PORTS, &[]);
     let mut c = DecisionServiceClient::connect(format!("http://{grpc}"))
         .await
         .unwrap();
@@ -112,11 +63,7 @@ async fn sigterm_drains_the_stream_and_exits_cleanly() {
     .await
     .unwrap();
     tokio::time::sleep(Duration::from_millis(3)).await;
-    let status = Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(status.success());
+    terminate(&child);
     // The frame in flight is answered, then the stream ends with OK.
     let second = replies.message().await.unwrap().unwrap().decision.unwrap();
     assert_eq!(second.frame_index, 1);
@@ -156,30 +103,18 @@ fn configuration_comes_from_file_environment_and_flags() {
     )
     .unwrap();
     // The flag beats the file for the gRPC address; the environment gives the REST one.
-    let mut child = Command::new(env!("CARGO_BIN_EXE_rowguard"))
-        .args([
-            "serve",
-            "--config",
-            file.to_str().unwrap(),
-            "--grpc-addr",
-            "127.0.0.1:0",
-        ])
-        .env("ROWGUARD_HTTP_ADDR", "127.0.0.1:0")
-        .env_remove("OTEL_EXPORTER_OTLP_ENDPOINT")
-        .stderr(Stdio::piped())
-        .stdout(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
-    let line = lines
-        .by_ref()
-        .map_while(Result::ok)
-        .find(|l| l.contains("rowguard serving"))
-        .expect("the serving line");
-    let log: serde_json::Value = serde_json::from_str(&line).expect("JSON logs");
-    let http = log["fields"]["http_addr"].as_str().unwrap().to_string();
-    let grpc = log["fields"]["grpc_addr"].as_str().unwrap().to_string();
+    let path = file.to_str().unwrap();
+    let Spawned {
+        mut child,
+        grpc,
+        http,
+        log,
+    } = spawn_binary(
+        &["--config", path, "--grpc-addr", "127.0.0.1:0"],
+        &[("ROWGUARD_HTTP_ADDR", "127.0.0.1:0")],
+    );
     assert_ne!(grpc, "127.0.0.1:1");
+    assert!(!http.ends_with(":8080"), "{http}");
     let rt = tokio::runtime::Runtime::new().unwrap();
     rt.block_on(async {
         let http_client = reqwest::Client::new();
@@ -200,11 +135,15 @@ fn configuration_comes_from_file_environment_and_flags() {
         // max_sessions = 3 from the file.
         assert_eq!(statuses, [201, 201, 201, 429]);
     });
-    Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status()
-        .unwrap();
+    terminate(&child);
     assert!(child.wait().unwrap().success());
+    // The log was JSON lines throughout (log_format from the file).
+    let log = log.join().unwrap();
+    assert!(
+        log.iter()
+            .all(|l| serde_json::from_str::<serde_json::Value>(l).is_ok()),
+        "{log:?}"
+    );
     // A bad file is a clear error, not a panic.
     std::fs::write(&file, "max_sesions = 3\n").unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_rowguard"))

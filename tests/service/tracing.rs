@@ -1,6 +1,7 @@
 //! Traces reach a real OTLP/gRPC receiver: one `frame` span per frame carrying the session
 //! id, planner and action, with `perception`, `belief` and `plan` children.
 
+use super::common::{FREE_PORTS, Spawned, spawn_binary, terminate};
 use opentelemetry_proto::tonic::collector::trace::v1::trace_service_server::{
     TraceService, TraceServiceServer,
 };
@@ -16,8 +17,6 @@ use rowguard::service::proto as pb;
 use rowguard::service::proto::decision_service_client::DecisionServiceClient;
 use rowguard::sim::scenario::{self as scenarios, GeneratorConfig, SuiteSeed};
 use std::collections::HashMap;
-use std::io::{BufRead, BufReader};
-use std::process::{Command, Stdio};
 use std::sync::{Arc, Mutex};
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::{ReceiverStream, TcpListenerStream};
@@ -75,35 +74,17 @@ async fn frame_and_stage_spans_reach_an_otlp_receiver() {
             .await
     });
 
-    let mut child = Command::new(env!("CARGO_BIN_EXE_rowguard"))
-        .args([
-            "serve",
-            "--grpc-addr",
-            "127.0.0.1:0",
-            "--http-addr",
-            "127.0.0.1:0",
-            "--warm-up",
-            "false",
-        ])
-        .env("OTEL_EXPORTER_OTLP_ENDPOINT", format!("http://{otlp}"))
-        .env("OTEL_BSP_SCHEDULE_DELAY", "200")
-        .env("OTEL_SERVICE_NAME", "rowguard-test")
-        .stderr(Stdio::piped())
-        .stdout(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
-    let line = lines
-        .by_ref()
-        .map_while(Result::ok)
-        .find(|l| l.contains("rowguard serving"))
-        .expect("the serving line");
-    let grpc = line
-        .split_whitespace()
-        .find_map(|w| w.strip_prefix("grpc_addr="))
-        .unwrap()
-        .to_string();
-    std::thread::spawn(move || lines.for_each(drop));
+    let endpoint = format!("http://{otlp}");
+    let Spawned {
+        mut child, grpc, ..
+    } = spawn_binary(
+        &FREE_PORTS,
+        &[
+            ("OTEL_EXPORTER_OTLP_ENDPOINT", endpoint.as_str()),
+            ("OTEL_BSP_SCHEDULE_DELAY", "200"),
+            ("OTEL_SERVICE_NAME", "rowguard-test"),
+        ],
+    );
 
     // Stream one adversarial scenario of the suite in closed loop.
     let scenario = scenarios::suite(&GeneratorConfig::default(), SuiteSeed::Paper60, 60).remove(0);
@@ -143,10 +124,7 @@ async fn frame_and_stage_spans_reach_an_otlp_receiver() {
     }
     drop(tx);
     // Shutdown flushes the spans still batched.
-    Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status()
-        .unwrap();
+    terminate(&child);
     let exit = tokio::task::spawn_blocking(move || child.wait().unwrap())
         .await
         .unwrap();
