@@ -37,6 +37,7 @@
 
 pub mod belief;
 pub mod eval;
+pub mod fusion;
 pub mod perception;
 pub mod pipeline;
 pub mod planners;

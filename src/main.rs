@@ -63,6 +63,20 @@ enum Command {
     Suite(SuiteArgs),
     /// Serve decisions: gRPC (default :50051) and REST (default :8080) over one core.
     Serve(ServeArgs),
+    /// Measure fusion (RQ1: position and velocity errors and NEES of camera-only,
+    /// lidar-only and fused estimates) and interpretation (RQ2: arrival order, pedestrians,
+    /// occlusion and route cues against the true state) on the synthetic sensors.
+    FusionReport {
+        /// `paper60` or any number.
+        #[arg(long, default_value = "paper60")]
+        seed: SuiteSeed,
+        /// Number of scenarios (default: the suite's).
+        #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=100_000))]
+        scenarios: Option<u64>,
+        /// Also write the report as JSON to this path.
+        #[arg(long, value_name = "PATH")]
+        json: Option<PathBuf>,
+    },
     /// Record one scenario of a suite as JSON lines: the session request, then one frame
     /// per decision interval (the world driven by the oracle), for clients to replay.
     Record {
@@ -79,6 +93,27 @@ enum Command {
         #[arg(long, value_name = "PATH")]
         out: PathBuf,
     },
+}
+
+fn run_fusion_report(
+    seed: SuiteSeed,
+    count: Option<u64>,
+    json: Option<PathBuf>,
+) -> Result<ExitCode> {
+    use rowguard::eval::fusion_report;
+    let count = count.map_or(seed.default_count(), |n| n as usize);
+    let list = scenarios::suite(&GeneratorConfig::default(), seed, count);
+    let name = match seed {
+        SuiteSeed::Paper60 => "paper60".to_string(),
+        SuiteSeed::Number(n) => n.to_string(),
+    };
+    let report = fusion_report::run(&name, &list, &SuiteConfig::default());
+    say!("{}", fusion_report::tables_markdown(&report));
+    if let Some(path) = json {
+        std::fs::write(&path, serde_json::to_string_pretty(&report)? + "\n")
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 fn run_record(
@@ -224,10 +259,12 @@ fn run_serve(args: ServeArgs) -> Result<ExitCode> {
 /// Where the suite's observations come from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 enum Perception {
+    /// Synthetic camera boxes and lidar through fusion, tracking and perception, as the
+    /// service runs them.
+    Sensors,
     /// The noise model applied to the true state (the paper's noise).
     Ideal,
-    /// A synthetic upstream stack's object lists through the perception stage, as the
-    /// service runs them.
+    /// A synthetic upstream stack's object lists through the perception stage.
     Objects,
 }
 
@@ -246,7 +283,7 @@ struct SuiteArgs {
     #[arg(long, default_value = "out/suite")]
     out: PathBuf,
     /// Perception path.
-    #[arg(long, value_enum, default_value_t = Perception::Ideal)]
+    #[arg(long, value_enum, default_value_t = Perception::Sensors)]
     perception: Perception,
     /// POMCP simulations per decision (paper: 150).
     #[arg(long, default_value_t = 150, value_parser = clap::value_parser!(u64).range(1..=10_000_000))]
@@ -296,6 +333,7 @@ fn run_suite(args: SuiteArgs) -> Result<ExitCode> {
     let list = scenarios::suite(&GeneratorConfig::default(), args.seed, count);
     let mut config = SuiteConfig {
         perception_path: match args.perception {
+            Perception::Sensors => PerceptionPath::Sensors,
             Perception::Ideal => PerceptionPath::Ideal,
             Perception::Objects => PerceptionPath::Objects,
         },
@@ -380,6 +418,11 @@ fn run() -> Result<ExitCode> {
     match cli.command {
         Command::Suite(args) => run_suite(args),
         Command::Serve(args) => run_serve(args),
+        Command::FusionReport {
+            seed,
+            scenarios,
+            json,
+        } => run_fusion_report(seed, scenarios, json),
         Command::Record {
             seed,
             scenario,

@@ -7,6 +7,7 @@
 
 use crate::belief::{BeliefError, ParticleFilter, ParticleFilterConfig};
 use crate::eval::suite::{PlannerKind, PlannerSettings, QmdpCache, build_planner};
+use crate::fusion::{SensorFusion, SensorFusionConfig};
 use crate::perception::objects::ObjectPerception;
 use crate::planners::{Decision, PlanError, Planner};
 use crate::pomdp::right_of_way::observation::RowObservation;
@@ -123,6 +124,8 @@ pub struct PipelineSetup<'a> {
     pub layout: &'a Layout,
     /// The decision interval, seconds.
     pub step_seconds: f64,
+    /// Sensor fusion and tracking.
+    pub fusion: &'a SensorFusionConfig,
 }
 
 /// The per-session state from perception to the planner.
@@ -134,6 +137,7 @@ pub struct SessionPipeline {
     filter_rng: SimRng,
     belief: Option<ParticleFilter<RowState>>,
     perception: ObjectPerception,
+    fusion: SensorFusion,
     last_action: RowAction,
     staleness_s: f64,
     last_fresh_s: Option<f64>,
@@ -167,6 +171,7 @@ impl SessionPipeline {
             filter_rng: child_rng(seed, 2),
             belief: None,
             perception: ObjectPerception::new(setup.layout, setup.step_seconds),
+            fusion: SensorFusion::new(setup.layout, setup.fusion.clone()),
             last_action: RowAction::Yield,
             staleness_s: DEFAULT_STALENESS_S,
             last_fresh_s: None,
@@ -193,9 +198,17 @@ impl SessionPipeline {
         self.last_action
     }
 
-    /// The observation of a validated frame (the perception stage; it remembers tracks).
+    /// The observation of a validated frame: camera boxes and lidar through fusion and
+    /// tracking, then (with any upstream object list) the perception stage.
     pub fn perceive(&mut self, frame: &Frame) -> RowObservation {
-        self.perception.observe(frame, &self.model)
+        let list = tracing::info_span!("fusion").in_scope(|| self.fusion.observe(frame));
+        self.perception
+            .observe_list(frame.timestamp_s, &frame.ego, list.as_ref(), &self.model)
+    }
+
+    /// The session's fusion and tracks.
+    pub fn fusion(&self) -> &SensorFusion {
+        &self.fusion
     }
 
     /// Updates the belief with `obs` (initialising it on the first) and tells the planner
@@ -322,6 +335,7 @@ mod tests {
             cache: &cache,
             layout: &Layout::default(),
             step_seconds: 1.0,
+            fusion: &SensorFusionConfig::default(),
         };
         SessionPipeline::new(kind, model, 3, &setup).unwrap()
     }

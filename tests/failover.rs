@@ -27,6 +27,7 @@ fn actions(
         cache,
         layout: &config.sim.layout,
         step_seconds: 1.0,
+        fusion: &config.fusion,
     };
     let model = scenario_model(scenario, &config.model, conflicts);
     let mut p = SessionPipeline::new(kind, model, seed, &setup).unwrap();

@@ -1,15 +1,17 @@
 //! One scenario's closed loop, shared by the in-process suite and the clients that drive
 //! the service: the simulated world, what perception reports of it once per decision
-//! interval (the ideal noise model, or the object-list frames a vehicle would send), the
-//! oracle's label of each moment, and the record of every decision the driver acted on.
+//! interval (the ideal noise model, or the sensor or object-list frames a vehicle would
+//! send), the oracle's label of each moment, and the record of every decision the driver
+//! acted on.
 
-use super::suite::{PlannerKind, ScenarioRecord, StepRecord, SuiteConfig};
+use super::suite::{PerceptionPath, PlannerKind, ScenarioRecord, StepRecord, SuiteConfig};
 use crate::perception::ideal::IdealPerception;
 use crate::pomdp::right_of_way::RowAction;
 use crate::pomdp::right_of_way::RowModel;
 use crate::pomdp::right_of_way::observation::RowObservation;
 use crate::rng::{SimRng, child_rng};
 use crate::sensors::Frame;
+use crate::sensors::render::SyntheticSensorRig;
 use crate::sensors::synthetic::SyntheticObjectStack;
 use crate::service::api::{CreateSession, IntersectionContext, SessionSettings};
 use crate::sim::geometry::Approach;
@@ -60,6 +62,8 @@ pub struct ClosedLoop {
     scenario: Scenario,
     sim: Simulation,
     stack: SyntheticObjectStack,
+    rig: SyntheticSensorRig,
+    path: PerceptionPath,
     ideal: IdealPerception,
     rng: SimRng,
     scored_steps: usize,
@@ -76,6 +80,8 @@ impl ClosedLoop {
             scenario: scenario.clone(),
             sim: Simulation::new(scenario, config.sim.clone()),
             stack: SyntheticObjectStack::new(config.objects.clone()),
+            rig: SyntheticSensorRig::new(config.sensors.clone()),
+            path: config.perception_path,
             ideal: IdealPerception::new(config.perception.clone()),
             rng: child_rng(scenario.seed, 1),
             scored_steps: config.sim.scored_steps,
@@ -116,9 +122,15 @@ impl ClosedLoop {
         false
     }
 
-    /// The object-list frame a vehicle would send now.
+    /// The frame a vehicle would send now: camera boxes and lidar on the `sensors` path,
+    /// an upstream object list otherwise.
     pub fn frame(&mut self) -> Frame {
-        self.stack.render(&self.sim.world, &mut self.rng)
+        match self.path {
+            PerceptionPath::Sensors => self.rig.render(&self.sim.world, &mut self.rng),
+            PerceptionPath::Objects | PerceptionPath::Ideal => {
+                self.stack.render(&self.sim.world, &mut self.rng)
+            }
+        }
     }
 
     /// The ideal path's observation now, for the session `model` describes.

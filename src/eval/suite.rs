@@ -14,6 +14,7 @@
 
 use super::closed_loop::{ClosedLoop, DecisionRecord};
 use crate::belief::ParticleFilterConfig;
+use crate::fusion::SensorFusionConfig;
 use crate::perception::ideal::IdealPerceptionConfig;
 use crate::pipeline::{PipelineError, PipelineSetup, SessionPipeline};
 use crate::planners::despot::{DespotConfig, DespotPlanner};
@@ -27,6 +28,7 @@ use crate::pomdp::right_of_way::heuristics::{
     ClearingUpperBound, MajorityOraclePolicy, OracleRollout,
 };
 use crate::pomdp::right_of_way::{RowAction, RowConfig, RowContext, RowModel};
+use crate::sensors::render::SensorRigConfig;
 use crate::sensors::synthetic::SyntheticStackConfig;
 use crate::sim::geometry::Approach;
 use crate::sim::geometry::{ConflictTable, Route};
@@ -162,11 +164,14 @@ impl Default for PlannerSettings {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum PerceptionPath {
-    /// The noise model on the true state (`--perception ideal`).
+    /// Synthetic camera boxes and lidar batches through fusion, tracking and the
+    /// perception stage, as the service runs them (`--perception sensors`, the default).
     #[default]
+    Sensors,
+    /// The noise model on the true state (`--perception ideal`).
     Ideal,
-    /// A synthetic upstream stack's object lists through the perception stage, the path
-    /// the service runs (`--perception objects`).
+    /// A synthetic upstream stack's object lists through the perception stage
+    /// (`--perception objects`).
     Objects,
 }
 
@@ -175,10 +180,11 @@ impl FromStr for PerceptionPath {
 
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s.trim() {
+            "sensors" => Ok(PerceptionPath::Sensors),
             "ideal" => Ok(PerceptionPath::Ideal),
             "objects" => Ok(PerceptionPath::Objects),
             other => Err(format!(
-                "unknown perception path {other:?}: expected ideal or objects"
+                "unknown perception path {other:?}: expected sensors, ideal or objects"
             )),
         }
     }
@@ -197,6 +203,12 @@ pub struct SuiteConfig {
     /// The synthetic object-list stack of the `objects` path.
     #[serde(default)]
     pub objects: SyntheticStackConfig,
+    /// The synthetic camera and lidar rig of the `sensors` path.
+    #[serde(default)]
+    pub sensors: SensorRigConfig,
+    /// Fusion and tracking (the `sensors` path, and the service).
+    #[serde(default)]
+    pub fusion: SensorFusionConfig,
     /// The POMDP.
     pub model: RowConfig,
     /// The planners.
@@ -214,6 +226,8 @@ impl Default for SuiteConfig {
             perception_path: PerceptionPath::default(),
             perception: IdealPerceptionConfig::default(),
             objects: SyntheticStackConfig::default(),
+            sensors: SensorRigConfig::default(),
+            fusion: SensorFusionConfig::default(),
             model: RowConfig::default(),
             planners: PlannerSettings::default(),
             filter: ParticleFilterConfig {
@@ -490,6 +504,7 @@ pub fn run_scenario(
         cache,
         layout: &config.sim.layout,
         step_seconds: config.perception.step_seconds,
+        fusion: &config.fusion,
     };
     let mut pipeline = SessionPipeline::new(kind, model, seed, &setup).map_err(|e| match e {
         PipelineError::Planner { planner, source } => SuiteError::Planner { planner, source },
@@ -502,7 +517,7 @@ pub fn run_scenario(
     while world.next_decision() {
         let obs = match config.perception_path {
             PerceptionPath::Ideal => world.ideal_observation(pipeline.model()),
-            PerceptionPath::Objects => {
+            PerceptionPath::Objects | PerceptionPath::Sensors => {
                 let frame = world.frame();
                 pipeline.perceive(&frame)
             }

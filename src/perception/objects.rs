@@ -1,6 +1,6 @@
 //! Tracked objects to the POMDP observation: the perception stage every object list goes
-//! through, whether it comes from an upstream stack in a frame or, later, from our own
-//! fusion.
+//! through, whether it comes from an upstream stack in a frame or from our own fusion
+//! ([`crate::fusion::SensorFusion`]).
 //!
 //! Each vehicle is placed on the intersection's map (an approach's inbound lane, the box,
 //! or a road's outbound lane) and remembered by track id, so that a vehicle keeps its
@@ -16,7 +16,7 @@ use crate::pomdp::right_of_way::observation::{
     CrosswalkView, Cue, Order, RowObservation, VehicleView,
 };
 use crate::pomdp::right_of_way::state::{Agent, CLEARED, EXITING, FAR, IN_BOX, LINE, MID, NEAR};
-use crate::sensors::{Frame, ObjectClass, RoadSurface, TurnSignal};
+use crate::sensors::{EgoState, Frame, ObjectClass, ObjectList, RoadSurface, TurnSignal};
 use crate::sim::geometry::{Approach, Layout};
 use crate::sim::world::{ARRIVAL_ZONE, STOPPED_SPEED};
 use std::collections::HashMap;
@@ -187,12 +187,24 @@ impl ObjectPerception {
         (t / self.step_seconds + 1e-9).floor().clamp(0.0, 250.0) as u8
     }
 
-    /// The observation of a (validated) frame for the session `model` describes.
+    /// The observation of a (validated) frame's upstream object list for the session
+    /// `model` describes.
     pub fn observe(&mut self, frame: &Frame, model: &RowModel) -> RowObservation {
-        let t = frame.timestamp_s;
+        self.observe_list(frame.timestamp_s, &frame.ego, frame.objects.as_ref(), model)
+    }
+
+    /// The observation at time `t` of an object list (`None`: the frame carried no data),
+    /// with the ego's odometry `ego`.
+    pub fn observe_list(
+        &mut self,
+        t: f64,
+        ego: &EgoState,
+        list: Option<&ObjectList>,
+        model: &RowModel,
+    ) -> RowObservation {
         let step = self.step_of(t);
-        let ego_location = self.map.locate((frame.ego.x, frame.ego.y));
-        let ego_moving = frame.ego.speed >= STOPPED_SPEED;
+        let ego_location = self.map.locate((ego.x, ego.y));
+        let ego_moving = ego.speed >= STOPPED_SPEED;
         if let Location::Inbound { s, approach } = ego_location
             && approach == model.context.ego_approach
             && s > -ARRIVAL_ZONE
@@ -210,7 +222,7 @@ impl ObjectPerception {
             stopped_once: self.ego.stopped_once,
             arrival: self.ego.arrival,
         };
-        let Some(list) = &frame.objects else {
+        let Some(list) = list else {
             return RowObservation {
                 ego,
                 vehicles: [VehicleView::Occluded; 3],

@@ -6,9 +6,17 @@
 //! batches, or both. [`Frame::validate`] checks every number and size before anything
 //! else sees the frame; each failure is a [`FrameError`] that names the field.
 //!
+//! * [`rig`]: the frames (intersection, vehicle, camera), the pinhole model and the
+//!   default rig;
+//! * [`points`]: lidar points in and out of the packed layout;
+//! * [`render`]: synthetic camera boxes and lidar returns rendered from the simulator
+//!   (`--perception sensors`);
 //! * [`synthetic`]: an upstream object-list stack rendered from the simulator, with the
-//!   paper's noise.
+//!   paper's noise (`--perception objects`).
 
+pub mod points;
+pub mod render;
+pub mod rig;
 pub mod synthetic;
 
 use crate::sim::geometry::Approach;
@@ -61,6 +69,9 @@ pub struct Frame {
     /// Lidar batches.
     #[serde(default)]
     pub lidar: Vec<LidarBatch>,
+    /// The road surface as the vehicle senses it (rain sensor, wheel slip).
+    #[serde(default)]
+    pub road_surface: RoadSurface,
 }
 
 /// The ego's odometry.
@@ -221,6 +232,9 @@ pub struct CameraBox {
     pub x_max: f32,
     /// Bottom edge.
     pub y_max: f32,
+    /// The vehicle's turn indicator, where the detector classifies it.
+    #[serde(default)]
+    pub turn_signal: TurnSignal,
 }
 
 /// One camera's detections with its calibration.
@@ -435,6 +449,7 @@ impl CameraFrame {
                 limits.max_coordinate,
             )?;
         }
+        rig::check_rotation(&f("extrinsics"), &self.extrinsics)?;
         count(&f("boxes"), self.boxes.len(), limits.max_boxes)?;
         for (j, b) in self.boxes.iter().enumerate() {
             let g = |name: &str| format!("cameras[{i}].boxes[{j}].{name}");

@@ -77,16 +77,6 @@ fn signal_of(route: Route) -> TurnSignal {
     }
 }
 
-/// The unit tangent of vehicle `i`'s path at its position.
-fn tangent(world: &World, i: usize) -> (f64, f64) {
-    let path = world.path(i);
-    let s = world.vehicles[i].s;
-    let (a, b) = (path.position(s - 0.25), path.position(s + 0.25));
-    let (dx, dy) = (b.0 - a.0, b.1 - a.1);
-    let n = dx.hypot(dy).max(1e-9);
-    (dx / n, dy / n)
-}
-
 impl SyntheticObjectStack {
     /// A stack with `config`.
     pub fn new(config: SyntheticStackConfig) -> Self {
@@ -99,7 +89,7 @@ impl SyntheticObjectStack {
         let noise = &c.noise;
         let ego = &world.vehicles[0];
         let (ex, ey) = world.vehicle_position(0);
-        let (tx, ty) = tangent(world, 0);
+        let (tx, ty) = world.vehicle_direction(0);
         let mut frame = Frame {
             timestamp_s: world.time,
             ego: EgoState {
@@ -111,6 +101,7 @@ impl SyntheticObjectStack {
             objects: None,
             cameras: Vec::new(),
             lidar: Vec::new(),
+            road_surface: RoadSurface::Unknown,
         };
         if rng.random_bool(noise.dropout) {
             return frame;
@@ -138,7 +129,7 @@ impl SyntheticObjectStack {
                 continue;
             }
             let (x, y) = world.vehicle_position(i);
-            let (tx, ty) = tangent(world, i);
+            let (tx, ty) = world.vehicle_direction(i);
             let (a, b) = (along.sample(rng), across.sample(rng));
             let right = if v.stop_runner {
                 noise.runner_cue_correct

@@ -472,6 +472,7 @@ impl DecisionService {
         };
         let planners = planner_settings(&settings, &self.suite.planners);
         let (cache, layout) = (self.cache.clone(), self.suite.sim.layout.clone());
+        let fusion = self.suite.fusion.clone();
         let step_seconds = self.suite.perception.step_seconds;
         let (kind, seed, staleness) = (request.planner, settings.seed, self.config.staleness_s);
         let (tx, rx) = oneshot::channel();
@@ -482,6 +483,7 @@ impl DecisionService {
                 cache: &cache,
                 layout: &layout,
                 step_seconds,
+                fusion: &fusion,
             };
             let built = SessionPipeline::new(kind, model, seed, &setup).map(|mut p| {
                 p.set_staleness(staleness);

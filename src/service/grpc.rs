@@ -167,6 +167,42 @@ fn class_from(v: i32, field: &str) -> Result<ObjectClass, Status> {
     }
 }
 
+fn signal_from(v: i32, field: &str) -> Result<TurnSignal, Status> {
+    match pb::TurnSignal::try_from(v) {
+        Ok(pb::TurnSignal::Unspecified) => Ok(TurnSignal::Unknown),
+        Ok(pb::TurnSignal::Off) => Ok(TurnSignal::Off),
+        Ok(pb::TurnSignal::Left) => Ok(TurnSignal::Left),
+        Ok(pb::TurnSignal::Right) => Ok(TurnSignal::Right),
+        Err(_) => Err(invalid(field, format!("unknown turn signal {v}"))),
+    }
+}
+
+fn signal_to(s: TurnSignal) -> i32 {
+    (match s {
+        TurnSignal::Unknown => pb::TurnSignal::Unspecified,
+        TurnSignal::Off => pb::TurnSignal::Off,
+        TurnSignal::Left => pb::TurnSignal::Left,
+        TurnSignal::Right => pb::TurnSignal::Right,
+    }) as i32
+}
+
+fn surface_from(v: i32, field: &str) -> Result<RoadSurface, Status> {
+    match pb::RoadSurface::try_from(v) {
+        Ok(pb::RoadSurface::Unspecified) => Ok(RoadSurface::Unknown),
+        Ok(pb::RoadSurface::Dry) => Ok(RoadSurface::Dry),
+        Ok(pb::RoadSurface::Slippery) => Ok(RoadSurface::Slippery),
+        Err(_) => Err(invalid(field, format!("unknown road surface {v}"))),
+    }
+}
+
+fn surface_to(s: RoadSurface) -> i32 {
+    (match s {
+        RoadSurface::Unknown => pb::RoadSurface::Unspecified,
+        RoadSurface::Dry => pb::RoadSurface::Dry,
+        RoadSurface::Slippery => pb::RoadSurface::Slippery,
+    }) as i32
+}
+
 /// A frame from the wire; enum values are checked here, numbers by the core.
 pub fn frame_from(f: pb::Frame) -> Result<Frame, Status> {
     let ego = f.ego.ok_or_else(|| invalid("frame.ego", "missing"))?;
@@ -188,18 +224,7 @@ pub fn frame_from(f: pb::Frame) -> Result<Frame, Status> {
                         vy: o.vy,
                         heading: o.heading,
                         covariance: o.covariance,
-                        turn_signal: match pb::TurnSignal::try_from(o.turn_signal) {
-                            Ok(pb::TurnSignal::Unspecified) => TurnSignal::Unknown,
-                            Ok(pb::TurnSignal::Off) => TurnSignal::Off,
-                            Ok(pb::TurnSignal::Left) => TurnSignal::Left,
-                            Ok(pb::TurnSignal::Right) => TurnSignal::Right,
-                            Err(_) => {
-                                return Err(invalid(
-                                    &field("turn_signal"),
-                                    format!("unknown turn signal {}", o.turn_signal),
-                                ));
-                            }
-                        },
+                        turn_signal: signal_from(o.turn_signal, &field("turn_signal"))?,
                     })
                 })
                 .collect::<Result<_, Status>>()?,
@@ -215,17 +240,7 @@ pub fn frame_from(f: pb::Frame) -> Result<Frame, Status> {
                 .enumerate()
                 .map(|(i, a)| approach_from(*a, &format!("frame.objects.occluded_crosswalks[{i}]")))
                 .collect::<Result<_, _>>()?,
-            road_surface: match pb::RoadSurface::try_from(list.road_surface) {
-                Ok(pb::RoadSurface::Unspecified) => RoadSurface::Unknown,
-                Ok(pb::RoadSurface::Dry) => RoadSurface::Dry,
-                Ok(pb::RoadSurface::Slippery) => RoadSurface::Slippery,
-                Err(_) => {
-                    return Err(invalid(
-                        "frame.objects.road_surface",
-                        format!("unknown road surface {}", list.road_surface),
-                    ));
-                }
-            },
+            road_surface: surface_from(list.road_surface, "frame.objects.road_surface")?,
         }),
     };
     let cameras = f
@@ -254,6 +269,10 @@ pub fn frame_from(f: pb::Frame) -> Result<Frame, Status> {
                             y_min: b.y_min,
                             x_max: b.x_max,
                             y_max: b.y_max,
+                            turn_signal: signal_from(
+                                b.turn_signal,
+                                &format!("frame.cameras[{i}].boxes[{j}].turn_signal"),
+                            )?,
                         })
                     })
                     .collect::<Result<_, Status>>()?,
@@ -300,6 +319,7 @@ pub fn frame_from(f: pb::Frame) -> Result<Frame, Status> {
         objects,
         cameras,
         lidar,
+        road_surface: surface_from(f.road_surface, "frame.road_surface")?,
     })
 }
 
@@ -615,12 +635,7 @@ pub fn frame_to(f: &Frame) -> pb::Frame {
                     vy: o.vy,
                     heading: o.heading,
                     covariance: o.covariance.clone(),
-                    turn_signal: (match o.turn_signal {
-                        TurnSignal::Unknown => pb::TurnSignal::Unspecified,
-                        TurnSignal::Off => pb::TurnSignal::Off,
-                        TurnSignal::Left => pb::TurnSignal::Left,
-                        TurnSignal::Right => pb::TurnSignal::Right,
-                    }) as i32,
+                    turn_signal: signal_to(o.turn_signal),
                 })
                 .collect(),
             occluded_approaches: l
@@ -633,11 +648,7 @@ pub fn frame_to(f: &Frame) -> pb::Frame {
                 .iter()
                 .map(|a| approach_to(*a))
                 .collect(),
-            road_surface: (match l.road_surface {
-                RoadSurface::Unknown => pb::RoadSurface::Unspecified,
-                RoadSurface::Dry => pb::RoadSurface::Dry,
-                RoadSurface::Slippery => pb::RoadSurface::Slippery,
-            }) as i32,
+            road_surface: surface_to(l.road_surface),
         }),
         cameras: f
             .cameras
@@ -658,6 +669,7 @@ pub fn frame_to(f: &Frame) -> pb::Frame {
                         y_min: b.y_min,
                         x_max: b.x_max,
                         y_max: b.y_max,
+                        turn_signal: signal_to(b.turn_signal),
                     })
                     .collect(),
             })
@@ -681,6 +693,7 @@ pub fn frame_to(f: &Frame) -> pb::Frame {
                 data: l.data.clone(),
             })
             .collect(),
+        road_surface: surface_to(f.road_surface),
     }
 }
 

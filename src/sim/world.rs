@@ -198,6 +198,16 @@ impl World {
         self.path(i).position(self.vehicles[i].s)
     }
 
+    /// The unit direction of travel of vehicle `i` (its path's tangent where it is).
+    pub fn vehicle_direction(&self, i: usize) -> (f64, f64) {
+        let path = self.path(i);
+        let s = self.vehicles[i].s;
+        let (a, b) = (path.position(s - 0.25), path.position(s + 0.25));
+        let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+        let n = dx.hypot(dy).max(1e-9);
+        (dx / n, dy / n)
+    }
+
     /// World position of pedestrian `p` (on the kerb before they start or after they
     /// finish).
     pub fn pedestrian_position(&self, p: usize) -> (f64, f64) {

@@ -81,6 +81,7 @@ pub fn frame(t: f64) -> pb::Frame {
         }),
         cameras: vec![],
         lidar: vec![],
+        road_surface: pb::RoadSurface::Unspecified as i32,
     }
 }
 

@@ -1,0 +1,590 @@
+//! `rowguard fusion-report`: the paper's RQ1 and RQ2 measured on the synthetic sensors.
+//!
+//! Each scenario is run with the oracle driving the ego (so every estimator sees the same
+//! world), and at every decision interval the rig renders camera boxes and lidar.
+//!
+//! * **RQ1** (state estimation): camera-only (each box's monocular ground-plane estimate),
+//!   lidar-only (ground-grid clusters) and fused (frustum) detections are matched to the
+//!   true objects within 60 m (Hungarian on distance, 5 m gate) and their position error
+//!   taken; each also feeds its own tracker, whose confirmed tracks updated this frame and
+//!   at least once before (so that their velocity is observed) give position and velocity
+//!   errors and the NEES of the 4-state estimate against the truth.
+//! * **RQ2** (interpretation): the observation the sensors path builds (fusion, tracking,
+//!   perception) against the noise-free observation of the true state, beside the
+//!   object-list and ideal paths with the paper's noise: vehicle presence, arrival order,
+//!   pedestrian presence, occlusion flags and route cues.
+
+use super::closed_loop::{ClosedLoop, DecisionRecord};
+use super::suite::{PerceptionPath, SuiteConfig, scenario_model};
+use crate::fusion::frustum::CameraView;
+use crate::fusion::tracker::{MultiObjectTracker, TrackerConfig};
+use crate::fusion::{Detection, SensorFusion};
+use crate::perception::ideal::{IdealPerception, IdealPerceptionConfig};
+use crate::perception::objects::ObjectPerception;
+use crate::pomdp::right_of_way::RowAction;
+use crate::pomdp::right_of_way::model::NoiseConfig;
+use crate::pomdp::right_of_way::observation::{CrosswalkView, Order, RowObservation, VehicleView};
+use crate::rng::child_rng;
+use crate::sensors::points::{LidarPoint, decode_into};
+use crate::sensors::render::{RenderTruth, SyntheticSensorRig};
+use crate::sensors::rig::{PinholeCamera, VehiclePose};
+use crate::sensors::synthetic::SyntheticObjectStack;
+use crate::sim::geometry::ConflictTable;
+use crate::sim::scenario::Scenario;
+use nalgebra::{Vector2, Vector4};
+use pathfinding::kuhn_munkres::kuhn_munkres_min;
+use pathfinding::matrix::Matrix;
+use serde::Serialize;
+use std::collections::HashMap;
+use std::fmt::Write as _;
+use std::sync::Arc;
+
+/// Objects farther than this from the ego are not scored, metres.
+const SCORED_RANGE: f64 = 60.0;
+/// Estimates farther than this from any true object are unmatched, metres.
+const MATCH_GATE: f64 = 5.0;
+/// The two-sided 95 % band of χ² with 4 degrees of freedom.
+const NEES_BAND: (f64, f64) = (0.4844, 11.1433);
+
+/// Accumulated errors of one estimator.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct EstimatorErrors {
+    /// Matched detections.
+    pub detections: usize,
+    /// Root mean square position error of the matched detections, metres.
+    pub detection_position_rmse: f64,
+    /// Share of the true objects in range that a detection matched.
+    pub detection_recall: f64,
+    /// Matched confirmed track states.
+    pub tracks: usize,
+    /// Root mean square track position error, metres.
+    pub track_position_rmse: f64,
+    /// Root mean square track velocity error, m/s.
+    pub track_velocity_rmse: f64,
+    /// Mean NEES of the track states (4 for a consistent filter).
+    pub mean_nees: f64,
+    /// Share of track states whose NEES lies inside the two-sided 95 % χ²(4) band.
+    pub nees_in_band: f64,
+    #[serde(skip)]
+    sums: [f64; 6],
+    #[serde(skip)]
+    truth_in_range: usize,
+}
+
+impl EstimatorErrors {
+    fn finish(&mut self) {
+        let [det_sq, pos_sq, vel_sq, nees, in_band, _] = self.sums;
+        let d = self.detections.max(1) as f64;
+        let t = self.tracks.max(1) as f64;
+        self.detection_position_rmse = (det_sq / d).sqrt();
+        self.detection_recall = self.detections as f64 / self.truth_in_range.max(1) as f64;
+        self.track_position_rmse = (pos_sq / t).sqrt();
+        self.track_velocity_rmse = (vel_sq / t).sqrt();
+        self.mean_nees = nees / t;
+        self.nees_in_band = in_band / t;
+    }
+}
+
+/// Agreement counts of one observation field.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Agreement {
+    /// Cases compared.
+    pub cases: usize,
+    /// Cases that agreed.
+    pub agreed: usize,
+}
+
+impl Agreement {
+    fn add(&mut self, agreed: bool) {
+        self.cases += 1;
+        self.agreed += agreed as usize;
+    }
+
+    /// The share that agreed (`None` without cases).
+    pub fn accuracy(&self) -> Option<f64> {
+        (self.cases > 0).then(|| self.agreed as f64 / self.cases as f64)
+    }
+}
+
+/// RQ2 for one perception path.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct PathAgreement {
+    /// Per approach slot: seen versus absent.
+    pub vehicle_presence: Agreement,
+    /// Where both see a vehicle that has arrived: the order against the ego's arrival.
+    pub arrival_order: Agreement,
+    /// Per crosswalk not reported occluded: occupied or clear.
+    pub pedestrian_presence: Agreement,
+    /// Per approach and crosswalk: reported occluded against hidden.
+    pub occlusion: Agreement,
+    /// Where both see a vehicle: its turn cue against its route.
+    pub route_cue: Agreement,
+}
+
+/// The whole report.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct FusionReport {
+    /// The suite's seed.
+    pub seed: String,
+    /// Scenarios run.
+    pub scenarios: usize,
+    /// Frames rendered.
+    pub frames: usize,
+    /// RQ1: camera only.
+    pub camera: EstimatorErrors,
+    /// RQ1: lidar only.
+    pub lidar: EstimatorErrors,
+    /// RQ1: fused.
+    pub fused: EstimatorErrors,
+    /// RQ1: camera only against fused, on the objects both found.
+    pub camera_vs_fused: HeadToHead,
+    /// RQ1: lidar only against fused, on the objects both found.
+    pub lidar_vs_fused: HeadToHead,
+    /// RQ2: the sensors path.
+    pub sensors: PathAgreement,
+    /// RQ2: the object-list path.
+    pub objects: PathAgreement,
+    /// RQ2: the ideal path.
+    pub ideal: PathAgreement,
+}
+
+/// Optimal one-to-one matching of `a` to `b` by distance, pairs within `gate` only.
+pub fn match_points(a: &[Vector2<f64>], b: &[Vector2<f64>], gate: f64) -> Vec<(usize, usize)> {
+    let n = a.len().max(b.len());
+    if a.is_empty() || b.is_empty() {
+        return Vec::new();
+    }
+    let far = (gate * 1000.0).round() as i64 + 1;
+    let mut costs = vec![far; n * n];
+    for (i, p) in a.iter().enumerate() {
+        for (j, q) in b.iter().enumerate() {
+            let d = (p - q).norm();
+            if d <= gate {
+                costs[i * n + j] = (d * 1000.0).round() as i64;
+            }
+        }
+    }
+    let Ok(m) = Matrix::from_vec(n, n, costs.clone()) else {
+        return Vec::new();
+    };
+    let (_, cols) = kuhn_munkres_min(&m);
+    cols.into_iter()
+        .enumerate()
+        .filter(|(i, j)| *i < a.len() && *j < b.len() && costs[i * n + j] < far)
+        .collect()
+}
+
+struct Estimator {
+    errors: EstimatorErrors,
+    tracker: MultiObjectTracker,
+}
+
+/// Errors of one estimator in one frame, by true object.
+#[derive(Default)]
+struct FrameErrors {
+    /// Squared detection position error.
+    detections: HashMap<usize, f64>,
+    /// Squared track position and velocity errors.
+    tracks: HashMap<usize, (f64, f64)>,
+}
+
+impl Estimator {
+    fn score(
+        &mut self,
+        t: f64,
+        detections: &[Detection],
+        truth: &[(Vector2<f64>, Vector4<f64>)],
+    ) -> FrameErrors {
+        let mut frame = FrameErrors::default();
+        let e = &mut self.errors;
+        e.truth_in_range += truth.len();
+        let truth_pos: Vec<Vector2<f64>> = truth.iter().map(|(p, _)| *p).collect();
+        let det_pos: Vec<Vector2<f64>> = detections.iter().map(|d| d.position).collect();
+        for (i, j) in match_points(&det_pos, &truth_pos, MATCH_GATE) {
+            let sq = (det_pos[i] - truth_pos[j]).norm_squared();
+            e.detections += 1;
+            e.sums[0] += sq;
+            frame.detections.insert(j, sq);
+        }
+        self.tracker.step(t, detections);
+        let tracks: Vec<_> = self
+            .tracker
+            .confirmed()
+            .filter(|tr| !tr.coasting() && tr.hits >= 2)
+            .collect();
+        let track_pos: Vec<Vector2<f64>> = tracks.iter().map(|tr| tr.filter.position()).collect();
+        for (i, j) in match_points(&track_pos, &truth_pos, MATCH_GATE) {
+            let f = &tracks[i].filter;
+            let truth_state = truth[j].1;
+            let pos = (f.position() - truth_pos[j]).norm_squared();
+            let vel = (f.velocity() - Vector2::new(truth_state.z, truth_state.w)).norm_squared();
+            e.tracks += 1;
+            e.sums[1] += pos;
+            e.sums[2] += vel;
+            frame.tracks.insert(j, (pos, vel));
+            if let Some(nees) = f.nees(&truth_state) {
+                e.sums[3] += nees;
+                e.sums[4] += (NEES_BAND.0..=NEES_BAND.1).contains(&nees) as u8 as f64;
+            }
+        }
+        frame
+    }
+}
+
+/// One estimator against the fused one on the objects both found.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct HeadToHead {
+    /// Detections of the same objects compared.
+    pub detections: usize,
+    /// Detection position RMSE alone and fused, metres.
+    pub detection_position_rmse: (f64, f64),
+    /// Track states of the same objects compared.
+    pub tracks: usize,
+    /// Track position RMSE alone and fused, metres.
+    pub track_position_rmse: (f64, f64),
+    /// Track velocity RMSE alone and fused, m/s.
+    pub track_velocity_rmse: (f64, f64),
+    #[serde(skip)]
+    sums: [f64; 6],
+}
+
+impl HeadToHead {
+    fn add(&mut self, alone: &FrameErrors, fused: &FrameErrors) {
+        for (j, a) in &alone.detections {
+            if let Some(f) = fused.detections.get(j) {
+                self.detections += 1;
+                self.sums[0] += a;
+                self.sums[1] += f;
+            }
+        }
+        for (j, a) in &alone.tracks {
+            if let Some(f) = fused.tracks.get(j) {
+                self.tracks += 1;
+                self.sums[2] += a.0;
+                self.sums[3] += f.0;
+                self.sums[4] += a.1;
+                self.sums[5] += f.1;
+            }
+        }
+    }
+
+    fn finish(&mut self) {
+        let (d, t) = (self.detections.max(1) as f64, self.tracks.max(1) as f64);
+        let r = |x: f64, n: f64| (x / n).sqrt();
+        self.detection_position_rmse = (r(self.sums[0], d), r(self.sums[1], d));
+        self.track_position_rmse = (r(self.sums[2], t), r(self.sums[3], t));
+        self.track_velocity_rmse = (r(self.sums[4], t), r(self.sums[5], t));
+    }
+}
+
+fn zero_noise() -> IdealPerceptionConfig {
+    IdealPerceptionConfig {
+        position_sigma: 0.0,
+        noise: NoiseConfig {
+            dropout: 0.0,
+            occlusion: 0.0,
+            zone_correct: 1.0,
+            zone_adjacent: 0.0,
+            motion_correct: 1.0,
+            cue_correct: 1.0,
+            runner_cue_correct: 1.0,
+            order_correct: 1.0,
+            braking_correct: 1.0,
+            braking_elsewhere: 0.0,
+            miss: 0.0,
+            far_miss: 0.0,
+            false_positive: 0.0,
+            pedestrian_miss: 0.0,
+            road_hint_correct: 1.0,
+        },
+        ..IdealPerceptionConfig::default()
+    }
+}
+
+/// Compares one observation with the truth; `occluded` gives, per slot and crosswalk, the
+/// reported and the true occlusion where the path reports it.
+fn compare(
+    out: &mut PathAgreement,
+    obs: &RowObservation,
+    truth: &RowObservation,
+    occlusion: Option<(&[bool; 5], &[bool; 5])>,
+) {
+    if obs.dropout {
+        return;
+    }
+    for (o, t) in obs.vehicles.iter().zip(truth.vehicles.iter()) {
+        let seen = matches!(o, VehicleView::Seen { .. });
+        let present = matches!(t, VehicleView::Seen { .. });
+        if !matches!(o, VehicleView::Occluded) {
+            out.vehicle_presence.add(seen == present);
+        }
+        if let (
+            VehicleView::Seen {
+                order: oo, cue: oc, ..
+            },
+            VehicleView::Seen {
+                order: to, cue: tc, ..
+            },
+        ) = (o, t)
+        {
+            if *to != Order::Unknown || *oo != Order::Unknown {
+                out.arrival_order.add(oo == to);
+            }
+            out.route_cue.add(oc == tc);
+        }
+    }
+    for (o, t) in obs.crosswalks.iter().zip(truth.crosswalks.iter()) {
+        if *o != CrosswalkView::Occluded {
+            out.pedestrian_presence
+                .add((*o == CrosswalkView::Occupied) == (*t == CrosswalkView::Occupied));
+        }
+    }
+    if let Some((reported, hidden)) = occlusion {
+        for k in 0..5 {
+            out.occlusion.add(reported[k] == hidden[k]);
+        }
+    }
+}
+
+fn decode(frame: &crate::sensors::Frame) -> Vec<LidarPoint> {
+    let mut points = Vec::new();
+    for b in &frame.lidar {
+        decode_into(b, 120.0, &mut points);
+    }
+    points
+}
+
+/// Runs the report over `scenarios`.
+pub fn run(seed: &str, scenarios: &[Scenario], config: &SuiteConfig) -> FusionReport {
+    let mut report = FusionReport {
+        seed: seed.to_string(),
+        scenarios: scenarios.len(),
+        ..FusionReport::default()
+    };
+    let conflicts = Arc::new(ConflictTable::new(&config.sim.layout));
+    let config = SuiteConfig {
+        perception_path: PerceptionPath::Sensors,
+        ..config.clone()
+    };
+    let rig = SyntheticSensorRig::new(config.sensors.clone());
+    let stack = SyntheticObjectStack::new(config.objects.clone());
+    let ideal = IdealPerception::new(config.perception.clone());
+    let exact = IdealPerception::new(zero_noise());
+    let step = config.perception.step_seconds;
+    for scenario in scenarios {
+        let model = scenario_model(scenario, &config.model, conflicts.clone());
+        let mut world = ClosedLoop::new(scenario, &config);
+        let mut rngs = (1..=4)
+            .map(|k| child_rng(scenario.seed, 100 + k))
+            .collect::<Vec<_>>();
+        let estimator = |track_monocular: bool| Estimator {
+            errors: EstimatorErrors::default(),
+            tracker: MultiObjectTracker::new(TrackerConfig {
+                track_monocular,
+                ..config.fusion.tracker.clone()
+            }),
+        };
+        let (mut camera, mut lidar, mut fused) =
+            (estimator(true), estimator(false), estimator(false));
+        let mut fusion = SensorFusion::new(&config.sim.layout, config.fusion.clone());
+        let mut sensor_perception = ObjectPerception::new(&config.sim.layout, step);
+        let mut object_perception = ObjectPerception::new(&config.sim.layout, step);
+        while world.next_decision() {
+            let w = world.world();
+            let t = w.time;
+            let (frame, truth): (_, RenderTruth) = rig.render_with_truth(w, &mut rngs[0]);
+            report.frames += 1;
+            // RQ1.
+            if !truth.dropout {
+                let pose = VehiclePose::of(&frame.ego);
+                let ego = Vector2::new(frame.ego.x, frame.ego.y);
+                let in_range: Vec<(Vector2<f64>, Vector4<f64>)> = truth
+                    .objects
+                    .iter()
+                    .map(|o| (Vector2::new(o.x, o.y), Vector4::new(o.x, o.y, o.vx, o.vy)))
+                    .filter(|(p, _)| (p - ego).norm() <= SCORED_RANGE)
+                    .collect();
+                let points = decode(&frame);
+                let views: Vec<CameraView<'_>> = frame
+                    .cameras
+                    .iter()
+                    .map(|c| CameraView {
+                        camera: PinholeCamera::from_frame(c),
+                        boxes: &c.boxes,
+                    })
+                    .collect();
+                let fuser = fusion.fuser();
+                let sets = [
+                    fuser.camera_only(&pose, &views),
+                    fuser.lidar_only(&pose, &points),
+                    fuser.fuse(&pose, &points, &views),
+                ];
+                let c = camera.score(t, &sets[0], &in_range);
+                let l = lidar.score(t, &sets[1], &in_range);
+                let f = fused.score(t, &sets[2], &in_range);
+                report.camera_vs_fused.add(&c, &f);
+                report.lidar_vs_fused.add(&l, &f);
+            } else {
+                for e in [&mut camera, &mut lidar, &mut fused] {
+                    e.tracker.coast(t);
+                }
+            }
+            // RQ2.
+            let truth_obs = exact.observe(w, &model, &mut rngs[1]);
+            let list = fusion.observe(&frame);
+            let sensed = sensor_perception.observe_list(t, &frame.ego, list.as_ref(), &model);
+            let roads = |k: usize| -> crate::sim::geometry::Approach {
+                if k < 3 {
+                    model.slot_approach(k)
+                } else if k == 3 {
+                    model.context.ego_approach
+                } else {
+                    model.context.ego_route.exit(model.context.ego_approach)
+                }
+            };
+            if let Some(list) = &list {
+                let mut reported = [false; 5];
+                let mut hidden = [false; 5];
+                for k in 0..5 {
+                    let road = roads(k);
+                    let (r, h) = if k < 3 {
+                        (&list.occluded_approaches, &truth.occluded_approaches)
+                    } else {
+                        (&list.occluded_crosswalks, &truth.occluded_crosswalks)
+                    };
+                    reported[k] = r.contains(&road);
+                    hidden[k] = h.contains(&road);
+                }
+                compare(
+                    &mut report.sensors,
+                    &sensed,
+                    &truth_obs,
+                    Some((&reported, &hidden)),
+                );
+            }
+            let object_frame = stack.render(w, &mut rngs[2]);
+            let listed = object_perception.observe(&object_frame, &model);
+            compare(&mut report.objects, &listed, &truth_obs, None);
+            let noisy = ideal.observe(w, &model, &mut rngs[3]);
+            compare(&mut report.ideal, &noisy, &truth_obs, None);
+            let action = world.label().map_or(RowAction::Go, |l| l.action);
+            world.apply(DecisionRecord::acted(action), &|_| None);
+        }
+        for (total, e) in [
+            (&mut report.camera, camera.errors),
+            (&mut report.lidar, lidar.errors),
+            (&mut report.fused, fused.errors),
+        ] {
+            total.detections += e.detections;
+            total.tracks += e.tracks;
+            total.truth_in_range += e.truth_in_range;
+            for k in 0..6 {
+                total.sums[k] += e.sums[k];
+            }
+        }
+    }
+    for e in [&mut report.camera, &mut report.lidar, &mut report.fused] {
+        e.finish();
+    }
+    report.camera_vs_fused.finish();
+    report.lidar_vs_fused.finish();
+    report
+}
+
+fn pct(a: &Agreement) -> String {
+    a.accuracy().map_or("–".into(), |x| {
+        format!("{:.1} % ({})", 100.0 * x, a.cases)
+    })
+}
+
+/// The two tables as Markdown.
+pub fn tables_markdown(r: &FusionReport) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "RQ1: state estimation ({} scenarios, seed {}, {} frames)\n",
+        r.scenarios, r.seed, r.frames
+    );
+    let _ = writeln!(
+        s,
+        "| Estimator | Detections matched | Recall | Detection pos. RMSE (m) | Track pos. RMSE (m) | Track vel. RMSE (m/s) | Mean NEES (4) | NEES in 95 % band |"
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|");
+    for (name, e) in [
+        ("camera only", &r.camera),
+        ("lidar only", &r.lidar),
+        ("fused", &r.fused),
+    ] {
+        let _ = writeln!(
+            s,
+            "| {name} | {} | {:.1} % | {:.3} | {:.3} | {:.3} | {:.2} | {:.1} % |",
+            e.detections,
+            100.0 * e.detection_recall,
+            e.detection_position_rmse,
+            e.track_position_rmse,
+            e.track_velocity_rmse,
+            e.mean_nees,
+            100.0 * e.nees_in_band
+        );
+    }
+    let _ = writeln!(
+        s,
+        "\nRQ1: each sensor alone against the fused estimate, on the same objects\n"
+    );
+    let _ = writeln!(
+        s,
+        "| Alone | Detections | Detection pos. RMSE alone / fused (m) | Tracks | Track pos. RMSE alone / fused (m) | Track vel. RMSE alone / fused (m/s) |"
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|---|");
+    for (name, h) in [
+        ("camera only", &r.camera_vs_fused),
+        ("lidar only", &r.lidar_vs_fused),
+    ] {
+        let _ = writeln!(
+            s,
+            "| {name} | {} | {:.3} / {:.3} | {} | {:.3} / {:.3} | {:.3} / {:.3} |",
+            h.detections,
+            h.detection_position_rmse.0,
+            h.detection_position_rmse.1,
+            h.tracks,
+            h.track_position_rmse.0,
+            h.track_position_rmse.1,
+            h.track_velocity_rmse.0,
+            h.track_velocity_rmse.1
+        );
+    }
+    let _ = writeln!(
+        s,
+        "\nRQ2: interpretation against the true state (agreement, cases)\n"
+    );
+    let _ = writeln!(
+        s,
+        "| Field | sensors (fused) | objects (paper noise) | ideal (paper noise) |"
+    );
+    let _ = writeln!(s, "|---|---|---|---|");
+    type Field = fn(&PathAgreement) -> &Agreement;
+    let rows: [(&str, Field); 5] = [
+        ("vehicle presence", |p| &p.vehicle_presence),
+        ("arrival order", |p| &p.arrival_order),
+        ("pedestrian presence", |p| &p.pedestrian_presence),
+        ("occlusion flags", |p| &p.occlusion),
+        ("route cues", |p| &p.route_cue),
+    ];
+    for (name, field) in rows {
+        let given = |p: &PathAgreement| {
+            if name == "occlusion flags" {
+                "given".to_string()
+            } else {
+                pct(field(p))
+            }
+        };
+        let _ = writeln!(
+            s,
+            "| {name} | {} | {} | {} |",
+            pct(field(&r.sensors)),
+            given(&r.objects),
+            given(&r.ideal)
+        );
+    }
+    s
+}

@@ -1,0 +1,234 @@
+//! Sensor fusion (the paper's RQ1): a frame's camera boxes and lidar batches to tracked
+//! objects, the object list the perception stage reads.
+//!
+//! * [`frustum`]: ground removal, frustum selection, range clustering, position with a
+//!   covariance, the monocular fallback and lidar-only clusters;
+//! * [`kalman`]: the constant-velocity Kalman filter of one track;
+//! * [`tracker`]: gating, Hungarian assignment, confirmation, deletion and coasting;
+//! * [`visibility`]: which approaches and crosswalks the scan could not see.
+//!
+//! [`SensorFusion`] runs them per frame for one session. It reads only validated frames
+//! and never changes its state on a frame it rejects.
+
+pub mod frustum;
+pub mod kalman;
+pub mod tracker;
+pub mod visibility;
+
+use crate::sensors::points::{LidarPoint, decode_into};
+use crate::sensors::rig::{PinholeCamera, VehiclePose};
+use crate::sensors::{
+    Frame, FrameError, FrameLimits, ObjectClass, ObjectList, RoadSurface, TrackedObject, TurnSignal,
+};
+use crate::sim::geometry::Layout;
+use frustum::{CameraView, FrustumFuser, FusionConfig};
+use nalgebra::{Matrix2, Vector2};
+use serde::{Deserialize, Serialize};
+use tracker::{MultiObjectTracker, TrackerConfig};
+use visibility::{OcclusionReasoner, VisibilityMap};
+
+/// Where a detection's position came from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DetectionSource {
+    /// A camera box with lidar support.
+    Fused,
+    /// A camera box alone (monocular ground-plane estimate).
+    Camera,
+    /// A lidar cluster no box claimed.
+    Lidar,
+}
+
+/// One object found in one frame, in the intersection frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Detection {
+    /// Its class, if a camera or its footprint says.
+    pub class: Option<ObjectClass>,
+    /// Position, metres.
+    pub position: Vector2<f64>,
+    /// Position covariance, m².
+    pub covariance: Matrix2<f64>,
+    /// How it was found.
+    pub source: DetectionSource,
+    /// The turn signal its box carried.
+    pub turn_signal: TurnSignal,
+    /// Lidar points behind it.
+    pub points: usize,
+}
+
+/// Settings of [`SensorFusion`].
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct SensorFusionConfig {
+    /// Frustum fusion.
+    pub fusion: FusionConfig,
+    /// Tracking.
+    pub tracker: TrackerConfig,
+}
+
+/// Fused track ids start here, so they never meet an upstream stack's.
+pub const FUSED_ID_BASE: u64 = 1 << 48;
+
+/// What one frame's fusion produced.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct FusedFrame {
+    /// The detections.
+    pub detections: Vec<Detection>,
+    /// Approaches the scan could not see.
+    pub occluded_approaches: Vec<crate::sim::geometry::Approach>,
+    /// Crosswalks it could not see.
+    pub occluded_crosswalks: Vec<crate::sim::geometry::Approach>,
+    /// Lidar points used, and dropped as non-finite or out of range.
+    pub points: usize,
+    /// Lidar points dropped.
+    pub dropped_points: usize,
+}
+
+/// One session's fusion: detections per frame, tracks across frames.
+#[derive(Clone, Debug)]
+pub struct SensorFusion {
+    fuser: FrustumFuser,
+    tracker: MultiObjectTracker,
+    occlusion: OcclusionReasoner,
+    points: Vec<LidarPoint>,
+}
+
+impl SensorFusion {
+    /// The fusion of a session at an intersection of `layout`.
+    pub fn new(layout: &Layout, config: SensorFusionConfig) -> Self {
+        SensorFusion {
+            fuser: FrustumFuser::new(config.fusion),
+            tracker: MultiObjectTracker::new(config.tracker),
+            occlusion: OcclusionReasoner::new(layout),
+            points: Vec::new(),
+        }
+    }
+
+    /// The tracker.
+    pub fn tracker(&self) -> &MultiObjectTracker {
+        &self.tracker
+    }
+
+    /// The frustum fuser.
+    pub fn fuser(&self) -> &FrustumFuser {
+        &self.fuser
+    }
+
+    /// Decodes every lidar batch of a validated frame.
+    pub fn decode(&self, frame: &Frame, out: &mut Vec<LidarPoint>) -> usize {
+        out.clear();
+        let max_range = self.fuser.config().max_range as f32;
+        frame
+            .lidar
+            .iter()
+            .map(|b| {
+                let s = decode_into(b, max_range, out);
+                s.not_finite + s.out_of_range
+            })
+            .sum()
+    }
+
+    /// Detections of a validated frame, without touching the tracks.
+    pub fn detect(&mut self, frame: &Frame) -> FusedFrame {
+        let mut points = std::mem::take(&mut self.points);
+        let dropped = self.decode(frame, &mut points);
+        let pose = VehiclePose::of(&frame.ego);
+        let views: Vec<CameraView<'_>> = frame
+            .cameras
+            .iter()
+            .map(|c| CameraView {
+                camera: PinholeCamera::from_frame(c),
+                boxes: &c.boxes,
+            })
+            .collect();
+        let detections = self.fuser.fuse(&pose, &points, &views);
+        let (occluded_approaches, occluded_crosswalks) = if frame.lidar.is_empty() {
+            (Vec::new(), Vec::new())
+        } else {
+            let view = VisibilityMap::new(pose, &points, self.fuser.config().ground_height);
+            self.occlusion.occluded(&view)
+        };
+        let used = points.len();
+        self.points = points;
+        FusedFrame {
+            detections,
+            occluded_approaches,
+            occluded_crosswalks,
+            points: used,
+            dropped_points: dropped,
+        }
+    }
+
+    /// Validates `frame`, fuses it and steps the tracks; on a rejected frame nothing
+    /// changes.
+    pub fn process(
+        &mut self,
+        frame: &Frame,
+        limits: &FrameLimits,
+    ) -> Result<Option<ObjectList>, FrameError> {
+        frame.validate(limits)?;
+        Ok(self.observe(frame))
+    }
+
+    /// The object list of a validated frame: fused tracks merged with any upstream list;
+    /// `None` when the frame carries no data at all (a dropout), and the tracks coast.
+    pub fn observe(&mut self, frame: &Frame) -> Option<ObjectList> {
+        let t = frame.timestamp_s;
+        if !frame.has_raw_sensors() {
+            self.tracker.coast(t);
+            return frame.objects.clone().map(|mut list| {
+                if frame.road_surface != RoadSurface::Unknown {
+                    list.road_surface = frame.road_surface;
+                }
+                list
+            });
+        }
+        let fused = self.detect(frame);
+        self.tracker.step(t, &fused.detections);
+        let mut list = ObjectList {
+            objects: self.tracked_objects(),
+            occluded_approaches: fused.occluded_approaches,
+            occluded_crosswalks: fused.occluded_crosswalks,
+            road_surface: frame.road_surface,
+        };
+        if let Some(up) = &frame.objects {
+            // An upstream list joins after fusion: its objects are added, a view is
+            // occluded only if neither source saw it, and its surface fills an unknown one.
+            list.objects.extend(up.objects.iter().cloned());
+            list.occluded_approaches
+                .retain(|a| up.occluded_approaches.contains(a));
+            list.occluded_crosswalks
+                .retain(|a| up.occluded_crosswalks.contains(a));
+            if list.road_surface == RoadSurface::Unknown {
+                list.road_surface = up.road_surface;
+            }
+        }
+        Some(list)
+    }
+
+    /// The confirmed tracks seen this frame, as tracked objects. Coasting tracks are kept
+    /// for their identity but not reported: what was not seen is not invented.
+    pub fn tracked_objects(&self) -> Vec<TrackedObject> {
+        self.tracker
+            .confirmed()
+            .filter(|t| !t.coasting())
+            .map(|t| {
+                let (p, v, c) = (
+                    t.filter.position(),
+                    t.filter.velocity(),
+                    t.filter.position_covariance(),
+                );
+                TrackedObject {
+                    id: FUSED_ID_BASE + t.id,
+                    class: t.class.unwrap_or(ObjectClass::Vehicle),
+                    x: p.x,
+                    y: p.y,
+                    vx: v.x,
+                    vy: v.y,
+                    heading: v.y.atan2(v.x),
+                    covariance: vec![c[(0, 0)], c[(0, 1)], c[(1, 0)], c[(1, 1)]],
+                    turn_signal: t.turn_signal.0,
+                }
+            })
+            .collect()
+    }
+}
