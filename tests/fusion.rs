@@ -153,7 +153,8 @@ fn a_bad_frame_is_rejected_by_name_and_leaves_the_tracks_as_they_were() {
     }
     let before = fusion.tracker().clone();
     let good = rig.render(&sim.world, &mut rng);
-    let cases: Vec<(&str, Box<dyn Fn(&mut rowguard::sensors::Frame)>)> = vec![
+    type Spoil = Box<dyn Fn(&mut rowguard::sensors::Frame)>;
+    let cases: Vec<(&str, Spoil)> = vec![
         (
             "lidar[0].data",
             Box::new(|f| {

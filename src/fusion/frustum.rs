@@ -205,11 +205,13 @@ impl FrustumFuser {
             e
         };
         let area = |e: &[f64; 4]| (e[1] - e[0]).max(0.05) * (e[3] - e[2]).max(0.05);
-        let theta = (0..18)
-            .map(|k| (k as f64 * 5.0).to_radians())
-            .min_by(|a, b| area(&extents(*a)).total_cmp(&area(&extents(*b))))
-            .unwrap_or(0.0);
-        let e = extents(theta);
+        let (theta, e) = (0..18)
+            .map(|k| {
+                let theta = (k as f64 * 5.0).to_radians();
+                (theta, extents(theta))
+            })
+            .min_by(|a, b| area(&a.1).total_cmp(&area(&b.1)))
+            .unwrap_or((0.0, extents(0.0)));
         let (span_a, span_b) = (e[1] - e[0], e[3] - e[2]);
         let (length, width) = size_prior(class);
         // Which visible axis carries the length.
@@ -263,11 +265,11 @@ impl FrustumFuser {
     /// The points of `candidates` in the dominant near cluster along range.
     fn near_cluster(&self, points: &[LidarPoint], mut candidates: Vec<usize>) -> Vec<usize> {
         let range = |i: usize| (points[i].x as f64).hypot(points[i].y as f64);
-        candidates.sort_by(|a, b| range(*a).total_cmp(&range(*b)));
+        let mut ranged: Vec<(f64, usize)> = candidates.drain(..).map(|i| (range(i), i)).collect();
+        ranged.sort_by(|a, b| a.0.total_cmp(&b.0));
         let mut clusters: Vec<Vec<usize>> = Vec::new();
         let mut last = f64::NEG_INFINITY;
-        for i in candidates {
-            let r = range(i);
+        for (r, i) in ranged {
             if r - last > self.config.range_gap || clusters.is_empty() {
                 clusters.push(Vec::new());
             }
@@ -333,10 +335,10 @@ impl FrustumFuser {
     ) -> Vec<Detection> {
         let obstacles = self.obstacles(points);
         let segments = self.grid_clusters(points, &obstacles);
-        let mut owner: HashMap<usize, usize> = HashMap::new();
+        let mut owner: Vec<u32> = vec![u32::MAX; points.len()];
         for (c, members) in segments.iter().enumerate() {
             for &i in members {
-                owner.insert(i, c);
+                owner[i] = c as u32;
             }
         }
         let frustums = self.frustums(points, &obstacles, cameras);
@@ -366,8 +368,8 @@ impl FrustumFuser {
                 }
                 let mut votes: HashMap<usize, usize> = HashMap::new();
                 for i in &near {
-                    if let Some(c) = owner.get(i) {
-                        *votes.entry(*c).or_default() += 1;
+                    if owner[*i] != u32::MAX {
+                        *votes.entry(owner[*i] as usize).or_default() += 1;
                     }
                 }
                 match votes.into_iter().max_by_key(|(c, n)| (*n, usize::MAX - c)) {
@@ -425,12 +427,18 @@ impl FrustumFuser {
         }
         // A monocular range is poor: where any lidar segment lies near, the box most likely
         // sees that object (or one hidden behind it) and adds nothing but a duplicate.
+        let segment_positions: Vec<Vector2<f64>> = if monocular.is_empty() {
+            Vec::new()
+        } else {
+            segments
+                .iter()
+                .map(|seg| world_estimate(pose, &self.fit_box(points, seg, None)).0)
+                .collect()
+        };
         let lidar_near = |m: &Detection| {
-            segments.iter().any(|seg| {
-                let e = self.fit_box(points, seg, None);
-                let (p, _) = world_estimate(pose, &e);
-                (p - m.position).norm() < 4.0
-            })
+            segment_positions
+                .iter()
+                .any(|p| (p - m.position).norm() < 4.0)
         };
         for m in monocular {
             if !detections

@@ -1,6 +1,6 @@
 //! What the lidar could see: the approaches and crosswalks whose view is blocked.
 //!
-//! The returns are binned by azimuth (1° bins, vehicle frame). For a point of interest at
+//! The returns are binned by azimuth (360 bins of about 1°, vehicle frame). For a point of interest at
 //! range r, its bin says whether the view reached it: no return in the bin at all means
 //! the sensor saw nothing there (a blind or covered sector); a non-ground return nearer
 //! than r − 1.5 m means something stands in the way, unless that something is itself on
@@ -22,15 +22,27 @@ const BLOCK_MARGIN: f64 = 1.5;
 #[derive(Clone, Debug)]
 pub struct VisibilityMap {
     pose: VehiclePose,
-    /// Per bin: the nearest non-ground return (range, world position).
+    /// Per bin: the nearest non-ground return (squared range, vehicle-frame position).
     nearest: Vec<Option<(f64, (f64, f64))>>,
     /// Per bin: whether anything came back.
     any: Vec<bool>,
 }
 
+/// The bin of a direction, by its "diamond angle" (a monotonic stand-in for the angle
+/// that needs no trigonometry: 0 to 4 around the circle, bins from 0.9° to 1.3° wide).
 fn bin_of(x: f64, y: f64) -> usize {
-    let a = y.atan2(x).to_degrees();
-    ((a + 180.0).floor() as i64).rem_euclid(BINS as i64) as usize
+    let s = x.abs() + y.abs();
+    if s == 0.0 {
+        return 0;
+    }
+    let d = if y >= 0.0 {
+        if x >= 0.0 { y / s } else { 1.0 - x / s }
+    } else if x < 0.0 {
+        2.0 - y / s
+    } else {
+        3.0 + x / s
+    };
+    ((d / 4.0 * BINS as f64) as usize).min(BINS - 1)
 }
 
 impl VisibilityMap {
@@ -45,9 +57,10 @@ impl VisibilityMap {
             if (p.z as f64) < ground_height {
                 continue;
             }
-            let r = x.hypot(y);
-            if nearest[b].is_none_or(|(best, _)| r < best) {
-                nearest[b] = Some((r, pose.to_world((x, y))));
+            // Squared ranges: no square root per point.
+            let r2 = x * x + y * y;
+            if nearest[b].is_none_or(|(best, _)| r2 < best) {
+                nearest[b] = Some((r2, (x, y)));
             }
         }
         VisibilityMap { pose, nearest, any }
@@ -61,8 +74,9 @@ impl VisibilityMap {
         if !self.any[b] {
             return true;
         }
+        let reach = x.hypot(y) - BLOCK_MARGIN;
         match self.nearest[b] {
-            Some((r, at)) if r < x.hypot(y) - BLOCK_MARGIN => !own(at),
+            Some((r2, at)) if reach > 0.0 && r2 < reach * reach => !own(self.pose.to_world(at)),
             _ => false,
         }
     }
