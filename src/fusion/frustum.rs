@@ -743,9 +743,10 @@ mod tests {
             (out[0].source, out[0].class),
             (DetectionSource::Lidar, Some(ObjectClass::Vehicle))
         );
-        // Facing west from x = 5, a point 12 m behind is at x = 17.
+        // Facing west from x = 5, a face 12 m behind is at x = 17; a face as wide as a car
+        // is its front, so its centre is half a car length farther, at x = 19.25.
         assert!(
-            (out[0].position.x - 17.0).abs() < 1.5,
+            (out[0].position.x - 19.25).abs() < 0.3 && (out[0].position.y).abs() < 0.3,
             "{}",
             out[0].position
         );

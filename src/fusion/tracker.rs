@@ -440,7 +440,12 @@ mod tests {
         .into_iter()
         .enumerate()
         {
-            tracker.step(k as f64, &[det(x, y)]);
+            // Lidar-only: a fused detection (two sensors agreeing) would confirm at once.
+            let clutter = Detection {
+                source: DetectionSource::Lidar,
+                ..det(x, y)
+            };
+            tracker.step(k as f64, &[clutter]);
         }
         assert_eq!(tracker.confirmed().count(), 0);
         // A pedestrian next to a car's track does not update it.

@@ -184,3 +184,54 @@ async fn the_service_decides_as_the_suite_does() {
     assert!(compared > 100, "{compared} decisions compared");
     server.shutdown().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn camera_and_lidar_frames_are_decided_as_the_suite_does() {
+    let all = scenarios::suite(&GeneratorConfig::default(), SuiteSeed::Paper60, 60);
+    let chosen: Vec<Scenario> = [3usize, 45].iter().map(|&i| all[i].clone()).collect();
+    let config = SuiteConfig {
+        perception_path: PerceptionPath::Sensors,
+        ..SuiteConfig::default()
+    };
+    let planners = [PlannerKind::Qmdp, PlannerKind::Despot];
+    let run = suite::run_suite("paper60", chosen.clone(), &planners, &config, 2, &|| {}).unwrap();
+    let server = common::start(CoreConfig::default()).await;
+    let mut compared = 0;
+    for record in &run.records {
+        let scenario = chosen.iter().find(|s| s.index == record.scenario).unwrap();
+        let expected: Vec<Step> = record
+            .steps
+            .iter()
+            .map(|s| {
+                (
+                    s.chosen_action,
+                    s.confidence.to_bits(),
+                    s.action_values
+                        .iter()
+                        .map(|v| v.map(f64::to_bits))
+                        .collect(),
+                )
+            })
+            .collect();
+        // The frames really carry sensors, not an object list.
+        let mut world = ClosedLoop::new(scenario, &config);
+        assert!(world.next_decision());
+        let frame = world.frame();
+        assert!(frame.objects.is_none() && !frame.lidar.is_empty() && !frame.cameras.is_empty());
+        let grpc = over_grpc(&server, scenario, record.planner, &config).await;
+        assert_eq!(
+            grpc, expected,
+            "gRPC, scenario {} {:?}",
+            record.scenario, record.planner
+        );
+        let rest = over_rest(&server, scenario, record.planner, &config).await;
+        assert_eq!(
+            rest, expected,
+            "REST, scenario {} {:?}",
+            record.scenario, record.planner
+        );
+        compared += expected.len();
+    }
+    assert!(compared > 30, "{compared} decisions compared");
+    server.shutdown().await;
+}
