@@ -188,7 +188,7 @@ async fn the_service_decides_as_the_suite_does() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn camera_and_lidar_frames_are_decided_as_the_suite_does() {
     let all = scenarios::suite(&GeneratorConfig::default(), SuiteSeed::Paper60, 60);
-    let chosen: Vec<Scenario> = [3usize, 45].iter().map(|&i| all[i].clone()).collect();
+    let chosen: Vec<Scenario> = [3usize, 20, 45].iter().map(|&i| all[i].clone()).collect();
     let config = SuiteConfig {
         perception_path: PerceptionPath::Sensors,
         ..SuiteConfig::default()
