@@ -214,25 +214,12 @@ impl FrustumFuser {
             .unwrap_or((0.0, extents(0.0)));
         let (span_a, span_b) = (e[1] - e[0], e[3] - e[2]);
         let (length, width) = size_prior(class);
-        // Which visible axis carries the length.
-        let (dim_a, dim_b) = if span_a.max(span_b) > width + 0.6 {
-            if span_a >= span_b {
-                (length, width)
-            } else {
-                (width, length)
-            }
-        } else if span_a >= span_b {
-            (width, length)
-        } else {
-            (length, width)
-        };
-        // Per axis: the centre coordinate and whether it was extended from an edge.
         // Per axis: the centre coordinate and how far it may be off (the spread of the
         // size prior when placed against an edge, of the unseen part when the points
-        // straddle the line of sight without spanning the object).
+        // straddle the line of sight without spanning the object). Calibrated on the
+        // fusion report's NEES (docs/FUSION.md).
         let place = |lo: f64, hi: f64, dim: f64| {
             let seen = hi - lo;
-            // Calibrated on the fusion report's NEES (see docs/FUSION.md).
             let scale = dim / 4.5;
             if seen >= dim - 0.3 {
                 ((lo + hi) / 2.0, 0.1 + 0.25 * scale)
@@ -244,21 +231,45 @@ impl FrustumFuser {
                 (hi - dim / 2.0, 0.12 * dim + 0.3)
             }
         };
-        let (ca, prior_a) = place(e[0], e[1], dim_a);
-        let (cb, prior_b) = place(e[2], e[3], dim_b);
         let (c, s) = (theta.cos(), theta.sin());
-        let position = Vector2::new(c * ca - s * cb, s * ca + c * cb);
+        let (axis_a, axis_b) = (Vector2::new(c, s), Vector2::new(-s, c));
         // Edge noise: range noise and the spacing of lidar columns at this range.
-        let range = position.norm();
+        let range = xy.iter().fold(Vector2::zeros(), |m, p| m + p).norm() / xy.len().max(1) as f64;
         let edge = (0.03f64.powi(2) + (range * 0.0061 / 2.0).powi(2)).sqrt();
-        let sigma = |prior: f64| (edge.powi(2) + prior.powi(2)).sqrt();
-        let axis_a = Vector2::new(c, s);
-        let axis_b = Vector2::new(-s, c);
-        let covariance = axis_a * axis_a.transpose() * sigma(prior_a).powi(2)
-            + axis_b * axis_b.transpose() * sigma(prior_b).powi(2);
+        // The box with the length along axis a (`true`) or b.
+        let hypothesis = |length_on_a: bool| {
+            let (dim_a, dim_b) = if length_on_a {
+                (length, width)
+            } else {
+                (width, length)
+            };
+            let (ca, prior_a) = place(e[0], e[1], dim_a);
+            let (cb, prior_b) = place(e[2], e[3], dim_b);
+            let var = |prior: f64| edge.powi(2) + prior.powi(2);
+            Estimate {
+                position: axis_a * ca + axis_b * cb,
+                covariance: axis_a * axis_a.transpose() * var(prior_a)
+                    + axis_b * axis_b.transpose() * var(prior_b),
+            }
+        };
+        if span_a.max(span_b) > width + 0.6 || length - width < 0.3 {
+            // The longer visible side is longer than the object is wide: it is the length.
+            return hypothesis(span_a >= span_b);
+        }
+        // One short face: the object's front or back (more often, at an intersection where
+        // most traffic comes head-on or goes ahead), or the seen part of a side. Both
+        // hypotheses, moment-matched into one Gaussian that covers them; the weight was
+        // chosen on the fusion report (0.5 to 0.9 tried).
+        let (front, side) = (hypothesis(span_a < span_b), hypothesis(span_a >= span_b));
+        let w = 0.8;
+        let mean = front.position * w + side.position * (1.0 - w);
+        let spread = |h: &Estimate| {
+            let d = h.position - mean;
+            h.covariance + d * d.transpose()
+        };
         Estimate {
-            position,
-            covariance,
+            position: mean,
+            covariance: spread(&front) * w + spread(&side) * (1.0 - w),
         }
     }
 
