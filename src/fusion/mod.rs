@@ -77,9 +77,9 @@ pub struct FusedFrame {
     pub occluded_approaches: Vec<crate::sim::geometry::Approach>,
     /// Crosswalks it could not see.
     pub occluded_crosswalks: Vec<crate::sim::geometry::Approach>,
-    /// Lidar points used, and dropped as non-finite or out of range.
+    /// Lidar points used.
     pub points: usize,
-    /// Lidar points dropped.
+    /// Lidar points dropped as non-finite or out of range.
     pub dropped_points: usize,
 }
 
@@ -89,7 +89,6 @@ pub struct SensorFusion {
     fuser: FrustumFuser,
     tracker: MultiObjectTracker,
     occlusion: OcclusionReasoner,
-    points: Vec<LidarPoint>,
 }
 
 impl SensorFusion {
@@ -99,7 +98,6 @@ impl SensorFusion {
             fuser: FrustumFuser::new(config.fusion),
             tracker: MultiObjectTracker::new(config.tracker),
             occlusion: OcclusionReasoner::new(layout),
-            points: Vec::new(),
         }
     }
 
@@ -128,8 +126,9 @@ impl SensorFusion {
     }
 
     /// Detections of a validated frame, without touching the tracks.
-    pub fn detect(&mut self, frame: &Frame) -> FusedFrame {
-        let mut points = std::mem::take(&mut self.points);
+    pub fn detect(&self, frame: &Frame) -> FusedFrame {
+        // Decoded per frame, not kept: an idle session holds no scan.
+        let mut points = Vec::new();
         let dropped = self.decode(frame, &mut points);
         let pose = VehiclePose::of(&frame.ego);
         let views: Vec<CameraView<'_>> = frame
@@ -148,7 +147,6 @@ impl SensorFusion {
             self.occlusion.occluded(&view)
         };
         let used = points.len();
-        self.points = points;
         FusedFrame {
             detections,
             occluded_approaches,
