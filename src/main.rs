@@ -183,6 +183,10 @@ struct ServeArgs {
     /// Solve QMDP for every context before reporting ready (`true` or `false`).
     #[arg(long, env = "ROWGUARD_WARM_UP", value_name = "BOOL")]
     warm_up: Option<bool>,
+    /// File holding the bearer token every call but health checks must carry (its first
+    /// line). `ROWGUARD_AUTH_TOKEN` gives the token itself.
+    #[arg(long, env = "ROWGUARD_AUTH_TOKEN_FILE", value_name = "PATH")]
+    auth_token_file: Option<PathBuf>,
 }
 
 fn positive(name: &str, v: f64) -> Result<f64> {
@@ -227,6 +231,13 @@ fn serve_config(args: ServeArgs) -> Result<ServeConfig> {
     }
     if let Some(v) = args.drain_timeout_s {
         c.drain_timeout_s = positive("--drain-timeout-s", v)?;
+    }
+    if let Some(path) = &args.auth_token_file {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("reading the token file {}", path.display()))?;
+        c.auth_token = Some(text.lines().next().unwrap_or("").trim().to_string());
+    } else if let Ok(token) = std::env::var("ROWGUARD_AUTH_TOKEN") {
+        c.auth_token = Some(token.trim().to_string());
     }
     positive("idle_timeout_s", c.core.idle_timeout_s)?;
     positive("deadline_ms", c.core.deadline_ms)?;

@@ -3,6 +3,7 @@
 //! and errors; [`server`] runs both with health, metrics, tracing and graceful shutdown.
 
 pub mod api;
+pub mod auth;
 pub mod core;
 pub mod grpc;
 pub mod metrics;

@@ -5,6 +5,7 @@ use super::api::{
     ActionValueOut, BeliefSummary, ClosedSession, CreateSession, DecisionOut, IntersectionContext,
     PlannerInfo, RoadUserIntent, SessionInfo, SessionSettings, StageTimings,
 };
+use super::auth::{BearerAuth, require_bearer};
 use super::core::{DecisionService, ServiceError};
 use crate::sensors::Frame;
 use axum::extract::rejection::JsonRejection;
@@ -231,8 +232,12 @@ async fn openapi() -> Json<utoipa::openapi::OpenApi> {
     Json(ApiDoc::openapi())
 }
 
-/// The router, with request bodies bounded to `max_body` bytes.
-pub fn router(core: Arc<DecisionService>, max_body: usize) -> Router {
+/// The router, with request bodies bounded to `max_body` bytes and every route but the
+/// health checks behind `auth`.
+pub fn router(core: Arc<DecisionService>, max_body: usize, auth: BearerAuth) -> Router {
+    let open = Router::new()
+        .route("/healthz", get(healthz))
+        .route("/readyz", get(readyz));
     Router::new()
         .route("/v1/planners", get(list_planners))
         .route("/v1/sessions", post(create_session).get(list_sessions))
@@ -241,10 +246,10 @@ pub fn router(core: Arc<DecisionService>, max_body: usize) -> Router {
             get(get_session).delete(close_session),
         )
         .route("/v1/sessions/{session_id}/frames", post(post_frame))
-        .route("/healthz", get(healthz))
-        .route("/readyz", get(readyz))
         .route("/metrics", get(metrics))
         .route("/openapi.json", get(openapi))
+        .layer(axum::middleware::from_fn_with_state(auth, require_bearer))
+        .merge(open)
         .layer(DefaultBodyLimit::max(max_body))
         .with_state(core)
 }

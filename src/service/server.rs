@@ -1,6 +1,7 @@
 //! Runs the gRPC server and the REST facade over one core: binding, health, reflection,
 //! limits, idle expiry, and graceful shutdown.
 
+use super::auth::BearerAuth;
 use super::core::{CoreConfig, DecisionService, ServiceError};
 use super::grpc::GrpcService;
 use super::proto::decision_service_server::DecisionServiceServer;
@@ -15,6 +16,7 @@ use tokio::sync::watch;
 use tokio::task::JoinHandle;
 use tokio_stream::wrappers::TcpListenerStream;
 use tonic::codec::CompressionEncoding;
+use tonic::service::interceptor::InterceptedService;
 use tonic_health::ServingStatus;
 
 /// How logs are written.
@@ -44,6 +46,10 @@ pub struct ServeConfig {
     pub drain_timeout_s: f64,
     /// The core's limits and deadlines.
     pub core: CoreConfig,
+    /// The bearer token every call but health checks must carry (none: no
+    /// authentication). Best set from a file or the environment, not a config file.
+    #[serde(skip_serializing)]
+    pub auth_token: Option<String>,
 }
 
 impl Default for ServeConfig {
@@ -55,6 +61,7 @@ impl Default for ServeConfig {
             max_message_bytes: 8 * 1024 * 1024,
             drain_timeout_s: 10.0,
             core: CoreConfig::default(),
+            auth_token: None,
         }
     }
 }
@@ -84,6 +91,9 @@ pub enum ServerError {
     /// Reflection could not be built.
     #[error("reflection: {0}")]
     Reflection(String),
+    /// The bearer token is unusable.
+    #[error(transparent)]
+    Auth(#[from] super::auth::AuthError),
 }
 
 impl ServeConfig {
@@ -196,6 +206,13 @@ pub async fn start(config: ServeConfig) -> Result<RunningServer, ServerError> {
     .max_encoding_message_size(config.max_message_bytes)
     .accept_compressed(CompressionEncoding::Gzip)
     .send_compressed(CompressionEncoding::Gzip);
+    let auth = BearerAuth::new(config.auth_token.as_deref())?;
+    if auth.enabled() {
+        tracing::info!("bearer-token authentication on");
+    }
+    let decisions = InterceptedService::new(decisions, auth.clone());
+    let reflection = InterceptedService::new(reflection, auth.clone());
+    let reflection_alpha = InterceptedService::new(reflection_alpha, auth.clone());
     let mut grpc_stop = stop.clone();
     let grpc = tokio::spawn(async move {
         let result = tonic::transport::Server::builder()
@@ -215,7 +232,7 @@ pub async fn start(config: ServeConfig) -> Result<RunningServer, ServerError> {
         }
     });
 
-    let app = rest::router(core.clone(), config.max_message_bytes);
+    let app = rest::router(core.clone(), config.max_message_bytes, auth);
     let mut http_stop = stop.clone();
     let http = tokio::spawn(async move {
         let result = axum::serve(http_listener, app)

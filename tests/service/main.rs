@@ -1,5 +1,6 @@
 //! Tests of the decision service against a real server over real loopback sockets.
 
+mod auth;
 mod common;
 mod equivalence;
 mod errors;
