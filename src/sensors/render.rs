@@ -24,6 +24,7 @@
 
 use super::points::{LidarPoint, encode};
 use super::rig::{PinholeCamera, RigConfig, VehiclePose};
+use super::synthetic::{drawn_signal, normal};
 use super::{CameraBox, EgoState, Frame, ObjectClass, RoadSurface, TurnSignal};
 use crate::pomdp::right_of_way::model::NoiseConfig;
 use crate::rng::SimRng;
@@ -31,7 +32,7 @@ use crate::sim::geometry::{Approach, Route};
 use crate::sim::world::World;
 use nalgebra::Vector3;
 use rand::RngExt;
-use rand_distr::{Distribution, Normal};
+use rand_distr::Distribution;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
@@ -248,26 +249,6 @@ impl RayBox {
 pub struct SyntheticSensorRig {
     config: SensorRigConfig,
     cameras: Vec<PinholeCamera>,
-}
-
-fn normal(sigma: f64) -> Normal<f64> {
-    Normal::new(
-        0.0,
-        if sigma.is_finite() {
-            sigma.max(0.0)
-        } else {
-            0.0
-        },
-    )
-    .expect("a finite non-negative sigma")
-}
-
-fn signal_of(route: Route) -> TurnSignal {
-    match route {
-        Route::Straight => TurnSignal::Off,
-        Route::Left => TurnSignal::Left,
-        Route::Right => TurnSignal::Right,
-    }
 }
 
 impl SyntheticSensorRig {
@@ -509,18 +490,7 @@ impl SyntheticSensorRig {
         let mut out = Vec::new();
         let cue = |o: &SceneObject, depth: f64, rng: &mut SimRng| match o.route {
             Some(route) if depth <= c.signal_range => {
-                let right = if o.stop_runner {
-                    c.noise.runner_cue_correct
-                } else {
-                    c.noise.cue_correct
-                };
-                if rng.random_bool(right) {
-                    signal_of(route)
-                } else {
-                    let wrong: Vec<Route> =
-                        Route::ALL.iter().copied().filter(|r| *r != route).collect();
-                    signal_of(wrong[rng.random_range(0..2)])
-                }
+                drawn_signal(route, o.stop_runner, &c.noise, rng)
             }
             _ => TurnSignal::Unknown,
         };

@@ -60,7 +60,8 @@ pub struct SyntheticObjectStack {
     config: SyntheticStackConfig,
 }
 
-fn normal(sigma: f64) -> Normal<f64> {
+/// A zero-mean normal of standard deviation `sigma` (0 if it is not finite and positive).
+pub(crate) fn normal(sigma: f64) -> Normal<f64> {
     let sigma = if sigma.is_finite() {
         sigma.max(0.0)
     } else {
@@ -74,6 +75,27 @@ fn signal_of(route: Route) -> TurnSignal {
         Route::Straight => TurnSignal::Off,
         Route::Left => TurnSignal::Left,
         Route::Right => TurnSignal::Right,
+    }
+}
+
+/// The turn signal a sensor reports for a driver taking `route`: right with the paper's
+/// probability (a stop-runner's lower), else one of the two wrong ones.
+pub(crate) fn drawn_signal(
+    route: Route,
+    stop_runner: bool,
+    noise: &NoiseConfig,
+    rng: &mut SimRng,
+) -> TurnSignal {
+    let right = if stop_runner {
+        noise.runner_cue_correct
+    } else {
+        noise.cue_correct
+    };
+    if rng.random_bool(right) {
+        signal_of(route)
+    } else {
+        let wrong: Vec<Route> = Route::ALL.iter().copied().filter(|r| *r != route).collect();
+        signal_of(wrong[rng.random_range(0..2)])
     }
 }
 
@@ -131,21 +153,7 @@ impl SyntheticObjectStack {
             let (x, y) = world.vehicle_position(i);
             let (tx, ty) = world.vehicle_direction(i);
             let (a, b) = (along.sample(rng), across.sample(rng));
-            let right = if v.stop_runner {
-                noise.runner_cue_correct
-            } else {
-                noise.cue_correct
-            };
-            let turn_signal = if rng.random_bool(right) {
-                signal_of(v.route)
-            } else {
-                let wrong: Vec<Route> = Route::ALL
-                    .iter()
-                    .copied()
-                    .filter(|r| *r != v.route)
-                    .collect();
-                signal_of(wrong[rng.random_range(0..2)])
-            };
+            let turn_signal = drawn_signal(v.route, v.stop_runner, noise, rng);
             let (vx, vy) = (v.v * tx + vel.sample(rng), v.v * ty + vel.sample(rng));
             let (sa, sc) = (c.along_sigma.powi(2), c.across_sigma.powi(2));
             list.objects.push(TrackedObject {
