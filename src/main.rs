@@ -177,6 +177,15 @@ struct ServeArgs {
     /// Largest request message, bytes.
     #[arg(long, env = "ROWGUARD_MAX_MESSAGE_BYTES", value_parser = clap::value_parser!(u64).range(1024..=1_073_741_824))]
     max_message_bytes: Option<u64>,
+    /// Most frames a second per session, over all its streams and calls (0: no limit).
+    #[arg(long, env = "ROWGUARD_FRAME_RATE_HZ")]
+    frame_rate_hz: Option<f64>,
+    /// Frames a session may send at once above the rate.
+    #[arg(long, env = "ROWGUARD_FRAME_BURST", value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
+    frame_burst: Option<u32>,
+    /// Longest a request may take inside the service, seconds.
+    #[arg(long, env = "ROWGUARD_REQUEST_TIMEOUT_S")]
+    request_timeout_s: Option<f64>,
     /// Seconds shutdown waits for in-flight work.
     #[arg(long, env = "ROWGUARD_DRAIN_TIMEOUT_S")]
     drain_timeout_s: Option<f64>,
@@ -228,6 +237,15 @@ fn serve_config(args: ServeArgs) -> Result<ServeConfig> {
     }
     if let Some(v) = args.warm_up {
         c.core.warm_up = v;
+    }
+    if let Some(v) = args.frame_rate_hz {
+        c.core.frame_rate_hz = v;
+    }
+    if let Some(v) = args.frame_burst {
+        c.core.frame_burst = v;
+    }
+    if let Some(v) = args.request_timeout_s {
+        c.core.request_timeout_s = v;
     }
     if let Some(v) = args.drain_timeout_s {
         c.drain_timeout_s = positive("--drain-timeout-s", v)?;

@@ -6,6 +6,7 @@ use super::api::{
     ActionValueOut, BeliefSummary, ClosedSession, CreateSession, DecisionOut, IntersectionContext,
     PlannerInfo, RoadUserIntent, SessionInfo, SessionSettings, StageTimings,
 };
+use super::limits::FrameRateLimit;
 use super::metrics::{DecisionLabels, PlannerLabels, ServiceMetrics};
 use crate::belief::ParticleFilterConfig;
 use crate::eval::suite::{PlannerKind, PlannerSettings, QmdpCache, SuiteConfig};
@@ -45,6 +46,14 @@ pub struct CoreConfig {
     pub compute_threads: usize,
     /// Bounds on a frame.
     pub frame_limits: FrameLimits,
+    /// Most frames a second one session may send, over every stream and call (0: no
+    /// limit); a frame above it is rejected and changes nothing.
+    pub frame_rate_hz: f64,
+    /// Frames a session may send at once above the rate before the limit applies.
+    pub frame_burst: u32,
+    /// Longest a request may take inside the service (opening a session, deciding on a
+    /// frame, queueing included), seconds; past it the request fails and changes nothing.
+    pub request_timeout_s: f64,
     /// Solve QMDP's components for every control and route at start (about 2 s of CPU
     /// each), reporting not ready until done, so that no session waits for them.
     pub warm_up: bool,
@@ -59,8 +68,35 @@ impl Default for CoreConfig {
             staleness_s: DEFAULT_STALENESS_S,
             compute_threads: 0,
             frame_limits: FrameLimits::default(),
+            frame_rate_hz: 200.0,
+            frame_burst: 200,
+            request_timeout_s: 30.0,
             warm_up: true,
         }
+    }
+}
+
+impl CoreConfig {
+    /// Checks the numbers a config file or flag could make unusable.
+    pub fn check(&self) -> Result<(), ServiceError> {
+        let bad = |field: &str, v: f64, want: &str| {
+            Err(ServiceError::InvalidArgument(format!(
+                "core.{field}: {v} is not {want}"
+            )))
+        };
+        if !(self.frame_rate_hz.is_finite() && self.frame_rate_hz >= 0.0) {
+            return bad("frame_rate_hz", self.frame_rate_hz, "a finite number >= 0");
+        }
+        for (field, v) in [
+            ("request_timeout_s", self.request_timeout_s),
+            ("idle_timeout_s", self.idle_timeout_s),
+            ("deadline_ms", self.deadline_ms),
+        ] {
+            if !(v.is_finite() && v > 0.0 && v <= 1e6) {
+                return bad(field, v, "a finite number in (0, 1e6]");
+            }
+        }
+        Ok(())
     }
 }
 
@@ -76,9 +112,24 @@ pub enum ServiceError {
     /// A limit on open work was reached (sessions).
     #[error("{0}")]
     ResourceExhausted(String),
+    /// A session sent frames faster than its rate limit.
+    #[error(
+        "frame rate above the limit of {rate_hz} frames/s (burst {burst}); retry in {retry_after_s:.3} s"
+    )]
+    RateLimited {
+        /// The limit, frames a second.
+        rate_hz: f64,
+        /// The burst allowed.
+        burst: u32,
+        /// Seconds until a frame would be accepted.
+        retry_after_s: f64,
+    },
     /// A request is larger than a limit (points, objects, bytes).
     #[error("{0}")]
     TooLarge(String),
+    /// A request took longer than the request timeout.
+    #[error("the request took longer than the request timeout of {0} s")]
+    Timeout(f64),
     /// The service is shutting down.
     #[error("the service is shutting down")]
     Unavailable,
@@ -93,7 +144,10 @@ impl ServiceError {
         match self {
             ServiceError::InvalidArgument(_) => "invalid_argument",
             ServiceError::NotFound(_) => "not_found",
-            ServiceError::ResourceExhausted(_) | ServiceError::TooLarge(_) => "resource_exhausted",
+            ServiceError::ResourceExhausted(_)
+            | ServiceError::TooLarge(_)
+            | ServiceError::RateLimited { .. } => "resource_exhausted",
+            ServiceError::Timeout(_) => "deadline_exceeded",
             ServiceError::Unavailable => "unavailable",
             ServiceError::Internal(_) => "internal",
         }
@@ -127,6 +181,7 @@ struct Session {
     turn: Arc<tokio::sync::Mutex<()>>,
     last_active: Mutex<Instant>,
     deadline: Duration,
+    rate: Mutex<FrameRateLimit>,
 }
 
 impl Session {
@@ -316,6 +371,7 @@ fn ms(seconds: f64) -> f64 {
 impl DecisionService {
     /// A core with `config`.
     pub fn new(config: CoreConfig) -> Result<Self, ServiceError> {
+        config.check()?;
         let threads = if config.compute_threads == 0 {
             std::thread::available_parallelism().map_or(2, |n| n.get())
         } else {
@@ -435,6 +491,23 @@ impl DecisionService {
         &self,
         request: CreateSession,
     ) -> Result<SessionInfo, ServiceError> {
+        self.bounded(self.open_session(request)).await
+    }
+
+    /// Runs `request` within the request timeout. A request cut off is dropped where it
+    /// waits: nothing it would have changed is changed.
+    async fn bounded<T>(
+        &self,
+        request: impl Future<Output = Result<T, ServiceError>>,
+    ) -> Result<T, ServiceError> {
+        let limit = self.config.request_timeout_s;
+        match tokio::time::timeout(Duration::from_secs_f64(limit), request).await {
+            Ok(r) => r,
+            Err(_) => self.fail(ServiceError::Timeout(limit)),
+        }
+    }
+
+    async fn open_session(&self, request: CreateSession) -> Result<SessionInfo, ServiceError> {
         if !self.is_accepting() {
             return self.fail(ServiceError::Unavailable);
         }
@@ -514,6 +587,10 @@ impl DecisionService {
             deadline: Duration::from_secs_f64(
                 settings.deadline_ms.unwrap_or(self.config.deadline_ms) / 1e3,
             ),
+            rate: Mutex::new(FrameRateLimit::new(
+                self.config.frame_rate_hz,
+                self.config.frame_burst,
+            )),
         });
         {
             let mut sessions = self.sessions();
@@ -596,6 +673,10 @@ impl DecisionService {
     /// Decides on one frame of session `id`. Frames of one session are decided in the
     /// order they arrive; a frame that is rejected leaves the session as it was.
     pub async fn decide(&self, id: &str, frame: Frame) -> Result<DecisionOut, ServiceError> {
+        self.bounded(self.decide_now(id, frame)).await
+    }
+
+    async fn decide_now(&self, id: &str, frame: Frame) -> Result<DecisionOut, ServiceError> {
         let start = Instant::now();
         if !self.is_accepting() {
             return self.fail(ServiceError::Unavailable);
@@ -605,6 +686,18 @@ impl DecisionService {
         }
         let validate_s = start.elapsed().as_secs_f64();
         let session = self.session(id)?;
+        let allowed = session
+            .rate
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .take(Instant::now());
+        if let Err(retry_after_s) = allowed {
+            return self.fail(ServiceError::RateLimited {
+                rate_hz: self.config.frame_rate_hz,
+                burst: self.config.frame_burst,
+                retry_after_s,
+            });
+        }
         session.touch();
         let turn = session.turn.clone().lock_owned().await;
         let index = {

@@ -30,6 +30,8 @@ pub fn status_of(e: &ServiceError) -> Status {
         ServiceError::ResourceExhausted(m) | ServiceError::TooLarge(m) => {
             Status::resource_exhausted(m.clone())
         }
+        ServiceError::RateLimited { .. } => Status::resource_exhausted(e.to_string()),
+        ServiceError::Timeout(_) => Status::deadline_exceeded(e.to_string()),
         ServiceError::Unavailable => Status::unavailable(e.to_string()),
         ServiceError::Internal(m) => Status::internal(m.clone()),
     }

@@ -6,6 +6,7 @@ pub mod api;
 pub mod auth;
 pub mod core;
 pub mod grpc;
+pub mod limits;
 pub mod metrics;
 pub mod proto;
 pub mod rest;

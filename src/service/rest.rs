@@ -29,7 +29,7 @@ pub struct ErrorBody {
 #[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 pub struct ErrorDetail {
     /// A stable code: `invalid_argument`, `not_found`, `resource_exhausted`,
-    /// `unauthenticated`, `unavailable` or `internal`.
+    /// `deadline_exceeded`, `unauthenticated`, `unavailable` or `internal`.
     pub code: String,
     /// A message that names the field or the limit.
     pub message: String,
@@ -40,6 +40,8 @@ pub struct RestError {
     status: StatusCode,
     code: &'static str,
     message: String,
+    /// Whole seconds a client should wait (the `Retry-After` header of a 429).
+    retry_after_s: Option<u64>,
 }
 
 impl From<ServiceError> for RestError {
@@ -47,15 +49,25 @@ impl From<ServiceError> for RestError {
         let status = match e {
             ServiceError::InvalidArgument(_) => StatusCode::BAD_REQUEST,
             ServiceError::NotFound(_) => StatusCode::NOT_FOUND,
-            ServiceError::ResourceExhausted(_) => StatusCode::TOO_MANY_REQUESTS,
+            ServiceError::ResourceExhausted(_) | ServiceError::RateLimited { .. } => {
+                StatusCode::TOO_MANY_REQUESTS
+            }
             ServiceError::TooLarge(_) => StatusCode::PAYLOAD_TOO_LARGE,
+            ServiceError::Timeout(_) => StatusCode::GATEWAY_TIMEOUT,
             ServiceError::Unavailable => StatusCode::SERVICE_UNAVAILABLE,
             ServiceError::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
+        };
+        let retry_after_s = match e {
+            ServiceError::RateLimited { retry_after_s, .. } => {
+                Some(retry_after_s.ceil().clamp(1.0, 3600.0) as u64)
+            }
+            _ => None,
         };
         RestError {
             status,
             code: e.code(),
             message: e.to_string(),
+            retry_after_s,
         }
     }
 }
@@ -68,7 +80,13 @@ impl IntoResponse for RestError {
                 message: self.message,
             },
         };
-        (self.status, Json(body)).into_response()
+        let mut response = (self.status, Json(body)).into_response();
+        if let Some(s) = self.retry_after_s {
+            response
+                .headers_mut()
+                .insert(header::RETRY_AFTER, header::HeaderValue::from(s));
+        }
+        response
     }
 }
 
@@ -91,6 +109,7 @@ impl From<Rejected<'_>> for RestError {
             },
             code,
             message: r.body_text(),
+            retry_after_s: None,
         }
     }
 }
@@ -151,7 +170,9 @@ async fn close_session(
     (status = 200, body = DecisionOut),
     (status = 400, body = ErrorBody, description = "invalid frame; the message names the field"),
     (status = 404, body = ErrorBody),
-    (status = 413, body = ErrorBody, description = "frame larger than the limit")))]
+    (status = 413, body = ErrorBody, description = "frame larger than the limit"),
+    (status = 429, body = ErrorBody, description = "frame rate above the session's limit; see Retry-After"),
+    (status = 504, body = ErrorBody, description = "request timeout")))]
 async fn post_frame(
     State(core): Core,
     Path(id): Path<String>,

@@ -5,6 +5,7 @@ mod common;
 mod equivalence;
 mod errors;
 mod grpc;
+mod limits;
 mod rest;
 mod shutdown;
 mod tracing;
