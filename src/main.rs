@@ -196,6 +196,22 @@ struct ServeArgs {
     /// line). `ROWGUARD_AUTH_TOKEN` gives the token itself.
     #[arg(long, env = "ROWGUARD_AUTH_TOKEN_FILE", value_name = "PATH")]
     auth_token_file: Option<PathBuf>,
+    /// PEM certificate chain: serve gRPC and REST over TLS (with `--tls-key`).
+    #[arg(
+        long,
+        env = "ROWGUARD_TLS_CERT",
+        value_name = "PATH",
+        requires = "tls_key"
+    )]
+    tls_cert: Option<PathBuf>,
+    /// PEM private key of `--tls-cert`.
+    #[arg(
+        long,
+        env = "ROWGUARD_TLS_KEY",
+        value_name = "PATH",
+        requires = "tls_cert"
+    )]
+    tls_key: Option<PathBuf>,
 }
 
 fn positive(name: &str, v: f64) -> Result<f64> {
@@ -249,6 +265,9 @@ fn serve_config(args: ServeArgs) -> Result<ServeConfig> {
     }
     if let Some(v) = args.drain_timeout_s {
         c.drain_timeout_s = positive("--drain-timeout-s", v)?;
+    }
+    if let (Some(cert), Some(key)) = (args.tls_cert, args.tls_key) {
+        c.tls = Some(rowguard::service::tls::TlsSettings { cert, key });
     }
     if let Some(path) = &args.auth_token_file {
         let text = std::fs::read_to_string(path)

@@ -4,6 +4,7 @@
 
 pub mod api;
 pub mod auth;
+pub mod codec;
 pub mod core;
 pub mod grpc;
 pub mod limits;
@@ -12,3 +13,4 @@ pub mod proto;
 pub mod rest;
 pub mod server;
 pub mod telemetry;
+pub mod tls;

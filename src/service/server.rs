@@ -6,6 +6,7 @@ use super::core::{CoreConfig, DecisionService, ServiceError};
 use super::grpc::GrpcService;
 use super::proto::decision_service_server::DecisionServiceServer;
 use super::rest;
+use super::tls::{ServerIdentity, TlsError, TlsSettings};
 use serde::{Deserialize, Serialize};
 use std::net::SocketAddr;
 use std::path::Path;
@@ -50,6 +51,8 @@ pub struct ServeConfig {
     /// authentication). Best set from a file or the environment, not a config file.
     #[serde(skip_serializing)]
     pub auth_token: Option<String>,
+    /// Serve both transports over TLS with this certificate and key (none: plaintext).
+    pub tls: Option<TlsSettings>,
 }
 
 impl Default for ServeConfig {
@@ -62,6 +65,7 @@ impl Default for ServeConfig {
             drain_timeout_s: 10.0,
             core: CoreConfig::default(),
             auth_token: None,
+            tls: None,
         }
     }
 }
@@ -94,6 +98,9 @@ pub enum ServerError {
     /// The bearer token is unusable.
     #[error(transparent)]
     Auth(#[from] super::auth::AuthError),
+    /// The TLS certificate or key is unusable.
+    #[error(transparent)]
+    Tls(#[from] TlsError),
 }
 
 impl ServeConfig {
@@ -147,6 +154,7 @@ async fn bind(addr: &str) -> Result<TcpListener, ServerError> {
 
 /// Binds both addresses and starts serving.
 pub async fn start(config: ServeConfig) -> Result<RunningServer, ServerError> {
+    let identity = config.tls.as_ref().map(ServerIdentity::load).transpose()?;
     let core = Arc::new(DecisionService::new(config.core.clone())?);
     let grpc_listener = bind(&config.grpc_addr).await?;
     let http_listener = bind(&config.http_addr).await?;
@@ -213,12 +221,19 @@ pub async fn start(config: ServeConfig) -> Result<RunningServer, ServerError> {
     let decisions = InterceptedService::new(decisions, auth.clone());
     let reflection = InterceptedService::new(reflection, auth.clone());
     let reflection_alpha = InterceptedService::new(reflection_alpha, auth.clone());
+    let mut grpc_builder = tonic::transport::Server::builder()
+        .http2_keepalive_interval(Some(Duration::from_secs(20)))
+        .http2_keepalive_timeout(Some(Duration::from_secs(10)))
+        .tcp_nodelay(true);
+    if let Some(identity) = &identity {
+        grpc_builder = grpc_builder
+            .tls_config(identity.grpc_config())
+            .map_err(|e| TlsError::Config(e.to_string()))?;
+        tracing::info!("TLS on");
+    }
     let mut grpc_stop = stop.clone();
     let grpc = tokio::spawn(async move {
-        let result = tonic::transport::Server::builder()
-            .http2_keepalive_interval(Some(Duration::from_secs(20)))
-            .http2_keepalive_timeout(Some(Duration::from_secs(10)))
-            .tcp_nodelay(true)
+        let result = grpc_builder
             .add_service(health_service)
             .add_service(reflection)
             .add_service(reflection_alpha)
@@ -234,16 +249,30 @@ pub async fn start(config: ServeConfig) -> Result<RunningServer, ServerError> {
 
     let app = rest::router(core.clone(), config.max_message_bytes, auth);
     let mut http_stop = stop.clone();
-    let http = tokio::spawn(async move {
-        let result = axum::serve(http_listener, app)
-            .with_graceful_shutdown(async move {
-                let _ = http_stop.wait_for(|s| *s).await;
+    let stopped = async move {
+        let _ = http_stop.wait_for(|s| *s).await;
+    };
+    let http = match &identity {
+        None => tokio::spawn(async move {
+            let result = axum::serve(http_listener, app)
+                .with_graceful_shutdown(stopped)
+                .await;
+            if let Err(e) = result {
+                tracing::error!(error = %e, "REST server failed");
+            }
+        }),
+        Some(identity) => {
+            let listener = identity.rest_listener(http_listener)?;
+            tokio::spawn(async move {
+                let result = axum::serve(listener, app)
+                    .with_graceful_shutdown(stopped)
+                    .await;
+                if let Err(e) = result {
+                    tracing::error!(error = %e, "REST server failed");
+                }
             })
-            .await;
-        if let Err(e) = result {
-            tracing::error!(error = %e, "REST server failed");
         }
-    });
+    };
 
     let expiry_core = core.clone();
     let mut expiry_stop = stop.clone();

@@ -21,6 +21,8 @@ pub async fn start(core: CoreConfig) -> RunningServer {
 
 /// A server with `config`, on ephemeral loopback ports.
 pub async fn start_with(mut config: ServeConfig) -> RunningServer {
+    // reqwest is built without a crypto provider of its own.
+    rowguard::service::tls::install_crypto_provider();
     // Each test pays QMDP's solve only for the contexts it uses.
     config.core.warm_up = false;
     config.grpc_addr = "127.0.0.1:0".into();
@@ -122,6 +124,7 @@ pub const FREE_PORTS: [&str; 6] = [
 /// Starts the real binary as `rowguard serve ARGS` with `env` added (and no OTLP unless
 /// `env` sets it), and reads the bound addresses from its log, text or JSON.
 pub fn spawn_binary(args: &[&str], env: &[(&str, &str)]) -> Spawned {
+    rowguard::service::tls::install_crypto_provider();
     use std::io::{BufRead, BufReader};
     use std::process::{Command, Stdio};
     let mut command = Command::new(env!("CARGO_BIN_EXE_rowguard"));

@@ -28,6 +28,84 @@ fn lidar(points: u32, bytes: usize) -> pb::LidarBatch {
     }
 }
 
+/// A camera of `width` pixels with one box from `x_min` to `x_max`.
+fn camera(width: u32, x_min: f32, x_max: f32) -> pb::CameraFrame {
+    pb::CameraFrame {
+        camera_id: "front".into(),
+        width,
+        height: 720,
+        intrinsics: vec![800.0, 800.0, 640.0, 360.0],
+        extrinsics: vec![0.0, 0.0, 1.0, 1.5, -1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.4],
+        boxes: vec![pb::CameraBox {
+            object_class: pb::ObjectClass::Vehicle as i32,
+            score: 0.9,
+            x_min,
+            y_min: 300.0,
+            x_max,
+            y_max: 400.0,
+            turn_signal: pb::TurnSignal::Off as i32,
+        }],
+    }
+}
+
+/// Bytes sent as they are, to reach the server's protobuf decoding.
+#[derive(Clone, Copy, Default)]
+struct RawCodec;
+
+impl tonic::codec::Codec for RawCodec {
+    type Encode = Vec<u8>;
+    type Decode = Vec<u8>;
+    type Encoder = RawCodec;
+    type Decoder = RawCodec;
+    fn encoder(&mut self) -> RawCodec {
+        RawCodec
+    }
+    fn decoder(&mut self) -> RawCodec {
+        RawCodec
+    }
+}
+
+impl tonic::codec::Encoder for RawCodec {
+    type Item = Vec<u8>;
+    type Error = tonic::Status;
+    fn encode(
+        &mut self,
+        item: Vec<u8>,
+        dst: &mut tonic::codec::EncodeBuf<'_>,
+    ) -> Result<(), tonic::Status> {
+        prost::bytes::BufMut::put_slice(dst, &item);
+        Ok(())
+    }
+}
+
+impl tonic::codec::Decoder for RawCodec {
+    type Item = Vec<u8>;
+    type Error = tonic::Status;
+    fn decode(
+        &mut self,
+        src: &mut tonic::codec::DecodeBuf<'_>,
+    ) -> Result<Option<Vec<u8>>, tonic::Status> {
+        use prost::bytes::Buf;
+        Ok(Some(src.copy_to_bytes(src.remaining()).to_vec()))
+    }
+}
+
+/// `Decide` with `body` as the request message's bytes.
+async fn raw_decide(addr: std::net::SocketAddr, body: Vec<u8>) -> tonic::Status {
+    let channel = tonic::transport::Channel::from_shared(format!("http://{addr}"))
+        .unwrap()
+        .connect()
+        .await
+        .unwrap();
+    let mut grpc = tonic::client::Grpc::new(channel);
+    grpc.ready().await.unwrap();
+    let path =
+        tonic::codegen::http::uri::PathAndQuery::from_static("/rowguard.v1.DecisionService/Decide");
+    grpc.unary(tonic::Request::new(body), path, RawCodec)
+        .await
+        .expect_err("malformed bytes are refused")
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn grpc_rejects_bad_frames_and_keeps_the_session() {
     let server = common::start_with(ServeConfig {
@@ -83,6 +161,15 @@ async fn grpc_rejects_bad_frames_and_keeps_the_session() {
     no_ego.ego = None;
     let mut big = frame(2.0);
     big.lidar = vec![lidar(10_000, 120_000)];
+    let mut stride = frame(2.0);
+    stride.lidar = vec![lidar(1, 0)];
+    stride.lidar[0].point_step = 1_000_000;
+    let mut inverted = frame(2.0);
+    inverted.cameras = vec![camera(1280, 700.0, 500.0)];
+    let mut narrow = frame(2.0);
+    narrow.cameras = vec![camera(0, 0.0, 0.0)];
+    let mut negative = frame(2.0);
+    negative.ego.as_mut().unwrap().speed = -3.0;
     let cases: Vec<(&str, pb::Frame, Code, &str)> = vec![
         ("NaN", nan, Code::InvalidArgument, "frame.ego.x"),
         (
@@ -117,6 +204,30 @@ async fn grpc_rejects_bad_frames_and_keeps_the_session() {
             "lidar[0].data",
         ),
         ("no ego", no_ego, Code::InvalidArgument, "frame.ego"),
+        (
+            "absurd point_step",
+            stride,
+            Code::InvalidArgument,
+            "lidar[0].point_step",
+        ),
+        (
+            "negative box",
+            inverted,
+            Code::InvalidArgument,
+            "cameras[0].boxes[0]",
+        ),
+        (
+            "zero-width camera",
+            narrow,
+            Code::InvalidArgument,
+            "cameras[0].width",
+        ),
+        (
+            "negative speed",
+            negative,
+            Code::InvalidArgument,
+            "frame.ego.speed",
+        ),
         (
             "backwards",
             frame(0.5),
@@ -153,6 +264,39 @@ async fn grpc_rejects_bad_frames_and_keeps_the_session() {
         );
         assert_eq!(now, before, "{name} changed the session");
     }
+    // Malformed protobuf: bytes that are no message, a message cut short, a string field
+    // sent as a number.
+    let whole = prost::Message::encode_to_vec(&pb::DecideRequest {
+        session_id: id.clone(),
+        frame: Some(frame(2.0)),
+    });
+    for (name, bytes) in [
+        ("garbage", vec![0xff, 0xff, 0xff, 0xff]),
+        ("truncated", whole[..whole.len() - 7].to_vec()),
+        ("wrong wire type", vec![0x08, 0x01]),
+    ] {
+        let e = raw_decide(server.grpc_addr, bytes).await;
+        assert_eq!(e.code(), Code::InvalidArgument, "{name}: {e:?}");
+        assert!(
+            e.message().contains("malformed protobuf message"),
+            "{name}: {}",
+            e.message()
+        );
+    }
+    assert_eq!(
+        state(
+            c.get_session(pb::GetSessionRequest {
+                session_id: id.clone(),
+            })
+            .await
+            .unwrap()
+            .into_inner()
+            .session
+            .unwrap(),
+        ),
+        before,
+        "malformed messages changed the session"
+    );
     // More points than the limit in total, each batch consistent.
     let mut many = frame(2.0);
     many.lidar = vec![lidar(600, 7200), lidar(600, 7200)];
@@ -178,6 +322,22 @@ async fn grpc_rejects_bad_frames_and_keeps_the_session() {
         .await
         .unwrap_err();
     assert_eq!(e.code(), Code::NotFound);
+    // A closed session is gone: its frames are NOT_FOUND.
+    let closed = open(&mut c, PlannerKind::Fsm).await;
+    c.close_session(pb::CloseSessionRequest {
+        session_id: closed.clone(),
+    })
+    .await
+    .unwrap();
+    let e = c
+        .decide(pb::DecideRequest {
+            session_id: closed.clone(),
+            frame: Some(frame(3.0)),
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::NotFound);
+    assert!(e.message().contains(&closed), "{}", e.message());
 
     // The next good frame continues where the session was.
     let d = c
@@ -402,17 +562,85 @@ async fn rest_rejects_bad_input_with_stable_codes() {
         assert_eq!(info["frames"], 1, "{name} changed the session");
         assert_eq!(info["last_timestamp_s"], 1.0, "{name} changed the session");
     }
-    // Malformed JSON.
+    // Malformed JSON, and numbers JSON cannot carry or our types cannot hold.
+    let frame_text =
+        |ego: &str, extra: &str| format!(r#"{{"timestamp_s": 2.0, "ego": {{{ego}}}{extra}}}"#);
+    let lidar_text = |step: &str, count: &str| {
+        frame_text(
+            r#""x": 1.75, "y": -30.0, "speed": 4.0"#,
+            &format!(
+                r#", "lidar": [{{"fields": [], "point_step": {step}, "point_count": {count}, "data": ""}}]"#
+            ),
+        )
+    };
+    let raw_cases: Vec<(&str, String, &str)> = vec![
+        ("truncated", "{\"timestamp_s\": ".into(), ""),
+        (
+            "NaN",
+            frame_text(r#""x": NaN, "y": -30.0, "speed": 4.0"#, ""),
+            "",
+        ),
+        (
+            "infinity",
+            frame_text(r#""x": 1e999, "y": -30.0, "speed": 4.0"#, ""),
+            "",
+        ),
+        ("negative size", lidar_text("-12", "1"), "point_step"),
+        ("absurd count", lidar_text("12", "1e12"), "point_count"),
+        (
+            "wrong type",
+            frame_text(r#""x": "east", "y": -30.0, "speed": 4.0"#, ""),
+            "ego.x",
+        ),
+        ("not JSON", "\u{0}\u{1}binary".into(), ""),
+    ];
+    for (name, body, text) in raw_cases {
+        let r = http
+            .post(frames.clone())
+            .header("content-type", "application/json")
+            .body(body)
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 400, "{name}");
+        let err: Value = r.json().await.unwrap();
+        assert_eq!(err["error"]["code"], "invalid_argument", "{name}");
+        let message = err["error"]["message"].as_str().unwrap_or_default();
+        assert!(message.contains(text), "{name}: {message}");
+        let info: Value = http
+            .get(format!("{base}/v1/sessions/{id}"))
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
+        assert_eq!(info["frames"], 1, "{name} changed the session");
+    }
+    // A closed session's frames are not found.
+    let (_, other) = post(
+        &http,
+        format!("{base}/v1/sessions"),
+        serde_json::to_value(common::create(PlannerKind::Fsm)).unwrap(),
+    )
+    .await;
+    let other = other["session_id"].as_str().unwrap().to_string();
     let r = http
-        .post(frames.clone())
-        .header("content-type", "application/json")
-        .body("{\"timestamp_s\": ")
+        .delete(format!("{base}/v1/sessions/{other}"))
         .send()
         .await
         .unwrap();
-    assert_eq!(r.status(), 400);
-    let err: Value = r.json().await.unwrap();
-    assert_eq!(err["error"]["code"], "invalid_argument");
+    assert_eq!(r.status(), 200);
+    let (status, err) = post(
+        &http,
+        format!("{base}/v1/sessions/{other}/frames"),
+        good(5.0),
+    )
+    .await;
+    assert_eq!(
+        (status, err["error"]["code"].as_str()),
+        (404, Some("not_found"))
+    );
 
     let (status, err) = post(&http, format!("{base}/v1/sessions/abc/frames"), good(5.0)).await;
     assert_eq!(

@@ -29,6 +29,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
+use tonic::service::interceptor::InterceptedService;
 use tonic::transport::Channel;
 
 /// How frames travel.
@@ -67,6 +68,40 @@ pub struct LoadConfig {
     pub deadline_ms: Option<f64>,
     /// Show a progress bar.
     pub progress: bool,
+    /// The bearer token to send with every call, if the server wants one.
+    pub auth_token: Option<String>,
+    /// A PEM file of the CA to trust for an `https://` target (TLS).
+    pub tls_ca: Option<std::path::PathBuf>,
+    /// Record a point of the timeline this often (latency, throughput, errors and, with
+    /// `server_pid`, the server's resident memory).
+    pub timeline: Option<Duration>,
+    /// The server's process id, on this machine, to read its memory from `/proc`.
+    pub server_pid: Option<u32>,
+}
+
+/// One interval of a run.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct TimelinePoint {
+    /// Seconds since the start, at the end of the interval.
+    pub t_s: f64,
+    /// Decisions in the interval.
+    pub decisions: u64,
+    /// Decisions per second in the interval.
+    pub decisions_per_s: f64,
+    /// Round-trip latency in the interval.
+    pub latency_ms: Percentiles,
+    /// Failed sessions so far.
+    pub errors: u64,
+    /// The server's resident memory (VmRSS), MiB, where its pid was given.
+    pub server_rss_mib: Option<f64>,
+}
+
+/// The resident memory of process `pid`, MiB (Linux `/proc`).
+pub fn resident_mib(pid: u32) -> Option<f64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmRSS:"))?;
+    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib / 1024.0)
 }
 
 /// Latency percentiles, milliseconds.
@@ -145,6 +180,8 @@ pub struct LoadReport {
     pub errors: BTreeMap<String, u64>,
     /// The suite's quality metrics, from the first run of every (scenario, planner).
     pub quality: SuiteReport,
+    /// Latency, throughput and memory over time (with `timeline` set).
+    pub timeline: Vec<TimelinePoint>,
 }
 
 /// A failed call.
@@ -181,8 +218,24 @@ impl From<reqwest::Error> for CallError {
 /// A connection to the server.
 #[derive(Clone)]
 enum Client {
-    Grpc(DecisionServiceClient<Channel>),
+    Grpc(Rpc),
     Rest(reqwest::Client, String),
+}
+
+/// A gRPC client that adds the bearer token to every call.
+type Rpc = DecisionServiceClient<InterceptedService<Channel, BearerHeader>>;
+
+/// Adds `authorization: Bearer TOKEN` to a call (nothing without a token).
+#[derive(Clone)]
+struct BearerHeader(Option<tonic::metadata::AsciiMetadataValue>);
+
+impl tonic::service::Interceptor for BearerHeader {
+    fn call(&mut self, mut r: tonic::Request<()>) -> Result<tonic::Request<()>, tonic::Status> {
+        if let Some(v) = &self.0 {
+            r.metadata_mut().insert("authorization", v.clone());
+        }
+        Ok(r)
+    }
 }
 
 /// One live session.
@@ -191,7 +244,7 @@ enum Session {
         id: String,
         tx: mpsc::Sender<pb::DriveRequest>,
         replies: Box<tonic::Streaming<pb::DriveResponse>>,
-        client: DecisionServiceClient<Channel>,
+        client: Rpc,
     },
     Rest {
         id: String,
@@ -324,6 +377,8 @@ struct Tally {
     records: Mutex<BTreeMap<(usize, PlannerKind), ScenarioRecord>>,
     sessions: AtomicU64,
     sent: AtomicU64,
+    /// Latency since the last timeline point.
+    window: Mutex<Histogram<u64>>,
 }
 
 fn new_histogram() -> Histogram<u64> {
@@ -375,6 +430,11 @@ async fn run_session(
         if let Some(h) = tally.latency.get(&planner) {
             let _ = h.lock().unwrap_or_else(|e| e.into_inner()).record(us);
         }
+        let _ = tally
+            .window
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .record(us);
         let count = |m: &BTreeMap<PlannerKind, AtomicU64>| {
             if let Some(c) = m.get(&planner) {
                 c.fetch_add(1, Ordering::Relaxed);
@@ -431,6 +491,70 @@ pub enum LoadError {
     },
 }
 
+/// The client of `target`, with the token and the CA of `config`.
+async fn connect(config: &LoadConfig, target: &str) -> Result<Client, LoadError> {
+    let failed = |reason: String| LoadError::Connect {
+        target: target.to_string(),
+        reason,
+    };
+    let ca = match &config.tls_ca {
+        Some(path) => Some(
+            std::fs::read(path)
+                .map_err(|e| LoadError::Config(format!("--tls-ca {}: {e}", path.display())))?,
+        ),
+        None => None,
+    };
+    let bearer = match &config.auth_token {
+        Some(t) => Some(
+            format!("Bearer {t}")
+                .parse::<tonic::metadata::AsciiMetadataValue>()
+                .map_err(|_| LoadError::Config("the token is not printable ASCII".into()))?,
+        ),
+        None => None,
+    };
+    match config.transport {
+        Transport::Grpc => {
+            let mut endpoint =
+                Channel::from_shared(target.to_string()).map_err(|e| failed(e.to_string()))?;
+            if let Some(pem) = &ca {
+                endpoint = endpoint
+                    .tls_config(
+                        tonic::transport::ClientTlsConfig::new()
+                            .ca_certificate(tonic::transport::Certificate::from_pem(pem)),
+                    )
+                    .map_err(|e| failed(e.to_string()))?;
+            }
+            let channel = endpoint
+                .connect()
+                .await
+                .map_err(|e| failed(format!("{e:?}")))?;
+            Ok(Client::Grpc(DecisionServiceClient::with_interceptor(
+                channel,
+                BearerHeader(bearer),
+            )))
+        }
+        Transport::Rest => {
+            // reqwest is built without a crypto provider of its own.
+            rowguard::service::tls::install_crypto_provider();
+            let mut builder = reqwest::Client::builder();
+            if let Some(pem) = &ca {
+                let cert = reqwest::Certificate::from_pem(pem)
+                    .map_err(|e| LoadError::Config(format!("--tls-ca: {e}")))?;
+                builder = builder.tls_certs_only([cert]);
+            }
+            if let Some(token) = &config.auth_token {
+                let mut headers = reqwest::header::HeaderMap::new();
+                let value = reqwest::header::HeaderValue::from_str(&format!("Bearer {token}"))
+                    .map_err(|_| LoadError::Config("the token is not printable ASCII".into()))?;
+                headers.insert(reqwest::header::AUTHORIZATION, value);
+                builder = builder.default_headers(headers);
+            }
+            let http = builder.build().map_err(|e| failed(e.to_string()))?;
+            Ok(Client::Rest(http, target.to_string()))
+        }
+    }
+}
+
 /// Runs the load and returns its report.
 pub async fn run(config: LoadConfig) -> Result<LoadReport, LoadError> {
     if config.planners.is_empty() || config.scenarios == 0 || config.concurrency == 0 {
@@ -444,17 +568,7 @@ pub async fn run(config: LoadConfig) -> Result<LoadReport, LoadError> {
         ));
     }
     let target = config.target.trim_end_matches('/').to_string();
-    let client = match config.transport {
-        Transport::Grpc => Client::Grpc(
-            DecisionServiceClient::connect(target.clone())
-                .await
-                .map_err(|e| LoadError::Connect {
-                    target: target.clone(),
-                    reason: e.to_string(),
-                })?,
-        ),
-        Transport::Rest => Client::Rest(reqwest::Client::new(), target.clone()),
-    };
+    let client = connect(&config, &target).await?;
     let suite_config = SuiteConfig {
         perception_path: PerceptionPath::Objects,
         ..SuiteConfig::default()
@@ -483,6 +597,7 @@ pub async fn run(config: LoadConfig) -> Result<LoadReport, LoadError> {
         records: Mutex::new(BTreeMap::new()),
         sessions: AtomicU64::new(0),
         sent: AtomicU64::new(0),
+        window: Mutex::new(new_histogram()),
     };
     let bar = if config.progress {
         let bar = match config.duration {
@@ -559,9 +674,47 @@ pub async fn run(config: LoadConfig) -> Result<LoadReport, LoadError> {
             })
         })
         .collect();
+    let sampler = config.timeline.map(|every| {
+        let (shared, pid) = (shared.clone(), config.server_pid);
+        tokio::spawn(async move {
+            let tally = &shared.5;
+            let mut points = Vec::new();
+            let mut tick = tokio::time::interval(every);
+            tick.tick().await;
+            loop {
+                tick.tick().await;
+                let window = std::mem::replace(
+                    &mut *tally.window.lock().unwrap_or_else(|e| e.into_inner()),
+                    new_histogram(),
+                );
+                let errors = tally
+                    .errors
+                    .lock()
+                    .unwrap_or_else(|e| e.into_inner())
+                    .values()
+                    .sum();
+                points.push(TimelinePoint {
+                    t_s: start.elapsed().as_secs_f64(),
+                    decisions: window.len(),
+                    decisions_per_s: window.len() as f64 / every.as_secs_f64(),
+                    latency_ms: percentiles(&window),
+                    errors,
+                    server_rss_mib: pid.and_then(resident_mib),
+                });
+                if Arc::strong_count(&shared) <= 2 {
+                    // Only the run and this sampler hold it: the workers are done.
+                    return points;
+                }
+            }
+        })
+    });
     for w in workers {
         let _ = w.await;
     }
+    let timeline = match sampler {
+        Some(s) => s.await.unwrap_or_default(),
+        None => Vec::new(),
+    };
     let elapsed = start.elapsed().as_secs_f64().max(1e-9);
     let (_, list, _, _, suite_config, tally, _, _, bar) = &*shared;
     bar.finish_and_clear();
@@ -618,6 +771,7 @@ pub async fn run(config: LoadConfig) -> Result<LoadReport, LoadError> {
             .unwrap_or_else(|e| e.into_inner())
             .clone(),
         quality: report::summarise(&run),
+        timeline,
     })
 }
 

@@ -59,6 +59,20 @@ struct Args {
     /// Hide the progress bar.
     #[arg(long)]
     no_progress: bool,
+    /// File whose first line is the server's bearer token (`ROWGUARD_AUTH_TOKEN` gives
+    /// the token itself).
+    #[arg(long, env = "ROWGUARD_AUTH_TOKEN_FILE", value_name = "PATH")]
+    auth_token_file: Option<PathBuf>,
+    /// PEM file of the CA to trust, for an `https://` target.
+    #[arg(long, value_name = "PATH")]
+    tls_ca: Option<PathBuf>,
+    /// Record latency, throughput and errors every this many seconds (the report's
+    /// `timeline`).
+    #[arg(long, value_name = "SECONDS")]
+    timeline_s: Option<f64>,
+    /// The server's pid on this machine: the timeline then has its resident memory.
+    #[arg(long, requires = "timeline_s")]
+    server_pid: Option<u32>,
 }
 
 fn main() -> Result<()> {
@@ -67,6 +81,7 @@ fn main() -> Result<()> {
         ("--rate", args.rate),
         ("--duration", args.duration),
         ("--deadline-ms", args.deadline_ms),
+        ("--timeline-s", args.timeline_s),
     ] {
         if let Some(v) = v {
             anyhow::ensure!(
@@ -75,6 +90,20 @@ fn main() -> Result<()> {
             );
         }
     }
+    let auth_token = match &args.auth_token_file {
+        Some(path) => Some(
+            std::fs::read_to_string(path)
+                .with_context(|| format!("reading the token file {}", path.display()))?
+                .lines()
+                .next()
+                .unwrap_or("")
+                .trim()
+                .to_string(),
+        ),
+        None => std::env::var("ROWGUARD_AUTH_TOKEN")
+            .ok()
+            .map(|t| t.trim().to_string()),
+    };
     let config = LoadConfig {
         target: args.target,
         transport: args.transport,
@@ -87,6 +116,10 @@ fn main() -> Result<()> {
         duration: args.duration.map(Duration::from_secs_f64),
         deadline_ms: args.deadline_ms,
         progress: !args.no_progress,
+        auth_token,
+        tls_ca: args.tls_ca,
+        timeline: args.timeline_s.map(Duration::from_secs_f64),
+        server_pid: args.server_pid,
     };
     let runtime = tokio::runtime::Runtime::new().context("starting the Tokio runtime")?;
     let report = runtime.block_on(run(config))?;

@@ -60,6 +60,10 @@ async fn the_load_client_scores_as_the_suite_does() {
             duration: None,
             deadline_ms: Some(60_000.0),
             progress: false,
+            auth_token: None,
+            tls_ca: None,
+            timeline: None,
+            server_pid: None,
         })
         .await
         .unwrap();

@@ -1,0 +1,214 @@
+//! TLS for both transports (rustls, ring): the certificate and key files, the gRPC
+//! server's configuration, and a listener that hands the REST server only connections
+//! whose handshake finished, each handshake in its own task so that a slow one holds up
+//! nobody.
+
+use axum::serve::Listener;
+use rustls::ServerConfig;
+use rustls_pki_types::pem::PemObject;
+use rustls_pki_types::{CertificateDer, PrivateKeyDer};
+use serde::{Deserialize, Serialize};
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Duration;
+use tokio::net::{TcpListener, TcpStream};
+use tokio::sync::mpsc;
+use tokio_rustls::TlsAcceptor;
+use tokio_rustls::server::TlsStream;
+
+/// Where the server's certificate chain and private key are (PEM files).
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TlsSettings {
+    /// The certificate chain, leaf first.
+    pub cert: PathBuf,
+    /// The private key (PKCS#8, PKCS#1 or SEC1).
+    pub key: PathBuf,
+}
+
+/// Why TLS could not be set up.
+#[derive(Debug, thiserror::Error)]
+pub enum TlsError {
+    /// A file could not be read.
+    #[error("TLS {what} {path}: {reason}")]
+    File {
+        /// `certificate` or `key`.
+        what: &'static str,
+        /// The file.
+        path: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// rustls refused the pair.
+    #[error("TLS configuration: {0}")]
+    Config(String),
+}
+
+/// A certificate chain and its key, read and checked.
+#[derive(Debug)]
+pub struct ServerIdentity {
+    cert_pem: Vec<u8>,
+    key_pem: Vec<u8>,
+    chain: Vec<CertificateDer<'static>>,
+    key: PrivateKeyDer<'static>,
+}
+
+fn read(what: &'static str, path: &Path) -> Result<Vec<u8>, TlsError> {
+    std::fs::read(path).map_err(|e| TlsError::File {
+        what,
+        path: path.display().to_string(),
+        reason: e.to_string(),
+    })
+}
+
+impl ServerIdentity {
+    /// Reads the PEM files of `settings`.
+    pub fn load(settings: &TlsSettings) -> Result<Self, TlsError> {
+        let cert_pem = read("certificate", &settings.cert)?;
+        let key_pem = read("key", &settings.key)?;
+        let bad = |what, path: &Path, reason: String| TlsError::File {
+            what,
+            path: path.display().to_string(),
+            reason,
+        };
+        let chain = CertificateDer::pem_slice_iter(&cert_pem)
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| bad("certificate", &settings.cert, e.to_string()))?;
+        if chain.is_empty() {
+            return Err(bad(
+                "certificate",
+                &settings.cert,
+                "no PEM certificate in the file".into(),
+            ));
+        }
+        let key = PrivateKeyDer::from_pem_slice(&key_pem)
+            .map_err(|e| bad("key", &settings.key, e.to_string()))?;
+        let identity = ServerIdentity {
+            cert_pem,
+            key_pem,
+            chain,
+            key,
+        };
+        // Let rustls check that the key matches the certificate, once, at start.
+        identity.rustls_config()?;
+        Ok(identity)
+    }
+
+    fn rustls_config(&self) -> Result<ServerConfig, TlsError> {
+        let mut config = ServerConfig::builder_with_provider(Arc::new(crypto_provider()))
+            .with_safe_default_protocol_versions()
+            .map_err(|e| TlsError::Config(e.to_string()))?
+            .with_no_client_auth()
+            .with_single_cert(self.chain.clone(), self.key.clone_key())
+            .map_err(|e| TlsError::Config(e.to_string()))?;
+        config.alpn_protocols = vec![b"h2".to_vec(), b"http/1.1".to_vec()];
+        Ok(config)
+    }
+
+    /// The gRPC server's TLS configuration.
+    pub fn grpc_config(&self) -> tonic::transport::ServerTlsConfig {
+        tonic::transport::ServerTlsConfig::new()
+            .identity(tonic::transport::Identity::from_pem(
+                &self.cert_pem,
+                &self.key_pem,
+            ))
+            .timeout(HANDSHAKE_TIMEOUT)
+    }
+
+    /// A REST listener on `listener` that speaks TLS with this identity.
+    pub fn rest_listener(&self, listener: TcpListener) -> Result<TlsListener, TlsError> {
+        TlsListener::new(listener, TlsAcceptor::from(Arc::new(self.rustls_config()?)))
+    }
+}
+
+/// The cryptography rustls uses here: ring's. rustls 0.23.48 deprecates it for lacking
+/// post-quantum key exchange, which only aws-lc-rs offers, at the cost of a C library
+/// built in every CI run; X25519 and the NIST curves remain.
+#[allow(deprecated)]
+pub fn crypto_provider() -> rustls::crypto::CryptoProvider {
+    rustls::crypto::ring::default_provider()
+}
+
+/// Makes [`crypto_provider`] the process's default, for clients (reqwest, built without
+/// a provider of its own) that look for one; a second call changes nothing.
+pub fn install_crypto_provider() {
+    let _ = crypto_provider().install_default();
+}
+
+/// How long a client has to finish the handshake.
+const HANDSHAKE_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// Connections waiting to be served once their handshake is done.
+const READY_BACKLOG: usize = 128;
+
+/// A TCP listener whose connections are served only after a TLS handshake.
+pub struct TlsListener {
+    ready: mpsc::Receiver<(TlsStream<TcpStream>, SocketAddr)>,
+    local: SocketAddr,
+    _accepting: tokio::task::JoinHandle<()>,
+}
+
+impl TlsListener {
+    fn new(listener: TcpListener, acceptor: TlsAcceptor) -> Result<Self, TlsError> {
+        let local = listener
+            .local_addr()
+            .map_err(|e| TlsError::Config(e.to_string()))?;
+        let (tx, ready) = mpsc::channel(READY_BACKLOG);
+        let accepting = tokio::spawn(async move {
+            loop {
+                let (tcp, peer) = match listener.accept().await {
+                    Ok(c) => c,
+                    Err(e) => {
+                        // Out of descriptors and the like: wait, as axum's own listener does.
+                        tracing::warn!(error = %e, "accept failed");
+                        tokio::time::sleep(Duration::from_millis(50)).await;
+                        continue;
+                    }
+                };
+                if tx.is_closed() {
+                    break;
+                }
+                let _ = tcp.set_nodelay(true);
+                let (acceptor, tx) = (acceptor.clone(), tx.clone());
+                tokio::spawn(async move {
+                    match tokio::time::timeout(HANDSHAKE_TIMEOUT, acceptor.accept(tcp)).await {
+                        Ok(Ok(tls)) => {
+                            let _ = tx.send((tls, peer)).await;
+                        }
+                        Ok(Err(e)) => tracing::debug!(%peer, error = %e, "TLS handshake failed"),
+                        Err(_) => tracing::debug!(%peer, "TLS handshake timed out"),
+                    }
+                });
+            }
+        });
+        Ok(TlsListener {
+            ready,
+            local,
+            _accepting: accepting,
+        })
+    }
+}
+
+impl Drop for TlsListener {
+    fn drop(&mut self) {
+        self._accepting.abort();
+    }
+}
+
+impl Listener for TlsListener {
+    type Io = TlsStream<TcpStream>;
+    type Addr = SocketAddr;
+
+    async fn accept(&mut self) -> (Self::Io, Self::Addr) {
+        match self.ready.recv().await {
+            Some(c) => c,
+            // The accepting task only ends when the listener is dropped.
+            None => std::future::pending().await,
+        }
+    }
+
+    fn local_addr(&self) -> std::io::Result<Self::Addr> {
+        Ok(self.local)
+    }
+}
