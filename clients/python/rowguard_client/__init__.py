@@ -6,6 +6,7 @@ requests are the JSON documents the REST API and `rowguard record` use; `frame_t
 turns one into the protobuf message.
 """
 import json
+import ssl
 import urllib.error
 import urllib.request
 
@@ -88,39 +89,47 @@ def action_name(decision):
 
 
 class GrpcClient:
-    """A gRPC client: `GrpcClient("127.0.0.1:50051")`."""
+    """A gRPC client: `GrpcClient("127.0.0.1:50051")`. With `root_certificates` (the PEM
+    bytes of the CA to trust) it speaks TLS; with `token` it sends
+    `authorization: Bearer TOKEN` on every call."""
 
-    def __init__(self, target, gzip=False):
+    def __init__(self, target, gzip=False, token=None, root_certificates=None):
         options = [("grpc.max_receive_message_length", 8 * 1024 * 1024)]
         compression = grpc.Compression.Gzip if gzip else None
-        self.channel = grpc.insecure_channel(target, options=options, compression=compression)
+        if root_certificates is None:
+            self.channel = grpc.insecure_channel(target, options=options, compression=compression)
+        else:
+            credentials = grpc.ssl_channel_credentials(root_certificates=root_certificates)
+            self.channel = grpc.secure_channel(target, credentials, options=options,
+                                               compression=compression)
+        self.metadata = (("authorization", f"Bearer {token}"),) if token else ()
         self.stub = pb_grpc.DecisionServiceStub(self.channel)
 
     def close(self):
         self.channel.close()
 
     def planners(self):
-        return list(self.stub.ListPlanners(pb.ListPlannersRequest()).planners)
+        return list(self.stub.ListPlanners(pb.ListPlannersRequest(), metadata=self.metadata).planners)
 
     def create_session(self, request):
         """Opens a session from a JSON session request; returns the `Session` message."""
-        return self.stub.CreateSession(_create_to_proto(request)).session
+        return self.stub.CreateSession(_create_to_proto(request), metadata=self.metadata).session
 
     def session(self, session_id):
-        return self.stub.GetSession(pb.GetSessionRequest(session_id=session_id)).session
+        return self.stub.GetSession(pb.GetSessionRequest(session_id=session_id), metadata=self.metadata).session
 
     def close_session(self, session_id):
-        return self.stub.CloseSession(pb.CloseSessionRequest(session_id=session_id)).frames
+        return self.stub.CloseSession(pb.CloseSessionRequest(session_id=session_id), metadata=self.metadata).frames
 
     def decide(self, session_id, frame):
-        return self.stub.Decide(pb.DecideRequest(session_id=session_id, frame=frame_to_proto(frame))).decision
+        return self.stub.Decide(pb.DecideRequest(session_id=session_id, frame=frame_to_proto(frame)), metadata=self.metadata).decision
 
     def drive(self, session_id, frames):
         """Streams JSON frames on one `Drive` stream; yields one decision per frame."""
         def requests():
             for f in frames:
                 yield pb.DriveRequest(session_id=session_id, frame=frame_to_proto(f))
-        for reply in self.stub.Drive(requests()):
+        for reply in self.stub.Drive(requests(), metadata=self.metadata):
             yield reply.decision
 
 
@@ -133,17 +142,23 @@ class RestError(Exception):
 
 
 class RestClient:
-    """A REST client: `RestClient("http://127.0.0.1:8080")`."""
+    """A REST client: `RestClient("http://127.0.0.1:8080")`. For an `https://` base,
+    `cafile` names the PEM file of the CA to trust (default: the system's); with `token`
+    it sends `Authorization: Bearer TOKEN`."""
 
-    def __init__(self, base):
+    def __init__(self, base, token=None, cafile=None):
         self.base = base.rstrip("/")
+        self.headers = {"content-type": "application/json"}
+        if token:
+            self.headers["authorization"] = f"Bearer {token}"
+        self.context = ssl.create_default_context(cafile=cafile) if cafile else None
 
     def _call(self, method, path, body=None):
         data = None if body is None else json.dumps(body).encode()
         req = urllib.request.Request(self.base + path, data=data, method=method,
-                                     headers={"content-type": "application/json"})
+                                     headers=self.headers)
         try:
-            with urllib.request.urlopen(req) as r:
+            with urllib.request.urlopen(req, context=self.context) as r:
                 return json.load(r)
         except urllib.error.HTTPError as e:
             err = json.load(e).get("error", {})

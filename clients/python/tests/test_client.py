@@ -22,14 +22,16 @@ import post_rest  # noqa: E402
 import stream_grpc  # noqa: E402
 
 
-@pytest.fixture(scope="module")
-def server():
+def _serve(*extra):
+    """Starts `rowguard serve` on free loopback ports; returns the process and its
+    (gRPC, REST) addresses."""
     binary = os.environ.get("ROWGUARD_BIN", str(ROOT / "target" / "release" / "rowguard"))
     proc = subprocess.Popen(
         [binary, "serve", "--grpc-addr", "127.0.0.1:0", "--http-addr", "127.0.0.1:0",
-         "--warm-up", "false"],
+         "--warm-up", "false", *extra],
         stderr=subprocess.PIPE, text=True,
-        env={k: v for k, v in os.environ.items() if not k.startswith("OTEL_")},
+        env={k: v for k, v in os.environ.items()
+             if not k.startswith("OTEL_") and not k.startswith("ROWGUARD_")},
     )
     addresses = None
     for line in proc.stderr:
@@ -38,9 +40,44 @@ def server():
             addresses = m.group(1), m.group(2)
             break
     assert addresses, "the server logs its addresses"
-    yield addresses
+    return proc, addresses
+
+
+def _stop(proc):
     proc.send_signal(signal.SIGTERM)
     assert proc.wait(timeout=30) == 0
+
+
+@pytest.fixture(scope="module")
+def server():
+    proc, addresses = _serve()
+    yield addresses
+    _stop(proc)
+
+
+TOKEN = "python-client-token-0123456789"
+
+
+@pytest.fixture(scope="module")
+def secure_server(tmp_path_factory):
+    """A server that wants TLS (a throwaway CA made with openssl) and a bearer token."""
+    d = tmp_path_factory.mktemp("pki")
+    run = lambda *a: subprocess.run(a, cwd=d, check=True, capture_output=True)  # noqa: E731
+    ec = ["-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:P-256", "-nodes"]
+    run("openssl", "req", "-x509", *ec, "-keyout", "ca.key", "-out", "ca.pem",
+        "-subj", "/CN=rowguard test CA", "-days", "1")
+    run("openssl", "req", *ec, "-keyout", "server.key", "-out", "server.csr",
+        "-subj", "/CN=localhost")
+    (d / "san.ext").write_text("subjectAltName=DNS:localhost\n")
+    run("openssl", "x509", "-req", "-in", "server.csr", "-CA", "ca.pem", "-CAkey", "ca.key",
+        "-CAcreateserial", "-out", "server.pem", "-days", "1", "-extfile", "san.ext")
+    (d / "token").write_text(TOKEN + "\n")
+    proc, (grpc_addr, http_addr) = _serve(
+        "--tls-cert", str(d / "server.pem"), "--tls-key", str(d / "server.key"),
+        "--auth-token-file", str(d / "token"))
+    port = lambda a: a.rsplit(":", 1)[1]  # noqa: E731
+    yield f"localhost:{port(grpc_addr)}", f"https://localhost:{port(http_addr)}", d / "ca.pem"
+    _stop(proc)
 
 
 def test_the_grpc_example_streams_every_frame_in_order(server):
@@ -92,3 +129,36 @@ def test_gzip_and_planner_list_over_grpc(server):
     assert names == ["fsm", "qmdp", "pomcp", "despot"]
     assert client.planners()[2].planner == pb.PLANNER_POMCP
     client.close()
+
+
+def test_tls_and_the_token_over_grpc(secure_server):
+    target, _, ca = secure_server
+    client = GrpcClient(target, token=TOKEN, root_certificates=ca.read_bytes())
+    request, frames = read_recording(RECORDING)
+    session = client.create_session(request)
+    decisions = list(client.drive(session.session_id, frames[:5]))
+    assert [d.frame_index for d in decisions] == list(range(5))
+    client.close()
+    anonymous = GrpcClient(target, root_certificates=ca.read_bytes())
+    with pytest.raises(grpc.RpcError) as e:
+        anonymous.planners()
+    assert e.value.code() == grpc.StatusCode.UNAUTHENTICATED
+    assert e.value.details() == "missing or invalid bearer token"
+    anonymous.close()
+    # The plaintext client reaches nothing on the TLS port.
+    plain = GrpcClient(target, token=TOKEN)
+    with pytest.raises(grpc.RpcError) as e:
+        plain.stub.ListPlanners(pb.ListPlannersRequest(), metadata=plain.metadata, timeout=5)
+    assert e.value.code() in (grpc.StatusCode.UNAVAILABLE, grpc.StatusCode.DEADLINE_EXCEEDED)
+    plain.close()
+
+
+def test_tls_and_the_token_over_rest(secure_server):
+    _, base, ca = secure_server
+    client = RestClient(base, token=TOKEN, cafile=str(ca))
+    request, frames = read_recording(RECORDING)
+    info = client.create_session(request)
+    assert client.decide(info["session_id"], frames[0])["frame_index"] == 0
+    with pytest.raises(RestError) as e:
+        RestClient(base, cafile=str(ca)).session(info["session_id"])
+    assert (e.value.status, e.value.code) == (401, "unauthenticated")
