@@ -23,8 +23,7 @@ thread_local! {
     static HARNESS: RefCell<Harness> = RefCell::new(Harness::new());
 }
 
-/// A fresh session every this many inputs, so that the timestamps of one input do not
-/// shut out the inputs after it for ever.
+/// A fresh session every this many inputs, so that no session's state grows for ever.
 const FRAMES_PER_SESSION: u64 = 32;
 
 impl Harness {
@@ -50,8 +49,18 @@ impl Harness {
         }
     }
 
-    fn session(&mut self) -> String {
-        if self.frames % FRAMES_PER_SESSION == 0
+    /// The session for a frame at `timestamp_s`: the current one, or a fresh one when
+    /// the current one is old or has seen a later frame (so that most inputs are judged on
+    /// more than their timestamp; the timestamp rule has its own tests).
+    fn session(&mut self, timestamp_s: f64) -> String {
+        let behind = self.session.as_ref().is_some_and(|id| {
+            self.core
+                .get_session(id)
+                .ok()
+                .and_then(|s| s.last_timestamp_s)
+                .is_some_and(|last| timestamp_s <= last)
+        });
+        if (behind || self.frames % FRAMES_PER_SESSION == 0)
             && let Some(old) = self.session.take()
         {
             self.core.close_session(&old).expect("the session is open");
@@ -86,10 +95,19 @@ impl Harness {
 pub fn ingest(frame: Frame) {
     HARNESS.with(|h| {
         let mut h = h.borrow_mut();
-        let id = h.session();
+        let id = h.session(frame.timestamp_s);
         let before = h.core.get_session(&id).expect("open").frames;
         let result = h.runtime.block_on(h.core.decide(&id, frame));
         let after = h.core.get_session(&id).expect("open").frames;
+        if std::env::var_os("ROWGUARD_FUZZ_OUTCOMES").is_some() {
+            // For replaying a corpus (`-runs=0`): how far each input got.
+            let outcome = match &result {
+                Ok(d) if d.degraded => "decided-degraded",
+                Ok(_) => "decided",
+                Err(_) => "rejected",
+            };
+            eprintln!("outcome: {outcome}");
+        }
         match result {
             Ok(d) => {
                 assert_eq!(after, before + 1);

@@ -172,6 +172,19 @@ async fn a_hundred_and_twenty_sessions_stream_at_once() {
         ids.insert(id);
     }
     assert_eq!(ids.len(), 120, "session ids are distinct");
+    // 128 random bits from the OS-seeded CSPRNG, as 32 hex digits: no counter, no clock.
+    for id in &ids {
+        assert!(
+            id.len() == 32 && id.bytes().all(|b| b.is_ascii_hexdigit()),
+            "{id}"
+        );
+    }
+    let ones: u32 = ids
+        .iter()
+        .map(|id| u128::from_str_radix(id, 16).unwrap().count_ones())
+        .sum();
+    let share = f64::from(ones) / (120.0 * 128.0);
+    assert!((0.45..0.55).contains(&share), "bits set: {share}");
     let mut c = c;
     let listed = c
         .list_sessions(pb::ListSessionsRequest {})
