@@ -15,7 +15,8 @@ concurrency="${CONCURRENCY:-16}"
 growth="${GROWTH_MIB:-32}"
 out=target/soak
 mkdir -p "$out"
-cargo build --release --quiet --bin rowguard --bin rowguard-load
+cargo build --release --quiet --bin rowguard
+cargo build --release --quiet -p rowguard-load --bin rowguard-load
 
 target/release/rowguard serve --grpc-addr 127.0.0.1:0 --http-addr 127.0.0.1:0 \
   2> "$out/server.log" &

@@ -1,6 +1,8 @@
 //! The safety invariant, property-tested on the service core that both transports use:
 //! the service never answers GO while the pipeline is degraded, and it is degraded
-//! whenever no fresh data came within the staleness bound.
+//! whenever no fresh data came within the staleness bound. On the same random sessions,
+//! the right-of-way belief keeps its invariants (particle count, effective sample size,
+//! probabilities that are probabilities).
 
 use proptest::prelude::*;
 use rowguard::eval::suite::PlannerKind;
@@ -104,6 +106,7 @@ proptest! {
         kind in planner(),
         tight_deadline in prop::bool::weighted(0.3),
         seed in 0u64..1000,
+        particles in 32u32..800,
         steps in prop::collection::vec((0.05..3.0f64, -40.0..6.0f64, 0.0..14.0f64, data()), 1..24),
     ) {
         let (runtime, core) = core();
@@ -112,6 +115,7 @@ proptest! {
             settings: SessionSettings {
                 seed,
                 simulations: Some(200),
+                particles: Some(particles),
                 // A deadline few planners meet: most answers are the deadline fallback
                 // (an answer ready when the timer fires is still taken).
                 deadline_ms: Some(if tight_deadline { 0.001 } else { 10_000.0 }),
@@ -141,6 +145,22 @@ proptest! {
             }
             if d.reason.contains("deadline") {
                 prop_assert!(d.degraded, "a missed deadline not flagged: {}", d.reason);
+            }
+            // After a missed deadline the frame's job may not have run yet.
+            let Some(belief) = core.get_session(&id).unwrap().belief else {
+                prop_assert!(tight_deadline, "no belief after a decided frame");
+                continue;
+            };
+            prop_assert_eq!(belief.particles, particles);
+            let ess = belief.effective_sample_size;
+            prop_assert!(ess >= 1.0 - 1e-9 && ess <= f64::from(particles) + 1e-6, "ESS {}", ess);
+            prop_assert!((0.0..=1.0).contains(&belief.slippery), "{}", belief.slippery);
+            for u in &belief.road_users {
+                prop_assert!((0.0..=1.0 + 1e-9).contains(&u.presence), "{:?}", u);
+                let mass = [u.yield_, u.proceed, u.turn_across];
+                prop_assert!(mass.iter().all(|p| (0.0..=1.0 + 1e-9).contains(p)), "{:?}", u);
+                let total: f64 = mass.iter().sum();
+                prop_assert!(total < 1e-9 || (total - 1.0).abs() < 1e-6, "{:?}", u);
             }
         }
         core.close_session(&id).unwrap();

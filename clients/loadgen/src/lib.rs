@@ -674,6 +674,7 @@ pub async fn run(config: LoadConfig) -> Result<LoadReport, LoadError> {
             })
         })
         .collect();
+    let (done, mut finished) = tokio::sync::watch::channel(false);
     let sampler = config.timeline.map(|every| {
         let (shared, pid) = (shared.clone(), config.server_pid);
         tokio::spawn(async move {
@@ -681,8 +682,15 @@ pub async fn run(config: LoadConfig) -> Result<LoadReport, LoadError> {
             let mut points = Vec::new();
             let mut tick = tokio::time::interval(every);
             tick.tick().await;
+            let mut since = Instant::now();
             loop {
-                tick.tick().await;
+                // A point every interval, and a last, shorter one when the workers finish.
+                let last = tokio::select! {
+                    _ = tick.tick() => false,
+                    _ = finished.wait_for(|d| *d) => true,
+                };
+                let seconds = since.elapsed().as_secs_f64().max(1e-9);
+                since = Instant::now();
                 let window = std::mem::replace(
                     &mut *tally.window.lock().unwrap_or_else(|e| e.into_inner()),
                     new_histogram(),
@@ -696,13 +704,12 @@ pub async fn run(config: LoadConfig) -> Result<LoadReport, LoadError> {
                 points.push(TimelinePoint {
                     t_s: start.elapsed().as_secs_f64(),
                     decisions: window.len(),
-                    decisions_per_s: window.len() as f64 / every.as_secs_f64(),
+                    decisions_per_s: window.len() as f64 / seconds,
                     latency_ms: percentiles(&window),
                     errors,
                     server_rss_mib: pid.and_then(resident_mib),
                 });
-                if Arc::strong_count(&shared) <= 2 {
-                    // Only the run and this sampler hold it: the workers are done.
+                if last {
                     return points;
                 }
             }
@@ -711,11 +718,12 @@ pub async fn run(config: LoadConfig) -> Result<LoadReport, LoadError> {
     for w in workers {
         let _ = w.await;
     }
+    let elapsed = start.elapsed().as_secs_f64().max(1e-9);
+    let _ = done.send(true);
     let timeline = match sampler {
         Some(s) => s.await.unwrap_or_default(),
         None => Vec::new(),
     };
-    let elapsed = start.elapsed().as_secs_f64().max(1e-9);
     let (_, list, _, _, suite_config, tally, _, _, bar) = &*shared;
     bar.finish_and_clear();
     let mut all = new_histogram();
