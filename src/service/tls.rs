@@ -146,7 +146,8 @@ const READY_BACKLOG: usize = 128;
 pub struct TlsListener {
     ready: mpsc::Receiver<(TlsStream<TcpStream>, SocketAddr)>,
     local: SocketAddr,
-    _accepting: tokio::task::JoinHandle<()>,
+    /// The task that accepts and hands off; aborted with the listener.
+    accepting: tokio::task::JoinHandle<()>,
 }
 
 impl TlsListener {
@@ -185,14 +186,14 @@ impl TlsListener {
         Ok(TlsListener {
             ready,
             local,
-            _accepting: accepting,
+            accepting,
         })
     }
 }
 
 impl Drop for TlsListener {
     fn drop(&mut self) {
-        self._accepting.abort();
+        self.accepting.abort();
     }
 }
 
