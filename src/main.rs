@@ -269,12 +269,14 @@ fn serve_config(args: ServeArgs) -> Result<ServeConfig> {
     if let (Some(cert), Some(key)) = (args.tls_cert, args.tls_key) {
         c.tls = Some(rowguard::service::tls::TlsSettings { cert, key });
     }
-    if let Some(path) = &args.auth_token_file {
-        let text = std::fs::read_to_string(path)
-            .with_context(|| format!("reading the token file {}", path.display()))?;
-        c.auth_token = Some(text.lines().next().unwrap_or("").trim().to_string());
-    } else if let Ok(token) = std::env::var("ROWGUARD_AUTH_TOKEN") {
-        c.auth_token = Some(token.trim().to_string());
+    let file = args.auth_token_file.as_deref();
+    if let Some(token) = rowguard::service::auth::token_from(file).with_context(|| {
+        format!(
+            "reading the token file {}",
+            file.unwrap_or(std::path::Path::new("")).display()
+        )
+    })? {
+        c.auth_token = Some(token);
     }
     positive("idle_timeout_s", c.core.idle_timeout_s)?;
     positive("deadline_ms", c.core.deadline_ms)?;

@@ -19,6 +19,24 @@ pub enum AuthError {
     BadToken,
 }
 
+/// The bearer token as servers and clients take it: the first line of `file`, or else
+/// `ROWGUARD_AUTH_TOKEN`, trimmed; none when neither is given.
+pub fn token_from(file: Option<&std::path::Path>) -> std::io::Result<Option<String>> {
+    Ok(match file {
+        Some(path) => Some(
+            std::fs::read_to_string(path)?
+                .lines()
+                .next()
+                .unwrap_or("")
+                .trim()
+                .to_string(),
+        ),
+        None => std::env::var("ROWGUARD_AUTH_TOKEN")
+            .ok()
+            .map(|t| t.trim().to_string()),
+    })
+}
+
 /// The secret callers must present, or none.
 #[derive(Clone, Default)]
 pub struct BearerAuth {

@@ -129,6 +129,26 @@ async fn set_health(health: &tonic_health::server::HealthReporter, serving: bool
     health.set_service_status("", status).await;
 }
 
+/// Serves `app` on `listener` (plain TCP or TLS) until `stopped` resolves.
+fn serve_rest<L>(
+    listener: L,
+    app: axum::Router,
+    stopped: impl Future<Output = ()> + Send + 'static,
+) -> JoinHandle<()>
+where
+    L: axum::serve::Listener,
+    L::Addr: std::fmt::Debug,
+{
+    tokio::spawn(async move {
+        let result = axum::serve(listener, app)
+            .with_graceful_shutdown(stopped)
+            .await;
+        if let Err(e) = result {
+            tracing::error!(error = %e, "REST server failed");
+        }
+    })
+}
+
 /// A running server.
 pub struct RunningServer {
     /// The gRPC address actually bound.
@@ -253,25 +273,8 @@ pub async fn start(config: ServeConfig) -> Result<RunningServer, ServerError> {
         let _ = http_stop.wait_for(|s| *s).await;
     };
     let http = match &identity {
-        None => tokio::spawn(async move {
-            let result = axum::serve(http_listener, app)
-                .with_graceful_shutdown(stopped)
-                .await;
-            if let Err(e) = result {
-                tracing::error!(error = %e, "REST server failed");
-            }
-        }),
-        Some(identity) => {
-            let listener = identity.rest_listener(http_listener)?;
-            tokio::spawn(async move {
-                let result = axum::serve(listener, app)
-                    .with_graceful_shutdown(stopped)
-                    .await;
-                if let Err(e) = result {
-                    tracing::error!(error = %e, "REST server failed");
-                }
-            })
-        }
+        None => serve_rest(http_listener, app, stopped),
+        Some(identity) => serve_rest(identity.rest_listener(http_listener)?, app, stopped),
     };
 
     let expiry_core = core.clone();

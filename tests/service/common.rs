@@ -99,6 +99,43 @@ pub async fn open(client: &mut DecisionServiceClient<Channel>, planner: PlannerK
         .session_id
 }
 
+/// The frame count of session `id`, over gRPC.
+pub async fn frames_of(
+    c: &mut DecisionServiceClient<Channel>,
+    id: &str,
+) -> Result<u64, tonic::Status> {
+    Ok(c.get_session(pb::GetSessionRequest {
+        session_id: id.to_string(),
+    })
+    .await?
+    .into_inner()
+    .session
+    .expect("a session")
+    .frames)
+}
+
+/// `GET url` as JSON.
+pub async fn get_json(http: &reqwest::Client, url: String) -> serde_json::Value {
+    http.get(url).send().await.unwrap().json().await.unwrap()
+}
+
+/// Opens a session over REST at `base` and returns its id.
+pub async fn open_rest(http: &reqwest::Client, base: &str, planner: PlannerKind) -> String {
+    let info: serde_json::Value = http
+        .post(format!("{base}/v1/sessions"))
+        .json(&create(planner))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    info["session_id"]
+        .as_str()
+        .expect("a session id")
+        .to_string()
+}
+
 /// A `rowguard serve` process started by a test.
 pub struct Spawned {
     /// The process.

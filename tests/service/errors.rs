@@ -607,24 +607,11 @@ async fn rest_rejects_bad_input_with_stable_codes() {
         assert_eq!(err["error"]["code"], "invalid_argument", "{name}");
         let message = err["error"]["message"].as_str().unwrap_or_default();
         assert!(message.contains(text), "{name}: {message}");
-        let info: Value = http
-            .get(format!("{base}/v1/sessions/{id}"))
-            .send()
-            .await
-            .unwrap()
-            .json()
-            .await
-            .unwrap();
+        let info = common::get_json(&http, format!("{base}/v1/sessions/{id}")).await;
         assert_eq!(info["frames"], 1, "{name} changed the session");
     }
     // A closed session's frames are not found.
-    let (_, other) = post(
-        &http,
-        format!("{base}/v1/sessions"),
-        serde_json::to_value(common::create(PlannerKind::Fsm)).unwrap(),
-    )
-    .await;
-    let other = other["session_id"].as_str().unwrap().to_string();
+    let other = common::open_rest(&http, &base, PlannerKind::Fsm).await;
     let r = http
         .delete(format!("{base}/v1/sessions/{other}"))
         .send()

@@ -1,7 +1,7 @@
 //! Faults, each over real sockets: a client that disconnects mid-stream and resumes, a
 //! consumer that stops reading, sensor dropouts and total loss, idle expiry.
 
-use super::common::{self, frame, open};
+use super::common::{self, frame, frames_of, open};
 use rowguard::eval::suite::PlannerKind;
 use rowguard::service::core::CoreConfig;
 use rowguard::service::proto as pb;
@@ -10,18 +10,6 @@ use std::time::Duration;
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::Code;
-use tonic::transport::Channel;
-
-async fn frames_of(c: &mut DecisionServiceClient<Channel>, id: &str) -> Result<u64, tonic::Status> {
-    Ok(c.get_session(pb::GetSessionRequest {
-        session_id: id.to_string(),
-    })
-    .await?
-    .into_inner()
-    .session
-    .unwrap()
-    .frames)
-}
 
 fn drive(id: &str, t: f64) -> pb::DriveRequest {
     pb::DriveRequest {

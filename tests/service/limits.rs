@@ -1,7 +1,7 @@
 //! The limits against resource exhaustion that the other tests do not reach: the
 //! per-session frame rate (unary calls, streams, REST) and the request timeout.
 
-use super::common::{self, frame, open};
+use super::common::{self, frame, frames_of, open};
 use rowguard::eval::suite::PlannerKind;
 use rowguard::service::core::{CoreConfig, DecisionService};
 use rowguard::service::proto as pb;
@@ -46,19 +46,7 @@ async fn frames_above_the_rate_are_refused_on_every_transport() {
         "{}",
         e.message()
     );
-    let frames = |c: &mut pb::decision_service_client::DecisionServiceClient<_>, id: String| {
-        let mut c = c.clone();
-        async move {
-            c.get_session(pb::GetSessionRequest { session_id: id })
-                .await
-                .unwrap()
-                .into_inner()
-                .session
-                .unwrap()
-                .frames
-        }
-    };
-    assert_eq!(frames(&mut c, id.clone()).await, 3);
+    assert_eq!(frames_of(&mut c, &id).await.unwrap(), 3);
     // Half a second later one token is back: the refused frame can be sent again.
     tokio::time::sleep(std::time::Duration::from_millis(600)).await;
     let d = c
@@ -92,24 +80,13 @@ async fn frames_above_the_rate_are_refused_on_every_transport() {
     }
     let e = out.message().await.unwrap_err();
     assert_eq!(e.code(), Code::ResourceExhausted, "{e:?}");
-    assert_eq!(frames(&mut c, id.clone()).await, 3);
+    assert_eq!(frames_of(&mut c, &id).await.unwrap(), 3);
 
     // REST: 429 with Retry-After, and the session as it was.
     let base = common::rest(&server);
     let http = reqwest::Client::new();
-    let info: Value = http
-        .post(format!("{base}/v1/sessions"))
-        .json(&common::create(PlannerKind::Fsm))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
-    let url = format!(
-        "{base}/v1/sessions/{}/frames",
-        info["session_id"].as_str().unwrap()
-    );
+    let session = common::open_rest(&http, &base, PlannerKind::Fsm).await;
+    let url = format!("{base}/v1/sessions/{session}/frames");
     let body = |t: f64| {
         serde_json::json!({"timestamp_s": t, "ego": {"x": 1.75, "y": -30.0, "speed": 4.0},
                            "objects": {"objects": []}})
@@ -134,17 +111,7 @@ async fn frames_above_the_rate_are_refused_on_every_transport() {
             .unwrap()
             .contains("frame rate")
     );
-    let info: Value = http
-        .get(format!(
-            "{base}/v1/sessions/{}",
-            info["session_id"].as_str().unwrap()
-        ))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let info = common::get_json(&http, format!("{base}/v1/sessions/{session}")).await;
     assert_eq!(info["frames"], 3);
     server.shutdown().await;
 }

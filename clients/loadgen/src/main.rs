@@ -90,20 +90,13 @@ fn main() -> Result<()> {
             );
         }
     }
-    let auth_token = match &args.auth_token_file {
-        Some(path) => Some(
-            std::fs::read_to_string(path)
-                .with_context(|| format!("reading the token file {}", path.display()))?
-                .lines()
-                .next()
-                .unwrap_or("")
-                .trim()
-                .to_string(),
-        ),
-        None => std::env::var("ROWGUARD_AUTH_TOKEN")
-            .ok()
-            .map(|t| t.trim().to_string()),
-    };
+    let file = args.auth_token_file.as_deref();
+    let auth_token = rowguard::service::auth::token_from(file).with_context(|| {
+        format!(
+            "reading the token file {}",
+            file.unwrap_or(std::path::Path::new("")).display()
+        )
+    })?;
     let config = LoadConfig {
         target: args.target,
         transport: args.transport,
