@@ -38,6 +38,7 @@
 pub mod belief;
 pub mod eval;
 pub mod fusion;
+pub mod intersection;
 pub mod perception;
 pub mod pipeline;
 pub mod planners;

@@ -8,14 +8,15 @@
 use crate::belief::{BeliefError, ParticleFilter, ParticleFilterConfig};
 use crate::eval::suite::{PlannerKind, PlannerSettings, QmdpCache, build_planner};
 use crate::fusion::{SensorFusion, SensorFusionConfig};
+use crate::intersection::Layout;
+use crate::intersection::zones::LINE;
 use crate::perception::objects::ObjectPerception;
 use crate::planners::{Decision, PlanError, Planner};
 use crate::pomdp::right_of_way::observation::RowObservation;
-use crate::pomdp::right_of_way::state::{LINE, RowState};
+use crate::pomdp::right_of_way::state::RowState;
 use crate::pomdp::right_of_way::{RowAction, RowModel};
 use crate::rng::{SimRng, child_rng, derive_seed};
 use crate::sensors::Frame;
-use crate::sim::geometry::Layout;
 use std::time::Instant;
 
 /// Errors building a pipeline or running its belief update.
@@ -310,10 +311,10 @@ impl SessionPipeline {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::intersection::Control;
+    use crate::intersection::{Approach, Route};
     use crate::pomdp::right_of_way::{RowConfig, RowContext};
     use crate::sensors::{EgoState, ObjectList};
-    use crate::sim::geometry::{Approach, Route};
-    use crate::sim::world::Control;
 
     fn pipeline(kind: PlannerKind) -> SessionPipeline {
         let model = RowModel::new(

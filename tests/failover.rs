@@ -5,10 +5,10 @@
 
 use rowguard::eval::closed_loop::ClosedLoop;
 use rowguard::eval::suite::{PerceptionPath, PlannerKind, QmdpCache, SuiteConfig, scenario_model};
+use rowguard::intersection::ConflictTable;
 use rowguard::pipeline::{PipelineSetup, SessionPipeline};
 use rowguard::pomdp::right_of_way::RowAction;
 use rowguard::sensors::Frame;
-use rowguard::sim::geometry::ConflictTable;
 use rowguard::sim::scenario::{self as scenarios, GeneratorConfig, Scenario, SuiteSeed};
 use std::sync::Arc;
 

@@ -3,15 +3,15 @@
 //! against the world.
 
 use rowguard::fusion::{SensorFusion, SensorFusionConfig};
+use rowguard::intersection::Control;
+use rowguard::intersection::{Approach, Layout, Route};
 use rowguard::pomdp::right_of_way::RowAction;
 use rowguard::pomdp::right_of_way::model::NoiseConfig;
 use rowguard::rng::child_rng;
-use rowguard::sensors::render::{SensorRigConfig, SyntheticSensorRig};
 use rowguard::sensors::{FrameError, FrameLimits, ObjectClass};
-use rowguard::sim::geometry::{Approach, Layout, Route};
 use rowguard::sim::scenario::{Scenario, VehicleSpec};
+use rowguard::sim::sensors::rig::{SensorRigConfig, SyntheticSensorRig};
 use rowguard::sim::simulation::{SimConfig, Simulation};
-use rowguard::sim::world::Control;
 
 fn scenario(others: Vec<VehicleSpec>) -> Scenario {
     Scenario {

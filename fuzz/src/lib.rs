@@ -7,8 +7,8 @@ use rowguard::eval::suite::PlannerKind;
 use rowguard::service::api::{CreateSession, IntersectionContext, SessionSettings};
 use rowguard::service::core::{CoreConfig, DecisionService, ServiceError};
 use rowguard::sensors::Frame;
-use rowguard::sim::geometry::{Approach, Route};
-use rowguard::sim::world::Control;
+use rowguard::intersection::{Approach, Route};
+use rowguard::intersection::Control;
 use std::cell::RefCell;
 
 /// The core, the runtime that drives it, the session frames go to, and a count.

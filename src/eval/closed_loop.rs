@@ -5,18 +5,19 @@
 //! acted on.
 
 use super::suite::{PerceptionPath, PlannerKind, ScenarioRecord, StepRecord, SuiteConfig};
-use crate::perception::ideal::IdealPerception;
+use crate::intersection::Approach;
+use crate::intersection::Intent;
 use crate::pomdp::right_of_way::RowAction;
 use crate::pomdp::right_of_way::RowModel;
 use crate::pomdp::right_of_way::observation::RowObservation;
 use crate::rng::{SimRng, child_rng};
 use crate::sensors::Frame;
-use crate::sensors::render::SyntheticSensorRig;
-use crate::sensors::synthetic::SyntheticObjectStack;
 use crate::service::api::{CreateSession, IntersectionContext, SessionSettings};
-use crate::sim::geometry::Approach;
-use crate::sim::oracle::{self, Intent, Label};
+use crate::sim::oracle::{self, Label};
 use crate::sim::scenario::Scenario;
+use crate::sim::sensors::ideal::IdealPerception;
+use crate::sim::sensors::objects::SyntheticObjectStack;
+use crate::sim::sensors::rig::SyntheticSensorRig;
 use crate::sim::simulation::Simulation;
 use crate::sim::world::World;
 

@@ -19,18 +19,18 @@ use super::suite::{PerceptionPath, SuiteConfig, scenario_model};
 use crate::fusion::frustum::CameraView;
 use crate::fusion::tracker::{MultiObjectTracker, TrackerConfig};
 use crate::fusion::{Detection, SensorFusion};
-use crate::perception::ideal::{IdealPerception, IdealPerceptionConfig};
+use crate::intersection::ConflictTable;
 use crate::perception::objects::ObjectPerception;
 use crate::pomdp::right_of_way::RowAction;
 use crate::pomdp::right_of_way::model::NoiseConfig;
 use crate::pomdp::right_of_way::observation::{CrosswalkView, Order, RowObservation, VehicleView};
 use crate::rng::child_rng;
 use crate::sensors::points::{LidarPoint, decode_into};
-use crate::sensors::render::{RenderTruth, SyntheticSensorRig};
 use crate::sensors::rig::{PinholeCamera, VehiclePose};
-use crate::sensors::synthetic::SyntheticObjectStack;
-use crate::sim::geometry::ConflictTable;
 use crate::sim::scenario::Scenario;
+use crate::sim::sensors::ideal::{IdealPerception, IdealPerceptionConfig};
+use crate::sim::sensors::objects::SyntheticObjectStack;
+use crate::sim::sensors::rig::{RenderTruth, SyntheticSensorRig};
 use nalgebra::{Vector2, Vector4};
 use pathfinding::kuhn_munkres::kuhn_munkres_min;
 use pathfinding::matrix::Matrix;
@@ -433,7 +433,7 @@ pub fn run(seed: &str, scenarios: &[Scenario], config: &SuiteConfig) -> FusionRe
             let truth_obs = exact.observe(w, &model, &mut rngs[1]);
             let list = fusion.observe(&frame);
             let sensed = sensor_perception.observe_list(t, &frame.ego, list.as_ref(), &model);
-            let roads = |k: usize| -> crate::sim::geometry::Approach {
+            let roads = |k: usize| -> crate::intersection::Approach {
                 if k < 3 {
                     model.slot_approach(k)
                 } else if k == 3 {

@@ -236,8 +236,8 @@ pub fn scenario_accuracy(record: &ScenarioRecord) -> Option<f64> {
 mod tests {
     use super::*;
     use crate::eval::suite::PlannerKind;
+    use crate::intersection::Intent;
     use crate::pomdp::right_of_way::RowAction::{Go, Stop, Yield};
-    use crate::sim::oracle::Intent;
 
     fn step(
         truth: Option<crate::pomdp::right_of_way::RowAction>,

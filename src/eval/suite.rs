@@ -15,7 +15,10 @@
 use super::closed_loop::{ClosedLoop, DecisionRecord};
 use crate::belief::ParticleFilterConfig;
 use crate::fusion::SensorFusionConfig;
-use crate::perception::ideal::IdealPerceptionConfig;
+use crate::intersection::Approach;
+use crate::intersection::Control;
+use crate::intersection::Intent;
+use crate::intersection::{ConflictTable, Route};
 use crate::pipeline::{PipelineError, PipelineSetup, SessionPipeline};
 use crate::planners::despot::{DespotConfig, DespotPlanner};
 use crate::planners::fsm::FsmPlanner;
@@ -28,14 +31,12 @@ use crate::pomdp::right_of_way::heuristics::{
     ClearingUpperBound, MajorityOraclePolicy, OracleRollout,
 };
 use crate::pomdp::right_of_way::{RowAction, RowConfig, RowContext, RowModel};
-use crate::sensors::render::SensorRigConfig;
-use crate::sensors::synthetic::SyntheticStackConfig;
-use crate::sim::geometry::Approach;
-use crate::sim::geometry::{ConflictTable, Route};
-use crate::sim::oracle::{self, Intent};
+use crate::sim::oracle;
 use crate::sim::scenario::Scenario;
+use crate::sim::sensors::ideal::IdealPerceptionConfig;
+use crate::sim::sensors::objects::SyntheticStackConfig;
+use crate::sim::sensors::rig::SensorRigConfig;
 use crate::sim::simulation::{SimConfig, Simulation};
-use crate::sim::world::Control;
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::str::FromStr;

@@ -15,12 +15,12 @@ pub mod kalman;
 pub mod tracker;
 pub mod visibility;
 
+use crate::intersection::Layout;
 use crate::sensors::points::{LidarPoint, decode_into};
 use crate::sensors::rig::{PinholeCamera, VehiclePose};
 use crate::sensors::{
     Frame, FrameError, FrameLimits, ObjectClass, ObjectList, RoadSurface, TrackedObject, TurnSignal,
 };
-use crate::sim::geometry::Layout;
 use frustum::{CameraView, FrustumFuser, FusionConfig};
 use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
@@ -74,9 +74,9 @@ pub struct FusedFrame {
     /// The detections.
     pub detections: Vec<Detection>,
     /// Approaches the scan could not see.
-    pub occluded_approaches: Vec<crate::sim::geometry::Approach>,
+    pub occluded_approaches: Vec<crate::intersection::Approach>,
     /// Crosswalks it could not see.
-    pub occluded_crosswalks: Vec<crate::sim::geometry::Approach>,
+    pub occluded_crosswalks: Vec<crate::intersection::Approach>,
     /// Lidar points used.
     pub points: usize,
     /// Lidar points dropped as non-finite or out of range.

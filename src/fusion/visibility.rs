@@ -9,10 +9,10 @@
 //! 40 m before its line, are hidden; a crosswalk when half or more of its corners and
 //! centre are.
 
-use crate::perception::objects::{IntersectionMap, Location};
+use crate::intersection::{Approach, Layout, Path, Route};
+use crate::intersection::{IntersectionMap, Location};
 use crate::sensors::points::LidarPoint;
 use crate::sensors::rig::VehiclePose;
-use crate::sim::geometry::{Approach, Layout, Path, Route};
 
 const BINS: usize = 360;
 /// How much nearer than a target a return must be to block it, metres.

@@ -1,7 +1,4 @@
-//! Perception: from what the sensors (or the simulator) report to the POMDP observation.
-//!
-//! * [`ideal`]: the noise-model path, straight from the simulator's true state with the
-//!   paper's noise (`--perception ideal`).
+//! Perception: from the tracked objects of a frame (an upstream object list, or our own
+//! fusion's tracks) to the POMDP observation.
 
-pub mod ideal;
 pub mod objects;

@@ -11,121 +11,17 @@
 //! its band. What the list says it could not see stays marked as occluded; a frame with no
 //! object list is a dropout.
 
+use crate::intersection::zones::{CLEARED, FAR, approaching};
+use crate::intersection::{
+    ARRIVAL_ZONE, Approach, IntersectionMap, Layout, Location, STOPPED_SPEED,
+};
 use crate::pomdp::right_of_way::RowModel;
 use crate::pomdp::right_of_way::observation::{
     CrosswalkView, Cue, Order, RowObservation, VehicleView,
 };
-use crate::pomdp::right_of_way::state::{Agent, CLEARED, EXITING, FAR, IN_BOX, LINE, MID, NEAR};
+use crate::pomdp::right_of_way::state::Agent;
 use crate::sensors::{EgoState, Frame, ObjectClass, ObjectList, RoadSurface, TurnSignal};
-use crate::sim::geometry::{Approach, Layout};
-use crate::sim::world::{ARRIVAL_ZONE, STOPPED_SPEED};
 use std::collections::HashMap;
-
-/// Where a point lies on the intersection's map.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Location {
-    /// On the inbound lane of an approach, `s` metres past its stop line (negative before
-    /// it; up to the box edge).
-    Inbound {
-        /// Which approach.
-        approach: Approach,
-        /// Arc length from the stop line.
-        s: f64,
-    },
-    /// Inside the box.
-    Box,
-    /// On the outbound lane of a road, `d` metres from the centre.
-    Outbound {
-        /// Which road.
-        road: Approach,
-        /// Distance from the centre.
-        d: f64,
-    },
-    /// Nowhere on the map.
-    Off,
-}
-
-/// The map of one intersection layout.
-#[derive(Clone, Debug)]
-pub struct IntersectionMap {
-    layout: Layout,
-    /// How far from the centre a vehicle on an outbound lane counts as cleared.
-    cleared_at: f64,
-    /// Length of a crosswalk across its road.
-    crossing_length: f64,
-}
-
-impl IntersectionMap {
-    /// The map of `layout`.
-    pub fn new(layout: &Layout) -> Self {
-        IntersectionMap {
-            layout: layout.clone(),
-            cleared_at: layout.crosswalk_band().1 + 6.0,
-            crossing_length: 2.0 * layout.lane_width + 2.0,
-        }
-    }
-
-    fn along_and_across(p: (f64, f64), road: Approach) -> (f64, f64) {
-        let (ox, oy) = road.outward();
-        // Across: positive on the inbound lane (right of inbound traffic).
-        (p.0 * ox + p.1 * oy, p.0 * -oy + p.1 * ox)
-    }
-
-    /// Where `p` lies.
-    pub fn locate(&self, p: (f64, f64)) -> Location {
-        let h = self.layout.half_box();
-        let w = self.layout.lane_width;
-        if p.0.abs() <= h && p.1.abs() <= h {
-            return Location::Box;
-        }
-        for road in Approach::ALL {
-            let (d, across) = Self::along_and_across(p, road);
-            if d <= h || across.abs() > w + 1.0 {
-                continue;
-            }
-            return if across >= 0.0 {
-                Location::Inbound {
-                    approach: road,
-                    s: self.layout.stop_line() - d,
-                }
-            } else {
-                Location::Outbound { road, d }
-            };
-        }
-        Location::Off
-    }
-
-    /// The zone of a vehicle at `location`.
-    pub fn zone(&self, location: Location) -> Option<i8> {
-        Some(match location {
-            Location::Inbound { s, .. } => {
-                let d = -s;
-                if s >= 0.0 {
-                    IN_BOX
-                } else if d < 1.5 {
-                    LINE
-                } else if d < 8.0 {
-                    NEAR
-                } else if d < 16.0 {
-                    MID
-                } else {
-                    FAR
-                }
-            }
-            Location::Box => IN_BOX,
-            Location::Outbound { d, .. } if d >= self.cleared_at => CLEARED,
-            Location::Outbound { .. } => EXITING,
-            Location::Off => return None,
-        })
-    }
-
-    /// Whether a pedestrian at `p` is on the crosswalk of `road`.
-    pub fn on_crosswalk(&self, p: (f64, f64), road: Approach) -> bool {
-        let (near, far) = self.layout.crosswalk_band();
-        let (d, across) = Self::along_and_across(p, road);
-        (near..=far).contains(&d) && across.abs() < self.crossing_length / 2.0 - 0.05
-    }
-}
 
 /// What the stage remembers of one vehicle track.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -277,7 +173,7 @@ impl ObjectPerception {
                 continue;
             }
             let (progress, approaching) = match location {
-                Location::Inbound { s, .. } => (s, moving && (-16.0..-1.5).contains(&s)),
+                Location::Inbound { s, .. } => (s, moving && approaching(s)),
                 Location::Box => (100.0, false),
                 Location::Outbound { d, .. } => (200.0 + d, false),
                 Location::Off => continue,
@@ -338,7 +234,7 @@ impl ObjectPerception {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::geometry::{Path, Route};
+    use crate::intersection::{Path, Route};
 
     #[test]
     fn the_map_agrees_with_the_paths() {
@@ -350,7 +246,7 @@ mod tests {
                 let mut s = -40.0;
                 while s < path.end + 3.0 {
                     let p = path.position(s);
-                    let want = crate::pomdp::right_of_way::state::zone_of(s, &path);
+                    let want = crate::intersection::zone_of(s, &path);
                     let got = map.zone(map.locate(p)).expect("on the map");
                     // Within a step of the zone boundaries the two may differ by one zone.
                     let edge = [-16.0, -8.0, -1.5, 0.0, path.box_exit, path.end]

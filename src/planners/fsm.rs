@@ -23,15 +23,16 @@ use super::{
     StopReason, oracle_confidence,
 };
 use crate::belief::Belief;
+use crate::intersection::Control;
+use crate::intersection::Intent;
+use crate::intersection::Route;
+use crate::intersection::tie_break;
+use crate::intersection::zones::{EXITING, IN_BOX};
 use crate::pomdp::right_of_way::observation::{
     CrosswalkView, Cue, Order, RowObservation, VehicleView,
 };
-use crate::pomdp::right_of_way::state::{EXITING, IN_BOX, RowState};
+use crate::pomdp::right_of_way::state::RowState;
 use crate::pomdp::right_of_way::{RowAction, RowModel};
-use crate::sim::geometry::Route;
-use crate::sim::oracle::Intent;
-use crate::sim::rules::tie_break;
-use crate::sim::world::Control;
 use serde::Serialize;
 use std::cmp::Ordering;
 use std::time::Instant;

@@ -8,18 +8,15 @@
 //!
 //! * [`rig`]: the frames (intersection, vehicle, camera), the pinhole model and the
 //!   default rig;
-//! * [`points`]: lidar points in and out of the packed layout;
-//! * [`render`]: synthetic camera boxes and lidar returns rendered from the simulator
-//!   (`--perception sensors`);
-//! * [`synthetic`]: an upstream object-list stack rendered from the simulator, with the
-//!   paper's noise (`--perception objects`).
+//! * [`points`]: lidar points in and out of the packed layout.
+//!
+//! Synthetic sensors rendered from the simulator live beside it, in
+//! `crate::sim::sensors`.
 
 pub mod points;
-pub mod render;
 pub mod rig;
-pub mod synthetic;
 
-use crate::sim::geometry::Approach;
+use crate::intersection::Approach;
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 

@@ -3,9 +3,9 @@
 //! protobuf messages.
 
 use crate::eval::suite::PlannerKind;
+use crate::intersection::Control;
+use crate::intersection::{Approach, Route};
 use crate::pomdp::right_of_way::RowAction;
-use crate::sim::geometry::{Approach, Route};
-use crate::sim::world::Control;
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
@@ -79,9 +79,9 @@ pub struct RoadUserIntent {
 
 impl RoadUserIntent {
     /// The most likely intent (ties to the lower class, as the planners break them).
-    pub fn most_likely(&self) -> Option<crate::sim::oracle::Intent> {
+    pub fn most_likely(&self) -> Option<crate::intersection::Intent> {
         crate::planners::argmax([self.yield_, self.proceed, self.turn_across])
-            .map(|k| crate::sim::oracle::Intent::ALL[k])
+            .map(|k| crate::intersection::Intent::ALL[k])
     }
 }
 

@@ -10,17 +10,18 @@ use super::limits::FrameRateLimit;
 use super::metrics::{DecisionLabels, PlannerLabels, ServiceMetrics};
 use crate::belief::ParticleFilterConfig;
 use crate::eval::suite::{PlannerKind, PlannerSettings, QmdpCache, SuiteConfig};
-use crate::perception::objects::IntersectionMap;
+use crate::intersection::Control;
+use crate::intersection::Intent;
+use crate::intersection::IntersectionMap;
+use crate::intersection::zones::FAR;
+use crate::intersection::{Approach, ConflictTable, Route};
 use crate::pipeline::{
     DEFAULT_STALENESS_S, Fallback, PipelineSetup, SessionPipeline, fallback_action,
 };
 use crate::planners::{Budget, Decision};
-use crate::pomdp::right_of_way::state::{FAR, RowState};
+use crate::pomdp::right_of_way::state::RowState;
 use crate::pomdp::right_of_way::{RowAction, RowContext, RowModel};
 use crate::sensors::{Frame, FrameError, FrameLimits};
-use crate::sim::geometry::{Approach, ConflictTable, Route};
-use crate::sim::oracle::Intent;
-use crate::sim::world::Control;
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;

@@ -8,13 +8,13 @@ use super::api::{
 use super::core::{DecisionService, ServiceError};
 use super::proto as pb;
 use crate::eval::suite::PlannerKind;
+use crate::intersection::Control;
+use crate::intersection::{Approach, Route};
 use crate::pomdp::right_of_way::RowAction;
 use crate::sensors::{
     CameraBox, CameraFrame, EgoState, Frame, LidarBatch, ObjectClass, ObjectList, PointField,
     PointFieldType, RoadSurface, TrackedObject, TurnSignal,
 };
-use crate::sim::geometry::{Approach, Route};
-use crate::sim::world::Control;
 use std::pin::Pin;
 use std::sync::Arc;
 use tokio::sync::{mpsc, watch};

@@ -3,7 +3,8 @@
 //! Pedestrians simply walk (see [`super::world::World::move_pedestrians`]).
 
 use super::rules::{committed, may_proceed, must_yield_to};
-use super::world::{Control, World, braking_to_stop_in};
+use super::world::{World, braking_to_stop_in};
+use crate::intersection::Control;
 use crate::pomdp::right_of_way::RowAction;
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;

@@ -12,37 +12,11 @@
 //! Each other vehicle's true intent relative to the ego is [`Intent::Yield`] when it will let
 //! the ego go first, otherwise [`Intent::Proceed`] (straight) or [`Intent::Turn`].
 
-use super::geometry::Route;
 use super::rules::{must_yield_to, pedestrian_blocks};
-use super::world::{Control, World};
+use super::world::World;
+use crate::intersection::{Control, Intent};
 use crate::pomdp::right_of_way::RowAction;
 use serde::{Deserialize, Serialize};
-
-/// What another road user will do next, relative to the ego.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Intent {
-    /// Let the ego go first.
-    Yield,
-    /// Go straight through before the ego.
-    Proceed,
-    /// Turn left or right before the ego.
-    Turn,
-}
-
-impl Intent {
-    /// All three.
-    pub const ALL: [Intent; 3] = [Intent::Yield, Intent::Proceed, Intent::Turn];
-
-    /// The intent of a vehicle that goes first along `route`.
-    pub fn going(route: Route) -> Intent {
-        if route == Route::Straight {
-            Intent::Proceed
-        } else {
-            Intent::Turn
-        }
-    }
-}
 
 /// The oracle's label of one moment.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -122,49 +96,12 @@ pub fn label(world: &World) -> Option<Label> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::geometry::{Approach, ConflictTable, Layout};
-    use crate::sim::world::{Kinematics, Pedestrian, Vehicle};
-
-    fn car(id: usize, approach: Approach, route: Route, s: f64, v: f64) -> Vehicle {
-        Vehicle {
-            id,
-            approach,
-            route,
-            s,
-            v,
-            cruise: 8.0,
-            stop_runner: false,
-            arrived_at: None,
-            stopped_at_line: false,
-            entered_at: None,
-            cleared_at: None,
-            free_arrival: 0.0,
-            accel: 0.0,
-        }
-    }
-
-    fn waiting(id: usize, approach: Approach, route: Route, arrived: f64) -> Vehicle {
-        Vehicle {
-            arrived_at: Some(arrived),
-            stopped_at_line: true,
-            ..car(id, approach, route, -0.5, 0.0)
-        }
-    }
+    use crate::intersection::{Approach, Route};
+    use crate::sim::fixtures::{car, waiting};
+    use crate::sim::world::{Pedestrian, Vehicle};
 
     fn world(control: Control, vehicles: Vec<Vehicle>) -> World {
-        let layout = Layout::default();
-        World {
-            time: 6.0,
-            conflicts: ConflictTable::new(&layout),
-            layout,
-            control,
-            slippery: false,
-            kinematics: Kinematics::default(),
-            vehicles,
-            pedestrians: Vec::new(),
-            collisions: Vec::new(),
-            near_misses: Vec::new(),
-        }
+        crate::sim::fixtures::world(control, 6.0, vehicles)
     }
 
     #[test]

@@ -8,14 +8,14 @@
 //! 3. Otherwise the earlier arrival at the line goes first ("first come, first served";
 //!    at an all-way stop, arrival counts once the vehicle has stopped). Arrivals within
 //!    [`TIE_WINDOW`] seconds are a tie.
-//! 4. On a tie the vehicle on the right goes first; between opposite approaches, a left
-//!    turn yields to traffic going straight or turning right; a remaining tie goes to the
-//!    approach that comes first clockwise from north.
+//! 4. On a tie, [`crate::intersection::tie_break`]: the vehicle on the right goes first;
+//!    between opposite approaches, a left turn yields to traffic going straight or turning
+//!    right; a remaining tie goes to the approach that comes first clockwise from north.
 //!
 //! Rules 2–4 apply only between vehicles whose paths conflict.
 
-use super::geometry::{Approach, Route};
-use super::world::{Control, Vehicle, World};
+use super::world::{Vehicle, World};
+use crate::intersection::{Control, tie_break};
 use std::cmp::Ordering;
 
 /// Arrivals closer than this (seconds) count as simultaneous.
@@ -50,24 +50,6 @@ pub fn committed(world: &World, v: &Vehicle) -> bool {
     }
     let gap = (v.distance_to_line() - 0.3).max(0.01);
     v.v * v.v / (2.0 * gap) > world.max_brake()
-}
-
-/// Tie-break between two vehicles that arrived together: `Less` if `a` goes first.
-pub fn tie_break(a: Approach, ra: Route, b: Approach, rb: Route) -> Ordering {
-    if b == a.right_hand() {
-        return Ordering::Greater;
-    }
-    if a == b.right_hand() {
-        return Ordering::Less;
-    }
-    if b == a.opposite() {
-        match (ra == Route::Left, rb == Route::Left) {
-            (true, false) => return Ordering::Greater,
-            (false, true) => return Ordering::Less,
-            _ => {}
-        }
-    }
-    a.index().cmp(&b.index())
 }
 
 /// Whether vehicle `i` must let vehicle `j` go first (their paths conflict, `j` has not
@@ -136,41 +118,12 @@ pub fn may_proceed(world: &World, i: usize) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::geometry::{ConflictTable, Layout};
-    use crate::sim::world::{Kinematics, Pedestrian};
-
-    fn at_line(id: usize, approach: Approach, route: Route, arrived: f64) -> Vehicle {
-        Vehicle {
-            id,
-            approach,
-            route,
-            s: -0.5,
-            v: 0.0,
-            cruise: 8.0,
-            stop_runner: false,
-            arrived_at: Some(arrived),
-            stopped_at_line: true,
-            entered_at: None,
-            cleared_at: None,
-            free_arrival: arrived,
-            accel: 0.0,
-        }
-    }
+    use crate::intersection::{Approach, Route};
+    use crate::sim::fixtures::waiting as at_line;
+    use crate::sim::world::Pedestrian;
 
     fn world(control: Control, vehicles: Vec<Vehicle>) -> World {
-        let layout = Layout::default();
-        World {
-            time: 5.0,
-            conflicts: ConflictTable::new(&layout),
-            layout,
-            control,
-            slippery: false,
-            kinematics: Kinematics::default(),
-            vehicles,
-            pedestrians: Vec::new(),
-            collisions: Vec::new(),
-            near_misses: Vec::new(),
-        }
+        crate::sim::fixtures::world(control, 5.0, vehicles)
     }
 
     #[test]

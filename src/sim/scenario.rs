@@ -7,8 +7,7 @@
 //! (see [`GeneratorConfig`] and `docs/SCENARIOS.md`); a suite is `n` scenarios from one
 //! seed, the adversarial third first. The paper's suite is [`SuiteSeed::Paper60`].
 
-use super::geometry::{Approach, Route};
-use super::world::Control;
+use crate::intersection::{Approach, Control, Route};
 use crate::rng::{SimRng, child_rng, derive_seed};
 use rand::RngExt;
 use serde::{Deserialize, Serialize};

@@ -2,9 +2,9 @@
 //! acting on their own, the ego driver acting on the recommendations it is given.
 
 use super::agents::{DriverConfig, EgoDriver, other_driver_accel};
-use super::geometry::{ConflictTable, Layout};
 use super::scenario::Scenario;
 use super::world::{Kinematics, Pedestrian, Vehicle, World};
+use crate::intersection::{ConflictTable, Layout};
 use crate::pomdp::right_of_way::RowAction;
 use serde::{Deserialize, Serialize};
 

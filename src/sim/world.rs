@@ -7,27 +7,15 @@
 //! (vehicle–pedestrian); a near miss is a pair that comes within twice that without
 //! colliding while at least one of them moves.
 
-use super::geometry::{Approach, ConflictTable, Layout, Path, Route};
+use crate::intersection::{
+    ARRIVAL_ZONE, Approach, ConflictTable, Control, Layout, Path, Route, STOPPED_SPEED,
+};
 use serde::{Deserialize, Serialize};
-
-/// How the intersection is controlled.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, utoipa::ToSchema)]
-#[serde(rename_all = "snake_case")]
-pub enum Control {
-    /// No signs: first come, first served; yield to the right on a tie.
-    Uncontrolled,
-    /// Stop signs on every approach: stop, then go in order of arrival.
-    AllWayStop,
-}
 
 /// Centre distance below which two vehicles collide, metres.
 pub const VEHICLE_COLLISION_DISTANCE: f64 = 2.0;
 /// Centre distance below which a vehicle hits a pedestrian, metres.
 pub const PEDESTRIAN_COLLISION_DISTANCE: f64 = 1.5;
-/// A vehicle within this distance of its stop line, nearly stopped, has arrived.
-pub const ARRIVAL_ZONE: f64 = 1.5;
-/// Below this speed a vehicle counts as stopped, m/s.
-pub const STOPPED_SPEED: f64 = 0.3;
 
 /// Kinematic limits of the vehicles.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -91,11 +79,6 @@ impl Vehicle {
     /// Distance to the stop line (negative once past it).
     pub fn distance_to_line(&self) -> f64 {
         -self.s
-    }
-
-    /// Whether it is past the line and not cleared.
-    pub fn in_intersection(&self) -> bool {
-        self.entered_at.is_some() && self.cleared_at.is_none()
     }
 
     /// Whether it has cleared.
@@ -184,7 +167,7 @@ pub struct World {
 impl World {
     /// Length of a crosswalk (the road's width plus a kerb margin each side).
     pub fn crossing_length(&self) -> f64 {
-        2.0 * self.layout.lane_width + 2.0
+        self.layout.crossing_length()
     }
 
     /// The path of vehicle `i`.
@@ -370,39 +353,10 @@ pub fn braking_to_stop_in(v: f64, gap: f64, comfort: f64) -> Option<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::sim::fixtures::car as vehicle;
 
     fn world_with(vehicles: Vec<Vehicle>) -> World {
-        let layout = Layout::default();
-        World {
-            time: 0.0,
-            conflicts: ConflictTable::new(&layout),
-            layout,
-            control: Control::Uncontrolled,
-            slippery: false,
-            kinematics: Kinematics::default(),
-            vehicles,
-            pedestrians: Vec::new(),
-            collisions: Vec::new(),
-            near_misses: Vec::new(),
-        }
-    }
-
-    pub(crate) fn vehicle(id: usize, approach: Approach, route: Route, s: f64, v: f64) -> Vehicle {
-        Vehicle {
-            id,
-            approach,
-            route,
-            s,
-            v,
-            cruise: 8.0,
-            stop_runner: false,
-            arrived_at: None,
-            stopped_at_line: false,
-            entered_at: None,
-            cleared_at: None,
-            free_arrival: 0.0,
-            accel: 0.0,
-        }
+        crate::sim::fixtures::world(Control::Uncontrolled, 0.0, vehicles)
     }
 
     #[test]

@@ -3,9 +3,9 @@
 
 use super::common::{self, frame, frames_of, open};
 use rowguard::eval::suite::PlannerKind;
+use rowguard::intersection::Control;
 use rowguard::service::core::{CoreConfig, DecisionService};
 use rowguard::service::proto as pb;
-use rowguard::sim::world::Control;
 use serde_json::Value;
 use tonic::Code;
 

@@ -16,11 +16,11 @@ use rowguard::eval::report::{self, SuiteReport};
 use rowguard::eval::suite::{
     PerceptionPath, PlannerKind, ScenarioRecord, SuiteConfig, SuiteRun, reference_run,
 };
+use rowguard::intersection::Intent;
 use rowguard::service::api::{CreateSession, DecisionOut, SessionInfo};
 use rowguard::service::grpc::{create_session_to, decision_from, frame_to};
 use rowguard::service::proto as pb;
 use rowguard::service::proto::decision_service_client::DecisionServiceClient;
-use rowguard::sim::oracle::Intent;
 use rowguard::sim::scenario::{self as scenarios, GeneratorConfig, Scenario, SuiteSeed};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -386,7 +386,7 @@ fn new_histogram() -> Histogram<u64> {
     Histogram::new_with_bounds(1, 60_000_000, 3).expect("valid bounds")
 }
 
-fn predicted(d: &DecisionOut) -> impl Fn(rowguard::sim::geometry::Approach) -> Option<Intent> + '_ {
+fn predicted(d: &DecisionOut) -> impl Fn(rowguard::intersection::Approach) -> Option<Intent> + '_ {
     move |a| d.intents.iter().find(|i| i.approach == a)?.most_likely()
 }
 

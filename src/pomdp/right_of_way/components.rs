@@ -17,10 +17,11 @@ use super::RowAction;
 use super::dynamics::{crosswalk_outcomes, ego_outcomes, other_outcomes, settle};
 use super::model::RowModel;
 use super::observation::{RowObservation, likelihood};
-use super::state::{Agent, CLEARED, EXITING, FAR, LINE, Other, RowState};
+use super::state::{Agent, Other, RowState};
+use crate::intersection::Route;
+use crate::intersection::zones::{CLEARED, EXITING, FAR, LINE};
 use crate::planners::qmdp::Decomposition;
 use crate::pomdp::{EnumerablePomdp, ObservationModel, Pomdp, Step};
-use crate::sim::geometry::Route;
 use rand::Rng;
 
 /// Which component a [`ComponentModel`] is.
@@ -432,9 +433,9 @@ impl Decomposition<RowModel> for RowDecomposition {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::intersection::Approach;
+    use crate::intersection::Control;
     use crate::pomdp::right_of_way::model::{RowConfig, RowContext};
-    use crate::sim::geometry::Approach;
-    use crate::sim::world::Control;
 
     fn full() -> RowModel {
         RowModel::new(

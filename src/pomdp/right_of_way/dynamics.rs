@@ -8,11 +8,12 @@
 
 use super::RowAction;
 use super::model::RowModel;
-use super::state::{Agent, CLEARED, EXITING, FAR, IN_BOX, LINE, NEAR, Other, RowState};
+use super::state::{Agent, Other, RowState};
+use crate::intersection::Control;
+use crate::intersection::tie_break;
+use crate::intersection::zones::{CLEARED, EXITING, FAR, IN_BOX, LINE, NEAR};
+use crate::intersection::{Approach, Route};
 use crate::pomdp::Pomdp;
-use crate::sim::geometry::{Approach, Route};
-use crate::sim::rules::tie_break;
-use crate::sim::world::Control;
 use std::cmp::Ordering;
 
 /// A vehicle as the precedence rules see it.
@@ -31,7 +32,8 @@ fn expected_arrival(a: &Agent, t: u8, control: Control) -> i32 {
     }
 }
 
-/// Whether `x` must let `y` go first (the rules of [`crate::sim::rules`], on zones).
+/// Whether `x` must let `y` go first: the simulator's right of way on zones (earlier
+/// arrival first, ties by [`crate::intersection::tie_break`]).
 pub(crate) fn must_yield(model: &RowModel, t: u8, x: Party, y: Party) -> bool {
     if model
         .conflicts()

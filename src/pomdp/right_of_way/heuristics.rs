@@ -3,7 +3,8 @@
 
 use super::RowAction;
 use super::model::RowModel;
-use super::state::{CLEARED, RowState};
+use super::state::RowState;
+use crate::intersection::zones::CLEARED;
 use crate::planners::despot::{DefaultPolicy, UpperBound};
 use crate::planners::heuristics::{ActionPreference, RolloutPolicy};
 use crate::pomdp::Pomdp;
@@ -90,12 +91,12 @@ impl UpperBound<RowModel> for ClearingUpperBound {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::intersection::Control;
+    use crate::intersection::{Approach, Route};
     use crate::planners::value_iteration::{ValueIteration, ValueIterationConfig};
     use crate::pomdp::EnumerablePomdp;
     use crate::pomdp::right_of_way::components::{ComponentKind, ComponentModel};
     use crate::pomdp::right_of_way::model::{RowConfig, RowContext};
-    use crate::sim::geometry::{Approach, Route};
-    use crate::sim::world::Control;
 
     #[test]
     fn the_upper_bound_dominates_the_components_values() {

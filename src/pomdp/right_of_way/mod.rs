@@ -5,8 +5,8 @@
 //!   order), pedestrians on the ego's two crosswalks, and the hidden road condition.
 //! * `A` ([`RowAction`]): STOP, YIELD, GO.
 //! * `T` and `R` ([`dynamics`]): one-second steps; compliant drivers follow the right of way
-//!   of [`crate::sim::rules`], stop-runners do not; collisions and violations are penalised,
-//!   clearing is rewarded, time costs.
+//!   (earlier arrival first, ties by [`crate::intersection::tie_break`]), stop-runners do
+//!   not; collisions and violations are penalised, clearing is rewarded, time costs.
 //! * `Ω`, `O` ([`observation`]): noisy, partial views of each approach and crosswalk, with
 //!   occlusion and dropouts.
 //! * [`RowModel`] puts them together with every probability and reward as a setting.

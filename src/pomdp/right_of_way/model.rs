@@ -7,13 +7,14 @@ use super::dynamics::{
     other_party, runner_threat, settle,
 };
 use super::observation::{CrosswalkView, Cue, RowObservation, VehicleView, likelihood};
-use super::state::{Agent, CLEARED, FAR, IN_BOX, LINE, Other, RowState};
+use super::state::{Agent, Other, RowState};
 use crate::belief::{BeliefError, WeightedStates};
+use crate::intersection::Control;
+use crate::intersection::Intent;
+use crate::intersection::zones::{CLEARED, FAR, IN_BOX, LINE};
+use crate::intersection::{Approach, ConflictTable, Layout, Route};
 use crate::pomdp::{ObservationModel, Pomdp, Step};
 use crate::rng::SimRng;
-use crate::sim::geometry::{Approach, ConflictTable, Layout, Route};
-use crate::sim::oracle::Intent;
-use crate::sim::world::Control;
 use rand::{Rng, RngExt};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;

@@ -7,8 +7,9 @@
 //! condition hint. With probability `dropout` the whole frame is lost.
 
 use super::model::NoiseConfig;
-use super::state::{Agent, CLEARED, FAR, MID, NEAR, Other, RowState};
-use crate::sim::geometry::Route;
+use super::state::{Agent, Other, RowState};
+use crate::intersection::Route;
+use crate::intersection::zones::{CLEARED, FAR, MID, NEAR};
 use serde::Serialize;
 
 /// A turn signal.

@@ -1,55 +1,15 @@
 //! The state space `S` of the right-of-way POMDP.
 //!
-//! Positions are *zones* along each vehicle's path, coarse enough that a vehicle at cruise
-//! speed moves about one zone per one-second decision step:
-//!
-//! | zone | name | where |
-//! |---|---|---|
-//! | 3 | far | 16 m or more before the stop line |
-//! | 2 | mid | 8–16 m before it |
-//! | 1 | near | 1.5–8 m before it |
-//! | 0 | line | within 1.5 m of the line (arrived) |
-//! | −1 | box | past the line, not yet out of the box |
-//! | −2 | exit | leaving, on the exit crosswalk |
-//! | −3 | cleared | gone |
+//! Positions are the zones of [`crate::intersection::zones`] along each vehicle's path,
+//! coarse enough that a vehicle at cruise speed moves about one zone per one-second
+//! decision step.
 
-use crate::sim::geometry::{Path, Route};
+use crate::intersection::Route;
+use crate::intersection::zones::{CLEARED, IN_BOX};
 use serde::Serialize;
 
-/// Far from the line.
-pub const FAR: i8 = 3;
-/// Approaching.
-pub const MID: i8 = 2;
-/// Close to the line.
-pub const NEAR: i8 = 1;
-/// At the line.
-pub const LINE: i8 = 0;
-/// In the box.
-pub const IN_BOX: i8 = -1;
-/// Leaving across the exit crosswalk.
-pub const EXITING: i8 = -2;
-/// Gone.
-pub const CLEARED: i8 = -3;
-
-/// The zone of a vehicle at arc length `s` on `path`.
-pub fn zone_of(s: f64, path: &Path) -> i8 {
-    let d = -s;
-    if s >= path.end {
-        CLEARED
-    } else if s >= path.box_exit {
-        EXITING
-    } else if s >= 0.0 {
-        IN_BOX
-    } else if d < 1.5 {
-        LINE
-    } else if d < 8.0 {
-        NEAR
-    } else if d < 16.0 {
-        MID
-    } else {
-        FAR
-    }
-}
+/// Other vehicles a state holds: one slot per approach other than the ego's.
+pub const VEHICLE_SLOTS: usize = 3;
 
 /// The part of a vehicle's state every vehicle has, the ego included.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
@@ -96,7 +56,7 @@ pub struct RowState {
     pub ego: Agent,
     /// The vehicle on each other approach: slot `k` is the ego's approach rotated `k + 1`
     /// quarter turns clockwise (left, opposite, right).
-    pub others: [Option<Other>; 3],
+    pub others: [Option<Other>; VEHICLE_SLOTS],
     /// Steps a pedestrian still needs on the ego's entry (0) and exit (1) crosswalks; 0
     /// means the crosswalk is clear.
     pub crosswalks: [u8; 2],
@@ -113,23 +73,5 @@ impl RowState {
             .iter()
             .enumerate()
             .filter_map(|(k, o)| o.as_ref().filter(|o| !o.agent.cleared()).map(|o| (k, o)))
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::sim::geometry::{Approach, Layout};
-
-    #[test]
-    fn zones_follow_the_path() {
-        let p = Path::new(&Layout::default(), Approach::South, Route::Straight);
-        assert_eq!(zone_of(-30.0, &p), FAR);
-        assert_eq!(zone_of(-10.0, &p), MID);
-        assert_eq!(zone_of(-3.0, &p), NEAR);
-        assert_eq!(zone_of(-1.0, &p), LINE);
-        assert_eq!(zone_of(2.0, &p), IN_BOX);
-        assert_eq!(zone_of(p.box_exit + 1.0, &p), EXITING);
-        assert_eq!(zone_of(p.end + 0.1, &p), CLEARED);
     }
 }

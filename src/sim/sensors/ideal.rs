@@ -12,12 +12,13 @@
 //!   a stop-runner's with 0.5;
 //! * the road-condition hint is right with probability 0.8.
 
+use crate::intersection::zones::{approaching, zone_of};
 use crate::pomdp::right_of_way::RowModel;
 use crate::pomdp::right_of_way::model::NoiseConfig;
 use crate::pomdp::right_of_way::observation::{
     CrosswalkView, Cue, Order, RowObservation, VehicleView,
 };
-use crate::pomdp::right_of_way::state::{Agent, zone_of};
+use crate::pomdp::right_of_way::state::Agent;
 use crate::rng::SimRng;
 use crate::sim::world::World;
 use rand::RngExt;
@@ -145,7 +146,7 @@ impl IdealPerception {
             });
             let order = Order::between(arrival, ego_arrival);
             let braking = v.accel < -0.5;
-            let approaching = !v.stopped() && (-16.0..-1.5).contains(&s);
+            let approaching = !v.stopped() && approaching(s);
             let decelerating = if approaching {
                 if rng.random_bool(noise.braking_correct) {
                     braking

@@ -22,13 +22,13 @@
 //!   hidden. With probability 2 % the frame carries no sensor data at all.
 //! * **Road surface**: reported right with probability 0.8.
 
-use super::points::{LidarPoint, encode};
-use super::rig::{PinholeCamera, RigConfig, VehiclePose};
-use super::synthetic::{drawn_signal, normal};
-use super::{CameraBox, EgoState, Frame, ObjectClass, RoadSurface, TurnSignal};
+use super::objects::{drawn_signal, normal};
+use crate::intersection::{Approach, Route};
 use crate::pomdp::right_of_way::model::NoiseConfig;
 use crate::rng::SimRng;
-use crate::sim::geometry::{Approach, Route};
+use crate::sensors::points::{LidarPoint, encode};
+use crate::sensors::rig::{PinholeCamera, RigConfig, VehiclePose};
+use crate::sensors::{CameraBox, EgoState, Frame, ObjectClass, RoadSurface, TurnSignal};
 use crate::sim::world::World;
 use nalgebra::Vector3;
 use rand::RngExt;
@@ -358,7 +358,7 @@ impl SyntheticSensorRig {
         boxes: &[(SceneObject, RayBox)],
         sectors: &[Sector],
         rng: &mut SimRng,
-    ) -> super::LidarBatch {
+    ) -> crate::sensors::LidarBatch {
         let lidar = &self.config.rig.lidar;
         let (beams, columns) = (lidar.beams, lidar.columns);
         let origin = Vector3::new(0.0, 0.0, lidar.height);

@@ -15,10 +15,12 @@
 //! The ego's odometry is exact. Arrival order is not rendered: the perception stage
 //! derives it from the positions, so position noise is what makes it uncertain.
 
-use super::{EgoState, Frame, ObjectClass, ObjectList, RoadSurface, TrackedObject, TurnSignal};
+use crate::intersection::{Approach, Route};
 use crate::pomdp::right_of_way::model::NoiseConfig;
 use crate::rng::SimRng;
-use crate::sim::geometry::{Approach, Route};
+use crate::sensors::{
+    EgoState, Frame, ObjectClass, ObjectList, RoadSurface, TrackedObject, TurnSignal,
+};
 use crate::sim::world::World;
 use rand::RngExt;
 use rand_distr::{Distribution, Normal};

@@ -1,5 +1,4 @@
-//! The intersection's geometry: approaches, routes, the paths vehicles follow, crosswalks,
-//! and which paths conflict.
+//! The paths vehicles follow through the intersection, and which paths conflict.
 //!
 //! The frame has its origin at the centre of a four-way intersection, `x` east and `y`
 //! north; traffic keeps right. Each road has one lane in and one lane out, `lane_width`
@@ -8,167 +7,7 @@
 //! `s = 0` at its stop line, negative before it; the path runs through the box to the end
 //! of the exit crosswalk.
 
-use serde::{Deserialize, Serialize};
-
-/// A road of the intersection, named by where it comes from.
-#[derive(
-    Clone,
-    Copy,
-    Debug,
-    PartialEq,
-    Eq,
-    Hash,
-    PartialOrd,
-    Ord,
-    Serialize,
-    Deserialize,
-    utoipa::ToSchema,
-)]
-#[serde(rename_all = "snake_case")]
-pub enum Approach {
-    /// The road to the north (traffic on it heads south into the box).
-    North,
-    /// The road to the east.
-    East,
-    /// The road to the south.
-    South,
-    /// The road to the west.
-    West,
-}
-
-impl Approach {
-    /// All four, clockwise from north.
-    pub const ALL: [Approach; 4] = [
-        Approach::North,
-        Approach::East,
-        Approach::South,
-        Approach::West,
-    ];
-
-    /// Position in [`Approach::ALL`].
-    pub fn index(self) -> usize {
-        self as usize
-    }
-
-    /// The approach `quarter_turns` clockwise from this one.
-    pub fn rotated(self, quarter_turns: usize) -> Approach {
-        Approach::ALL[(self.index() + quarter_turns) % 4]
-    }
-
-    /// The road straight across.
-    pub fn opposite(self) -> Approach {
-        self.rotated(2)
-    }
-
-    /// The road on the right of a driver arriving from this approach (traffic keeps
-    /// right, so this is the road whose traffic has priority on a tie).
-    pub fn right_hand(self) -> Approach {
-        // A driver from the north heads south; their right is the west.
-        self.rotated(3)
-    }
-
-    /// The road on the left of a driver arriving from this approach.
-    pub fn left_hand(self) -> Approach {
-        self.rotated(1)
-    }
-
-    /// Unit vector pointing from the centre out along this road.
-    pub fn outward(self) -> (f64, f64) {
-        match self {
-            Approach::North => (0.0, 1.0),
-            Approach::East => (1.0, 0.0),
-            Approach::South => (0.0, -1.0),
-            Approach::West => (-1.0, 0.0),
-        }
-    }
-
-    /// Short name: `N`, `E`, `S`, `W`.
-    pub fn letter(self) -> char {
-        ['N', 'E', 'S', 'W'][self.index()]
-    }
-}
-
-/// Where a vehicle goes through the intersection.
-#[derive(
-    Clone,
-    Copy,
-    Debug,
-    PartialEq,
-    Eq,
-    Hash,
-    PartialOrd,
-    Ord,
-    Serialize,
-    Deserialize,
-    utoipa::ToSchema,
-)]
-#[serde(rename_all = "snake_case")]
-pub enum Route {
-    /// Straight across.
-    Straight,
-    /// Left turn (across oncoming traffic).
-    Left,
-    /// Right turn.
-    Right,
-}
-
-impl Route {
-    /// All three.
-    pub const ALL: [Route; 3] = [Route::Straight, Route::Left, Route::Right];
-
-    /// Position in [`Route::ALL`].
-    pub fn index(self) -> usize {
-        self as usize
-    }
-
-    /// The road a vehicle from `from` leaves by.
-    pub fn exit(self, from: Approach) -> Approach {
-        match self {
-            Route::Straight => from.opposite(),
-            // From the north (heading south) a left turn heads east.
-            Route::Left => from.left_hand(),
-            Route::Right => from.right_hand(),
-        }
-    }
-}
-
-/// Dimensions of the intersection.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Layout {
-    /// Width of one lane, metres. Default 3.5.
-    pub lane_width: f64,
-    /// Width of a crosswalk, metres. Default 3.0.
-    pub crosswalk_width: f64,
-    /// Gap between the stop line and the crosswalk, metres. Default 1.0.
-    pub stop_line_gap: f64,
-}
-
-impl Default for Layout {
-    fn default() -> Self {
-        Layout {
-            lane_width: 3.5,
-            crosswalk_width: 3.0,
-            stop_line_gap: 1.0,
-        }
-    }
-}
-
-impl Layout {
-    /// Half the side of the box.
-    pub fn half_box(&self) -> f64 {
-        self.lane_width
-    }
-
-    /// Distance of the stop line from the centre.
-    pub fn stop_line(&self) -> f64 {
-        self.half_box() + self.crosswalk_width + self.stop_line_gap
-    }
-
-    /// The `[near, far]` distances from the centre of a crosswalk's edges, on its road.
-    pub fn crosswalk_band(&self) -> (f64, f64) {
-        (self.half_box(), self.half_box() + self.crosswalk_width)
-    }
-}
+use super::{Approach, Layout, Route};
 
 /// A path through the intersection, sampled every `STEP` metres.
 #[derive(Clone, Debug, PartialEq)]
@@ -245,7 +84,7 @@ impl Path {
         // Exit: along the outbound lane of `exit` to past its crosswalk plus a margin.
         let (ox, oy) = exit.outward();
         let (px, py) = (oy, -ox); // the outbound lane is on the right of a leaving vehicle
-        let out_len = cw_far - layout.half_box() + 6.0;
+        let out_len = layout.cleared_distance() - layout.half_box();
         let mut u = STEP;
         while u <= out_len + 1e-9 {
             let d = layout.half_box() + u;
@@ -412,16 +251,6 @@ impl ConflictTable {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn approaches_rotate_like_a_compass() {
-        assert_eq!(Approach::North.right_hand(), Approach::West);
-        assert_eq!(Approach::North.left_hand(), Approach::East);
-        assert_eq!(Approach::East.right_hand(), Approach::North);
-        assert_eq!(Route::Left.exit(Approach::South), Approach::West);
-        assert_eq!(Route::Right.exit(Approach::South), Approach::East);
-        assert_eq!(Route::Straight.exit(Approach::West), Approach::East);
-    }
 
     #[test]
     fn paths_start_at_the_stop_line_and_end_on_the_exit_road() {

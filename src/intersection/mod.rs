@@ -1,0 +1,22 @@
+//! The junction's vocabulary, which every other floor speaks: approaches and routes, the
+//! layout and the paths through it, which paths conflict, the map that places a point on
+//! it, the zones along a path, the rules of the road, and the intents of road users.
+//!
+//! Nothing here knows about sensors, beliefs, planners or the simulator; they all read the
+//! junction from here.
+
+mod approach;
+mod intent;
+mod layout;
+mod map;
+mod paths;
+mod rules;
+pub mod zones;
+
+pub use approach::{Approach, Route};
+pub use intent::Intent;
+pub use layout::{EXIT_MARGIN, Layout};
+pub use map::{IntersectionMap, Location};
+pub use paths::{CONFLICT_DISTANCE, ConflictPoint, ConflictTable, Path, STEP, conflict};
+pub use rules::{Control, tie_break};
+pub use zones::{ARRIVAL_ZONE, STOPPED_SPEED, zone_of};
