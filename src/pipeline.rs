@@ -5,7 +5,7 @@
 //! the random streams of a session (belief filter, planner) are derived from its seed
 //! alone, in the same way in both.
 
-use crate::belief::{BeliefError, ParticleFilter, ParticleFilterConfig};
+use crate::belief::{BeliefError, ParticleFilter, ParticleFilterConfig, WeightedStates};
 use crate::eval::suite::{PlannerKind, PlannerSettings, QmdpCache, build_planner};
 use crate::fusion::{SensorFusion, SensorFusionConfig};
 use crate::intersection::Layout;
@@ -219,9 +219,11 @@ impl SessionPipeline {
         let mut recovered = false;
         match self.belief.as_mut() {
             None => {
-                let initial =
-                    self.model
-                        .initial_belief(obs, self.filter.particles, &mut self.filter_rng)?;
+                let initial = WeightedStates::uniform(self.model.initial_particles(
+                    obs,
+                    self.filter.particles,
+                    &mut self.filter_rng,
+                ))?;
                 self.belief = Some(ParticleFilter::from_weighted(initial, self.filter.clone())?);
             }
             Some(b) => {

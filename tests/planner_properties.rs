@@ -118,7 +118,7 @@ fn every_planner_opens_the_other_door_after_two_agreeing_listens() {
         Box::new(
             DespotPlanner::new(
                 despot,
-                rowguard::planners::despot::BlindPolicy(TigerAction::Listen),
+                rowguard::pomdp::knowledge::BlindPolicy(TigerAction::Listen),
                 mdp,
             )
             .unwrap(),

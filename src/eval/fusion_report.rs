@@ -35,7 +35,7 @@ use nalgebra::{Vector2, Vector4};
 use pathfinding::kuhn_munkres::kuhn_munkres_min;
 use pathfinding::matrix::Matrix;
 use serde::Serialize;
-use std::collections::HashMap;
+use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::sync::Arc;
 
@@ -183,9 +183,9 @@ struct Estimator {
 #[derive(Default)]
 struct FrameErrors {
     /// Squared detection position error.
-    detections: HashMap<usize, f64>,
+    detections: BTreeMap<usize, f64>,
     /// Squared track position and velocity errors.
-    tracks: HashMap<usize, (f64, f64)>,
+    tracks: BTreeMap<usize, (f64, f64)>,
 }
 
 impl Estimator {

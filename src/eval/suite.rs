@@ -27,7 +27,7 @@ use crate::planners::qmdp::{FactoredQmdpPlanner, QmdpConfig};
 use crate::planners::value_iteration::ValueIteration;
 use crate::planners::{Budget, Decision, PlanError, Planner};
 use crate::pomdp::right_of_way::components::RowDecomposition;
-use crate::pomdp::right_of_way::heuristics::{
+use crate::pomdp::right_of_way::policies::{
     ClearingUpperBound, MajorityOraclePolicy, OracleRollout,
 };
 use crate::pomdp::right_of_way::{RowAction, RowConfig, RowContext, RowModel};

@@ -8,14 +8,13 @@
 //! `docs/VALIDATION.md` lists every case, its settings and why its reference applies.
 
 use crate::belief::{BeliefError, DiscreteBelief};
-use crate::planners::despot::{
-    BlindPolicy, DespotConfig, DespotPlanner, MdpUpperBound, TrivialUpperBound,
-};
+use crate::planners::despot::{DespotConfig, DespotPlanner, MdpUpperBound};
 use crate::planners::pomcp::{PomcpConfig, PomcpPlanner};
 use crate::planners::qmdp::{QmdpConfig, QmdpPlanner};
 use crate::planners::value_iteration::{ValueIteration, ValueIterationConfig};
 use crate::planners::{Budget, PlanError, Planner};
 use crate::pomdp::EnumerablePomdp;
+use crate::pomdp::knowledge::{BlindPolicy, TrivialUpperBound};
 use crate::pomdp::rocksample::{
     NearestGoodRockPolicy, RockSample, RockSamplePreferredActions, RockSampleUpperBound,
 };

@@ -8,8 +8,8 @@
 //!   2017) over K determinised scenarios with lower and upper bounds.
 //!
 //! Solvers see a problem only through the traits of [`crate::pomdp`], plus optional
-//! problem knowledge passed in as values: rollout policies and node priors
-//! ([`heuristics`]), DESPOT default policies and upper bounds ([`despot`]).
+//! problem knowledge passed in as values ([`crate::pomdp::knowledge`]): rollout policies
+//! and node priors, DESPOT default policies and upper bounds, a QMDP decomposition.
 //!
 //! Every planner honours a [`Budget`] of simulations and wall-clock time, whichever ends
 //! first, draws all its randomness from the seed it was built with, and returns a
@@ -17,7 +17,6 @@
 
 pub mod despot;
 pub mod fsm;
-pub mod heuristics;
 pub mod pomcp;
 pub mod qmdp;
 pub mod value_iteration;
@@ -143,8 +142,8 @@ pub struct ActionValue<A> {
 #[serde(rename_all = "snake_case")]
 pub enum ConfidenceBasis {
     /// Belief mass of the states whose oracle action equals the chosen one
-    /// ([`Pomdp::oracle_action`]): the probability, under the belief, that the action is
-    /// the right one.
+    /// ([`crate::pomdp::GroundTruth::oracle_action`]): the probability, under the belief,
+    /// that the action is the right one.
     OracleMass,
     /// QMDP without an oracle: belief mass of the states whose own best action
     /// (`argmax_a Q(s, a)`) is the chosen one.
@@ -171,15 +170,19 @@ impl IntentMarginal {
     }
 }
 
-/// The intent marginals of `belief` under `model` (empty if the model has no intents).
+/// The intent marginals of `belief` under `model` (empty if the model has no
+/// [`crate::pomdp::GroundTruth`]).
 pub fn intent_marginals<M: Pomdp>(model: &M, belief: &dyn Belief<M::State>) -> Vec<IntentMarginal> {
-    let classes = model.intent_classes();
+    let Some(truth) = model.ground_truth() else {
+        return Vec::new();
+    };
+    let classes = truth.intent_classes();
     if classes == 0 {
         return Vec::new();
     }
     let mut out: Vec<IntentMarginal> = Vec::new();
     belief.for_each_weighted(&mut |s, w| {
-        for (subject, class) in model.intents(s) {
+        for (subject, class) in truth.intents(s) {
             if class >= classes {
                 continue;
             }
@@ -299,16 +302,17 @@ impl SearchClock {
     }
 }
 
-/// Belief mass of the states whose oracle action is `action`, if the model defines an
-/// oracle for every state in the support.
+/// Belief mass of the states whose oracle action is `action`, if the model has a
+/// [`crate::pomdp::GroundTruth`] that defines one for every state in the support.
 pub(crate) fn oracle_confidence<M: Pomdp>(
     model: &M,
     belief: &dyn Belief<M::State>,
     action: M::Action,
 ) -> Option<f64> {
+    let truth = model.ground_truth()?;
     let mut mass = 0.0;
     let mut defined = true;
-    belief.for_each_weighted(&mut |s, w| match model.oracle_action(s) {
+    belief.for_each_weighted(&mut |s, w| match truth.oracle_action(s) {
         Some(a) if a == action => mass += w,
         Some(_) => {}
         None => defined = false,

@@ -10,6 +10,7 @@ use super::{
     StopReason, argmax, intent_marginals, oracle_confidence,
 };
 use crate::belief::Belief;
+use crate::pomdp::knowledge::Decomposition;
 use crate::pomdp::{EnumerablePomdp, Pomdp};
 use serde::{Deserialize, Serialize};
 use std::time::Duration;
@@ -160,13 +161,6 @@ fn belief_q_decision<M: Pomdp>(
             stop,
         },
     })
-}
-
-/// How a full state projects onto the states of enumerable component models, for
-/// [`FactoredQmdpPlanner`]: `Q(s, a) ≈ Σ_i w_i · Q_{c_i}(x_i, a)`.
-pub trait Decomposition<M: Pomdp> {
-    /// Appends `(component c, state index x, weight w)` for each term of `s`'s Q value.
-    fn project(&self, s: &M::State, out: &mut Vec<(usize, usize, f64)>);
 }
 
 /// QMDP on a model too large to enumerate: each component model is solved exactly, and a

@@ -12,12 +12,19 @@
 //!   expected rewards, the initial distribution) that QMDP's value iteration and the exact
 //!   Bayes filter need.
 //!
+//! What a problem may offer a solver beyond these (rollout policies, bounds, a
+//! decomposition, its ground truth) is in [`knowledge`], as traits the problem implements
+//! and the solver is handed as values.
+//!
 //! A new problem is one file in this folder; it never touches a solver. Reference problems
 //! with published values live here too: [`tiger`] and [`rocksample`].
 
+pub mod knowledge;
 pub mod right_of_way;
 pub mod rocksample;
 pub mod tiger;
+
+pub use knowledge::GroundTruth;
 
 use rand::Rng;
 use std::fmt::Debug;
@@ -75,23 +82,11 @@ pub trait Pomdp {
     /// scale exploration and to build trivial bounds.
     fn reward_range(&self) -> (f64, f64);
 
-    /// The action that is right in `state` when the state is known, if the problem defines
-    /// one (the suite's oracle does). Planners use it to report confidence as the belief
-    /// mass on which their action is the right one; the default says "not defined".
-    fn oracle_action(&self, _state: &Self::State) -> Option<Self::Action> {
+    /// The model's [`GroundTruth`] (the right action in a known state, the intents of its
+    /// road users), if it has one; planners report confidence and intent marginals from
+    /// it. The default: none.
+    fn ground_truth(&self) -> Option<&dyn GroundTruth<Self::State, Self::Action>> {
         None
-    }
-
-    /// The intent of each road user in `state` that has one, as `(subject, class)` with
-    /// `class < intent_classes()`. Planners report the belief's marginals over them. The
-    /// default: none.
-    fn intents(&self, _state: &Self::State) -> Vec<(usize, usize)> {
-        Vec::new()
-    }
-
-    /// The number of intent classes. The default: 0.
-    fn intent_classes(&self) -> usize {
-        0
     }
 }
 

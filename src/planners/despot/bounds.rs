@@ -8,62 +8,8 @@
 
 use super::scenarios::{ScenarioStreams, step_and_group};
 use crate::planners::value_iteration::ValueIteration;
+use crate::pomdp::knowledge::{DefaultPolicy, TrivialUpperBound, UpperBound};
 use crate::pomdp::{EnumerablePomdp, Pomdp};
-
-/// A policy over scenario sets, the source of DESPOT's lower bound.
-///
-/// It sees the states of the scenarios that share a node; a policy that reads their hidden
-/// parts is still a valid policy of the sampled tree, but a looser bound on the real one.
-pub trait DefaultPolicy<M: Pomdp> {
-    /// The action for the scenarios at a node (at least one state).
-    fn action(&self, model: &M, states: &mut dyn Iterator<Item = &M::State>) -> M::Action;
-
-    /// Value credited to a non-terminal state where the search depth ends. Default 0.
-    fn leaf_value(&self, _model: &M, _state: &M::State) -> f64 {
-        0.0
-    }
-
-    /// The policy's total discounted return over the non-terminal `scenarios`, from
-    /// `depth` to `max_depth`, computed without simulating, when the problem knows a closed
-    /// form (as the C++ DESPOT's scenario lower bounds do). It must equal the simulated
-    /// value. Default: `None`, simulate.
-    fn closed_form_value(
-        &self,
-        _model: &M,
-        _scenarios: &[(u32, M::State)],
-        _depth: usize,
-        _max_depth: usize,
-    ) -> Option<f64> {
-        None
-    }
-}
-
-/// A policy that always takes the same action.
-#[derive(Clone, Copy, Debug)]
-pub struct BlindPolicy<A>(pub A);
-
-impl<M: Pomdp> DefaultPolicy<M> for BlindPolicy<M::Action> {
-    fn action(&self, _model: &M, _states: &mut dyn Iterator<Item = &M::State>) -> M::Action {
-        self.0
-    }
-}
-
-/// An upper bound on the optimal value of a single state (an "particle upper bound").
-pub trait UpperBound<M: Pomdp> {
-    /// `U(s) ≥ V*(s)`.
-    fn value(&self, model: &M, state: &M::State) -> f64;
-}
-
-/// `R_max / (1 − γ)`: always valid, rarely tight.
-#[derive(Clone, Copy, Debug, Default)]
-pub struct TrivialUpperBound;
-
-impl<M: Pomdp> UpperBound<M> for TrivialUpperBound {
-    fn value(&self, model: &M, _state: &M::State) -> f64 {
-        let (_, max) = model.reward_range();
-        max / (1.0 - model.discount())
-    }
-}
 
 /// The fully observable MDP value `V*_MDP(s)`, from value iteration.
 #[derive(Clone, Debug)]
@@ -86,32 +32,6 @@ impl<M: EnumerablePomdp> UpperBound<M> for MdpUpperBound {
         } else {
             TrivialUpperBound.value(model, state)
         }
-    }
-}
-
-impl<M: Pomdp, T: DefaultPolicy<M> + ?Sized> DefaultPolicy<M> for &T {
-    fn action(&self, model: &M, states: &mut dyn Iterator<Item = &M::State>) -> M::Action {
-        (**self).action(model, states)
-    }
-
-    fn leaf_value(&self, model: &M, state: &M::State) -> f64 {
-        (**self).leaf_value(model, state)
-    }
-
-    fn closed_form_value(
-        &self,
-        model: &M,
-        scenarios: &[(u32, M::State)],
-        depth: usize,
-        max_depth: usize,
-    ) -> Option<f64> {
-        (**self).closed_form_value(model, scenarios, depth, max_depth)
-    }
-}
-
-impl<M: Pomdp, T: UpperBound<M> + ?Sized> UpperBound<M> for &T {
-    fn value(&self, model: &M, state: &M::State) -> f64 {
-        (**self).value(model, state)
     }
 }
 
@@ -210,7 +130,18 @@ fn single_rollout<M: Pomdp, P: DefaultPolicy<M>>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::intersection::{Approach, Control, Route};
+    use crate::planners::value_iteration::{ValueIteration, ValueIterationConfig};
+    use crate::pomdp::knowledge::BlindPolicy;
+    use crate::pomdp::right_of_way::components::{ComponentKind, ComponentModel};
+    use crate::pomdp::right_of_way::policies::ClearingUpperBound;
+    use crate::pomdp::right_of_way::{RowConfig, RowContext, RowModel};
+    use crate::pomdp::rocksample::{
+        Cell, NearestGoodRockPolicy, RockSample, RockSampleUpperBound, RockState,
+    };
     use crate::pomdp::tiger::{Tiger, TigerAction, TigerState};
+    use crate::rng::rng_from_seed;
+    use rand::RngExt;
 
     #[test]
     fn listening_forever_costs_the_discounted_sum() {
@@ -244,8 +175,74 @@ mod tests {
     }
 
     #[test]
-    fn trivial_bound() {
-        let t = Tiger::default();
-        assert!((TrivialUpperBound.value(&t, &TigerState::Left) - 200.0).abs() < 1e-9);
+    fn rocksample_upper_bound_dominates_the_mdp_value() {
+        let rs = RockSample::new(7, 8).unwrap();
+        let mdp = ValueIteration::solve(&rs, &ValueIterationConfig::default()).unwrap();
+        for i in (0..rs.num_states()).step_by(37) {
+            let ub = RockSampleUpperBound.value(&rs, &rs.state(i));
+            assert!(
+                ub + 1e-6 >= mdp.value(i),
+                "state {i}: {ub} < {}",
+                mdp.value(i)
+            );
+        }
+    }
+
+    #[test]
+    fn nearest_rock_closed_form_equals_simulation() {
+        let rs = RockSample::new(7, 8).unwrap();
+        let mut rng = rng_from_seed(8);
+        let streams = ScenarioStreams::new(1, 64);
+        for trial in 0..200 {
+            let rover = Cell {
+                x: rng.random_range(0..7),
+                y: rng.random_range(0..7),
+            };
+            let n = 1 + trial % 40;
+            let mut scen: Vec<(u32, RockState)> = (0..n as u32)
+                .map(|i| {
+                    let mut s = rs.sample_initial_state(&mut rng);
+                    s.rover = rover;
+                    (i, s)
+                })
+                .collect();
+            let (depth, max_depth) = (trial % 7, 5 + trial % 40);
+            let closed = NearestGoodRockPolicy
+                .closed_form_value(&rs, &scen, depth, max_depth)
+                .unwrap();
+            let sim = simulated_policy_value(
+                &rs,
+                &NearestGoodRockPolicy,
+                &streams,
+                &mut scen,
+                depth,
+                max_depth,
+            );
+            assert!(
+                (closed - sim).abs() < 1e-9,
+                "trial {trial}: {closed} vs {sim}"
+            );
+        }
+    }
+
+    #[test]
+    fn right_of_way_upper_bound_dominates_the_components_values() {
+        let full = RowModel::new(
+            RowContext {
+                control: Control::AllWayStop,
+                ego_approach: Approach::North,
+                ego_route: Route::Straight,
+            },
+            RowConfig::default(),
+        );
+        let c = ComponentModel::new(&full, ComponentKind::Pedestrian);
+        let vi = ValueIteration::solve(&c, &ValueIterationConfig::default()).unwrap();
+        for i in 0..c.num_states() {
+            let s = c.state(i);
+            assert!(
+                ClearingUpperBound.value(&full, &s) + 1e-6 >= vi.value(i),
+                "state {i}"
+            );
+        }
     }
 }

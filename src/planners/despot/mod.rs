@@ -14,7 +14,7 @@ pub mod bounds;
 pub mod scenarios;
 mod tree;
 
-pub use bounds::{BlindPolicy, DefaultPolicy, MdpUpperBound, TrivialUpperBound, UpperBound};
+pub use bounds::MdpUpperBound;
 
 use super::{
     ActionValue, Budget, ConfidenceBasis, Decision, PlanError, Planner, SearchClock, SearchStats,
@@ -22,6 +22,7 @@ use super::{
 };
 use crate::belief::Belief;
 use crate::pomdp::Pomdp;
+use crate::pomdp::knowledge::{DefaultPolicy, UpperBound};
 use crate::rng::{SimRng, rng_from_seed};
 use bounds::default_policy_value;
 use rand::Rng;
@@ -399,6 +400,7 @@ where
 mod tests {
     use super::*;
     use crate::belief::DiscreteBelief;
+    use crate::pomdp::knowledge::{BlindPolicy, TrivialUpperBound};
     use crate::pomdp::tiger::{Tiger, TigerAction, TigerObservation};
 
     fn planner(

@@ -11,13 +11,13 @@
 
 mod tree;
 
-use super::heuristics::{ActionPreference, RolloutPolicy, UniformRollout};
 use super::{
     ActionValue, Budget, ConfidenceBasis, Decision, PlanError, Planner, SearchClock, SearchStats,
     argmax, intent_marginals, oracle_confidence,
 };
 use crate::belief::Belief;
 use crate::pomdp::Pomdp;
+use crate::pomdp::knowledge::{ActionPreference, RolloutPolicy, UniformRollout};
 use crate::rng::{SimRng, rng_from_seed};
 use serde::{Deserialize, Serialize};
 use std::time::Duration;

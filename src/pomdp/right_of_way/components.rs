@@ -20,7 +20,7 @@ use super::observation::{RowObservation, likelihood};
 use super::state::{Agent, Other, RowState};
 use crate::intersection::Route;
 use crate::intersection::zones::{CLEARED, EXITING, FAR, LINE};
-use crate::planners::qmdp::Decomposition;
+use crate::pomdp::knowledge::Decomposition;
 use crate::pomdp::{EnumerablePomdp, ObservationModel, Pomdp, Step};
 use rand::Rng;
 

@@ -13,7 +13,7 @@ use crate::intersection::Control;
 use crate::intersection::tie_break;
 use crate::intersection::zones::{CLEARED, EXITING, FAR, IN_BOX, LINE, NEAR};
 use crate::intersection::{Approach, Route};
-use crate::pomdp::Pomdp;
+use crate::pomdp::GroundTruth;
 use std::cmp::Ordering;
 
 /// A vehicle as the precedence rules see it.

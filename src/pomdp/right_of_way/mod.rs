@@ -16,9 +16,9 @@
 mod action;
 pub mod components;
 pub mod dynamics;
-pub mod heuristics;
 pub mod model;
 pub mod observation;
+pub mod policies;
 pub mod state;
 
 pub use action::RowAction;

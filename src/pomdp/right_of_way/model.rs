@@ -7,13 +7,12 @@ use super::dynamics::{
     other_party, runner_threat, settle,
 };
 use super::observation::{CrosswalkView, Cue, RowObservation, VehicleView, likelihood};
-use super::state::{Agent, Other, RowState};
-use crate::belief::{BeliefError, WeightedStates};
+use super::state::{Agent, Other, RowState, VEHICLE_SLOTS};
 use crate::intersection::Control;
 use crate::intersection::Intent;
 use crate::intersection::zones::{CLEARED, FAR, IN_BOX, LINE};
 use crate::intersection::{Approach, ConflictTable, Layout, Route};
-use crate::pomdp::{ObservationModel, Pomdp, Step};
+use crate::pomdp::{GroundTruth, ObservationModel, Pomdp, Step};
 use crate::rng::SimRng;
 use rand::{Rng, RngExt};
 use serde::{Deserialize, Serialize};
@@ -280,19 +279,19 @@ impl RowModel {
         outcomes.len() - 1
     }
 
-    /// A belief of `n` particles consistent with a first observation: each seen vehicle
-    /// placed as seen (its zone perturbed by the zone noise), its route drawn from its turn
-    /// signal, its compliance from the prior; occluded approaches and crosswalks filled at
-    /// random.
-    pub fn initial_belief(
+    /// `n` equally weighted particles consistent with a first observation: each seen
+    /// vehicle placed as seen (its zone perturbed by the zone noise), its route drawn from
+    /// its turn signal, its compliance from the prior; occluded approaches and crosswalks
+    /// filled at random.
+    pub fn initial_particles(
         &self,
         obs: &RowObservation,
         n: usize,
         rng: &mut SimRng,
-    ) -> Result<WeightedStates<RowState>, BeliefError> {
+    ) -> Vec<RowState> {
         let noise = &self.config.noise;
         let d = &self.config.dynamics;
-        let particles = (0..n)
+        (0..n)
             .map(|_| {
                 let mut s = RowState {
                     t: 0,
@@ -391,8 +390,7 @@ impl RowModel {
                 }
                 s
             })
-            .collect();
-        WeightedStates::uniform(particles)
+            .collect()
     }
 }
 
@@ -483,8 +481,14 @@ impl Pomdp for RowModel {
         )
     }
 
+    fn ground_truth(&self) -> Option<&dyn GroundTruth<RowState, RowAction>> {
+        Some(self)
+    }
+}
+
+impl GroundTruth<RowState, RowAction> for RowModel {
     fn intents(&self, s: &RowState) -> Vec<(usize, usize)> {
-        (0..3)
+        (0..VEHICLE_SLOTS)
             .filter_map(|k| self.intent(s, k).map(|i| (k, i as usize)))
             .collect()
     }

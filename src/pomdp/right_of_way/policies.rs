@@ -1,13 +1,13 @@
-//! Problem knowledge the planners may use on the right-of-way model: the rollout policy of
-//! POMCP, the default policy and the upper bound of DESPOT.
+//! Problem knowledge ([`crate::pomdp::knowledge`]) of the right-of-way model: the rollout
+//! policy of POMCP, the default policy and the upper bound of DESPOT.
 
 use super::RowAction;
 use super::model::RowModel;
 use super::state::RowState;
 use crate::intersection::zones::CLEARED;
-use crate::planners::despot::{DefaultPolicy, UpperBound};
-use crate::planners::heuristics::{ActionPreference, RolloutPolicy};
-use crate::pomdp::Pomdp;
+use crate::pomdp::knowledge::{ActionPreference, RolloutPolicy};
+use crate::pomdp::knowledge::{DefaultPolicy, UpperBound};
+use crate::pomdp::{GroundTruth, Pomdp};
 use crate::rng::SimRng;
 
 /// Rollouts that act as the oracle would on the simulated state (an optimistic, fully
@@ -85,37 +85,5 @@ impl UpperBound<RowModel> for ClearingUpperBound {
         let steps = (s.ego.zone - CLEARED) as i32;
         let time: f64 = (0..steps).map(|t| -r.time * g.powi(t)).sum();
         time + r.cleared * g.powi(steps - 1)
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::intersection::Control;
-    use crate::intersection::{Approach, Route};
-    use crate::planners::value_iteration::{ValueIteration, ValueIterationConfig};
-    use crate::pomdp::EnumerablePomdp;
-    use crate::pomdp::right_of_way::components::{ComponentKind, ComponentModel};
-    use crate::pomdp::right_of_way::model::{RowConfig, RowContext};
-
-    #[test]
-    fn the_upper_bound_dominates_the_components_values() {
-        let full = RowModel::new(
-            RowContext {
-                control: Control::AllWayStop,
-                ego_approach: Approach::North,
-                ego_route: Route::Straight,
-            },
-            RowConfig::default(),
-        );
-        let c = ComponentModel::new(&full, ComponentKind::Pedestrian);
-        let vi = ValueIteration::solve(&c, &ValueIterationConfig::default()).unwrap();
-        for i in 0..c.num_states() {
-            let s = c.state(i);
-            assert!(
-                ClearingUpperBound.value(&full, &s) + 1e-6 >= vi.value(i),
-                "state {i}"
-            );
-        }
     }
 }
