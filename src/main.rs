@@ -4,9 +4,10 @@
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
-use rowguard::eval::suite::{self, PerceptionPath, PlannerKind, SuiteConfig};
+use rowguard::eval::suite::{self, Column, PerceptionPath, SuiteConfig};
 use rowguard::eval::validate::{self, ValidateOptions};
 use rowguard::eval::{figures, report};
+use rowguard::pipeline::PlannerKind;
 use rowguard::planners::Budget;
 use rowguard::service::server::{self, LogFormat, ServeConfig};
 use rowguard::service::telemetry;
@@ -326,9 +327,10 @@ struct SuiteArgs {
     /// Number of scenarios (default 60); the adversarial third comes first.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
     scenarios: Option<u64>,
-    /// Comma-separated planners: fsm, qmdp, pomcp, despot.
+    /// Comma-separated columns: fsm, qmdp, pomcp, despot, and oracle (the oracle's own
+    /// labels driving the ego: the perfect-information reference).
     #[arg(long, value_delimiter = ',', default_value = "fsm,qmdp,pomcp,despot")]
-    planners: Vec<PlannerKind>,
+    planners: Vec<Column>,
     /// Output folder.
     #[arg(long, default_value = "out/suite")]
     out: PathBuf,
@@ -389,13 +391,13 @@ fn run_suite(args: SuiteArgs) -> Result<ExitCode> {
         },
         ..SuiteConfig::default()
     };
-    config.planners.pomcp.budget = Budget::simulations(args.pomcp_simulations);
-    config.planners.pomcp.max_depth = args.pomcp_depth as usize;
-    config.planners.pomcp.exploration = args.pomcp_exploration;
-    config.planners.despot.scenarios = args.despot_scenarios as usize;
-    config.planners.despot.max_depth = args.despot_depth as usize;
-    config.planners.despot.budget = Budget::simulations(args.despot_trials);
-    config.filter.particles = args.particles as usize;
+    config.session.planners.pomcp.budget = Budget::simulations(args.pomcp_simulations);
+    config.session.planners.pomcp.max_depth = args.pomcp_depth as usize;
+    config.session.planners.pomcp.exploration = args.pomcp_exploration;
+    config.session.planners.despot.scenarios = args.despot_scenarios as usize;
+    config.session.planners.despot.max_depth = args.despot_depth as usize;
+    config.session.planners.despot.budget = Budget::simulations(args.despot_trials);
+    config.session.filter.particles = args.particles as usize;
     let jobs = args.jobs.map_or_else(
         || std::thread::available_parallelism().map_or(1, |n| n.get()),
         |j| j as usize,

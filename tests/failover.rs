@@ -4,9 +4,9 @@
 //! same frames, and checks it settles. The figures are in docs/DEPLOY.md.
 
 use rowguard::eval::closed_loop::ClosedLoop;
-use rowguard::eval::suite::{PerceptionPath, PlannerKind, QmdpCache, SuiteConfig, scenario_model};
+use rowguard::eval::suite::{PerceptionPath, SuiteConfig, scenario_model};
 use rowguard::intersection::ConflictTable;
-use rowguard::pipeline::{PipelineSetup, SessionPipeline};
+use rowguard::pipeline::{PlannerKind, QmdpCache, SessionPipeline};
 use rowguard::pomdp::right_of_way::RowAction;
 use rowguard::sensors::Frame;
 use rowguard::sim::scenario::{self as scenarios, GeneratorConfig, Scenario, SuiteSeed};
@@ -21,21 +21,13 @@ fn actions(
     conflicts: Arc<ConflictTable>,
     seed: u64,
 ) -> Vec<RowAction> {
-    let setup = PipelineSetup {
-        settings: &config.planners,
-        filter: config.filter.clone(),
-        cache,
-        layout: &config.sim.layout,
-        step_seconds: 1.0,
-        fusion: &config.fusion,
-    };
-    let model = scenario_model(scenario, &config.model, conflicts);
-    let mut p = SessionPipeline::new(kind, model, seed, &setup).unwrap();
+    let model = scenario_model(scenario, &config.session.model, conflicts);
+    let mut p = SessionPipeline::new(kind, model, seed, &config.session, cache).unwrap();
     frames
         .iter()
         .map(|f| {
             let obs = p.perceive(f);
-            p.step(&obs, f.timestamp_s, None).unwrap().action
+            p.step(&obs, f.timestamp_s).unwrap().action
         })
         .collect()
 }

@@ -5,14 +5,15 @@
 //! probabilities that are probabilities).
 
 use proptest::prelude::*;
-use rowguard::eval::suite::PlannerKind;
 use rowguard::intersection::Control;
 use rowguard::intersection::{Approach, Route};
 use rowguard::pipeline::DEFAULT_STALENESS_S;
+use rowguard::pipeline::PlannerKind;
 use rowguard::pomdp::right_of_way::RowAction;
 use rowguard::sensors::{EgoState, Frame, ObjectClass, ObjectList, TrackedObject};
 use rowguard::service::api::{CreateSession, IntersectionContext, SessionSettings};
-use rowguard::service::core::{CoreConfig, DecisionService};
+use rowguard::service::core::DecisionService;
+use rowguard::service::settings::CoreConfig;
 use std::sync::OnceLock;
 
 /// One core for every case (QMDP solves its components once).

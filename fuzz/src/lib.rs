@@ -3,9 +3,11 @@
 //! timestamp check, fusion, perception, the belief, the planner) and checks what comes
 //! back.
 
-use rowguard::eval::suite::PlannerKind;
+use rowguard::pipeline::PlannerKind;
 use rowguard::service::api::{CreateSession, IntersectionContext, SessionSettings};
-use rowguard::service::core::{CoreConfig, DecisionService, ServiceError};
+use rowguard::service::core::DecisionService;
+use rowguard::service::error::ServiceError;
+use rowguard::service::settings::CoreConfig;
 use rowguard::sensors::Frame;
 use rowguard::intersection::{Approach, Route};
 use rowguard::intersection::Control;

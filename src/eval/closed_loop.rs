@@ -4,9 +4,10 @@
 //! send), the oracle's label of each moment, and the record of every decision the driver
 //! acted on.
 
-use super::suite::{PerceptionPath, PlannerKind, ScenarioRecord, StepRecord, SuiteConfig};
+use super::suite::{Column, PerceptionPath, ScenarioRecord, StepRecord, SuiteConfig};
 use crate::intersection::Approach;
 use crate::intersection::Intent;
+use crate::pipeline::{PlannerKind, StepResult};
 use crate::pomdp::right_of_way::RowAction;
 use crate::pomdp::right_of_way::RowModel;
 use crate::pomdp::right_of_way::observation::RowObservation;
@@ -54,6 +55,30 @@ impl DecisionRecord {
             simulations: 0,
             belief_recovered: false,
             fallback: None,
+        }
+    }
+
+    /// What a pipeline step told the driver, with its values, timings and any fallback
+    /// (confidence 0 where the planner gave no decision).
+    pub fn of_step(result: &StepResult) -> Self {
+        let acted = match &result.decision {
+            Some(d) => DecisionRecord {
+                confidence: d.confidence,
+                action_values: d.action_values.iter().map(|v| v.value).collect(),
+                simulations: d.stats.simulations,
+                ..DecisionRecord::acted(result.action)
+            },
+            None => DecisionRecord {
+                confidence: 0.0,
+                ..DecisionRecord::acted(result.action)
+            },
+        };
+        DecisionRecord {
+            latency_s: result.plan_s,
+            belief_update_s: result.update.seconds,
+            belief_recovered: result.update.recovered,
+            fallback: result.fallback.as_ref().map(|f| f.to_string()),
+            ..acted
         }
     }
 }
@@ -208,7 +233,7 @@ impl ClosedLoop {
 
     /// The scenario's record under `planner`, with the oracle-driven run's clearance times
     /// as the `reference`.
-    pub fn finish(self, planner: PlannerKind, reference: &[Option<f64>]) -> ScenarioRecord {
+    pub fn finish(self, planner: Column, reference: &[Option<f64>]) -> ScenarioRecord {
         let w = &self.sim.world;
         ScenarioRecord {
             scenario: self.scenario.index,

@@ -12,7 +12,7 @@
 
 use super::metrics::{PlannerMetrics, scenario_accuracy};
 use super::report::{SuiteReport, planners_in, records_of};
-use super::suite::{PlannerKind, SuiteRun};
+use super::suite::{Column, SuiteRun};
 use crate::pomdp::right_of_way::RowAction;
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -80,8 +80,8 @@ const COLORS: [RGBColor; 5] = [
     RGBColor(100, 100, 100),
 ];
 
-fn color(p: PlannerKind) -> RGBColor {
-    COLORS[p as usize % COLORS.len()]
+fn color(p: Column) -> RGBColor {
+    COLORS[p.index() % COLORS.len()]
 }
 
 fn action_color(a: RowAction) -> RGBColor {
@@ -111,7 +111,7 @@ fn radar_axes(m: &PlannerMetrics) -> Vec<(&'static str, f64, bool)> {
 fn radar<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     report: &SuiteReport,
-    planners: &[PlannerKind],
+    planners: &[Column],
 ) -> DrawResult<DB> {
     root.fill(&WHITE)?;
     let root = root.titled("Normalised metrics (outward is better)", ("sans-serif", 22))?;
@@ -185,10 +185,10 @@ fn processing<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     run: &SuiteRun,
     report: &SuiteReport,
-    planners: &[PlannerKind],
+    planners: &[Column],
 ) -> DrawResult<DB> {
     root.fill(&WHITE)?;
-    let deadline = run.config.deadline.as_secs_f64();
+    let deadline = run.config.session.deadline.as_secs_f64();
     let mut chart = ChartBuilder::on(root)
         .caption("Processing time vs real-time fraction", ("sans-serif", 22))
         .margin(20)
@@ -246,7 +246,7 @@ fn processing<DB: DrawingBackend>(
 fn heatmap<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     run: &SuiteRun,
-    planners: &[PlannerKind],
+    planners: &[Column],
 ) -> DrawResult<DB> {
     root.fill(&WHITE)?;
     let n = run.scenarios.len();
@@ -337,7 +337,7 @@ pub fn trajectory_scenario(run: &SuiteRun) -> Option<usize> {
 fn trajectories<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     run: &SuiteRun,
-    planners: &[PlannerKind],
+    planners: &[Column],
     scenario: usize,
 ) -> DrawResult<DB> {
     root.fill(&WHITE)?;
@@ -412,7 +412,7 @@ fn trajectories<DB: DrawingBackend>(
 fn reliability<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     report: &SuiteReport,
-    planners: &[PlannerKind],
+    planners: &[Column],
 ) -> DrawResult<DB> {
     root.fill(&WHITE)?;
     let mut chart = ChartBuilder::on(root)

@@ -370,9 +370,9 @@ pub fn run(seed: &str, scenarios: &[Scenario], config: &SuiteConfig) -> FusionRe
     let stack = SyntheticObjectStack::new(config.objects.clone());
     let ideal = IdealPerception::new(config.perception.clone());
     let exact = IdealPerception::new(zero_noise());
-    let step = config.perception.step_seconds;
+    let step = config.session.model.step_seconds;
     for scenario in scenarios {
-        let model = scenario_model(scenario, &config.model, conflicts.clone());
+        let model = scenario_model(scenario, &config.session.model, conflicts.clone());
         let mut world = ClosedLoop::new(scenario, &config);
         let mut rngs = (1..=4)
             .map(|k| child_rng(scenario.seed, 100 + k))
@@ -381,12 +381,12 @@ pub fn run(seed: &str, scenarios: &[Scenario], config: &SuiteConfig) -> FusionRe
             errors: EstimatorErrors::default(),
             tracker: MultiObjectTracker::new(TrackerConfig {
                 track_monocular,
-                ..config.fusion.tracker.clone()
+                ..config.session.fusion.tracker.clone()
             }),
         };
         let (mut camera, mut lidar, mut fused) =
             (estimator(true), estimator(false), estimator(false));
-        let mut fusion = SensorFusion::new(&config.sim.layout, config.fusion.clone());
+        let mut fusion = SensorFusion::new(&config.sim.layout, config.session.fusion.clone());
         let mut sensor_perception = ObjectPerception::new(&config.sim.layout, step);
         let mut object_perception = ObjectPerception::new(&config.sim.layout, step);
         while world.next_decision() {

@@ -235,8 +235,9 @@ pub fn scenario_accuracy(record: &ScenarioRecord) -> Option<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::eval::suite::PlannerKind;
+    use crate::eval::suite::Column;
     use crate::intersection::Intent;
+    use crate::pipeline::PlannerKind;
     use crate::pomdp::right_of_way::RowAction::{Go, Stop, Yield};
 
     fn step(
@@ -277,7 +278,7 @@ mod tests {
             scenario: 0,
             adversarial: false,
             description: String::new(),
-            planner: PlannerKind::Pomcp,
+            planner: Column::Planner(PlannerKind::Pomcp),
             steps,
             ego_collisions: collisions,
             ego_near_misses: near,

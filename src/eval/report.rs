@@ -2,7 +2,7 @@
 //! `steps.csv`.
 
 use super::metrics::{PlannerMetrics, planner_metrics, scenario_accuracy};
-use super::suite::{PlannerKind, ScenarioRecord, SuiteRun};
+use super::suite::{Column, ScenarioRecord, SuiteRun};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -64,7 +64,7 @@ pub struct SuiteReport {
 }
 
 /// The records of one planner.
-pub fn records_of(run: &SuiteRun, planner: PlannerKind) -> Vec<&ScenarioRecord> {
+pub fn records_of(run: &SuiteRun, planner: Column) -> Vec<&ScenarioRecord> {
     run.records
         .iter()
         .filter(|r| r.planner == planner)
@@ -72,8 +72,8 @@ pub fn records_of(run: &SuiteRun, planner: PlannerKind) -> Vec<&ScenarioRecord> 
 }
 
 /// The planners present in a run, in the paper's order.
-pub fn planners_in(run: &SuiteRun) -> Vec<PlannerKind> {
-    PlannerKind::WITH_ORACLE
+pub fn planners_in(run: &SuiteRun) -> Vec<Column> {
+    Column::ALL
         .iter()
         .copied()
         .filter(|p| run.records.iter().any(|r| r.planner == *p))
@@ -82,7 +82,7 @@ pub fn planners_in(run: &SuiteRun) -> Vec<PlannerKind> {
 
 /// Computes the report of a run.
 pub fn summarise(run: &SuiteRun) -> SuiteReport {
-    let deadline = run.config.deadline;
+    let deadline = run.config.session.deadline;
     let mut planners = BTreeMap::new();
     for p in planners_in(run) {
         let all = records_of(run, p);
@@ -221,7 +221,7 @@ pub fn table_markdown(
     report: &SuiteReport,
     pick: fn(&PlannerSummary) -> &PlannerMetrics,
 ) -> String {
-    let names: Vec<&String> = PlannerKind::WITH_ORACLE
+    let names: Vec<&String> = Column::ALL
         .iter()
         .map(|p| p.name().to_string())
         .filter_map(|n| report.planners.keys().find(|k| **k == n))
@@ -229,7 +229,7 @@ pub fn table_markdown(
     let mut out = String::new();
     let titles: Vec<&str> = names
         .iter()
-        .map(|n| n.parse::<PlannerKind>().map(|p| p.title()).unwrap_or("?"))
+        .map(|n| n.parse::<Column>().map(|p| p.title()).unwrap_or("?"))
         .collect();
     let _ = writeln!(out, "| Metric | {} |", titles.join(" | "));
     let _ = writeln!(out, "|---|{}", "---|".repeat(names.len()));

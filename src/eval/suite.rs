@@ -13,23 +13,9 @@
 //! wall-clock time is measured and compared with the deadline, not used to stop a search.
 
 use super::closed_loop::{ClosedLoop, DecisionRecord};
-use crate::belief::ParticleFilterConfig;
-use crate::fusion::SensorFusionConfig;
-use crate::intersection::Approach;
-use crate::intersection::Control;
-use crate::intersection::Intent;
-use crate::intersection::{ConflictTable, Route};
-use crate::pipeline::{PipelineError, PipelineSetup, SessionPipeline};
-use crate::planners::despot::{DespotConfig, DespotPlanner};
-use crate::planners::fsm::FsmPlanner;
-use crate::planners::pomcp::{PomcpConfig, PomcpPlanner};
-use crate::planners::qmdp::{FactoredQmdpPlanner, QmdpConfig};
-use crate::planners::value_iteration::ValueIteration;
-use crate::planners::{Budget, Decision, PlanError, Planner};
-use crate::pomdp::right_of_way::components::RowDecomposition;
-use crate::pomdp::right_of_way::policies::{
-    ClearingUpperBound, MajorityOraclePolicy, OracleRollout,
-};
+use crate::intersection::{Approach, ConflictTable, Intent};
+use crate::pipeline::{PipelineError, PlannerKind, QmdpCache, SessionDefaults, SessionPipeline};
+use crate::planners::Decision;
 use crate::pomdp::right_of_way::{RowAction, RowConfig, RowContext, RowModel};
 use crate::sim::oracle;
 use crate::sim::scenario::Scenario;
@@ -38,126 +24,92 @@ use crate::sim::sensors::objects::SyntheticStackConfig;
 use crate::sim::sensors::rig::SensorRigConfig;
 use crate::sim::simulation::{SimConfig, Simulation};
 use serde::{Deserialize, Serialize};
-use std::collections::HashMap;
 use std::str::FromStr;
 use std::sync::{Arc, Mutex};
-use std::time::Duration;
 
-/// The planners of the suite.
-#[derive(
-    Clone,
-    Copy,
-    Debug,
-    PartialEq,
-    Eq,
-    Hash,
-    PartialOrd,
-    Ord,
-    Serialize,
-    Deserialize,
-    utoipa::ToSchema,
-)]
-#[serde(rename_all = "snake_case")]
-pub enum PlannerKind {
-    /// The traffic-law state machine.
-    Fsm,
-    /// Factored QMDP.
-    Qmdp,
-    /// POMCP.
-    Pomcp,
-    /// DESPOT.
-    Despot,
-    /// Not a planner: the oracle's own labels from the true state, as a reference for what
-    /// perfect information achieves in the same closed loop.
+/// A column of the suite's table: one of the planners, or the oracle reference.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Column {
+    /// A planner, run as a session runs it.
+    Planner(PlannerKind),
+    /// Not a planner: the oracle's own labels from the true state driving the ego, the
+    /// ceiling of what perfect information achieves in the same closed loop.
     Oracle,
 }
 
-impl PlannerKind {
-    /// The paper's four, in its column order.
-    pub const ALL: [PlannerKind; 4] = [
-        PlannerKind::Fsm,
-        PlannerKind::Qmdp,
-        PlannerKind::Pomcp,
-        PlannerKind::Despot,
+impl Column {
+    /// The paper's four planners, in its column order.
+    pub const PLANNERS: [Column; 4] = [
+        Column::Planner(PlannerKind::Fsm),
+        Column::Planner(PlannerKind::Qmdp),
+        Column::Planner(PlannerKind::Pomcp),
+        Column::Planner(PlannerKind::Despot),
     ];
 
     /// The four and the oracle reference, in report order.
-    pub const WITH_ORACLE: [PlannerKind; 5] = [
-        PlannerKind::Fsm,
-        PlannerKind::Qmdp,
-        PlannerKind::Pomcp,
-        PlannerKind::Despot,
-        PlannerKind::Oracle,
+    pub const ALL: [Column; 5] = [
+        Column::Planner(PlannerKind::Fsm),
+        Column::Planner(PlannerKind::Qmdp),
+        Column::Planner(PlannerKind::Pomcp),
+        Column::Planner(PlannerKind::Despot),
+        Column::Oracle,
     ];
+
+    /// The planner, unless this is the oracle reference.
+    pub fn planner(self) -> Option<PlannerKind> {
+        match self {
+            Column::Planner(kind) => Some(kind),
+            Column::Oracle => None,
+        }
+    }
 
     /// The name used on the command line and in reports.
     pub fn name(self) -> &'static str {
-        match self {
-            PlannerKind::Fsm => "fsm",
-            PlannerKind::Qmdp => "qmdp",
-            PlannerKind::Pomcp => "pomcp",
-            PlannerKind::Despot => "despot",
-            PlannerKind::Oracle => "oracle",
-        }
+        self.planner().map_or("oracle", PlannerKind::name)
+    }
+
+    /// Position in [`Column::ALL`] (the report's order, and each column's colour).
+    pub fn index(self) -> usize {
+        self.planner()
+            .map_or(PlannerKind::ALL.len(), |k| k as usize)
     }
 
     /// The name in the paper's Table 1.
     pub fn title(self) -> &'static str {
-        match self {
-            PlannerKind::Fsm => "FSM",
-            PlannerKind::Qmdp => "QMDP",
-            PlannerKind::Pomcp => "POMCP",
-            PlannerKind::Despot => "DESPOT",
-            PlannerKind::Oracle => "Oracle",
-        }
+        self.planner().map_or("Oracle", PlannerKind::title)
     }
 }
 
-impl FromStr for PlannerKind {
+impl From<PlannerKind> for Column {
+    fn from(kind: PlannerKind) -> Self {
+        Column::Planner(kind)
+    }
+}
+
+impl FromStr for Column {
     type Err = String;
 
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        PlannerKind::WITH_ORACLE
+        Column::ALL
             .iter()
             .copied()
-            .find(|p| p.name().eq_ignore_ascii_case(s.trim()))
+            .find(|c| c.name().eq_ignore_ascii_case(s.trim()))
             .ok_or_else(|| {
                 format!("unknown planner {s:?}: expected fsm, qmdp, pomcp, despot or oracle")
             })
     }
 }
 
-/// Planner settings; the defaults are the paper's.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct PlannerSettings {
-    /// POMCP: 150 simulations at depth 6.
-    pub pomcp: PomcpConfig,
-    /// DESPOT: 32 scenarios at depth 4 (and a trial budget, for determinism).
-    pub despot: DespotConfig,
-    /// QMDP's value iteration and per-decision budget.
-    pub qmdp: QmdpConfig,
+impl Serialize for Column {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        serializer.serialize_str(self.name())
+    }
 }
 
-impl Default for PlannerSettings {
-    fn default() -> Self {
-        PlannerSettings {
-            pomcp: PomcpConfig {
-                budget: Budget::simulations(150),
-                max_depth: 6,
-                exploration: 8.0,
-                ..PomcpConfig::default()
-            },
-            despot: DespotConfig {
-                budget: Budget::simulations(100),
-                scenarios: 32,
-                max_depth: 4,
-                ..DespotConfig::default()
-            },
-            qmdp: QmdpConfig {
-                budget: Budget::simulations(u64::MAX),
-                ..QmdpConfig::default()
-            },
-        }
+impl<'de> Deserialize<'de> for Column {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        let name = String::deserialize(deserializer)?;
+        name.parse().map_err(serde::de::Error::custom)
     }
 }
 
@@ -191,15 +143,19 @@ impl FromStr for PerceptionPath {
     }
 }
 
-/// Settings of a suite run.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// Settings of a suite run: the sessions' defaults, as the service has them, and the
+/// simulated world around them.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct SuiteConfig {
+    /// What every session starts from (model, planners, filter, fusion, deadline).
+    #[serde(flatten)]
+    pub session: SessionDefaults,
     /// The closed loop.
     pub sim: SimConfig,
     /// Which perception path the observations come through.
     #[serde(default)]
     pub perception_path: PerceptionPath,
-    /// The noise of the `ideal` path (its step length is the decision interval for both).
+    /// The noise of the `ideal` path.
     pub perception: IdealPerceptionConfig,
     /// The synthetic object-list stack of the `objects` path.
     #[serde(default)]
@@ -207,37 +163,6 @@ pub struct SuiteConfig {
     /// The synthetic camera and lidar rig of the `sensors` path.
     #[serde(default)]
     pub sensors: SensorRigConfig,
-    /// Fusion and tracking (the `sensors` path, and the service).
-    #[serde(default)]
-    pub fusion: SensorFusionConfig,
-    /// The POMDP.
-    pub model: RowConfig,
-    /// The planners.
-    pub planners: PlannerSettings,
-    /// The belief filter.
-    pub filter: ParticleFilterConfig,
-    /// The real-time deadline decisions are measured against. Paper: 50 ms.
-    pub deadline: Duration,
-}
-
-impl Default for SuiteConfig {
-    fn default() -> Self {
-        SuiteConfig {
-            sim: SimConfig::default(),
-            perception_path: PerceptionPath::default(),
-            perception: IdealPerceptionConfig::default(),
-            objects: SyntheticStackConfig::default(),
-            sensors: SensorRigConfig::default(),
-            fusion: SensorFusionConfig::default(),
-            model: RowConfig::default(),
-            planners: PlannerSettings::default(),
-            filter: ParticleFilterConfig {
-                particles: 500,
-                ..ParticleFilterConfig::default()
-            },
-            deadline: Duration::from_millis(50),
-        }
-    }
 }
 
 /// One decision.
@@ -280,8 +205,8 @@ pub struct ScenarioRecord {
     pub adversarial: bool,
     /// What happens in it.
     pub description: String,
-    /// The planner.
-    pub planner: PlannerKind,
+    /// The planner (or the oracle reference).
+    pub planner: Column,
     /// Every decision.
     pub steps: Vec<StepRecord>,
     /// Collisions the ego was in.
@@ -314,94 +239,17 @@ pub struct SuiteRun {
 /// Errors of a suite run.
 #[derive(Debug, thiserror::Error)]
 pub enum SuiteError {
-    /// A planner could not be built.
-    #[error("building {planner}: {source}")]
-    Planner {
-        /// Which.
-        planner: &'static str,
-        /// Why.
-        source: PlanError,
-    },
-    /// The belief could not be built.
+    /// A scenario's pipeline could not be built or updated.
     #[error("scenario {scenario}: {source}")]
-    Belief {
-        /// Which scenario.
+    Pipeline {
+        /// The scenario's position in the suite.
         scenario: usize,
-        /// Why.
-        source: crate::belief::BeliefError,
+        /// What went wrong.
+        source: PipelineError,
     },
     /// No planners or no scenarios.
     #[error("{0}")]
     Empty(&'static str),
-}
-
-/// The solved QMDP components, shared by every scenario with the same control and route.
-#[derive(Default)]
-pub struct QmdpCache {
-    solved: Mutex<HashMap<(Control, Route), SolvedComponents>>,
-}
-
-/// The vehicle and pedestrian components, solved.
-type SolvedComponents = Arc<Vec<ValueIteration>>;
-
-impl QmdpCache {
-    /// The solved components for `model`'s control and route, solving them on first use.
-    pub fn get(
-        &self,
-        model: &RowModel,
-        config: &QmdpConfig,
-    ) -> Result<Arc<Vec<ValueIteration>>, PlanError> {
-        let key = (model.context.control, model.context.ego_route);
-        if let Some(v) = self.solved.lock().expect("no poisoning").get(&key) {
-            return Ok(v.clone());
-        }
-        let d = RowDecomposition::new(model);
-        let solved = Arc::new(vec![
-            FactoredQmdpPlanner::<RowDecomposition>::solve_component(&d.vehicle, config)?,
-            FactoredQmdpPlanner::<RowDecomposition>::solve_component(&d.pedestrian, config)?,
-        ]);
-        self.solved
-            .lock()
-            .expect("no poisoning")
-            .insert(key, solved.clone());
-        Ok(solved)
-    }
-}
-
-/// Builds planner `kind` for a session of `model`, seeded with `seed` (`None` for the
-/// oracle reference, which needs no planner).
-pub fn build_planner(
-    kind: PlannerKind,
-    model: &RowModel,
-    settings: &PlannerSettings,
-    cache: &QmdpCache,
-    seed: u64,
-) -> Result<Option<Box<dyn Planner<RowModel> + Send>>, PlanError> {
-    Ok(Some(match kind {
-        PlannerKind::Oracle => return Ok(None),
-        PlannerKind::Fsm => Box::new(FsmPlanner::default()),
-        PlannerKind::Qmdp => Box::new(FactoredQmdpPlanner::new(
-            cache.get(model, &settings.qmdp)?,
-            RowDecomposition::new(model),
-            settings.qmdp.clone(),
-        )?),
-        PlannerKind::Pomcp => Box::new(PomcpPlanner::with_policy(
-            model,
-            PomcpConfig {
-                seed,
-                ..settings.pomcp.clone()
-            },
-            OracleRollout,
-        )?),
-        PlannerKind::Despot => Box::new(DespotPlanner::new(
-            DespotConfig {
-                seed,
-                ..settings.despot.clone()
-            },
-            MajorityOraclePolicy,
-            ClearingUpperBound,
-        )?),
-    }))
 }
 
 /// The model of a scenario's session.
@@ -432,53 +280,6 @@ pub fn reference_run(scenario: &Scenario, config: &SimConfig) -> Vec<Option<f64>
     sim.world.vehicles.iter().map(|v| v.cleared_at).collect()
 }
 
-/// The oracle reference's "decision": the label itself, with the true intents.
-fn oracle_decision(
-    label: Option<&oracle::Label>,
-    model: &RowModel,
-    world: &crate::sim::world::World,
-) -> Decision<RowAction> {
-    use crate::planners::{ActionValue, ConfidenceBasis, IntentMarginal, SearchStats, StopReason};
-    let action = label.map_or(RowAction::Go, |l| l.action);
-    let intents = label
-        .map(|l| {
-            l.intents
-                .iter()
-                .filter_map(|(id, intent)| {
-                    let mut probabilities = vec![0.0; Intent::ALL.len()];
-                    probabilities[*intent as usize] = 1.0;
-                    Some(IntentMarginal {
-                        subject: model.slot_of(world.vehicles[*id].approach)?,
-                        presence: 1.0,
-                        probabilities,
-                    })
-                })
-                .collect()
-        })
-        .unwrap_or_default();
-    Decision {
-        action,
-        confidence: 1.0,
-        confidence_basis: ConfidenceBasis::OracleMass,
-        action_values: RowAction::ALL
-            .iter()
-            .map(|a| ActionValue {
-                action: *a,
-                value: None,
-                visits: 0,
-            })
-            .collect(),
-        intents,
-        stats: SearchStats {
-            simulations: 0,
-            depth_reached: 0,
-            tree_nodes: 0,
-            elapsed: Duration::ZERO,
-            stop: StopReason::Converged,
-        },
-    }
-}
-
 fn predicted(decision: &Decision<RowAction>, slot: usize) -> Option<Intent> {
     decision
         .intents
@@ -488,8 +289,48 @@ fn predicted(decision: &Decision<RowAction>, slot: usize) -> Option<Intent> {
         .map(|i| Intent::ALL[i])
 }
 
-/// Runs one scenario under one planner.
+/// Runs one scenario in one column.
 pub fn run_scenario(
+    scenario: &Scenario,
+    column: Column,
+    config: &SuiteConfig,
+    conflicts: Arc<ConflictTable>,
+    cache: &QmdpCache,
+    reference: &[Option<f64>],
+) -> Result<ScenarioRecord, SuiteError> {
+    match column.planner() {
+        Some(kind) => run_planner(scenario, kind, config, conflicts, cache, reference),
+        None => Ok(run_oracle(scenario, config, reference)),
+    }
+}
+
+/// The oracle column: the oracle's label drives the ego, and its true intents are the
+/// predictions.
+fn run_oracle(
+    scenario: &Scenario,
+    config: &SuiteConfig,
+    reference: &[Option<f64>],
+) -> ScenarioRecord {
+    let mut world = ClosedLoop::new(scenario, config);
+    while world.next_decision() {
+        let (action, truth): (RowAction, Vec<(Approach, Intent)>) = match world.label() {
+            Some(l) => (
+                l.action,
+                l.intents
+                    .iter()
+                    .map(|(id, intent)| (world.world().vehicles[*id].approach, *intent))
+                    .collect(),
+            ),
+            None => (RowAction::Go, Vec::new()),
+        };
+        let predicted = |a: Approach| truth.iter().find(|(b, _)| *b == a).map(|(_, i)| *i);
+        world.apply(DecisionRecord::acted(action), &predicted);
+    }
+    world.finish(Column::Oracle, reference)
+}
+
+/// A planner's column: the scenario's frames through the session pipeline.
+fn run_planner(
     scenario: &Scenario,
     kind: PlannerKind,
     config: &SuiteConfig,
@@ -497,23 +338,13 @@ pub fn run_scenario(
     cache: &QmdpCache,
     reference: &[Option<f64>],
 ) -> Result<ScenarioRecord, SuiteError> {
-    let model = scenario_model(scenario, &config.model, conflicts);
-    let seed = scenario.seed;
-    let setup = PipelineSetup {
-        settings: &config.planners,
-        filter: config.filter.clone(),
-        cache,
-        layout: &config.sim.layout,
-        step_seconds: config.perception.step_seconds,
-        fusion: &config.fusion,
+    let failed = |source| SuiteError::Pipeline {
+        scenario: scenario.index,
+        source,
     };
-    let mut pipeline = SessionPipeline::new(kind, model, seed, &setup).map_err(|e| match e {
-        PipelineError::Planner { planner, source } => SuiteError::Planner { planner, source },
-        PipelineError::Belief(source) => SuiteError::Belief {
-            scenario: scenario.index,
-            source,
-        },
-    })?;
+    let model = scenario_model(scenario, &config.session.model, conflicts);
+    let mut pipeline =
+        SessionPipeline::new(kind, model, scenario.seed, &config.session, cache).map_err(failed)?;
     let mut world = ClosedLoop::new(scenario, config);
     while world.next_decision() {
         let obs = match config.perception_path {
@@ -523,46 +354,17 @@ pub fn run_scenario(
                 pipeline.perceive(&frame)
             }
         };
-        let label = world.label().cloned();
-        let result = {
-            let w = world.world();
-            pipeline
-                .step(
-                    &obs,
-                    w.time,
-                    Some(&|model: &RowModel| oracle_decision(label.as_ref(), model, w)),
-                )
-                .map_err(|source| SuiteError::Belief {
-                    scenario: scenario.index,
-                    source,
-                })?
-        };
+        let result = pipeline
+            .step(&obs, world.world().time)
+            .map_err(|e| failed(PipelineError::Belief(e)))?;
         let model = pipeline.model();
         let predicted_of = |a: Approach| {
             let slot = model.slot_of(a)?;
             result.decision.as_ref().and_then(|d| predicted(d, slot))
         };
-        let decision = DecisionRecord {
-            latency_s: result.plan_s,
-            belief_update_s: result.update.seconds,
-            belief_recovered: result.update.recovered,
-            fallback: result.fallback.as_ref().map(|f| f.to_string()),
-            ..match &result.decision {
-                Some(d) => DecisionRecord {
-                    confidence: d.confidence,
-                    action_values: d.action_values.iter().map(|v| v.value).collect(),
-                    simulations: d.stats.simulations,
-                    ..DecisionRecord::acted(result.action)
-                },
-                None => DecisionRecord {
-                    confidence: 0.0,
-                    ..DecisionRecord::acted(result.action)
-                },
-            }
-        };
-        world.apply(decision, &predicted_of);
+        world.apply(DecisionRecord::of_step(&result), &predicted_of);
     }
-    Ok(world.finish(kind, reference))
+    Ok(world.finish(kind.into(), reference))
 }
 
 /// Runs every planner on every scenario on `jobs` threads, calling `progress` after each
@@ -570,7 +372,7 @@ pub fn run_scenario(
 pub fn run_suite(
     seed: &str,
     scenarios: Vec<Scenario>,
-    planners: &[PlannerKind],
+    planners: &[Column],
     config: &SuiteConfig,
     jobs: usize,
     progress: &(dyn Fn() + Sync),
@@ -583,7 +385,7 @@ pub fn run_suite(
     }
     let conflicts = Arc::new(ConflictTable::new(&config.sim.layout));
     let cache = QmdpCache::default();
-    let work: Vec<(usize, PlannerKind)> = (0..scenarios.len())
+    let work: Vec<(usize, Column)> = (0..scenarios.len())
         .flat_map(|i| planners.iter().map(move |p| (i, *p)))
         .collect();
     let next = std::sync::atomic::AtomicUsize::new(0);

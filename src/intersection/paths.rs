@@ -200,6 +200,7 @@ pub fn conflict(a: &Path, b: &Path) -> Option<ConflictPoint> {
 /// The conflict points of every pair of (approach, route) paths, computed once.
 #[derive(Clone, Debug)]
 pub struct ConflictTable {
+    layout: Layout,
     paths: Vec<Path>,
     points: Vec<Option<ConflictPoint>>,
 }
@@ -224,7 +225,16 @@ impl ConflictTable {
                 });
             }
         }
-        ConflictTable { paths, points }
+        ConflictTable {
+            layout: layout.clone(),
+            paths,
+            points,
+        }
+    }
+
+    /// The layout the paths run through.
+    pub fn layout(&self) -> &Layout {
+        &self.layout
     }
 
     fn key(from: Approach, route: Route) -> usize {

@@ -2,10 +2,11 @@
 //! serves them as JSON as they are, and the gRPC layer translates them to and from the
 //! protobuf messages.
 
-use crate::eval::suite::PlannerKind;
-use crate::intersection::Control;
-use crate::intersection::{Approach, Route};
-use crate::pomdp::right_of_way::RowAction;
+use crate::intersection::{Approach, Control, Intent, Route};
+use crate::pipeline::{PlannerKind, SessionPipeline, StepResult};
+use crate::planners::{IntentMarginal, intent_marginals};
+use crate::pomdp::right_of_way::state::VEHICLE_SLOTS;
+use crate::pomdp::right_of_way::{RowAction, RowModel};
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
@@ -79,9 +80,9 @@ pub struct RoadUserIntent {
 
 impl RoadUserIntent {
     /// The most likely intent (ties to the lower class, as the planners break them).
-    pub fn most_likely(&self) -> Option<crate::intersection::Intent> {
+    pub fn most_likely(&self) -> Option<Intent> {
         crate::planners::argmax([self.yield_, self.proceed, self.turn_across])
-            .map(|k| crate::intersection::Intent::ALL[k])
+            .map(|k| Intent::ALL[k])
     }
 }
 
@@ -188,4 +189,132 @@ pub struct ClosedSession {
     pub session_id: String,
     /// Frames it decided.
     pub frames: u64,
+}
+
+impl RoadUserIntent {
+    /// The road user in slot `m.subject` of `model`, from the belief's intent marginal
+    /// (`None` where the marginal is not over the three intents).
+    pub fn of(model: &RowModel, m: &IntentMarginal) -> Option<Self> {
+        if m.subject >= VEHICLE_SLOTS || m.probabilities.len() != Intent::ALL.len() {
+            return None;
+        }
+        Some(RoadUserIntent {
+            approach: model.slot_approach(m.subject),
+            presence: m.presence,
+            yield_: m.probabilities[Intent::Yield as usize],
+            proceed: m.probabilities[Intent::Proceed as usize],
+            turn_across: m.probabilities[Intent::Turn as usize],
+        })
+    }
+}
+
+impl BeliefSummary {
+    /// The summary of `pipeline`'s belief (`None` before its first frame): one entry per
+    /// other approach, with presence 0 where no particle has a road user there.
+    pub fn of(pipeline: &SessionPipeline) -> Option<Self> {
+        let filter = pipeline.belief()?;
+        let particles = filter.particles();
+        let model = pipeline.model();
+        let marginals = intent_marginals(model, particles);
+        let road_users = (0..VEHICLE_SLOTS)
+            .map(|k| {
+                marginals
+                    .iter()
+                    .find(|m| m.subject == k)
+                    .and_then(|m| RoadUserIntent::of(model, m))
+                    .unwrap_or(RoadUserIntent {
+                        approach: model.slot_approach(k),
+                        presence: 0.0,
+                        yield_: 0.0,
+                        proceed: 0.0,
+                        turn_across: 0.0,
+                    })
+            })
+            .collect();
+        let slippery: f64 = particles
+            .states()
+            .iter()
+            .zip(particles.weights())
+            .filter(|(s, _)| s.slippery)
+            .map(|(_, w)| w)
+            .sum();
+        Some(BeliefSummary {
+            particles: particles.states().len() as u32,
+            effective_sample_size: particles.effective_sample_size(),
+            slippery: slippery
+                / particles
+                    .weights()
+                    .iter()
+                    .sum::<f64>()
+                    .max(f64::MIN_POSITIVE),
+            road_users,
+            last_action: pipeline.last_action(),
+        })
+    }
+}
+
+impl DecisionOut {
+    /// The answer to frame `index` from a pipeline step: the planner's decision with its
+    /// values, intents and reason, or the step's own fallback, flagged degraded.
+    pub fn from_step(
+        index: u64,
+        pipeline: &SessionPipeline,
+        step: &StepResult,
+        timings: StageTimings,
+    ) -> Self {
+        match (&step.decision, &step.fallback) {
+            (Some(d), None) => DecisionOut {
+                frame_index: index,
+                action: step.action,
+                confidence: d.confidence,
+                action_values: d
+                    .action_values
+                    .iter()
+                    .map(|v| ActionValueOut {
+                        action: v.action,
+                        value: v.value,
+                        visits: v.visits,
+                    })
+                    .collect(),
+                intents: d
+                    .intents
+                    .iter()
+                    .filter_map(|m| RoadUserIntent::of(pipeline.model(), m))
+                    .collect(),
+                reason: format!(
+                    "{} recommends {} with confidence {:.2}",
+                    pipeline.kind().title(),
+                    d.action.label(),
+                    d.confidence
+                ),
+                degraded: false,
+                timings,
+                simulations: d.stats.simulations,
+            },
+            (_, fallback) => DecisionOut::fallback(
+                index,
+                step.action,
+                fallback
+                    .as_ref()
+                    .map_or_else(String::new, |f| f.to_string()),
+                timings,
+            ),
+        }
+    }
+
+    /// A conservative answer to frame `index` (never GO), flagged degraded, with
+    /// confidence 0 and the reason it is one.
+    pub fn fallback(index: u64, action: RowAction, reason: String, timings: StageTimings) -> Self {
+        DecisionOut {
+            frame_index: index,
+            action,
+            confidence: 0.0,
+            action_values: Vec::new(),
+            intents: Vec::new(),
+            reason,
+            degraded: true,
+            timings,
+            simulations: 0,
+        }
+    }
 }

@@ -3,166 +3,24 @@
 //! this.
 
 use super::api::{
-    ActionValueOut, BeliefSummary, ClosedSession, CreateSession, DecisionOut, IntersectionContext,
-    PlannerInfo, RoadUserIntent, SessionInfo, SessionSettings, StageTimings,
+    BeliefSummary, ClosedSession, CreateSession, DecisionOut, PlannerInfo, SessionInfo,
+    SessionSettings, StageTimings,
 };
+use super::error::ServiceError;
 use super::limits::FrameRateLimit;
 use super::metrics::{DecisionLabels, PlannerLabels, ServiceMetrics};
-use crate::belief::ParticleFilterConfig;
-use crate::eval::suite::{PlannerKind, PlannerSettings, QmdpCache, SuiteConfig};
-use crate::intersection::Control;
-use crate::intersection::Intent;
-use crate::intersection::IntersectionMap;
-use crate::intersection::zones::FAR;
-use crate::intersection::{Approach, ConflictTable, Route};
-use crate::pipeline::{
-    DEFAULT_STALENESS_S, Fallback, PipelineSetup, SessionPipeline, fallback_action,
-};
-use crate::planners::{Budget, Decision};
-use crate::pomdp::right_of_way::state::RowState;
+use super::settings::{self, CoreConfig};
+use crate::intersection::{Approach, ConflictTable, Control, Layout, Route};
+use crate::pipeline::{Fallback, PlannerKind, QmdpCache, SessionDefaults, SessionPipeline};
 use crate::pomdp::right_of_way::{RowAction, RowContext, RowModel};
-use crate::sensors::{Frame, FrameError, FrameLimits};
+use crate::sensors::Frame;
 use rand::RngExt;
-use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tokio::sync::oneshot;
 use tracing::Instrument;
-
-/// Settings of the core.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct CoreConfig {
-    /// Most open sessions.
-    pub max_sessions: usize,
-    /// Sessions idle for longer than this are closed, seconds.
-    pub idle_timeout_s: f64,
-    /// Default time allowed per frame, milliseconds.
-    pub deadline_ms: f64,
-    /// With no perception data for longer than this, decisions fall back, seconds.
-    pub staleness_s: f64,
-    /// Threads of the planning pool (0: one per core).
-    pub compute_threads: usize,
-    /// Bounds on a frame.
-    pub frame_limits: FrameLimits,
-    /// Most frames a second one session may send, over every stream and call (0: no
-    /// limit); a frame above it is rejected and changes nothing.
-    pub frame_rate_hz: f64,
-    /// Frames a session may send at once above the rate before the limit applies.
-    pub frame_burst: u32,
-    /// Longest a request may take inside the service (opening a session, deciding on a
-    /// frame, queueing included), seconds; past it the request fails and changes nothing.
-    pub request_timeout_s: f64,
-    /// Solve QMDP's components for every control and route at start (about 2 s of CPU
-    /// each), reporting not ready until done, so that no session waits for them.
-    pub warm_up: bool,
-}
-
-impl Default for CoreConfig {
-    fn default() -> Self {
-        CoreConfig {
-            max_sessions: 4096,
-            idle_timeout_s: 300.0,
-            deadline_ms: 50.0,
-            staleness_s: DEFAULT_STALENESS_S,
-            compute_threads: 0,
-            frame_limits: FrameLimits::default(),
-            frame_rate_hz: 200.0,
-            frame_burst: 200,
-            request_timeout_s: 30.0,
-            warm_up: true,
-        }
-    }
-}
-
-impl CoreConfig {
-    /// Checks the numbers a config file or flag could make unusable.
-    pub fn check(&self) -> Result<(), ServiceError> {
-        let bad = |field: &str, v: f64, want: &str| {
-            Err(ServiceError::InvalidArgument(format!(
-                "core.{field}: {v} is not {want}"
-            )))
-        };
-        if !(self.frame_rate_hz.is_finite() && self.frame_rate_hz >= 0.0) {
-            return bad("frame_rate_hz", self.frame_rate_hz, "a finite number >= 0");
-        }
-        for (field, v) in [
-            ("request_timeout_s", self.request_timeout_s),
-            ("idle_timeout_s", self.idle_timeout_s),
-            ("deadline_ms", self.deadline_ms),
-        ] {
-            if !(v.is_finite() && v > 0.0 && v <= 1e6) {
-                return bad(field, v, "a finite number in (0, 1e6]");
-            }
-        }
-        Ok(())
-    }
-}
-
-/// What a request can fail with; each maps to one gRPC status and one HTTP status.
-#[derive(Clone, Debug, PartialEq, thiserror::Error)]
-pub enum ServiceError {
-    /// The request is malformed; the message names the field.
-    #[error("{0}")]
-    InvalidArgument(String),
-    /// No such session.
-    #[error("no session {0:?}")]
-    NotFound(String),
-    /// A limit on open work was reached (sessions).
-    #[error("{0}")]
-    ResourceExhausted(String),
-    /// A session sent frames faster than its rate limit.
-    #[error(
-        "frame rate above the limit of {rate_hz} frames/s (burst {burst}); retry in {retry_after_s:.3} s"
-    )]
-    RateLimited {
-        /// The limit, frames a second.
-        rate_hz: f64,
-        /// The burst allowed.
-        burst: u32,
-        /// Seconds until a frame would be accepted.
-        retry_after_s: f64,
-    },
-    /// A request is larger than a limit (points, objects, bytes).
-    #[error("{0}")]
-    TooLarge(String),
-    /// A request took longer than the request timeout.
-    #[error("the request took longer than the request timeout of {0} s")]
-    Timeout(f64),
-    /// The service is shutting down.
-    #[error("the service is shutting down")]
-    Unavailable,
-    /// A fault of ours.
-    #[error("internal error: {0}")]
-    Internal(String),
-}
-
-impl ServiceError {
-    /// The stable code, as REST bodies and metrics carry it.
-    pub fn code(&self) -> &'static str {
-        match self {
-            ServiceError::InvalidArgument(_) => "invalid_argument",
-            ServiceError::NotFound(_) => "not_found",
-            ServiceError::ResourceExhausted(_)
-            | ServiceError::TooLarge(_)
-            | ServiceError::RateLimited { .. } => "resource_exhausted",
-            ServiceError::Timeout(_) => "deadline_exceeded",
-            ServiceError::Unavailable => "unavailable",
-            ServiceError::Internal(_) => "internal",
-        }
-    }
-}
-
-impl From<FrameError> for ServiceError {
-    fn from(e: FrameError) -> Self {
-        match e {
-            FrameError::TooMany { .. } => ServiceError::TooLarge(format!("frame.{e}")),
-            _ => ServiceError::InvalidArgument(format!("frame.{e}")),
-        }
-    }
-}
 
 /// What a session holds between frames.
 struct SessionState {
@@ -171,12 +29,44 @@ struct SessionState {
     last_timestamp: Option<f64>,
 }
 
+impl SessionState {
+    /// Runs frame `index` through the pipeline (fusion, perception, belief, planner) and
+    /// answers it; the frame counts as decided whatever the outcome.
+    fn decide(
+        &mut self,
+        frame: &Frame,
+        index: u64,
+        validate_ms: f64,
+    ) -> Result<DecisionOut, ServiceError> {
+        let t0 = Instant::now();
+        let obs = tracing::info_span!("perception").in_scope(|| self.pipeline.perceive(frame));
+        let perception_ms = ms(t0.elapsed().as_secs_f64());
+        let result = self.pipeline.step(&obs, frame.timestamp_s);
+        self.frames += 1;
+        self.last_timestamp = Some(frame.timestamp_s);
+        let step = result.map_err(|e| ServiceError::Internal(format!("belief: {e}")))?;
+        let timings = StageTimings {
+            validate_ms,
+            perception_ms,
+            belief_ms: ms(step.update.seconds),
+            plan_ms: ms(step.plan_s),
+            total_ms: 0.0,
+        };
+        Ok(DecisionOut::from_step(
+            index,
+            &self.pipeline,
+            &step,
+            timings,
+        ))
+    }
+}
+
 /// One open session.
 struct Session {
     id: String,
     planner: PlannerKind,
     settings: SessionSettings,
-    context: IntersectionContext,
+    context: super::api::IntersectionContext,
     state: Arc<Mutex<SessionState>>,
     /// Frames queue here, so that one session's frames run in arrival order.
     turn: Arc<tokio::sync::Mutex<()>>,
@@ -196,15 +86,33 @@ impl Session {
             .unwrap_or_else(|e| e.into_inner())
             .elapsed()
     }
+
+    fn state(&self) -> std::sync::MutexGuard<'_, SessionState> {
+        self.state.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// The index `frame` will have and its conservative answer, if its timestamp comes
+    /// after the last frame's (the caller holds the session's turn).
+    fn admit(&self, frame: &Frame) -> Result<(u64, RowAction), ServiceError> {
+        let state = self.state();
+        if let Some(last) = state.last_timestamp
+            && frame.timestamp_s <= last
+        {
+            return Err(ServiceError::InvalidArgument(format!(
+                "frame.timestamp_s: {} is not after the previous frame's {last}",
+                frame.timestamp_s
+            )));
+        }
+        Ok((state.frames, state.pipeline.fallback_for(frame)))
+    }
 }
 
 /// The decision service's core.
 pub struct DecisionService {
     config: CoreConfig,
-    /// The suite's settings (model, belief filter, layout, planner defaults, decision
-    /// interval): sessions decide exactly as the suite does.
-    suite: SuiteConfig,
-    map: IntersectionMap,
+    /// What every session starts from (model, belief filter, planner defaults): sessions
+    /// decide exactly as the suite does.
+    defaults: SessionDefaults,
     conflicts: Arc<ConflictTable>,
     cache: Arc<QmdpCache>,
     pool: rayon::ThreadPool,
@@ -213,156 +121,6 @@ pub struct DecisionService {
     accepting: AtomicBool,
     /// Warm-up jobs still running.
     warming: Arc<std::sync::atomic::AtomicUsize>,
-}
-
-/// Planner defaults, as the suite runs them.
-fn default_settings(
-    kind: PlannerKind,
-    config: &CoreConfig,
-    suite: &SuiteConfig,
-) -> SessionSettings {
-    let p = &suite.planners;
-    let (simulations, max_depth) = match kind {
-        PlannerKind::Pomcp => (p.pomcp.budget.simulations, p.pomcp.max_depth),
-        PlannerKind::Despot => (p.despot.budget.simulations, p.despot.max_depth),
-        _ => (None, 0),
-    };
-    SessionSettings {
-        seed: 0,
-        particles: Some(suite.filter.particles.min(u32::MAX as usize) as u32),
-        simulations: simulations.map(|s| s.min(u32::MAX as u64) as u32),
-        max_depth: (max_depth > 0).then_some(max_depth as u32),
-        exploration: (kind == PlannerKind::Pomcp).then_some(p.pomcp.exploration),
-        scenarios: (kind == PlannerKind::Despot).then_some(p.despot.scenarios as u32),
-        deadline_ms: Some(config.deadline_ms),
-    }
-}
-
-fn check_range<T: PartialOrd + std::fmt::Display + Copy>(
-    field: &str,
-    value: Option<T>,
-    min: T,
-    max: T,
-) -> Result<(), ServiceError> {
-    match value {
-        Some(v) if !(v >= min && v <= max) => Err(ServiceError::InvalidArgument(format!(
-            "settings.{field}: {v} is outside [{min}, {max}]"
-        ))),
-        _ => Ok(()),
-    }
-}
-
-/// Checks `given` and fills its gaps from the defaults of `kind`.
-fn resolve_settings(
-    kind: PlannerKind,
-    given: SessionSettings,
-    config: &CoreConfig,
-    suite: &SuiteConfig,
-) -> Result<SessionSettings, ServiceError> {
-    check_range("particles", given.particles, 1, 20_000)?;
-    check_range("simulations", given.simulations, 1, 100_000)?;
-    check_range("max_depth", given.max_depth, 1, 100)?;
-    check_range("scenarios", given.scenarios, 1, 10_000)?;
-    if let Some(e) = given.exploration
-        && !(e.is_finite() && (0.0..=1e6).contains(&e))
-    {
-        return Err(ServiceError::InvalidArgument(format!(
-            "settings.exploration: {e} is not a finite number in [0, 1e6]"
-        )));
-    }
-    if let Some(d) = given.deadline_ms
-        && !(d.is_finite() && d > 0.0 && d <= 60_000.0)
-    {
-        return Err(ServiceError::InvalidArgument(format!(
-            "settings.deadline_ms: {d} is not a finite number in (0, 60000]"
-        )));
-    }
-    let d = default_settings(kind, config, suite);
-    Ok(SessionSettings {
-        seed: given.seed,
-        particles: given.particles.or(d.particles),
-        simulations: given.simulations.or(d.simulations),
-        max_depth: given.max_depth.or(d.max_depth),
-        exploration: given.exploration.or(d.exploration),
-        scenarios: given.scenarios.or(d.scenarios),
-        deadline_ms: given.deadline_ms.or(d.deadline_ms),
-    })
-}
-
-fn planner_settings(s: &SessionSettings, defaults: &PlannerSettings) -> PlannerSettings {
-    let mut p = defaults.clone();
-    if let Some(n) = s.simulations {
-        p.pomcp.budget = Budget::simulations(n as u64);
-        p.despot.budget = Budget::simulations(n as u64);
-    }
-    if let Some(d) = s.max_depth {
-        p.pomcp.max_depth = d as usize;
-        p.despot.max_depth = d as usize;
-    }
-    if let Some(c) = s.exploration {
-        p.pomcp.exploration = c;
-    }
-    if let Some(k) = s.scenarios {
-        p.despot.scenarios = k as usize;
-    }
-    p
-}
-
-fn intents_of(model: &RowModel, decision: &Decision<RowAction>) -> Vec<RoadUserIntent> {
-    decision
-        .intents
-        .iter()
-        .filter(|m| m.subject < 3 && m.probabilities.len() == Intent::ALL.len())
-        .map(|m| RoadUserIntent {
-            approach: model.slot_approach(m.subject),
-            presence: m.presence,
-            yield_: m.probabilities[Intent::Yield as usize],
-            proceed: m.probabilities[Intent::Proceed as usize],
-            turn_across: m.probabilities[Intent::Turn as usize],
-        })
-        .collect()
-}
-
-fn belief_summary(pipeline: &SessionPipeline) -> Option<BeliefSummary> {
-    let filter = pipeline.belief()?;
-    let particles = filter.particles();
-    let model = pipeline.model();
-    let (states, weights): (&[RowState], &[f64]) = (particles.states(), particles.weights());
-    let total: f64 = weights.iter().sum::<f64>().max(f64::MIN_POSITIVE);
-    let slippery = states
-        .iter()
-        .zip(weights)
-        .filter(|(s, _)| s.slippery)
-        .map(|(_, w)| w)
-        .sum::<f64>()
-        / total;
-    let road_users = (0..3)
-        .map(|k| {
-            let mut mass = [0.0; 3];
-            let mut present = 0.0;
-            for (s, w) in states.iter().zip(weights) {
-                if let Some(i) = model.intent(s, k) {
-                    present += w;
-                    mass[i as usize] += w;
-                }
-            }
-            let p = present.max(f64::MIN_POSITIVE);
-            RoadUserIntent {
-                approach: model.slot_approach(k),
-                presence: present / total,
-                yield_: mass[0] / p,
-                proceed: mass[1] / p,
-                turn_across: mass[2] / p,
-            }
-        })
-        .collect();
-    Some(BeliefSummary {
-        particles: states.len() as u32,
-        effective_sample_size: particles.effective_sample_size(),
-        slippery,
-        road_users,
-        last_action: pipeline.last_action(),
-    })
 }
 
 fn ms(seconds: f64) -> f64 {
@@ -383,8 +141,8 @@ impl DecisionService {
             .thread_name(|i| format!("rowguard-plan-{i}"))
             .build()
             .map_err(|e| ServiceError::Internal(format!("planning pool: {e}")))?;
-        let suite = SuiteConfig::default();
-        let conflicts = Arc::new(ConflictTable::new(&suite.sim.layout));
+        let defaults = SessionDefaults::default();
+        let conflicts = Arc::new(ConflictTable::new(&Layout::default()));
         let cache = Arc::new(QmdpCache::default());
         let warming = Arc::new(std::sync::atomic::AtomicUsize::new(0));
         if config.warm_up {
@@ -396,11 +154,11 @@ impl DecisionService {
                             ego_approach: Approach::South,
                             ego_route: route,
                         },
-                        suite.model.clone(),
+                        defaults.model.clone(),
                         conflicts.clone(),
                     );
                     let (cache, warming) = (cache.clone(), warming.clone());
-                    let qmdp = suite.planners.qmdp.clone();
+                    let qmdp = defaults.planners.qmdp.clone();
                     warming.fetch_add(1, Ordering::SeqCst);
                     pool.spawn(move || {
                         if let Err(e) = cache.get(&model, &qmdp) {
@@ -413,9 +171,8 @@ impl DecisionService {
         }
         Ok(DecisionService {
             warming,
-            map: IntersectionMap::new(&suite.sim.layout),
             conflicts,
-            suite,
+            defaults,
             config,
             cache,
             pool,
@@ -473,14 +230,13 @@ impl DecisionService {
             PlannerKind::Qmdp => "factored QMDP: value iteration per road user, fused",
             PlannerKind::Pomcp => "POMCP: Monte Carlo tree search over particle beliefs",
             PlannerKind::Despot => "DESPOT: search over K sampled scenarios with bounds",
-            PlannerKind::Oracle => "",
         };
         PlannerKind::ALL
             .iter()
             .map(|&k| PlannerInfo {
                 planner: k,
                 description: describe(k).to_string(),
-                defaults: default_settings(k, &self.config, &self.suite),
+                defaults: settings::defaults_for(k, &self.config, &self.defaults),
             })
             .collect()
     }
@@ -518,16 +274,15 @@ impl DecisionService {
                 self.config.max_sessions
             )));
         }
-        if request.planner == PlannerKind::Oracle {
-            return self.fail(ServiceError::InvalidArgument(
-                "planner: oracle is the suite's reference, not a planner; use fsm, qmdp, pomcp or despot".into(),
-            ));
-        }
-        let settings =
-            match resolve_settings(request.planner, request.settings, &self.config, &self.suite) {
-                Ok(s) => s,
-                Err(e) => return self.fail(e),
-            };
+        let settings = match settings::resolve(
+            request.planner,
+            request.settings,
+            &self.config,
+            &self.defaults,
+        ) {
+            Ok(s) => s,
+            Err(e) => return self.fail(e),
+        };
         let c = request.context;
         let model = RowModel::with_conflicts(
             RowContext {
@@ -535,35 +290,15 @@ impl DecisionService {
                 ego_approach: c.ego_approach,
                 ego_route: c.ego_route,
             },
-            self.suite.model.clone(),
+            self.defaults.model.clone(),
             self.conflicts.clone(),
         );
-        let filter = ParticleFilterConfig {
-            particles: settings
-                .particles
-                .map_or(self.suite.filter.particles, |n| n as usize),
-            ..self.suite.filter.clone()
-        };
-        let planners = planner_settings(&settings, &self.suite.planners);
-        let (cache, layout) = (self.cache.clone(), self.suite.sim.layout.clone());
-        let fusion = self.suite.fusion.clone();
-        let step_seconds = self.suite.perception.step_seconds;
-        let (kind, seed, staleness) = (request.planner, settings.seed, self.config.staleness_s);
+        let defaults = settings::session_defaults(&settings, &self.defaults, &self.config);
+        let cache = self.cache.clone();
+        let (kind, seed) = (request.planner, settings.seed);
         let (tx, rx) = oneshot::channel();
         self.pool.spawn(move || {
-            let setup = PipelineSetup {
-                settings: &planners,
-                filter,
-                cache: &cache,
-                layout: &layout,
-                step_seconds,
-                fusion: &fusion,
-            };
-            let built = SessionPipeline::new(kind, model, seed, &setup).map(|mut p| {
-                p.set_staleness(staleness);
-                p
-            });
-            let _ = tx.send(built);
+            let _ = tx.send(SessionPipeline::new(kind, model, seed, &defaults, &cache));
         });
         let pipeline = match rx.await {
             Ok(Ok(p)) => p,
@@ -611,7 +346,7 @@ impl DecisionService {
     }
 
     fn describe(&self, s: &Session) -> SessionInfo {
-        let state = s.state.lock().unwrap_or_else(|e| e.into_inner());
+        let state = s.state();
         SessionInfo {
             session_id: s.id.clone(),
             planner: s.planner,
@@ -620,7 +355,7 @@ impl DecisionService {
             frames: state.frames,
             last_timestamp_s: state.last_timestamp,
             idle_s: s.idle().as_secs_f64(),
-            belief: belief_summary(&state.pipeline),
+            belief: BeliefSummary::of(&state.pipeline),
         }
     }
 
@@ -648,7 +383,7 @@ impl DecisionService {
         };
         match removed {
             Some(s) => {
-                let frames = s.state.lock().unwrap_or_else(|e| e.into_inner()).frames;
+                let frames = s.state().frames;
                 Ok(ClosedSession {
                     session_id: id.to_string(),
                     frames,
@@ -685,7 +420,7 @@ impl DecisionService {
         if let Err(e) = frame.validate(&self.config.frame_limits) {
             return self.fail(e.into());
         }
-        let validate_s = start.elapsed().as_secs_f64();
+        let validate_ms = ms(start.elapsed().as_secs_f64());
         let session = self.session(id)?;
         let allowed = session
             .rate
@@ -701,18 +436,9 @@ impl DecisionService {
         }
         session.touch();
         let turn = session.turn.clone().lock_owned().await;
-        let index = {
-            let state = session.state.lock().unwrap_or_else(|e| e.into_inner());
-            if let Some(last) = state.last_timestamp
-                && frame.timestamp_s <= last
-            {
-                drop(state);
-                return self.fail(ServiceError::InvalidArgument(format!(
-                    "frame.timestamp_s: {} is not after the previous frame's {last}",
-                    frame.timestamp_s
-                )));
-            }
-            state.frames
+        let (index, fallback) = match session.admit(&frame) {
+            Ok(admitted) => admitted,
+            Err(e) => return self.fail(e),
         };
         let span = tracing::info_span!(
             "frame",
@@ -723,147 +449,91 @@ impl DecisionService {
             degraded = tracing::field::Empty,
         );
         let (tx, mut rx) = oneshot::channel::<Result<DecisionOut, ServiceError>>();
-        let state = session.state.clone();
-        let ego_zone = self
-            .map
-            .zone(self.map.locate((frame.ego.x, frame.ego.y)))
-            .unwrap_or(FAR);
-        let job_span = span.clone();
+        let (state, job_span) = (session.state.clone(), span.clone());
         self.pool.spawn(move || {
             let _turn = turn;
             let _enter = job_span.enter();
             let mut state = state.lock().unwrap_or_else(|e| e.into_inner());
-            let t0 = Instant::now();
-            let obs =
-                tracing::info_span!("perception").in_scope(|| state.pipeline.perceive(&frame));
-            let perception_s = t0.elapsed().as_secs_f64();
-            let result = state.pipeline.step(&obs, frame.timestamp_s, None);
-            state.frames += 1;
-            state.last_timestamp = Some(frame.timestamp_s);
-            let out = match result {
-                Ok(r) => {
-                    let (reason, confidence, values, intents, simulations) =
-                        match (&r.decision, &r.fallback) {
-                            (Some(d), None) => (
-                                format!(
-                                    "{} recommends {} with confidence {:.2}",
-                                    state.pipeline.kind().title(),
-                                    d.action.label(),
-                                    d.confidence
-                                ),
-                                d.confidence,
-                                d.action_values
-                                    .iter()
-                                    .map(|v| ActionValueOut {
-                                        action: v.action,
-                                        value: v.value,
-                                        visits: v.visits,
-                                    })
-                                    .collect(),
-                                intents_of(state.pipeline.model(), d),
-                                d.stats.simulations,
-                            ),
-                            (_, f) => (
-                                f.as_ref().map_or_else(String::new, |f| f.to_string()),
-                                0.0,
-                                Vec::new(),
-                                Vec::new(),
-                                0,
-                            ),
-                        };
-                    Ok(DecisionOut {
-                        frame_index: index,
-                        action: r.action,
-                        confidence,
-                        action_values: values,
-                        intents,
-                        reason,
-                        degraded: r.fallback.is_some(),
-                        timings: StageTimings {
-                            validate_ms: ms(validate_s),
-                            perception_ms: ms(perception_s),
-                            belief_ms: ms(r.update.seconds),
-                            plan_ms: ms(r.plan_s),
-                            total_ms: 0.0,
-                        },
-                        simulations,
-                    })
-                }
-                Err(e) => Err(ServiceError::Internal(format!("belief: {e}"))),
-            };
-            if let Err(Ok(late)) = tx.send(out) {
+            if let Err(Ok(_late)) = tx.send(state.decide(&frame, index, validate_ms)) {
                 // The caller gave up at the deadline and told the driver the fallback:
                 // the next belief update must condition on that, not on this.
-                drop(late);
-                state.pipeline.commit(fallback_action(ego_zone));
+                state.pipeline.commit(fallback);
             }
         });
-        let waited = tokio::time::timeout(session.deadline, &mut rx)
+        let outcome = match tokio::time::timeout(session.deadline, &mut rx)
             .instrument(span.clone())
-            .await;
-        let outcome = match waited {
+            .await
+        {
             Ok(Ok(r)) => r,
             Ok(Err(_)) => Err(ServiceError::Internal("the planning job was lost".into())),
             Err(_) => {
                 rx.close();
-                match rx.try_recv() {
-                    Ok(r) => r,
-                    Err(_) => {
-                        self.metrics
-                            .deadline_misses
-                            .get_or_create(&PlannerLabels {
-                                planner: session.planner.name().to_string(),
-                            })
-                            .inc();
-                        let f = Fallback::DeadlineMissed {
-                            deadline_ms: ms(session.deadline.as_secs_f64()),
-                        };
-                        Ok(DecisionOut {
-                            frame_index: index,
-                            action: fallback_action(ego_zone),
-                            confidence: 0.0,
-                            action_values: Vec::new(),
-                            intents: Vec::new(),
-                            reason: f.to_string(),
-                            degraded: true,
-                            timings: StageTimings {
-                                validate_ms: ms(validate_s),
-                                ..StageTimings::default()
-                            },
-                            simulations: 0,
-                        })
-                    }
-                }
+                rx.try_recv()
+                    .unwrap_or_else(|_| Ok(self.missed(&session, index, fallback, validate_ms)))
             }
         };
         session.touch();
         match outcome {
-            Ok(mut d) => {
-                d.timings.total_ms = ms(start.elapsed().as_secs_f64());
-                let t = &d.timings;
-                for (stage, v) in [
-                    ("validate", t.validate_ms),
-                    ("perception", t.perception_ms),
-                    ("belief", t.belief_ms),
-                    ("plan", t.plan_ms),
-                    ("total", t.total_ms),
-                ] {
-                    self.metrics.stage(stage, v / 1e3);
-                }
-                self.metrics
-                    .decisions
-                    .get_or_create(&DecisionLabels {
-                        planner: session.planner.name().to_string(),
-                        action: d.action.label().to_string(),
-                        degraded: d.degraded.to_string(),
-                    })
-                    .inc();
-                span.record("frame_index", d.frame_index);
-                span.record("action", d.action.label());
-                span.record("degraded", d.degraded);
-                Ok(d)
-            }
+            Ok(d) => Ok(self.delivered(&session, d, start, &span)),
             Err(e) => self.fail(e),
         }
+    }
+
+    /// The answer to frame `index` when the planner missed the session's deadline.
+    fn missed(
+        &self,
+        session: &Session,
+        index: u64,
+        fallback: RowAction,
+        validate_ms: f64,
+    ) -> DecisionOut {
+        self.metrics
+            .deadline_misses
+            .get_or_create(&PlannerLabels {
+                planner: session.planner.name().to_string(),
+            })
+            .inc();
+        let reason = Fallback::DeadlineMissed {
+            deadline_ms: ms(session.deadline.as_secs_f64()),
+        };
+        let timings = StageTimings {
+            validate_ms,
+            ..StageTimings::default()
+        };
+        DecisionOut::fallback(index, fallback, reason.to_string(), timings)
+    }
+
+    /// Stamps the total time on a decision and counts it in the metrics and the frame's
+    /// span.
+    fn delivered(
+        &self,
+        session: &Session,
+        mut d: DecisionOut,
+        start: Instant,
+        span: &tracing::Span,
+    ) -> DecisionOut {
+        d.timings.total_ms = ms(start.elapsed().as_secs_f64());
+        let t = &d.timings;
+        for (stage, v) in [
+            ("validate", t.validate_ms),
+            ("perception", t.perception_ms),
+            ("belief", t.belief_ms),
+            ("plan", t.plan_ms),
+            ("total", t.total_ms),
+        ] {
+            self.metrics.stage(stage, v / 1e3);
+        }
+        self.metrics
+            .decisions
+            .get_or_create(&DecisionLabels {
+                planner: session.planner.name().to_string(),
+                action: d.action.label().to_string(),
+                degraded: d.degraded.to_string(),
+            })
+            .inc();
+        span.record("frame_index", d.frame_index);
+        span.record("action", d.action.label());
+        span.record("degraded", d.degraded);
+        d
     }
 }

@@ -5,11 +5,12 @@ use super::api::{
     ActionValueOut, BeliefSummary, CreateSession, DecisionOut, IntersectionContext, PlannerInfo,
     RoadUserIntent, SessionInfo, SessionSettings,
 };
-use super::core::{DecisionService, ServiceError};
+use super::core::DecisionService;
+use super::error::ServiceError;
 use super::proto as pb;
-use crate::eval::suite::PlannerKind;
 use crate::intersection::Control;
 use crate::intersection::{Approach, Route};
+use crate::pipeline::PlannerKind;
 use crate::pomdp::right_of_way::RowAction;
 use crate::sensors::{
     CameraBox, CameraFrame, EgoState, Frame, LidarBatch, ObjectClass, ObjectList, PointField,
@@ -58,7 +59,6 @@ fn planner_to(k: PlannerKind) -> pb::Planner {
         PlannerKind::Qmdp => pb::Planner::Qmdp,
         PlannerKind::Pomcp => pb::Planner::Pomcp,
         PlannerKind::Despot => pb::Planner::Despot,
-        PlannerKind::Oracle => pb::Planner::Unspecified,
     }
 }
 

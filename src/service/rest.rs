@@ -6,7 +6,8 @@ use super::api::{
     PlannerInfo, RoadUserIntent, SessionInfo, SessionSettings, StageTimings,
 };
 use super::auth::{BearerAuth, require_bearer};
-use super::core::{DecisionService, ServiceError};
+use super::core::DecisionService;
+use super::error::ServiceError;
 use crate::sensors::Frame;
 use axum::extract::rejection::JsonRejection;
 use axum::extract::{DefaultBodyLimit, Path, State};

@@ -2,10 +2,12 @@
 //! limits, idle expiry, and graceful shutdown.
 
 use super::auth::BearerAuth;
-use super::core::{CoreConfig, DecisionService, ServiceError};
+use super::core::DecisionService;
+use super::error::ServiceError;
 use super::grpc::GrpcService;
 use super::proto::decision_service_server::DecisionServiceServer;
 use super::rest;
+use super::settings::CoreConfig;
 use super::tls::{ServerIdentity, TlsError, TlsSettings};
 use serde::{Deserialize, Serialize};
 use std::net::SocketAddr;

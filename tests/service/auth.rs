@@ -2,7 +2,7 @@
 //! UNAUTHENTICATED / 401 and nothing more; with it, everything works; health stays open.
 
 use super::common;
-use rowguard::eval::suite::PlannerKind;
+use rowguard::pipeline::PlannerKind;
 use rowguard::service::grpc::create_session_to;
 use rowguard::service::proto as pb;
 use rowguard::service::server::ServeConfig;

@@ -1,13 +1,13 @@
 //! Helpers shared by the service tests: a real server on loopback ports, clients, frames.
 
-use rowguard::eval::suite::PlannerKind;
 use rowguard::intersection::Control;
 use rowguard::intersection::{Approach, Route};
+use rowguard::pipeline::PlannerKind;
 use rowguard::service::api::{CreateSession, IntersectionContext, SessionSettings};
-use rowguard::service::core::CoreConfig;
 use rowguard::service::proto as pb;
 use rowguard::service::proto::decision_service_client::DecisionServiceClient;
 use rowguard::service::server::{self, RunningServer, ServeConfig};
+use rowguard::service::settings::CoreConfig;
 use tonic::transport::Channel;
 
 /// A server on ephemeral loopback ports.

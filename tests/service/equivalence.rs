@@ -3,18 +3,24 @@
 
 use super::common;
 use rowguard::eval::closed_loop::{ClosedLoop, DecisionRecord};
-use rowguard::eval::suite::{self, PerceptionPath, PlannerKind, SuiteConfig};
+use rowguard::eval::suite::{self, Column, PerceptionPath, SuiteConfig};
+use rowguard::pipeline::PlannerKind;
 use rowguard::pomdp::right_of_way::RowAction;
 use rowguard::service::api::DecisionOut;
-use rowguard::service::core::CoreConfig;
 use rowguard::service::grpc::{action_from, create_session_to, frame_to};
 use rowguard::service::proto as pb;
+use rowguard::service::settings::CoreConfig;
 use rowguard::sim::scenario::{self as scenarios, GeneratorConfig, Scenario, SuiteSeed};
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
 
 /// What is compared: the action, the confidence and the action values, bit for bit.
 type Step = (RowAction, u64, Vec<Option<u64>>);
+
+/// The planner of a suite record (these runs have no oracle column).
+fn planner_of(record: &suite::ScenarioRecord) -> PlannerKind {
+    record.planner.planner().expect("a planner column")
+}
 
 fn request(scenario: &Scenario, planner: PlannerKind) -> rowguard::service::api::CreateSession {
     let mut r = ClosedLoop::session_request(scenario, planner);
@@ -142,7 +148,7 @@ async fn the_service_decides_as_the_suite_does() {
     let run = suite::run_suite(
         "paper60",
         chosen.clone(),
-        &PlannerKind::ALL,
+        &Column::PLANNERS,
         &config,
         2,
         &|| {},
@@ -167,13 +173,13 @@ async fn the_service_decides_as_the_suite_does() {
             })
             .collect();
         assert!(!expected.is_empty());
-        let grpc = over_grpc(&server, scenario, record.planner, &config).await;
+        let grpc = over_grpc(&server, scenario, planner_of(record), &config).await;
         assert_eq!(
             grpc, expected,
             "gRPC, scenario {} {:?}",
             record.scenario, record.planner
         );
-        let rest = over_rest(&server, scenario, record.planner, &config).await;
+        let rest = over_rest(&server, scenario, planner_of(record), &config).await;
         assert_eq!(
             rest, expected,
             "REST, scenario {} {:?}",
@@ -193,7 +199,7 @@ async fn camera_and_lidar_frames_are_decided_as_the_suite_does() {
         perception_path: PerceptionPath::Sensors,
         ..SuiteConfig::default()
     };
-    let planners = [PlannerKind::Qmdp, PlannerKind::Despot];
+    let planners = [PlannerKind::Qmdp.into(), PlannerKind::Despot.into()];
     let run = suite::run_suite("paper60", chosen.clone(), &planners, &config, 2, &|| {}).unwrap();
     let server = common::start(CoreConfig::default()).await;
     let mut compared = 0;
@@ -218,13 +224,13 @@ async fn camera_and_lidar_frames_are_decided_as_the_suite_does() {
         assert!(world.next_decision());
         let frame = world.frame();
         assert!(frame.objects.is_none() && !frame.lidar.is_empty() && !frame.cameras.is_empty());
-        let grpc = over_grpc(&server, scenario, record.planner, &config).await;
+        let grpc = over_grpc(&server, scenario, planner_of(record), &config).await;
         assert_eq!(
             grpc, expected,
             "gRPC, scenario {} {:?}",
             record.scenario, record.planner
         );
-        let rest = over_rest(&server, scenario, record.planner, &config).await;
+        let rest = over_rest(&server, scenario, planner_of(record), &config).await;
         assert_eq!(
             rest, expected,
             "REST, scenario {} {:?}",

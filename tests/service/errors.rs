@@ -2,11 +2,11 @@
 //! the session left as it was.
 
 use super::common::{self, frame, open};
-use rowguard::eval::suite::PlannerKind;
+use rowguard::pipeline::PlannerKind;
 use rowguard::sensors::FrameLimits;
-use rowguard::service::core::CoreConfig;
 use rowguard::service::proto as pb;
 use rowguard::service::server::ServeConfig;
+use rowguard::service::settings::CoreConfig;
 use serde_json::{Value, json};
 use tonic::Code;
 

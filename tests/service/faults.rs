@@ -2,10 +2,10 @@
 //! consumer that stops reading, sensor dropouts and total loss, idle expiry.
 
 use super::common::{self, frame, frames_of, open};
-use rowguard::eval::suite::PlannerKind;
-use rowguard::service::core::CoreConfig;
+use rowguard::pipeline::PlannerKind;
 use rowguard::service::proto as pb;
 use rowguard::service::proto::decision_service_client::DecisionServiceClient;
+use rowguard::service::settings::CoreConfig;
 use std::time::Duration;
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;

@@ -1,9 +1,9 @@
 //! The gRPC API: lifecycle, streaming order, concurrency, health and reflection.
 
 use super::common::{self, frame, open};
-use rowguard::eval::suite::PlannerKind;
-use rowguard::service::core::CoreConfig;
+use rowguard::pipeline::PlannerKind;
 use rowguard::service::proto as pb;
+use rowguard::service::settings::CoreConfig;
 use tokio_stream::StreamExt;
 use tonic_health::pb::health_check_response::ServingStatus;
 use tonic_health::pb::health_client::HealthClient;

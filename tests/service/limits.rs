@@ -2,10 +2,11 @@
 //! per-session frame rate (unary calls, streams, REST) and the request timeout.
 
 use super::common::{self, frame, frames_of, open};
-use rowguard::eval::suite::PlannerKind;
 use rowguard::intersection::Control;
-use rowguard::service::core::{CoreConfig, DecisionService};
+use rowguard::pipeline::PlannerKind;
+use rowguard::service::core::DecisionService;
 use rowguard::service::proto as pb;
+use rowguard::service::settings::CoreConfig;
 use serde_json::Value;
 use tonic::Code;
 

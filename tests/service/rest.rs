@@ -1,9 +1,9 @@
 //! The REST facade: lifecycle, OpenAPI, health and the metrics exposition.
 
 use super::common;
-use rowguard::eval::suite::PlannerKind;
+use rowguard::pipeline::PlannerKind;
 use rowguard::service::api::{ClosedSession, DecisionOut, SessionInfo};
-use rowguard::service::core::CoreConfig;
+use rowguard::service::settings::CoreConfig;
 use serde_json::{Value, json};
 
 fn frame(t: f64) -> Value {

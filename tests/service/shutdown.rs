@@ -118,10 +118,9 @@ fn configuration_comes_from_file_environment_and_flags() {
     let rt = tokio::runtime::Runtime::new().unwrap();
     rt.block_on(async {
         let http_client = reqwest::Client::new();
-        let body = serde_json::to_value(super::common::create(
-            rowguard::eval::suite::PlannerKind::Fsm,
-        ))
-        .unwrap();
+        let body =
+            serde_json::to_value(super::common::create(rowguard::pipeline::PlannerKind::Fsm))
+                .unwrap();
         let mut statuses = Vec::new();
         for _ in 0..4 {
             let r = http_client

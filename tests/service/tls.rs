@@ -2,7 +2,7 @@
 //! through, plaintext and untrusting clients do not, and unusable files stop the start.
 
 use super::common::{self, frame};
-use rowguard::eval::suite::PlannerKind;
+use rowguard::pipeline::PlannerKind;
 use rowguard::service::proto as pb;
 use rowguard::service::proto::decision_service_client::DecisionServiceClient;
 use rowguard::service::server::{self, ServeConfig, ServerError};

@@ -11,7 +11,8 @@ use opentelemetry_proto::tonic::collector::trace::v1::{
 use opentelemetry_proto::tonic::common::v1::any_value::Value;
 use opentelemetry_proto::tonic::trace::v1::Span;
 use rowguard::eval::closed_loop::{ClosedLoop, DecisionRecord};
-use rowguard::eval::suite::{PerceptionPath, PlannerKind, SuiteConfig};
+use rowguard::eval::suite::{PerceptionPath, SuiteConfig};
+use rowguard::pipeline::PlannerKind;
 use rowguard::service::grpc::{action_from, create_session_to, frame_to};
 use rowguard::service::proto as pb;
 use rowguard::service::proto::decision_service_client::DecisionServiceClient;

@@ -13,10 +13,9 @@ use hdrhistogram::Histogram;
 use indicatif::{ProgressBar, ProgressStyle};
 use rowguard::eval::closed_loop::{ClosedLoop, DecisionRecord};
 use rowguard::eval::report::{self, SuiteReport};
-use rowguard::eval::suite::{
-    PerceptionPath, PlannerKind, ScenarioRecord, SuiteConfig, SuiteRun, reference_run,
-};
+use rowguard::eval::suite::{PerceptionPath, ScenarioRecord, SuiteConfig, SuiteRun, reference_run};
 use rowguard::intersection::Intent;
+use rowguard::pipeline::PlannerKind;
 use rowguard::service::api::{CreateSession, DecisionOut, SessionInfo};
 use rowguard::service::grpc::{create_session_to, decision_from, frame_to};
 use rowguard::service::proto as pb;
@@ -471,7 +470,7 @@ async fn run_session(
         .lock()
         .unwrap_or_else(|e| e.into_inner())
         .entry((scenario.index, planner))
-        .or_insert_with(|| world.finish(planner, reference));
+        .or_insert_with(|| world.finish(planner.into(), reference));
     Ok(())
 }
 
@@ -560,11 +559,6 @@ pub async fn run(config: LoadConfig) -> Result<LoadReport, LoadError> {
     if config.planners.is_empty() || config.scenarios == 0 || config.concurrency == 0 {
         return Err(LoadError::Config(
             "need at least one planner, one scenario and a concurrency of 1".into(),
-        ));
-    }
-    if config.planners.contains(&PlannerKind::Oracle) {
-        return Err(LoadError::Config(
-            "the oracle is the suite's reference, not a planner the service runs".into(),
         ));
     }
     let target = config.target.trim_end_matches('/').to_string();

@@ -3,7 +3,7 @@
 use anyhow::{Context, Result};
 use clap::Parser;
 use rowguard::eval::report;
-use rowguard::eval::suite::PlannerKind;
+use rowguard::pipeline::PlannerKind;
 use rowguard::sim::scenario::SuiteSeed;
 use rowguard_load::{LoadConfig, Transport, load_table, run};
 use std::path::PathBuf;

@@ -3,9 +3,10 @@
 
 use rowguard::eval::metrics::PlannerMetrics;
 use rowguard::eval::report;
-use rowguard::eval::suite::{self, PerceptionPath, PlannerKind, SuiteConfig};
-use rowguard::service::core::CoreConfig;
+use rowguard::eval::suite::{self, Column, PerceptionPath, SuiteConfig};
+use rowguard::pipeline::PlannerKind;
 use rowguard::service::server::{self, ServeConfig};
+use rowguard::service::settings::CoreConfig;
 use rowguard::sim::scenario::{self as scenarios, GeneratorConfig, SuiteSeed};
 use rowguard_load::{LoadConfig, Transport, run};
 
@@ -28,12 +29,13 @@ fn quality(m: &PlannerMetrics) -> serde_json::Value {
 async fn the_load_client_scores_as_the_suite_does() {
     let n = 60;
     let planners = PlannerKind::ALL.to_vec();
+    let columns: Vec<Column> = planners.iter().map(|&k| k.into()).collect();
     let config = SuiteConfig {
         perception_path: PerceptionPath::Objects,
         ..SuiteConfig::default()
     };
     let list = scenarios::suite(&GeneratorConfig::default(), SuiteSeed::Paper60, n);
-    let local = suite::run_suite("paper60", list, &planners, &config, 2, &|| {}).unwrap();
+    let local = suite::run_suite("paper60", list, &columns, &config, 2, &|| {}).unwrap();
     let expected = report::summarise(&local);
 
     let mut serve = ServeConfig {

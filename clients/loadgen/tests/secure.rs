@@ -5,7 +5,7 @@
 #[path = "../../../tests/support/pki.rs"]
 mod pki;
 
-use rowguard::eval::suite::PlannerKind;
+use rowguard::pipeline::PlannerKind;
 use rowguard::service::server::{self, ServeConfig};
 use rowguard::sim::scenario::SuiteSeed;
 use rowguard_load::{LoadConfig, Transport, run};

@@ -190,6 +190,14 @@ pub struct RowConfig {
     pub slippery_prior: f64,
     /// Episodes end after this many steps. Default 60.
     pub max_steps: u8,
+    /// The length of one step, seconds: arrival steps are measured in it. Default 1 (the
+    /// paper's).
+    #[serde(default = "one_second")]
+    pub step_seconds: f64,
+}
+
+fn one_second() -> f64 {
+    1.0
 }
 
 impl Default for RowConfig {
@@ -202,6 +210,7 @@ impl Default for RowConfig {
             runner_prior: 0.1,
             slippery_prior: 0.12,
             max_steps: 60,
+            step_seconds: 1.0,
         }
     }
 }
@@ -244,6 +253,11 @@ impl RowModel {
         &self.conflicts
     }
 
+    /// The junction the session is at.
+    pub fn layout(&self) -> &Layout {
+        self.conflicts.layout()
+    }
+
     /// The absolute approach of slot `k`.
     pub fn slot_approach(&self, k: usize) -> Approach {
         self.context.ego_approach.rotated(k + 1)
@@ -251,7 +265,7 @@ impl RowModel {
 
     /// The slot of an absolute approach (`None` for the ego's own).
     pub fn slot_of(&self, approach: Approach) -> Option<usize> {
-        (0..3).find(|&k| self.slot_approach(k) == approach)
+        (0..VEHICLE_SLOTS).find(|&k| self.slot_approach(k) == approach)
     }
 
     /// The true intent of the vehicle in slot `k` relative to the ego, if there is one.

@@ -32,8 +32,6 @@ pub struct IdealPerceptionConfig {
     pub position_sigma: f64,
     /// Vehicles farther than this from their line are not seen, metres. Default 50.
     pub range: f64,
-    /// Decision interval, seconds (to turn arrival times into steps). Default 1.
-    pub step_seconds: f64,
     /// The probabilities shared with the model's observation model.
     pub noise: NoiseConfig,
 }
@@ -43,7 +41,6 @@ impl Default for IdealPerceptionConfig {
         IdealPerceptionConfig {
             position_sigma: 1.0,
             range: 50.0,
-            step_seconds: 1.0,
             noise: NoiseConfig::default(),
         }
     }
@@ -70,8 +67,9 @@ impl IdealPerception {
         }
     }
 
-    fn step_of(&self, t: f64) -> u8 {
-        (t / self.config.step_seconds).floor().clamp(0.0, 250.0) as u8
+    /// Time `t` in the model's steps (arrival steps).
+    fn step_of(model: &RowModel, t: f64) -> u8 {
+        (t / model.config.step_seconds).floor().clamp(0.0, 250.0) as u8
     }
 
     /// The observation of `world` for the session `model` describes.
@@ -83,7 +81,7 @@ impl IdealPerception {
                 zone: zone_of(ego.s, world.path(0)),
                 moving: !ego.stopped(),
                 stopped_once: ego.stopped_at_line,
-                arrival: ego.arrived_at.map(|t| self.step_of(t)),
+                arrival: ego.arrived_at.map(|t| Self::step_of(model, t)),
             },
             vehicles: [VehicleView::Absent; 3],
             crosswalks: [CrosswalkView::Clear; 2],
@@ -95,7 +93,7 @@ impl IdealPerception {
             obs.crosswalks = [CrosswalkView::Occluded; 2];
             return obs;
         }
-        let ego_arrival = ego.arrived_at.map(|t| self.step_of(t));
+        let ego_arrival = ego.arrived_at.map(|t| Self::step_of(model, t));
         for (i, v) in world.vehicles.iter().enumerate().skip(1) {
             let Some(k) = model.slot_of(v.approach) else {
                 continue;
@@ -133,7 +131,7 @@ impl IdealPerception {
                 wrong[rng.random_range(0..2)]
             };
             let arrival = v.arrived_at.map(|t| {
-                let step = self.step_of(t) as i32;
+                let step = Self::step_of(model, t) as i32;
                 let u: f64 = rng.random::<f64>();
                 let err = if u < noise.order_correct {
                     0

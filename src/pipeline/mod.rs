@@ -1,23 +1,29 @@
-//! One session's decision pipeline: observation in, belief update, planner, decision out.
+//! One session's decision pipeline: frame in, fusion and perception, belief update,
+//! planner, decision out.
 //!
 //! The suite's closed loop and the service's sessions both run exactly this code, so a
 //! scenario streamed through the service gives the decisions the in-process suite gives:
 //! the random streams of a session (belief filter, planner) are derived from its seed
-//! alone, in the same way in both.
+//! alone, in the same way in both. [`planners`] is the registry of the planners a session
+//! may run; [`SessionDefaults`] is what every session starts from.
+
+mod planners;
+
+pub use planners::{PlannerKind, PlannerSettings, QmdpCache, build_planner};
 
 use crate::belief::{BeliefError, ParticleFilter, ParticleFilterConfig, WeightedStates};
-use crate::eval::suite::{PlannerKind, PlannerSettings, QmdpCache, build_planner};
 use crate::fusion::{SensorFusion, SensorFusionConfig};
-use crate::intersection::Layout;
-use crate::intersection::zones::LINE;
+use crate::intersection::IntersectionMap;
+use crate::intersection::zones::{FAR, LINE};
 use crate::perception::objects::ObjectPerception;
 use crate::planners::{Decision, PlanError, Planner};
 use crate::pomdp::right_of_way::observation::RowObservation;
 use crate::pomdp::right_of_way::state::RowState;
-use crate::pomdp::right_of_way::{RowAction, RowModel};
+use crate::pomdp::right_of_way::{RowAction, RowConfig, RowModel};
 use crate::rng::{SimRng, child_rng, derive_seed};
 use crate::sensors::Frame;
-use std::time::Instant;
+use serde::{Deserialize, Serialize};
+use std::time::{Duration, Instant};
 
 /// Errors building a pipeline or running its belief update.
 #[derive(Debug, thiserror::Error)]
@@ -25,9 +31,9 @@ pub enum PipelineError {
     /// The planner could not be built.
     #[error("building the {planner} planner: {source}")]
     Planner {
-        /// Which.
+        /// The planner's name.
         planner: &'static str,
-        /// Why.
+        /// What went wrong.
         source: PlanError,
     },
     /// The belief could not be initialised or updated.
@@ -110,33 +116,56 @@ pub struct StepResult {
     pub plan_s: f64,
 }
 
-/// Where there is no planner (the suite's oracle column), what gives the decision.
-pub type ReferenceDecision<'a> = &'a dyn Fn(&RowModel) -> Decision<RowAction>;
-
-/// What every pipeline of a run or a service shares.
-pub struct PipelineSetup<'a> {
-    /// Planner settings.
-    pub settings: &'a PlannerSettings,
+/// What every session starts from, in the suite and in the service alike: the model's
+/// probabilities and rewards, the planners' settings, the belief filter, fusion, the
+/// staleness bound and the real-time deadline. The junction itself comes with the model.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SessionDefaults {
+    /// Sensor fusion and tracking.
+    #[serde(default)]
+    pub fusion: SensorFusionConfig,
+    /// The POMDP.
+    pub model: RowConfig,
+    /// The planners.
+    pub planners: PlannerSettings,
     /// The belief filter.
     pub filter: ParticleFilterConfig,
-    /// Solved QMDP components.
-    pub cache: &'a QmdpCache,
-    /// The intersection layout.
-    pub layout: &'a Layout,
-    /// The decision interval, seconds.
-    pub step_seconds: f64,
-    /// Sensor fusion and tracking.
-    pub fusion: &'a SensorFusionConfig,
+    /// The real-time deadline decisions are measured against. Paper: 50 ms.
+    pub deadline: Duration,
+    /// With no perception data for longer than this, decisions fall back, seconds.
+    #[serde(default = "default_staleness")]
+    pub staleness_s: f64,
+}
+
+fn default_staleness() -> f64 {
+    DEFAULT_STALENESS_S
+}
+
+impl Default for SessionDefaults {
+    fn default() -> Self {
+        SessionDefaults {
+            fusion: SensorFusionConfig::default(),
+            model: RowConfig::default(),
+            planners: PlannerSettings::default(),
+            filter: ParticleFilterConfig {
+                particles: 500,
+                ..ParticleFilterConfig::default()
+            },
+            deadline: Duration::from_millis(50),
+            staleness_s: DEFAULT_STALENESS_S,
+        }
+    }
 }
 
 /// The per-session state from perception to the planner.
 pub struct SessionPipeline {
     kind: PlannerKind,
     model: RowModel,
-    planner: Option<Box<dyn Planner<RowModel> + Send>>,
+    planner: Box<dyn Planner<RowModel> + Send>,
     filter: ParticleFilterConfig,
     filter_rng: SimRng,
     belief: Option<ParticleFilter<RowState>>,
+    map: IntersectionMap,
     perception: ObjectPerception,
     fusion: SensorFusion,
     last_action: RowAction,
@@ -145,38 +174,56 @@ pub struct SessionPipeline {
 }
 
 impl SessionPipeline {
-    /// A pipeline for `model` under planner `kind`, with every random stream derived from
-    /// `seed`. The oracle reference has no planner: [`SessionPipeline::plan`] returns `None`.
+    /// A pipeline for `model` (whose junction it perceives) under planner `kind`, with the
+    /// settings of `defaults` and every random stream derived from `seed`.
     pub fn new(
         kind: PlannerKind,
         model: RowModel,
         seed: u64,
-        setup: &PipelineSetup<'_>,
+        defaults: &SessionDefaults,
+        cache: &QmdpCache,
     ) -> Result<Self, PipelineError> {
         let planner = build_planner(
             kind,
             &model,
-            setup.settings,
-            setup.cache,
+            &defaults.planners,
+            cache,
             derive_seed(seed, 10 + kind as u64),
         )
         .map_err(|source| PipelineError::Planner {
             planner: kind.name(),
             source,
         })?;
+        let layout = model.layout();
         Ok(SessionPipeline {
             kind,
+            map: IntersectionMap::new(layout),
+            perception: ObjectPerception::new(layout, model.config.step_seconds),
+            fusion: SensorFusion::new(layout, defaults.fusion.clone()),
             model,
             planner,
-            filter: setup.filter.clone(),
+            filter: defaults.filter.clone(),
             filter_rng: child_rng(seed, 2),
             belief: None,
-            perception: ObjectPerception::new(setup.layout, setup.step_seconds),
-            fusion: SensorFusion::new(setup.layout, setup.fusion.clone()),
             last_action: RowAction::Yield,
-            staleness_s: DEFAULT_STALENESS_S,
+            staleness_s: if defaults.staleness_s.is_finite() && defaults.staleness_s > 0.0 {
+                defaults.staleness_s
+            } else {
+                DEFAULT_STALENESS_S
+            },
             last_fresh_s: None,
         })
+    }
+
+    /// The conservative action for `frame` from the ego's position alone (STOP before the
+    /// box, YIELD inside it), known before perception runs: what a decision that cannot
+    /// wait for the planner answers.
+    pub fn fallback_for(&self, frame: &Frame) -> RowAction {
+        let zone = self
+            .map
+            .zone(self.map.locate((frame.ego.x, frame.ego.y)))
+            .unwrap_or(FAR);
+        fallback_action(zone)
     }
 
     /// The planner.
@@ -235,21 +282,17 @@ impl SessionPipeline {
                 b.condition(|s| s.ego = obs.ego);
             }
         }
-        if let Some(p) = self.planner.as_mut() {
-            p.advance(&self.model, self.last_action, obs);
-        }
+        self.planner.advance(&self.model, self.last_action, obs);
         Ok(UpdateOutcome {
             recovered,
             seconds: start.elapsed().as_secs_f64(),
         })
     }
 
-    /// The planner's decision on the current belief (`None` for the oracle reference or
-    /// before the first update).
+    /// The planner's decision on the current belief (`None` before the first update).
     pub fn plan(&mut self) -> Option<Result<Decision<RowAction>, PlanError>> {
         let belief = self.belief.as_ref()?;
-        let planner = self.planner.as_mut()?;
-        Some(planner.plan(&self.model, belief))
+        Some(self.planner.plan(&self.model, belief))
     }
 
     /// Records the action the driver was told, which the next update conditions on.
@@ -257,41 +300,23 @@ impl SessionPipeline {
         self.last_action = action;
     }
 
-    /// Sets the staleness bound, seconds.
-    pub fn set_staleness(&mut self, seconds: f64) {
-        if seconds.is_finite() && seconds > 0.0 {
-            self.staleness_s = seconds;
-        }
-    }
-
-    /// The whole step at time `time_s`: the belief update, the staleness guard, the planner
-    /// (or `reference` where there is none: the suite's oracle column), the fallback on
-    /// failure, and the commit of the action.
-    pub fn step(
-        &mut self,
-        obs: &RowObservation,
-        time_s: f64,
-        reference: Option<ReferenceDecision<'_>>,
-    ) -> Result<StepResult, BeliefError> {
+    /// The whole step at time `time_s`: the belief update, the staleness guard, the
+    /// planner, the fallback on failure, and the commit of the action.
+    pub fn step(&mut self, obs: &RowObservation, time_s: f64) -> Result<StepResult, BeliefError> {
         let update = tracing::info_span!("belief").in_scope(|| self.update(obs))?;
         if !obs.dropout {
             self.last_fresh_s = Some(time_s);
         }
         let since = self.last_fresh_s.map(|t| time_s - t);
         let start = Instant::now();
-        // The guard is for planners, which decide on perception; the suite's oracle
-        // reference reads the true state.
-        let stale = self.planner.is_some() && since.is_none_or(|s| s > self.staleness_s);
+        let stale = since.is_none_or(|s| s > self.staleness_s);
         let (decision, fallback) = if stale {
             (None, Some(Fallback::Stale { seconds: since }))
         } else {
             match tracing::info_span!("plan").in_scope(|| self.plan()) {
                 Some(Ok(d)) => (Some(d), None),
                 Some(Err(e)) => (None, Some(Fallback::Planner(e.to_string()))),
-                None => match reference {
-                    Some(r) => (Some(r(&self.model)), None),
-                    None => (None, Some(Fallback::Planner("no planner".into()))),
-                },
+                None => (None, Some(Fallback::Planner("no belief".into()))),
             }
         };
         let plan_s = start.elapsed().as_secs_f64();
@@ -315,7 +340,7 @@ mod tests {
     use super::*;
     use crate::intersection::Control;
     use crate::intersection::{Approach, Route};
-    use crate::pomdp::right_of_way::{RowConfig, RowContext};
+    use crate::pomdp::right_of_way::RowContext;
     use crate::sensors::{EgoState, ObjectList};
 
     fn pipeline(kind: PlannerKind) -> SessionPipeline {
@@ -327,20 +352,14 @@ mod tests {
             },
             RowConfig::default(),
         );
-        let settings = PlannerSettings::default();
-        let cache = QmdpCache::default();
-        let setup = PipelineSetup {
-            settings: &settings,
+        let defaults = SessionDefaults {
             filter: ParticleFilterConfig {
                 particles: 200,
                 ..ParticleFilterConfig::default()
             },
-            cache: &cache,
-            layout: &Layout::default(),
-            step_seconds: 1.0,
-            fusion: &SensorFusionConfig::default(),
+            ..SessionDefaults::default()
         };
-        SessionPipeline::new(kind, model, 3, &setup).unwrap()
+        SessionPipeline::new(kind, model, 3, &defaults, &QmdpCache::default()).unwrap()
     }
 
     fn frame(t: f64, y: f64, seen: bool) -> Frame {
@@ -359,7 +378,7 @@ mod tests {
 
     fn step(p: &mut SessionPipeline, f: &Frame) -> StepResult {
         let obs = p.perceive(f);
-        p.step(&obs, f.timestamp_s, None).unwrap()
+        p.step(&obs, f.timestamp_s).unwrap()
     }
 
     #[test]

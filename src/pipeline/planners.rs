@@ -1,0 +1,189 @@
+//! The planner registry: which planners a session may run, their settings (the paper's by
+//! default), the solved QMDP components every session of a context shares, and the one
+//! place a planner is built for a session's model.
+
+use crate::intersection::{Control, Route};
+use crate::planners::despot::{DespotConfig, DespotPlanner};
+use crate::planners::fsm::FsmPlanner;
+use crate::planners::pomcp::{PomcpConfig, PomcpPlanner};
+use crate::planners::qmdp::{FactoredQmdpPlanner, QmdpConfig};
+use crate::planners::value_iteration::ValueIteration;
+use crate::planners::{Budget, PlanError, Planner};
+use crate::pomdp::right_of_way::RowModel;
+use crate::pomdp::right_of_way::components::RowDecomposition;
+use crate::pomdp::right_of_way::policies::{
+    ClearingUpperBound, MajorityOraclePolicy, OracleRollout,
+};
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::str::FromStr;
+use std::sync::{Arc, Mutex};
+
+/// The planners a session can run.
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    PartialEq,
+    Eq,
+    Hash,
+    PartialOrd,
+    Ord,
+    Serialize,
+    Deserialize,
+    utoipa::ToSchema,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum PlannerKind {
+    /// The traffic-law state machine.
+    Fsm,
+    /// Factored QMDP.
+    Qmdp,
+    /// POMCP.
+    Pomcp,
+    /// DESPOT.
+    Despot,
+}
+
+impl PlannerKind {
+    /// The paper's four, in its column order.
+    pub const ALL: [PlannerKind; 4] = [
+        PlannerKind::Fsm,
+        PlannerKind::Qmdp,
+        PlannerKind::Pomcp,
+        PlannerKind::Despot,
+    ];
+
+    /// The name used on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            PlannerKind::Fsm => "fsm",
+            PlannerKind::Qmdp => "qmdp",
+            PlannerKind::Pomcp => "pomcp",
+            PlannerKind::Despot => "despot",
+        }
+    }
+
+    /// The name in the paper's Table 1.
+    pub fn title(self) -> &'static str {
+        match self {
+            PlannerKind::Fsm => "FSM",
+            PlannerKind::Qmdp => "QMDP",
+            PlannerKind::Pomcp => "POMCP",
+            PlannerKind::Despot => "DESPOT",
+        }
+    }
+}
+
+impl FromStr for PlannerKind {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        PlannerKind::ALL
+            .iter()
+            .copied()
+            .find(|p| p.name().eq_ignore_ascii_case(s.trim()))
+            .ok_or_else(|| format!("unknown planner {s:?}: expected fsm, qmdp, pomcp or despot"))
+    }
+}
+
+/// Planner settings; the defaults are the paper's.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PlannerSettings {
+    /// POMCP: 150 simulations at depth 6.
+    pub pomcp: PomcpConfig,
+    /// DESPOT: 32 scenarios at depth 4 (and a trial budget, for determinism).
+    pub despot: DespotConfig,
+    /// QMDP's value iteration and per-decision budget.
+    pub qmdp: QmdpConfig,
+}
+
+impl Default for PlannerSettings {
+    fn default() -> Self {
+        PlannerSettings {
+            pomcp: PomcpConfig {
+                budget: Budget::simulations(150),
+                max_depth: 6,
+                exploration: 8.0,
+                ..PomcpConfig::default()
+            },
+            despot: DespotConfig {
+                budget: Budget::simulations(100),
+                scenarios: 32,
+                max_depth: 4,
+                ..DespotConfig::default()
+            },
+            qmdp: QmdpConfig {
+                budget: Budget::simulations(u64::MAX),
+                ..QmdpConfig::default()
+            },
+        }
+    }
+}
+
+/// The solved QMDP components, shared by every scenario with the same control and route.
+#[derive(Default)]
+pub struct QmdpCache {
+    solved: Mutex<HashMap<(Control, Route), SolvedComponents>>,
+}
+
+/// The vehicle and pedestrian components, solved.
+type SolvedComponents = Arc<Vec<ValueIteration>>;
+
+impl QmdpCache {
+    /// The solved components for `model`'s control and route, solving them on first use.
+    pub fn get(
+        &self,
+        model: &RowModel,
+        config: &QmdpConfig,
+    ) -> Result<Arc<Vec<ValueIteration>>, PlanError> {
+        let key = (model.context.control, model.context.ego_route);
+        if let Some(v) = self.solved.lock().expect("no poisoning").get(&key) {
+            return Ok(v.clone());
+        }
+        let d = RowDecomposition::new(model);
+        let solved = Arc::new(vec![
+            FactoredQmdpPlanner::<RowDecomposition>::solve_component(&d.vehicle, config)?,
+            FactoredQmdpPlanner::<RowDecomposition>::solve_component(&d.pedestrian, config)?,
+        ]);
+        self.solved
+            .lock()
+            .expect("no poisoning")
+            .insert(key, solved.clone());
+        Ok(solved)
+    }
+}
+
+/// Builds planner `kind` for a session of `model`, seeded with `seed`.
+pub fn build_planner(
+    kind: PlannerKind,
+    model: &RowModel,
+    settings: &PlannerSettings,
+    cache: &QmdpCache,
+    seed: u64,
+) -> Result<Box<dyn Planner<RowModel> + Send>, PlanError> {
+    Ok(match kind {
+        PlannerKind::Fsm => Box::new(FsmPlanner::default()),
+        PlannerKind::Qmdp => Box::new(FactoredQmdpPlanner::new(
+            cache.get(model, &settings.qmdp)?,
+            RowDecomposition::new(model),
+            settings.qmdp.clone(),
+        )?),
+        PlannerKind::Pomcp => Box::new(PomcpPlanner::with_policy(
+            model,
+            PomcpConfig {
+                seed,
+                ..settings.pomcp.clone()
+            },
+            OracleRollout,
+        )?),
+        PlannerKind::Despot => Box::new(DespotPlanner::new(
+            DespotConfig {
+                seed,
+                ..settings.despot.clone()
+            },
+            MajorityOraclePolicy,
+            ClearingUpperBound,
+        )?),
+    })
+}
