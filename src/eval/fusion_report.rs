@@ -24,6 +24,7 @@ use crate::perception::objects::ObjectPerception;
 use crate::pomdp::right_of_way::RowAction;
 use crate::pomdp::right_of_way::model::NoiseConfig;
 use crate::pomdp::right_of_way::observation::{CrosswalkView, Order, RowObservation, VehicleView};
+use crate::pomdp::right_of_way::state::VEHICLE_SLOTS;
 use crate::rng::child_rng;
 use crate::sensors::points::{LidarPoint, decode_into};
 use crate::sensors::rig::{PinholeCamera, VehiclePose};
@@ -434,9 +435,9 @@ pub fn run(seed: &str, scenarios: &[Scenario], config: &SuiteConfig) -> FusionRe
             let list = fusion.observe(&frame);
             let sensed = sensor_perception.observe_list(t, &frame.ego, list.as_ref(), &model);
             let roads = |k: usize| -> crate::intersection::Approach {
-                if k < 3 {
+                if k < VEHICLE_SLOTS {
                     model.slot_approach(k)
-                } else if k == 3 {
+                } else if k == VEHICLE_SLOTS {
                     model.context.ego_approach
                 } else {
                     model.context.ego_route.exit(model.context.ego_approach)
@@ -447,7 +448,7 @@ pub fn run(seed: &str, scenarios: &[Scenario], config: &SuiteConfig) -> FusionRe
                 let mut hidden = [false; 5];
                 for k in 0..5 {
                     let road = roads(k);
-                    let (r, h) = if k < 3 {
+                    let (r, h) = if k < VEHICLE_SLOTS {
                         (&list.occluded_approaches, &truth.occluded_approaches)
                     } else {
                         (&list.occluded_crosswalks, &truth.occluded_crosswalks)

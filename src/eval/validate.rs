@@ -32,7 +32,7 @@ pub enum ValidateError {
     Plan {
         /// The case.
         case: String,
-        /// Why.
+        /// What went wrong.
         source: PlanError,
     },
     /// The initial belief could not be built.
@@ -40,7 +40,7 @@ pub enum ValidateError {
     Belief {
         /// The case.
         case: String,
-        /// Why.
+        /// What went wrong.
         source: BeliefError,
     },
     /// A filter matched no case.

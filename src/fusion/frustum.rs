@@ -2,7 +2,7 @@
 //!
 //! For each camera box, the lidar points that project inside it are selected (ground
 //! returns dropped first: the ground is flat at z = 0 in the vehicle frame, and returns
-//! below [`FusionConfig::ground_height`] are ground), clustered along range, and the
+//! below [`FrustumConfig::ground_height`] are ground), clustered along range, and the
 //! dominant near cluster gives the object's position: its centroid pushed back along the
 //! line of sight by the class's half-depth (the lidar sees the near face), with a
 //! covariance from the cluster's spread and that offset's uncertainty. It is then fused
@@ -24,7 +24,7 @@ use std::collections::HashMap;
 
 /// Settings of [`FrustumFuser`].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct FusionConfig {
+pub struct FrustumConfig {
     /// Returns lower than this above the ground are ground, metres.
     pub ground_height: f64,
     /// Boxes scoring less are ignored.
@@ -43,9 +43,9 @@ pub struct FusionConfig {
     pub max_range: f64,
 }
 
-impl Default for FusionConfig {
+impl Default for FrustumConfig {
     fn default() -> Self {
-        FusionConfig {
+        FrustumConfig {
             ground_height: 0.25,
             min_score: 0.5,
             range_gap: 1.0,
@@ -117,17 +117,17 @@ impl Estimate {
 /// Turns camera boxes and lidar points into detections.
 #[derive(Clone, Debug)]
 pub struct FrustumFuser {
-    config: FusionConfig,
+    config: FrustumConfig,
 }
 
 impl FrustumFuser {
     /// A fuser with `config`.
-    pub fn new(config: FusionConfig) -> Self {
+    pub fn new(config: FrustumConfig) -> Self {
         FrustumFuser { config }
     }
 
     /// Its settings.
-    pub fn config(&self) -> &FusionConfig {
+    pub fn config(&self) -> &FrustumConfig {
         &self.config
     }
 
@@ -673,7 +673,7 @@ mod tests {
 
     #[test]
     fn frustum_selection_takes_the_points_inside_the_box_and_drops_the_ground() {
-        let fuser = FrustumFuser::new(FusionConfig::default());
+        let fuser = FrustumFuser::new(FrustumConfig::default());
         let cam = front();
         let mut points = ground();
         points.extend(car_face(17.75));
@@ -697,7 +697,7 @@ mod tests {
 
     #[test]
     fn a_fused_car_is_placed_at_its_centre_and_beats_the_camera_alone() {
-        let fuser = FrustumFuser::new(FusionConfig::default());
+        let fuser = FrustumFuser::new(FrustumConfig::default());
         let cam = front();
         let mut points = ground();
         points.extend(car_face(17.75));
@@ -740,7 +740,7 @@ mod tests {
 
     #[test]
     fn unclaimed_clusters_become_lidar_detections() {
-        let fuser = FrustumFuser::new(FusionConfig::default());
+        let fuser = FrustumFuser::new(FrustumConfig::default());
         let mut points = ground();
         points.extend(car_face(-12.0));
         let pose = VehiclePose {

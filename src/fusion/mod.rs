@@ -21,7 +21,7 @@ use crate::sensors::rig::{PinholeCamera, VehiclePose};
 use crate::sensors::{
     Frame, FrameError, FrameLimits, ObjectClass, ObjectList, RoadSurface, TrackedObject, TurnSignal,
 };
-use frustum::{CameraView, FrustumFuser, FusionConfig};
+use frustum::{CameraView, FrustumFuser, FrustumConfig};
 use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
 use tracker::{MultiObjectTracker, TrackerConfig};
@@ -60,7 +60,7 @@ pub struct Detection {
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct SensorFusionConfig {
     /// Frustum fusion.
-    pub fusion: FusionConfig,
+    pub frustum: FrustumConfig,
     /// Tracking.
     pub tracker: TrackerConfig,
 }
@@ -95,7 +95,7 @@ impl SensorFusion {
     /// The fusion of a session at an intersection of `layout`.
     pub fn new(layout: &Layout, config: SensorFusionConfig) -> Self {
         SensorFusion {
-            fuser: FrustumFuser::new(config.fusion),
+            fuser: FrustumFuser::new(config.frustum),
             tracker: MultiObjectTracker::new(config.tracker),
             occlusion: OcclusionReasoner::new(layout),
         }

@@ -20,6 +20,7 @@ use crate::pomdp::right_of_way::observation::{
     CrosswalkView, Cue, Order, RowObservation, VehicleView,
 };
 use crate::pomdp::right_of_way::state::Agent;
+use crate::pomdp::right_of_way::state::VEHICLE_SLOTS;
 use crate::sensors::{EgoState, Frame, ObjectClass, ObjectList, RoadSurface, TurnSignal};
 use std::collections::HashMap;
 
@@ -121,14 +122,14 @@ impl ObjectPerception {
         let Some(list) = list else {
             return RowObservation {
                 ego,
-                vehicles: [VehicleView::Occluded; 3],
+                vehicles: [VehicleView::Occluded; VEHICLE_SLOTS],
                 crosswalks: [CrosswalkView::Occluded; 2],
                 slippery_hint: false,
                 dropout: true,
             };
         };
         // The best candidate per slot: the vehicle farthest along, not yet cleared.
-        let mut best: [Option<(f64, VehicleView)>; 3] = [None; 3];
+        let mut best: [Option<(f64, VehicleView)>; VEHICLE_SLOTS] = [None; VEHICLE_SLOTS];
         for o in list
             .objects
             .iter()
@@ -193,7 +194,7 @@ impl ObjectPerception {
                 best[slot] = Some((progress, view));
             }
         }
-        let mut vehicles = [VehicleView::Absent; 3];
+        let mut vehicles = [VehicleView::Absent; VEHICLE_SLOTS];
         for (k, v) in vehicles.iter_mut().enumerate() {
             *v = match best[k] {
                 Some((_, view)) => view,

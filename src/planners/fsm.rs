@@ -32,6 +32,7 @@ use crate::pomdp::right_of_way::observation::{
     CrosswalkView, Cue, Order, RowObservation, VehicleView,
 };
 use crate::pomdp::right_of_way::state::RowState;
+use crate::pomdp::right_of_way::state::VEHICLE_SLOTS;
 use crate::pomdp::right_of_way::{RowAction, RowModel};
 use serde::Serialize;
 use std::cmp::Ordering;
@@ -135,7 +136,7 @@ impl FsmPlanner {
             FsmPhase::WaitingForPedestrian
         } else if model.context.control == Control::AllWayStop && !obs.ego.stopped_once {
             FsmPhase::StoppingAtSign
-        } else if (0..3).any(|k| has_precedence(model, obs, k)) {
+        } else if (0..VEHICLE_SLOTS).any(|k| has_precedence(model, obs, k)) {
             FsmPhase::WaitingForRightOfWay
         } else {
             FsmPhase::Proceeding

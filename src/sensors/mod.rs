@@ -260,7 +260,7 @@ pub enum FrameError {
     /// A number that must be finite is not.
     #[error("{field}: {value} is not a finite number")]
     NotFinite {
-        /// Where.
+        /// The path of the field in the frame.
         field: String,
         /// What it was.
         value: f64,
@@ -268,7 +268,7 @@ pub enum FrameError {
     /// A number outside its range.
     #[error("{field}: {value} is outside [{min}, {max}]")]
     OutOfRange {
-        /// Where.
+        /// The path of the field in the frame.
         field: String,
         /// What it was.
         value: f64,
@@ -280,7 +280,7 @@ pub enum FrameError {
     /// Too many items.
     #[error("{field}: {count} items, more than the limit of {limit}")]
     TooMany {
-        /// Where.
+        /// The path of the field in the frame.
         field: String,
         /// How many.
         count: usize,
@@ -290,7 +290,7 @@ pub enum FrameError {
     /// A field with the wrong shape.
     #[error("{field}: {reason}")]
     Invalid {
-        /// Where.
+        /// The path of the field in the frame.
         field: String,
         /// What is wrong.
         reason: String,

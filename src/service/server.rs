@@ -88,7 +88,7 @@ pub enum ServerError {
     Bind {
         /// The address.
         addr: String,
-        /// Why.
+        /// What went wrong.
         source: std::io::Error,
     },
     /// The core could not be built.

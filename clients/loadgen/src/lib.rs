@@ -485,7 +485,7 @@ pub enum LoadError {
     Connect {
         /// The server.
         target: String,
-        /// Why.
+        /// What went wrong.
         reason: String,
     },
 }

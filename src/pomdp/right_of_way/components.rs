@@ -17,7 +17,7 @@ use super::RowAction;
 use super::dynamics::{crosswalk_outcomes, ego_outcomes, other_outcomes, settle};
 use super::model::RowModel;
 use super::observation::{RowObservation, likelihood};
-use super::state::{Agent, Other, RowState};
+use super::state::{Agent, Other, RowState, VEHICLE_SLOTS};
 use crate::intersection::Route;
 use crate::intersection::zones::{CLEARED, EXITING, FAR, LINE};
 use crate::pomdp::knowledge::Decomposition;
@@ -151,7 +151,7 @@ impl ComponentModel {
         let mut c = RowState {
             t: BASE_T,
             ego: s.ego,
-            others: [None; 3],
+            others: [None; VEHICLE_SLOTS],
             crosswalks: [0; 2],
             slippery: s.slippery,
             crashed: false,
@@ -198,7 +198,7 @@ impl ComponentModel {
             .into_iter()
             .map(|(e, p)| (RowState { ego: e, ..*s }, p))
             .collect();
-        for k in 0..3 {
+        for k in 0..VEHICLE_SLOTS {
             let outs = other_outcomes(&self.model, s, k);
             partial = partial
                 .into_iter()
@@ -309,7 +309,7 @@ impl EnumerablePomdp for ComponentModel {
                 stopped_once: false,
                 arrival: None,
             },
-            others: [None; 3],
+            others: [None; VEHICLE_SLOTS],
             crosswalks: [0; 2],
             slippery,
             crashed: false,
@@ -384,7 +384,7 @@ impl EnumerablePomdp for ComponentModel {
                 stopped_once: false,
                 arrival: None,
             },
-            others: [None; 3],
+            others: [None; VEHICLE_SLOTS],
             crosswalks: [0; 2],
             slippery: false,
             crashed: false,

@@ -310,7 +310,7 @@ impl RowModel {
                 let mut s = RowState {
                     t: 0,
                     ego: obs.ego,
-                    others: [None; 3],
+                    others: [None; VEHICLE_SLOTS],
                     crosswalks: [0; 2],
                     slippery: rng.random_bool(if obs.slippery_hint { 0.35 } else { 0.04 }),
                     crashed: false,
@@ -422,7 +422,7 @@ impl Pomdp for RowModel {
     }
 
     fn sample_initial_state<R: Rng + ?Sized>(&self, rng: &mut R) -> RowState {
-        let mut others = [None; 3];
+        let mut others = [None; VEHICLE_SLOTS];
         for o in others.iter_mut() {
             if rng.random_bool(0.5) {
                 let zone = rng.random_range(LINE..=FAR);
@@ -462,7 +462,7 @@ impl Pomdp for RowModel {
         let mut next = *s;
         let ego = ego_outcomes(self, s, action);
         next.ego = ego[Self::sample_from(&ego, rng)].0;
-        for k in 0..3 {
+        for k in 0..VEHICLE_SLOTS {
             let o = other_outcomes(self, s, k);
             next.others[k] = o[Self::sample_from(&o, rng)].0;
         }
@@ -534,7 +534,7 @@ impl RowModel {
         let noise = &self.config.noise;
         let mut obs = RowObservation {
             ego: s.ego,
-            vehicles: [VehicleView::Occluded; 3],
+            vehicles: [VehicleView::Occluded; VEHICLE_SLOTS],
             crosswalks: [CrosswalkView::Occluded; 2],
             slippery_hint: false,
             dropout: rng.random_bool(noise.dropout),

@@ -7,7 +7,7 @@
 //! condition hint. With probability `dropout` the whole frame is lost.
 
 use super::model::NoiseConfig;
-use super::state::{Agent, Other, RowState};
+use super::state::{Agent, Other, RowState, VEHICLE_SLOTS};
 use crate::intersection::Route;
 use crate::intersection::zones::{CLEARED, FAR, MID, NEAR};
 use serde::Serialize;
@@ -116,7 +116,7 @@ pub struct RowObservation {
     /// its arrival step), measured, not estimated.
     pub ego: Agent,
     /// Slot by slot, as in [`RowState::others`].
-    pub vehicles: [VehicleView; 3],
+    pub vehicles: [VehicleView; VEHICLE_SLOTS],
     /// Entry and exit crosswalks.
     pub crosswalks: [CrosswalkView; 2],
     /// Whether the road looks slippery.

@@ -19,6 +19,7 @@ use crate::pomdp::right_of_way::observation::{
     CrosswalkView, Cue, Order, RowObservation, VehicleView,
 };
 use crate::pomdp::right_of_way::state::Agent;
+use crate::pomdp::right_of_way::state::VEHICLE_SLOTS;
 use crate::rng::SimRng;
 use crate::sim::world::World;
 use rand::RngExt;
@@ -83,13 +84,13 @@ impl IdealPerception {
                 stopped_once: ego.stopped_at_line,
                 arrival: ego.arrived_at.map(|t| Self::step_of(model, t)),
             },
-            vehicles: [VehicleView::Absent; 3],
+            vehicles: [VehicleView::Absent; VEHICLE_SLOTS],
             crosswalks: [CrosswalkView::Clear; 2],
             slippery_hint: false,
             dropout: rng.random_bool(noise.dropout),
         };
         if obs.dropout {
-            obs.vehicles = [VehicleView::Occluded; 3];
+            obs.vehicles = [VehicleView::Occluded; VEHICLE_SLOTS];
             obs.crosswalks = [CrosswalkView::Occluded; 2];
             return obs;
         }
