@@ -12,12 +12,12 @@
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use rowguard::belief::DiscreteBelief;
-use rowguard::planners::despot::{DespotConfig, DespotPlanner, MdpUpperBound};
-use rowguard::planners::pomcp::{PomcpConfig, PomcpPlanner};
-use rowguard::planners::value_iteration::{ValueIteration, ValueIterationConfig};
 use rowguard::planners::{Budget, Planner};
+use rowguard::planners::{DespotConfig, DespotPlanner, MdpUpperBound};
+use rowguard::planners::{PomcpConfig, PomcpPlanner};
+use rowguard::planners::{ValueIteration, ValueIterationConfig};
+use rowguard::pomdp::BlindPolicy;
 use rowguard::pomdp::EnumerablePomdp;
-use rowguard::pomdp::knowledge::BlindPolicy;
 use rowguard::pomdp::rocksample::{NearestGoodRockPolicy, RockSample};
 use rowguard::pomdp::tiger::{Tiger, TigerAction};
 use std::hint::black_box;

@@ -5,7 +5,7 @@
 //! `cargo run --release --example fuzz_corpus -- fuzz/corpus`
 
 use prost::Message;
-use rowguard::eval::closed_loop::ClosedLoop;
+use rowguard::eval::ClosedLoop;
 use rowguard::eval::suite::{PerceptionPath, SuiteConfig};
 use rowguard::service::grpc;
 use rowguard::sim::scenario::{self, GeneratorConfig, SuiteSeed};

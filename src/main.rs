@@ -9,8 +9,7 @@ use rowguard::eval::validate::{self, ValidateOptions};
 use rowguard::eval::{figures, report};
 use rowguard::pipeline::PlannerKind;
 use rowguard::planners::Budget;
-use rowguard::service::server::{self, LogFormat, ServeConfig};
-use rowguard::service::telemetry;
+use rowguard::service::{self, LogFormat, ServeConfig};
 use rowguard::sim::scenario::{self as scenarios, GeneratorConfig, SuiteSeed};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -123,7 +122,7 @@ fn run_record(
     planner: PlannerKind,
     out: &std::path::Path,
 ) -> Result<ExitCode> {
-    use rowguard::eval::closed_loop::ClosedLoop;
+    use rowguard::eval::ClosedLoop;
     let count = seed.default_count().max(index + 1);
     let list = scenarios::suite(&GeneratorConfig::default(), seed, count);
     let scenario = &list[index];
@@ -268,10 +267,10 @@ fn serve_config(args: ServeArgs) -> Result<ServeConfig> {
         c.drain_timeout_s = positive("--drain-timeout-s", v)?;
     }
     if let (Some(cert), Some(key)) = (args.tls_cert, args.tls_key) {
-        c.tls = Some(rowguard::service::tls::TlsSettings { cert, key });
+        c.tls = Some(rowguard::service::TlsSettings { cert, key });
     }
     let file = args.auth_token_file.as_deref();
-    if let Some(token) = rowguard::service::auth::token_from(file).with_context(|| {
+    if let Some(token) = rowguard::service::token_from(file).with_context(|| {
         format!(
             "reading the token file {}",
             file.unwrap_or(std::path::Path::new("")).display()
@@ -292,12 +291,12 @@ fn run_serve(args: ServeArgs) -> Result<ExitCode> {
         .build()
         .context("starting the Tokio runtime")?;
     runtime.block_on(async move {
-        let telemetry = telemetry::init(config.log_format)?;
+        let telemetry = service::init_telemetry(config.log_format)?;
         if telemetry.exporting() {
             tracing::info!("exporting traces over OTLP");
         }
-        let server = server::start(config).await?;
-        server::termination().await;
+        let server = service::start(config).await?;
+        service::termination().await;
         server.shutdown().await;
         // The exporter's shutdown blocks; keep it off the reactor.
         tokio::task::spawn_blocking(move || telemetry.shutdown())

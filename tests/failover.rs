@@ -3,7 +3,7 @@
 //! session's recommendation takes to agree again with an uninterrupted session's fed the
 //! same frames, and checks it settles. The figures are in docs/DEPLOY.md.
 
-use rowguard::eval::closed_loop::ClosedLoop;
+use rowguard::eval::ClosedLoop;
 use rowguard::eval::suite::{PerceptionPath, SuiteConfig, scenario_model};
 use rowguard::intersection::ConflictTable;
 use rowguard::pipeline::{PlannerKind, QmdpCache, SessionPipeline};

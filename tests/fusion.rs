@@ -5,13 +5,13 @@
 use rowguard::fusion::{SensorFusion, SensorFusionConfig};
 use rowguard::intersection::Control;
 use rowguard::intersection::{Approach, Layout, Route};
+use rowguard::pomdp::right_of_way::NoiseConfig;
 use rowguard::pomdp::right_of_way::RowAction;
-use rowguard::pomdp::right_of_way::model::NoiseConfig;
 use rowguard::rng::child_rng;
 use rowguard::sensors::{FrameError, FrameLimits, ObjectClass};
 use rowguard::sim::scenario::{Scenario, VehicleSpec};
-use rowguard::sim::sensors::rig::{SensorRigConfig, SyntheticSensorRig};
-use rowguard::sim::simulation::{SimConfig, Simulation};
+use rowguard::sim::sensors::{SensorRigConfig, SyntheticSensorRig};
+use rowguard::sim::{SimConfig, Simulation};
 
 fn scenario(others: Vec<VehicleSpec>) -> Scenario {
     Scenario {

@@ -4,11 +4,11 @@
 
 use proptest::prelude::*;
 use rowguard::belief::{Belief, DiscreteBelief, ParticleFilter, ParticleFilterConfig};
-use rowguard::planners::despot::{DespotConfig, DespotPlanner, MdpUpperBound};
-use rowguard::planners::pomcp::{PomcpConfig, PomcpPlanner};
-use rowguard::planners::qmdp::{QmdpConfig, QmdpPlanner};
-use rowguard::planners::value_iteration::{ValueIteration, ValueIterationConfig};
 use rowguard::planners::{Budget, Planner};
+use rowguard::planners::{DespotConfig, DespotPlanner, MdpUpperBound};
+use rowguard::planners::{PomcpConfig, PomcpPlanner};
+use rowguard::planners::{QmdpConfig, QmdpPlanner};
+use rowguard::planners::{ValueIteration, ValueIterationConfig};
 use rowguard::pomdp::rocksample::{
     Cell, NearestGoodRockPolicy, RockAction, RockSample, RockSamplePreferredActions, RockState,
 };
@@ -118,7 +118,7 @@ fn every_planner_opens_the_other_door_after_two_agreeing_listens() {
         Box::new(
             DespotPlanner::new(
                 despot,
-                rowguard::pomdp::knowledge::BlindPolicy(TigerAction::Listen),
+                rowguard::pomdp::BlindPolicy(TigerAction::Listen),
                 mdp,
             )
             .unwrap(),

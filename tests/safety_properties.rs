@@ -11,9 +11,9 @@ use rowguard::pipeline::DEFAULT_STALENESS_S;
 use rowguard::pipeline::PlannerKind;
 use rowguard::pomdp::right_of_way::RowAction;
 use rowguard::sensors::{EgoState, Frame, ObjectClass, ObjectList, TrackedObject};
-use rowguard::service::api::{CreateSession, IntersectionContext, SessionSettings};
-use rowguard::service::core::DecisionService;
-use rowguard::service::settings::CoreConfig;
+use rowguard::service::CoreConfig;
+use rowguard::service::DecisionService;
+use rowguard::service::{CreateSession, IntersectionContext, SessionSettings};
 use std::sync::OnceLock;
 
 /// One core for every case (QMDP solves its components once).

@@ -4,10 +4,10 @@
 //! back.
 
 use rowguard::pipeline::PlannerKind;
-use rowguard::service::api::{CreateSession, IntersectionContext, SessionSettings};
-use rowguard::service::core::DecisionService;
-use rowguard::service::error::ServiceError;
-use rowguard::service::settings::CoreConfig;
+use rowguard::service::{CreateSession, IntersectionContext, SessionSettings};
+use rowguard::service::DecisionService;
+use rowguard::service::ServiceError;
+use rowguard::service::CoreConfig;
 use rowguard::sensors::Frame;
 use rowguard::intersection::{Approach, Route};
 use rowguard::intersection::Control;

@@ -10,17 +10,17 @@ use crate::intersection::Intent;
 use crate::pipeline::{PlannerKind, StepResult};
 use crate::pomdp::right_of_way::RowAction;
 use crate::pomdp::right_of_way::RowModel;
-use crate::pomdp::right_of_way::observation::RowObservation;
+use crate::pomdp::right_of_way::RowObservation;
 use crate::rng::{SimRng, child_rng};
 use crate::sensors::Frame;
-use crate::service::api::{CreateSession, IntersectionContext, SessionSettings};
+use crate::service::{CreateSession, IntersectionContext, SessionSettings};
+use crate::sim::Simulation;
+use crate::sim::World;
 use crate::sim::oracle::{self, Label};
 use crate::sim::scenario::Scenario;
-use crate::sim::sensors::ideal::IdealPerception;
-use crate::sim::sensors::objects::SyntheticObjectStack;
-use crate::sim::sensors::rig::SyntheticSensorRig;
-use crate::sim::simulation::Simulation;
-use crate::sim::world::World;
+use crate::sim::sensors::IdealPerception;
+use crate::sim::sensors::SyntheticObjectStack;
+use crate::sim::sensors::SyntheticSensorRig;
 
 /// What the driver was told at one decision, and how it was reached.
 #[derive(Clone, Debug, PartialEq)]

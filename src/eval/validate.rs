@@ -8,17 +8,17 @@
 //! `docs/VALIDATION.md` lists every case, its settings and why its reference applies.
 
 use crate::belief::{BeliefError, DiscreteBelief};
-use crate::planners::despot::{DespotConfig, DespotPlanner, MdpUpperBound};
-use crate::planners::pomcp::{PomcpConfig, PomcpPlanner};
-use crate::planners::qmdp::{QmdpConfig, QmdpPlanner};
-use crate::planners::value_iteration::{ValueIteration, ValueIterationConfig};
 use crate::planners::{Budget, PlanError, Planner};
+use crate::planners::{DespotConfig, DespotPlanner, MdpUpperBound};
+use crate::planners::{PomcpConfig, PomcpPlanner};
+use crate::planners::{QmdpConfig, QmdpPlanner};
+use crate::planners::{ValueIteration, ValueIterationConfig};
 use crate::pomdp::EnumerablePomdp;
-use crate::pomdp::knowledge::{BlindPolicy, TrivialUpperBound};
 use crate::pomdp::rocksample::{
     NearestGoodRockPolicy, RockSample, RockSamplePreferredActions, RockSampleUpperBound,
 };
 use crate::pomdp::tiger::{Tiger, TigerAction, TigerCountingRollout};
+use crate::pomdp::{BlindPolicy, TrivialUpperBound};
 use crate::rng::{child_rng, derive_seed};
 use serde::Serialize;
 use std::sync::Mutex;

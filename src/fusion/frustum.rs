@@ -15,9 +15,9 @@
 //! [`FrustumFuser::camera_only`] and [`FrustumFuser::lidar_only`].
 
 use super::{Detection, DetectionSource};
-use crate::sensors::points::LidarPoint;
-use crate::sensors::rig::{PinholeCamera, VehiclePose};
+use crate::sensors::LidarPoint;
 use crate::sensors::{CameraBox, ObjectClass};
+use crate::sensors::{PinholeCamera, VehiclePose};
 use nalgebra::{Matrix2, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
@@ -613,8 +613,8 @@ fn to_world(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::sensors::RigConfig;
     use crate::sensors::TurnSignal;
-    use crate::sensors::rig::RigConfig;
 
     /// A car-shaped wall of points: the near face of a box at `x` ahead, 1.8 m wide.
     fn car_face(x: f32) -> Vec<LidarPoint> {

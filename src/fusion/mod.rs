@@ -1,31 +1,34 @@
 //! Sensor fusion (the paper's RQ1): a frame's camera boxes and lidar batches to tracked
 //! objects, the object list the perception stage reads.
 //!
-//! * [`frustum`]: ground removal, frustum selection, range clustering, position with a
-//!   covariance, the monocular fallback and lidar-only clusters;
-//! * [`kalman`]: the constant-velocity Kalman filter of one track;
-//! * [`tracker`]: gating, Hungarian assignment, confirmation, deletion and coasting;
-//! * [`visibility`]: which approaches and crosswalks the scan could not see.
+//! * [`FrustumFuser`] (`frustum.rs`): ground removal, frustum selection, range clustering,
+//!   position with a covariance, the monocular fallback and lidar-only clusters;
+//! * [`ConstantVelocityKalman`] (`kalman.rs`): the Kalman filter of one track;
+//! * [`MultiObjectTracker`] (`tracker.rs`): gating, Hungarian assignment, confirmation,
+//!   deletion and coasting;
+//! * [`OcclusionReasoner`] (`visibility.rs`): which approaches and crosswalks the scan could
+//!   not see.
 //!
 //! [`SensorFusion`] runs them per frame for one session. It reads only validated frames
 //! and never changes its state on a frame it rejects.
 
-pub mod frustum;
-pub mod kalman;
-pub mod tracker;
-pub mod visibility;
+mod frustum;
+mod kalman;
+mod tracker;
+mod visibility;
 
-use crate::intersection::Layout;
-use crate::sensors::points::{LidarPoint, decode_into};
-use crate::sensors::rig::{PinholeCamera, VehiclePose};
+pub use crate::intersection::Layout;
 use crate::sensors::{
     Frame, FrameError, FrameLimits, ObjectClass, ObjectList, RoadSurface, TrackedObject, TurnSignal,
 };
-use frustum::{CameraView, FrustumFuser, FrustumConfig};
+use crate::sensors::{LidarPoint, decode_into};
+use crate::sensors::{PinholeCamera, VehiclePose};
+pub use frustum::{CameraView, FrustumConfig, FrustumFuser};
+pub use kalman::{ConstantVelocityKalman, Innovation};
 use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
-use tracker::{MultiObjectTracker, TrackerConfig};
-use visibility::{OcclusionReasoner, VisibilityMap};
+pub use tracker::{MultiObjectTracker, Track, TrackerConfig, TrackerStep};
+pub use visibility::{OcclusionReasoner, VisibilityMap};
 
 /// Where a detection's position came from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]

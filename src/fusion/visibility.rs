@@ -11,8 +11,8 @@
 
 use crate::intersection::{Approach, Layout, Path, Route};
 use crate::intersection::{IntersectionMap, Location};
-use crate::sensors::points::LidarPoint;
-use crate::sensors::rig::VehiclePose;
+use crate::sensors::LidarPoint;
+use crate::sensors::VehiclePose;
 
 const BINS: usize = 360;
 /// How much nearer than a target a return must be to block it, metres.

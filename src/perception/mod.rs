@@ -1,4 +1,6 @@
 //! Perception: from the tracked objects of a frame (an upstream object list, or our own
 //! fusion's tracks) to the POMDP observation.
 
-pub mod objects;
+mod objects;
+
+pub use objects::ObjectPerception;

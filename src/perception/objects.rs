@@ -15,12 +15,10 @@ use crate::intersection::zones::{CLEARED, FAR, approaching};
 use crate::intersection::{
     ARRIVAL_ZONE, Approach, IntersectionMap, Layout, Location, STOPPED_SPEED,
 };
+use crate::pomdp::right_of_way::Agent;
 use crate::pomdp::right_of_way::RowModel;
-use crate::pomdp::right_of_way::observation::{
-    CrosswalkView, Cue, Order, RowObservation, VehicleView,
-};
-use crate::pomdp::right_of_way::state::Agent;
-use crate::pomdp::right_of_way::state::VEHICLE_SLOTS;
+use crate::pomdp::right_of_way::VEHICLE_SLOTS;
+use crate::pomdp::right_of_way::{CrosswalkView, Cue, Order, RowObservation, VehicleView};
 use crate::sensors::{EgoState, Frame, ObjectClass, ObjectList, RoadSurface, TurnSignal};
 use std::collections::HashMap;
 

@@ -4,8 +4,8 @@
 //! The suite's closed loop and the service's sessions both run exactly this code, so a
 //! scenario streamed through the service gives the decisions the in-process suite gives:
 //! the random streams of a session (belief filter, planner) are derived from its seed
-//! alone, in the same way in both. [`planners`] is the registry of the planners a session
-//! may run; [`SessionDefaults`] is what every session starts from.
+//! alone, in the same way in both. `planners.rs` is the registry of the planners a session
+//! may run ([`PlannerKind`], [`build_planner`]); [`SessionDefaults`] is what every session starts from.
 
 mod planners;
 
@@ -15,10 +15,10 @@ use crate::belief::{BeliefError, ParticleFilter, ParticleFilterConfig, WeightedS
 use crate::fusion::{SensorFusion, SensorFusionConfig};
 use crate::intersection::IntersectionMap;
 use crate::intersection::zones::{FAR, LINE};
-use crate::perception::objects::ObjectPerception;
+use crate::perception::ObjectPerception;
 use crate::planners::{Decision, PlanError, Planner};
-use crate::pomdp::right_of_way::observation::RowObservation;
-use crate::pomdp::right_of_way::state::RowState;
+use crate::pomdp::right_of_way::RowObservation;
+use crate::pomdp::right_of_way::RowState;
 use crate::pomdp::right_of_way::{RowAction, RowConfig, RowModel};
 use crate::rng::{SimRng, child_rng, derive_seed};
 use crate::sensors::Frame;

@@ -3,17 +3,15 @@
 //! place a planner is built for a session's model.
 
 use crate::intersection::{Control, Route};
-use crate::planners::despot::{DespotConfig, DespotPlanner};
-use crate::planners::fsm::FsmPlanner;
-use crate::planners::pomcp::{PomcpConfig, PomcpPlanner};
-use crate::planners::qmdp::{FactoredQmdpPlanner, QmdpConfig};
-use crate::planners::value_iteration::ValueIteration;
+use crate::planners::FsmPlanner;
+use crate::planners::ValueIteration;
 use crate::planners::{Budget, PlanError, Planner};
+use crate::planners::{DespotConfig, DespotPlanner};
+use crate::planners::{FactoredQmdpPlanner, QmdpConfig};
+use crate::planners::{PomcpConfig, PomcpPlanner};
+use crate::pomdp::right_of_way::RowDecomposition;
 use crate::pomdp::right_of_way::RowModel;
-use crate::pomdp::right_of_way::components::RowDecomposition;
-use crate::pomdp::right_of_way::policies::{
-    ClearingUpperBound, MajorityOraclePolicy, OracleRollout,
-};
+use crate::pomdp::right_of_way::{ClearingUpperBound, MajorityOraclePolicy, OracleRollout};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::str::FromStr;

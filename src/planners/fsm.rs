@@ -28,11 +28,9 @@ use crate::intersection::Intent;
 use crate::intersection::Route;
 use crate::intersection::tie_break;
 use crate::intersection::zones::{EXITING, IN_BOX};
-use crate::pomdp::right_of_way::observation::{
-    CrosswalkView, Cue, Order, RowObservation, VehicleView,
-};
-use crate::pomdp::right_of_way::state::RowState;
-use crate::pomdp::right_of_way::state::VEHICLE_SLOTS;
+use crate::pomdp::right_of_way::RowState;
+use crate::pomdp::right_of_way::VEHICLE_SLOTS;
+use crate::pomdp::right_of_way::{CrosswalkView, Cue, Order, RowObservation, VehicleView};
 use crate::pomdp::right_of_way::{RowAction, RowModel};
 use serde::Serialize;
 use std::cmp::Ordering;

@@ -8,18 +8,24 @@
 //!   2017) over K determinised scenarios with lower and upper bounds.
 //!
 //! Solvers see a problem only through the traits of [`crate::pomdp`], plus optional
-//! problem knowledge passed in as values ([`crate::pomdp::knowledge`]): rollout policies
+//! problem knowledge passed in as values ([`crate::pomdp`]): rollout policies
 //! and node priors, DESPOT default policies and upper bounds, a QMDP decomposition.
 //!
 //! Every planner honours a [`Budget`] of simulations and wall-clock time, whichever ends
 //! first, draws all its randomness from the seed it was built with, and returns a
 //! [`Decision`] with the action, a confidence, per-action values and [`SearchStats`].
 
-pub mod despot;
-pub mod fsm;
-pub mod pomcp;
-pub mod qmdp;
-pub mod value_iteration;
+mod despot;
+mod fsm;
+mod pomcp;
+mod qmdp;
+mod value_iteration;
+
+pub use despot::{DespotConfig, DespotPlanner, MdpUpperBound};
+pub use fsm::{FsmPhase, FsmPlanner};
+pub use pomcp::{PomcpConfig, PomcpPlanner};
+pub use qmdp::{FactoredQmdpPlanner, QmdpConfig, QmdpPlanner};
+pub use value_iteration::{ValueIteration, ValueIterationConfig};
 
 use crate::belief::Belief;
 use crate::pomdp::Pomdp;

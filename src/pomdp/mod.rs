@@ -13,18 +13,22 @@
 //!   Bayes filter need.
 //!
 //! What a problem may offer a solver beyond these (rollout policies, bounds, a
-//! decomposition, its ground truth) is in [`knowledge`], as traits the problem implements
-//! and the solver is handed as values.
+//! decomposition, its ground truth) are the knowledge traits ([`RolloutPolicy`],
+//! [`DefaultPolicy`], [`UpperBound`], [`Decomposition`], [`GroundTruth`]), which the problem
+//! implements and the solver is handed as values.
 //!
 //! A new problem is one file in this folder; it never touches a solver. Reference problems
 //! with published values live here too: [`tiger`] and [`rocksample`].
 
-pub mod knowledge;
+mod knowledge;
 pub mod right_of_way;
 pub mod rocksample;
 pub mod tiger;
 
-pub use knowledge::GroundTruth;
+pub use knowledge::{
+    ActionPreference, BlindPolicy, Decomposition, DefaultPolicy, GroundTruth, RolloutPolicy,
+    TrivialUpperBound, UniformRollout, UpperBound, pick_uniform,
+};
 
 use rand::Rng;
 use std::fmt::Debug;

@@ -9,7 +9,7 @@
 //! Reference values (infinite horizon, b0 = ½): the optimal policy is worth about 19.37.
 
 use super::{EnumerablePomdp, ObservationModel, Pomdp, Step};
-use crate::pomdp::knowledge::{ActionPreference, RolloutPolicy};
+use crate::pomdp::{ActionPreference, RolloutPolicy};
 use crate::rng::SimRng;
 use rand::{Rng, RngExt};
 

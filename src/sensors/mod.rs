@@ -6,15 +6,18 @@
 //! batches, or both. [`Frame::validate`] checks every number and size before anything
 //! else sees the frame; each failure is a [`FrameError`] that names the field.
 //!
-//! * [`rig`]: the frames (intersection, vehicle, camera), the pinhole model and the
-//!   default rig;
-//! * [`points`]: lidar points in and out of the packed layout.
+//! * `rig.rs`: the frames (intersection, vehicle, camera), the pinhole model
+//!   ([`PinholeCamera`]) and the default rig ([`RigConfig`]);
+//! * `points.rs`: lidar points ([`LidarPoint`]) in and out of the packed layout.
 //!
 //! Synthetic sensors rendered from the simulator live beside it, in
 //! `crate::sim::sensors`.
 
-pub mod points;
-pub mod rig;
+mod points;
+mod rig;
+
+pub use points::{DecodeStats, LidarPoint, decode_into, encode};
+pub use rig::{CameraMount, LidarMount, PinholeCamera, RigConfig, VehiclePose, check_rotation};
 
 use crate::intersection::Approach;
 use serde::{Deserialize, Serialize};

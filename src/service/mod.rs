@@ -1,21 +1,36 @@
-//! The decision service: one transport-free core ([`core::DecisionService`]) used by both
-//! the gRPC layer ([`grpc`]) and the REST facade ([`rest`]), which only translate types
-//! and errors; [`server`] runs both with health, metrics, tracing and graceful shutdown.
-//! Around them: [`auth`] (bearer tokens), [`tls`] (rustls on both ports), [`limits`] (the
-//! per-session frame rate) and [`codec`] (prost, with malformed messages answered as the
-//! caller's error).
+//! The decision service: one transport-free core ([`DecisionService`], in `core.rs`) used
+//! by both the gRPC layer ([`grpc`]) and the REST facade (`rest.rs`), which only translate
+//! types and errors; [`start`] runs both with health, metrics, tracing and graceful
+//! shutdown. The core's request and response types are in `api.rs`, its errors in
+//! `error.rs`, its settings and their limits in `settings.rs`. Around them: `auth.rs`
+//! (bearer tokens), `tls.rs` (rustls on both ports), `limits.rs` (the per-session frame
+//! rate), `codec.rs` (prost, with malformed messages answered as the caller's error),
+//! `metrics.rs` (Prometheus) and `telemetry.rs` (logs and OTLP traces).
 
-pub mod api;
-pub mod auth;
-pub mod codec;
-pub mod core;
-pub mod error;
+mod api;
+mod auth;
+mod codec;
+mod core;
+mod error;
 pub mod grpc;
-pub mod limits;
-pub mod metrics;
+mod limits;
+mod metrics;
 pub mod proto;
-pub mod rest;
-pub mod server;
-pub mod settings;
-pub mod telemetry;
-pub mod tls;
+mod rest;
+mod server;
+mod settings;
+mod telemetry;
+mod tls;
+
+pub use api::{
+    ActionValueOut, BeliefSummary, ClosedSession, CreateSession, DecisionOut, IntersectionContext,
+    PlannerInfo, RoadUserIntent, SessionInfo, SessionSettings, StageTimings,
+};
+pub use auth::token_from;
+pub use core::DecisionService;
+pub use error::ServiceError;
+pub use metrics::ServiceMetrics;
+pub use server::{LogFormat, RunningServer, ServeConfig, ServerError, start, termination};
+pub use settings::CoreConfig;
+pub use telemetry::{Telemetry, TelemetryError, init as init_telemetry};
+pub use tls::{TlsError, TlsSettings, install_crypto_provider};

@@ -130,7 +130,7 @@ pub fn crypto_provider() -> rustls::crypto::CryptoProvider {
     rustls::crypto::ring::default_provider()
 }
 
-/// Makes [`crypto_provider`] the process's default, for clients (reqwest, built without
+/// Makes rustls' ring provider the process's default, for clients (reqwest, built without
 /// a provider of its own) that look for one; a second call changes nothing.
 pub fn install_crypto_provider() {
     let _ = crypto_provider().install_default();

@@ -1,11 +1,21 @@
-//! The closed-loop intersection simulator: geometry, world, agents, scenarios, the oracle.
+//! The closed-loop intersection simulator: the world and its kinematics, the other drivers
+//! and the simulated ego driver, the simulator's right of way, scenarios and their
+//! generator, the oracle, and the synthetic sensors. The junction itself comes from
+//! [`crate::intersection`].
 
-pub mod agents;
+mod agents;
 #[cfg(test)]
 mod fixtures;
 pub mod oracle;
-pub mod rules;
+mod rules;
 pub mod scenario;
 pub mod sensors;
-pub mod simulation;
-pub mod world;
+mod simulation;
+mod world;
+
+pub use agents::{DriverConfig, EgoDriver};
+pub use simulation::{SimConfig, Simulation};
+pub use world::{
+    Encounter, Kinematics, PEDESTRIAN_COLLISION_DISTANCE, Pedestrian, VEHICLE_COLLISION_DISTANCE,
+    Vehicle, World,
+};

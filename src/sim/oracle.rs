@@ -5,7 +5,7 @@
 //!   onto) a crosswalk the ego has still to cross, or at an all-way stop the ego has not yet
 //!   made its stop.
 //! * **YIELD** when someone else goes first: a conflicting vehicle has right of way over the
-//!   ego (see [`super::rules`]), or a stop-runner on a conflicting path will reach the
+//!   ego (the simulator's right of way, `rules.rs`), or a stop-runner on a conflicting path will reach the
 //!   conflict before the ego could clear it, even when the ego has right of way.
 //! * **GO** otherwise, and always once the ego is inside the box (the way out is through).
 //!
@@ -98,7 +98,7 @@ mod tests {
     use super::*;
     use crate::intersection::{Approach, Route};
     use crate::sim::fixtures::{car, waiting};
-    use crate::sim::world::{Pedestrian, Vehicle};
+    use crate::sim::{Pedestrian, Vehicle};
 
     fn world(control: Control, vehicles: Vec<Vehicle>) -> World {
         crate::sim::fixtures::world(control, 6.0, vehicles)

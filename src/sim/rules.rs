@@ -119,8 +119,8 @@ pub fn may_proceed(world: &World, i: usize) -> bool {
 mod tests {
     use super::*;
     use crate::intersection::{Approach, Route};
+    use crate::sim::Pedestrian;
     use crate::sim::fixtures::waiting as at_line;
-    use crate::sim::world::Pedestrian;
 
     fn world(control: Control, vehicles: Vec<Vehicle>) -> World {
         crate::sim::fixtures::world(control, 5.0, vehicles)

@@ -3,9 +3,9 @@
 
 use super::common;
 use rowguard::pipeline::PlannerKind;
+use rowguard::service::ServeConfig;
 use rowguard::service::grpc::create_session_to;
 use rowguard::service::proto as pb;
-use rowguard::service::server::ServeConfig;
 use tonic::Code;
 use tonic_health::pb::health_client::HealthClient;
 
@@ -147,7 +147,7 @@ async fn a_weak_token_stops_the_server_from_starting() {
         http_addr: "127.0.0.1:0".into(),
         ..ServeConfig::default()
     };
-    let err = rowguard::service::server::start(config)
+    let err = rowguard::service::start(config)
         .await
         .err()
         .expect("refused");

@@ -3,11 +3,11 @@
 use rowguard::intersection::Control;
 use rowguard::intersection::{Approach, Route};
 use rowguard::pipeline::PlannerKind;
-use rowguard::service::api::{CreateSession, IntersectionContext, SessionSettings};
+use rowguard::service::CoreConfig;
 use rowguard::service::proto as pb;
 use rowguard::service::proto::decision_service_client::DecisionServiceClient;
-use rowguard::service::server::{self, RunningServer, ServeConfig};
-use rowguard::service::settings::CoreConfig;
+use rowguard::service::{self, RunningServer, ServeConfig};
+use rowguard::service::{CreateSession, IntersectionContext, SessionSettings};
 use tonic::transport::Channel;
 
 /// A server on ephemeral loopback ports.
@@ -22,12 +22,12 @@ pub async fn start(core: CoreConfig) -> RunningServer {
 /// A server with `config`, on ephemeral loopback ports.
 pub async fn start_with(mut config: ServeConfig) -> RunningServer {
     // reqwest is built without a crypto provider of its own.
-    rowguard::service::tls::install_crypto_provider();
+    rowguard::service::install_crypto_provider();
     // Each test pays QMDP's solve only for the contexts it uses.
     config.core.warm_up = false;
     config.grpc_addr = "127.0.0.1:0".into();
     config.http_addr = "127.0.0.1:0".into();
-    server::start(config).await.expect("the server starts")
+    service::start(config).await.expect("the server starts")
 }
 
 /// A gRPC client of `server`.
@@ -161,7 +161,7 @@ pub const FREE_PORTS: [&str; 6] = [
 /// Starts the real binary as `rowguard serve ARGS` with `env` added (and no OTLP unless
 /// `env` sets it), and reads the bound addresses from its log, text or JSON.
 pub fn spawn_binary(args: &[&str], env: &[(&str, &str)]) -> Spawned {
-    rowguard::service::tls::install_crypto_provider();
+    rowguard::service::install_crypto_provider();
     use std::io::{BufRead, BufReader};
     use std::process::{Command, Stdio};
     let mut command = Command::new(env!("CARGO_BIN_EXE_rowguard"));

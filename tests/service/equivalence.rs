@@ -2,14 +2,14 @@
 //! exactly the decisions the in-process suite gives for the same seed.
 
 use super::common;
-use rowguard::eval::closed_loop::{ClosedLoop, DecisionRecord};
 use rowguard::eval::suite::{self, Column, PerceptionPath, SuiteConfig};
+use rowguard::eval::{ClosedLoop, DecisionRecord};
 use rowguard::pipeline::PlannerKind;
 use rowguard::pomdp::right_of_way::RowAction;
-use rowguard::service::api::DecisionOut;
+use rowguard::service::CoreConfig;
+use rowguard::service::DecisionOut;
 use rowguard::service::grpc::{action_from, create_session_to, frame_to};
 use rowguard::service::proto as pb;
-use rowguard::service::settings::CoreConfig;
 use rowguard::sim::scenario::{self as scenarios, GeneratorConfig, Scenario, SuiteSeed};
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
@@ -22,7 +22,7 @@ fn planner_of(record: &suite::ScenarioRecord) -> PlannerKind {
     record.planner.planner().expect("a planner column")
 }
 
-fn request(scenario: &Scenario, planner: PlannerKind) -> rowguard::service::api::CreateSession {
+fn request(scenario: &Scenario, planner: PlannerKind) -> rowguard::service::CreateSession {
     let mut r = ClosedLoop::session_request(scenario, planner);
     // A generous deadline: a loaded CI machine must not turn a decision into a fallback.
     r.settings.deadline_ms = Some(60_000.0);
@@ -30,7 +30,7 @@ fn request(scenario: &Scenario, planner: PlannerKind) -> rowguard::service::api:
 }
 
 async fn over_grpc(
-    server: &rowguard::service::server::RunningServer,
+    server: &rowguard::service::RunningServer,
     scenario: &Scenario,
     planner: PlannerKind,
     config: &SuiteConfig,
@@ -86,7 +86,7 @@ async fn over_grpc(
 }
 
 async fn over_rest(
-    server: &rowguard::service::server::RunningServer,
+    server: &rowguard::service::RunningServer,
     scenario: &Scenario,
     planner: PlannerKind,
     config: &SuiteConfig,

@@ -4,9 +4,9 @@
 use super::common::{self, frame, open};
 use rowguard::pipeline::PlannerKind;
 use rowguard::sensors::FrameLimits;
+use rowguard::service::CoreConfig;
+use rowguard::service::ServeConfig;
 use rowguard::service::proto as pb;
-use rowguard::service::server::ServeConfig;
-use rowguard::service::settings::CoreConfig;
 use serde_json::{Value, json};
 use tonic::Code;
 

@@ -3,9 +3,9 @@
 
 use super::common::{self, frame, frames_of, open};
 use rowguard::pipeline::PlannerKind;
+use rowguard::service::CoreConfig;
 use rowguard::service::proto as pb;
 use rowguard::service::proto::decision_service_client::DecisionServiceClient;
-use rowguard::service::settings::CoreConfig;
 use std::time::Duration;
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;

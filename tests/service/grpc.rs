@@ -2,8 +2,8 @@
 
 use super::common::{self, frame, open};
 use rowguard::pipeline::PlannerKind;
+use rowguard::service::CoreConfig;
 use rowguard::service::proto as pb;
-use rowguard::service::settings::CoreConfig;
 use tokio_stream::StreamExt;
 use tonic_health::pb::health_check_response::ServingStatus;
 use tonic_health::pb::health_client::HealthClient;

@@ -2,8 +2,8 @@
 
 use super::common;
 use rowguard::pipeline::PlannerKind;
-use rowguard::service::api::{ClosedSession, DecisionOut, SessionInfo};
-use rowguard::service::settings::CoreConfig;
+use rowguard::service::CoreConfig;
+use rowguard::service::{ClosedSession, DecisionOut, SessionInfo};
 use serde_json::{Value, json};
 
 fn frame(t: f64) -> Value {

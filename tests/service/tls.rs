@@ -3,10 +3,10 @@
 
 use super::common::{self, frame};
 use rowguard::pipeline::PlannerKind;
+use rowguard::service::TlsSettings;
 use rowguard::service::proto as pb;
 use rowguard::service::proto::decision_service_client::DecisionServiceClient;
-use rowguard::service::server::{self, ServeConfig, ServerError};
-use rowguard::service::tls::TlsSettings;
+use rowguard::service::{self, ServeConfig, ServerError};
 use tonic::transport::{Certificate, Channel, ClientTlsConfig};
 
 #[path = "../support/pki.rs"]
@@ -29,7 +29,7 @@ async fn tls_grpc(port: u16, ca_pem: &str) -> Result<DecisionServiceClient<Chann
 }
 
 fn https(ca_pem: Option<&str>) -> reqwest::Client {
-    rowguard::service::tls::install_crypto_provider();
+    rowguard::service::install_crypto_provider();
     let builder = reqwest::Client::builder();
     let builder = match ca_pem {
         Some(pem) => {
@@ -121,7 +121,7 @@ async fn unusable_certificate_files_stop_the_start() {
         config.core.warm_up = false;
         config.grpc_addr = "127.0.0.1:0".into();
         config.http_addr = "127.0.0.1:0".into();
-        server::start(config)
+        service::start(config)
     };
     let missing = TlsSettings {
         cert: pki.dir.join("nope.pem"),

@@ -10,8 +10,8 @@ use opentelemetry_proto::tonic::collector::trace::v1::{
 };
 use opentelemetry_proto::tonic::common::v1::any_value::Value;
 use opentelemetry_proto::tonic::trace::v1::Span;
-use rowguard::eval::closed_loop::{ClosedLoop, DecisionRecord};
 use rowguard::eval::suite::{PerceptionPath, SuiteConfig};
+use rowguard::eval::{ClosedLoop, DecisionRecord};
 use rowguard::pipeline::PlannerKind;
 use rowguard::service::grpc::{action_from, create_session_to, frame_to};
 use rowguard::service::proto as pb;

@@ -1,7 +1,7 @@
 //! A throwaway PKI for TLS tests: a CA and a `localhost` certificate it signed, written
 //! to a fresh folder that is removed again. Included by the test crates that need it.
 
-use rowguard::service::tls::TlsSettings;
+use rowguard::service::TlsSettings;
 use std::path::PathBuf;
 
 /// A CA and a server certificate for `localhost`, written to a fresh folder.

@@ -4,22 +4,22 @@
 //! `rowguard suite`.
 //!
 //! Each (scenario, planner) pair is one session. The scenario is simulated here, in the
-//! suite's closed loop ([`rowguard::eval::closed_loop::ClosedLoop`]): every decision
+//! suite's closed loop ([`rowguard::eval::ClosedLoop`]): every decision
 //! interval the world is rendered as an object-list frame, sent, and the simulated driver
 //! acts on the decision that comes back. `concurrency` sessions run at once; `rate` caps
 //! the frames sent per second over all of them.
 
 use hdrhistogram::Histogram;
 use indicatif::{ProgressBar, ProgressStyle};
-use rowguard::eval::closed_loop::{ClosedLoop, DecisionRecord};
 use rowguard::eval::report::{self, SuiteReport};
 use rowguard::eval::suite::{PerceptionPath, ScenarioRecord, SuiteConfig, SuiteRun, reference_run};
+use rowguard::eval::{ClosedLoop, DecisionRecord};
 use rowguard::intersection::Intent;
 use rowguard::pipeline::PlannerKind;
-use rowguard::service::api::{CreateSession, DecisionOut, SessionInfo};
 use rowguard::service::grpc::{create_session_to, decision_from, frame_to};
 use rowguard::service::proto as pb;
 use rowguard::service::proto::decision_service_client::DecisionServiceClient;
+use rowguard::service::{CreateSession, DecisionOut, SessionInfo};
 use rowguard::sim::scenario::{self as scenarios, GeneratorConfig, Scenario, SuiteSeed};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -534,7 +534,7 @@ async fn connect(config: &LoadConfig, target: &str) -> Result<Client, LoadError>
         }
         Transport::Rest => {
             // reqwest is built without a crypto provider of its own.
-            rowguard::service::tls::install_crypto_provider();
+            rowguard::service::install_crypto_provider();
             let mut builder = reqwest::Client::builder();
             if let Some(pem) = &ca {
                 let cert = reqwest::Certificate::from_pem(pem)

@@ -91,7 +91,7 @@ fn main() -> Result<()> {
         }
     }
     let file = args.auth_token_file.as_deref();
-    let auth_token = rowguard::service::auth::token_from(file).with_context(|| {
+    let auth_token = rowguard::service::token_from(file).with_context(|| {
         format!(
             "reading the token file {}",
             file.unwrap_or(std::path::Path::new("")).display()

@@ -1,12 +1,12 @@
 //! `rowguard-load` against a local server gives the quality metrics `rowguard suite
 //! --perception objects` gives for the same seed and planners (timing fields exempt).
 
-use rowguard::eval::metrics::PlannerMetrics;
+use rowguard::eval::PlannerMetrics;
 use rowguard::eval::report;
 use rowguard::eval::suite::{self, Column, PerceptionPath, SuiteConfig};
 use rowguard::pipeline::PlannerKind;
-use rowguard::service::server::{self, ServeConfig};
-use rowguard::service::settings::CoreConfig;
+use rowguard::service::CoreConfig;
+use rowguard::service::{self, ServeConfig};
 use rowguard::sim::scenario::{self as scenarios, GeneratorConfig, SuiteSeed};
 use rowguard_load::{LoadConfig, Transport, run};
 
@@ -45,7 +45,7 @@ async fn the_load_client_scores_as_the_suite_does() {
         ..ServeConfig::default()
     };
     serve.core.warm_up = false;
-    let server = server::start(serve).await.unwrap();
+    let server = service::start(serve).await.unwrap();
     for (transport, target) in [
         (Transport::Grpc, format!("http://{}", server.grpc_addr)),
         (Transport::Rest, format!("http://{}", server.http_addr)),

@@ -6,7 +6,7 @@
 mod pki;
 
 use rowguard::pipeline::PlannerKind;
-use rowguard::service::server::{self, ServeConfig};
+use rowguard::service::{self, ServeConfig};
 use rowguard::sim::scenario::SuiteSeed;
 use rowguard_load::{LoadConfig, Transport, run};
 use std::time::Duration;
@@ -24,7 +24,7 @@ async fn the_load_client_speaks_tls_and_sends_the_token() {
         ..ServeConfig::default()
     };
     serve.core.warm_up = false;
-    let server = server::start(serve).await.unwrap();
+    let server = service::start(serve).await.unwrap();
     let ca = pki.dir.join("ca.pem");
     std::fs::write(&ca, &pki.ca_pem).unwrap();
     let config = |transport, port: u16, token: Option<&str>| LoadConfig {

@@ -7,8 +7,8 @@
 //! [`UpperBound`] over the node's states.
 
 use super::scenarios::{ScenarioStreams, step_and_group};
-use crate::planners::value_iteration::ValueIteration;
-use crate::pomdp::knowledge::{DefaultPolicy, TrivialUpperBound, UpperBound};
+use crate::planners::ValueIteration;
+use crate::pomdp::{DefaultPolicy, TrivialUpperBound, UpperBound};
 use crate::pomdp::{EnumerablePomdp, Pomdp};
 
 /// The fully observable MDP value `V*_MDP(s)`, from value iteration.
@@ -131,10 +131,10 @@ fn single_rollout<M: Pomdp, P: DefaultPolicy<M>>(
 mod tests {
     use super::*;
     use crate::intersection::{Approach, Control, Route};
-    use crate::planners::value_iteration::{ValueIteration, ValueIterationConfig};
-    use crate::pomdp::knowledge::BlindPolicy;
-    use crate::pomdp::right_of_way::components::{ComponentKind, ComponentModel};
-    use crate::pomdp::right_of_way::policies::ClearingUpperBound;
+    use crate::planners::{ValueIteration, ValueIterationConfig};
+    use crate::pomdp::BlindPolicy;
+    use crate::pomdp::right_of_way::ClearingUpperBound;
+    use crate::pomdp::right_of_way::{ComponentKind, ComponentModel};
     use crate::pomdp::right_of_way::{RowConfig, RowContext, RowModel};
     use crate::pomdp::rocksample::{
         Cell, NearestGoodRockPolicy, RockSample, RockSampleUpperBound, RockState,

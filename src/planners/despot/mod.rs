@@ -10,8 +10,8 @@
 //! Trials stop at the deadline, at the trial budget, or when the root gap `μ − l` closes.
 //! The action with the best regularised lower bound at the root is returned.
 
-pub mod bounds;
-pub mod scenarios;
+mod bounds;
+mod scenarios;
 mod tree;
 
 pub use bounds::MdpUpperBound;
@@ -22,7 +22,7 @@ use super::{
 };
 use crate::belief::Belief;
 use crate::pomdp::Pomdp;
-use crate::pomdp::knowledge::{DefaultPolicy, UpperBound};
+use crate::pomdp::{DefaultPolicy, UpperBound};
 use crate::rng::{SimRng, rng_from_seed};
 use bounds::default_policy_value;
 use rand::Rng;
@@ -400,8 +400,8 @@ where
 mod tests {
     use super::*;
     use crate::belief::DiscreteBelief;
-    use crate::pomdp::knowledge::{BlindPolicy, TrivialUpperBound};
     use crate::pomdp::tiger::{Tiger, TigerAction, TigerObservation};
+    use crate::pomdp::{BlindPolicy, TrivialUpperBound};
 
     fn planner(
         trials: u64,

@@ -27,16 +27,6 @@ impl ScenarioStreams {
     pub fn rng(&self, scenario: u32, depth: usize) -> StreamRng {
         StreamRng::seed_from_u64(derive_seed(self.seeds[scenario as usize], depth as u64))
     }
-
-    /// Number of scenarios.
-    pub fn len(&self) -> usize {
-        self.seeds.len()
-    }
-
-    /// Whether there are no scenarios.
-    pub fn is_empty(&self) -> bool {
-        self.seeds.is_empty()
-    }
 }
 
 /// Steps every scenario in `live` under `action` with its own stream at `depth`, in place,

@@ -17,7 +17,7 @@ use super::{
 };
 use crate::belief::Belief;
 use crate::pomdp::Pomdp;
-use crate::pomdp::knowledge::{ActionPreference, RolloutPolicy, UniformRollout};
+use crate::pomdp::{ActionPreference, RolloutPolicy, UniformRollout};
 use crate::rng::{SimRng, rng_from_seed};
 use serde::{Deserialize, Serialize};
 use std::time::Duration;

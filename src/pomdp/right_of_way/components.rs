@@ -20,7 +20,7 @@ use super::observation::{RowObservation, likelihood};
 use super::state::{Agent, Other, RowState, VEHICLE_SLOTS};
 use crate::intersection::Route;
 use crate::intersection::zones::{CLEARED, EXITING, FAR, LINE};
-use crate::pomdp::knowledge::Decomposition;
+use crate::pomdp::Decomposition;
 use crate::pomdp::{EnumerablePomdp, ObservationModel, Pomdp, Step};
 use rand::Rng;
 
@@ -435,7 +435,7 @@ mod tests {
     use super::*;
     use crate::intersection::Approach;
     use crate::intersection::Control;
-    use crate::pomdp::right_of_way::model::{RowConfig, RowContext};
+    use crate::pomdp::right_of_way::{RowConfig, RowContext};
 
     fn full() -> RowModel {
         RowModel::new(

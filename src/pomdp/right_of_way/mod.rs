@@ -1,27 +1,32 @@
 //! The right-of-way POMDP of the paper (`M = <S, A, T, R, Ω, O, γ, b0>`).
 //!
-//! * `S` ([`state`]): the ego and up to three other vehicles in coarse zones along their
+//! * `S` ([`RowState`], `state.rs`): the ego and up to three other vehicles in coarse zones along their
 //!   paths, each other vehicle's hidden route and compliance, arrival steps (the arrival
 //!   order), pedestrians on the ego's two crosswalks, and the hidden road condition.
 //! * `A` ([`RowAction`]): STOP, YIELD, GO.
-//! * `T` and `R` ([`dynamics`]): one-second steps; compliant drivers follow the right of way
+//! * `T` and `R` (`dynamics.rs`): one-second steps; compliant drivers follow the right of way
 //!   (earlier arrival first, ties by [`crate::intersection::tie_break`]), stop-runners do
 //!   not; collisions and violations are penalised, clearing is rewarded, time costs.
-//! * `Ω`, `O` ([`observation`]): noisy, partial views of each approach and crosswalk, with
+//! * `Ω`, `O` ([`RowObservation`], `observation.rs`): noisy, partial views of each approach and crosswalk, with
 //!   occlusion and dropouts.
 //! * [`RowModel`] puts them together with every probability and reward as a setting.
-//! * [`components`]: the enumerable one-vehicle and pedestrian restrictions QMDP solves,
-//!   and the decomposition that maps a full state onto them.
+//! * [`ComponentModel`] and [`RowDecomposition`] (`components.rs`): the enumerable
+//!   one-vehicle and pedestrian restrictions QMDP solves, and the decomposition that maps a
+//!   full state onto them.
+//! * [`OracleRollout`], [`MajorityOraclePolicy`] and [`ClearingUpperBound`]
+//!   (`policies.rs`): the problem knowledge POMCP and DESPOT are handed.
 
 mod action;
-pub mod components;
-pub mod dynamics;
-pub mod model;
-pub mod observation;
-pub mod policies;
-pub mod state;
+mod components;
+mod dynamics;
+mod model;
+mod observation;
+mod policies;
+mod state;
 
 pub use action::RowAction;
-pub use model::{RowConfig, RowContext, RowModel};
-pub use observation::RowObservation;
-pub use state::RowState;
+pub use components::{ComponentKind, ComponentModel, RowDecomposition};
+pub use model::{DynamicsConfig, NoiseConfig, RewardConfig, RowConfig, RowContext, RowModel};
+pub use observation::{CrosswalkView, Cue, Order, RowObservation, VehicleView};
+pub use policies::{ClearingUpperBound, MajorityOraclePolicy, OracleRollout};
+pub use state::{Agent, Other, RowState, VEHICLE_SLOTS};

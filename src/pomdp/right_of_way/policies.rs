@@ -1,12 +1,12 @@
-//! Problem knowledge ([`crate::pomdp::knowledge`]) of the right-of-way model: the rollout
+//! Problem knowledge ([`crate::pomdp`]) of the right-of-way model: the rollout
 //! policy of POMCP, the default policy and the upper bound of DESPOT.
 
 use super::RowAction;
 use super::model::RowModel;
 use super::state::RowState;
 use crate::intersection::zones::CLEARED;
-use crate::pomdp::knowledge::{ActionPreference, RolloutPolicy};
-use crate::pomdp::knowledge::{DefaultPolicy, UpperBound};
+use crate::pomdp::{ActionPreference, RolloutPolicy};
+use crate::pomdp::{DefaultPolicy, UpperBound};
 use crate::pomdp::{GroundTruth, Pomdp};
 use crate::rng::SimRng;
 

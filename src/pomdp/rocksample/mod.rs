@@ -12,7 +12,7 @@
 //! the C++ code draws one from its generator.
 //!
 //! The knowledge the planners may use on this problem (the DESPOT default policy and upper
-//! bound, the POMCP preferred-action prior) is in [`policies`]: knowledge of the problem,
+//! bound, the POMCP preferred-action prior) is in `policies.rs`: knowledge of the problem,
 //! not of a solver.
 
 mod policies;

@@ -1,10 +1,10 @@
-//! Knowledge of RockSample the planners may use ([`crate::pomdp::knowledge`]): the DESPOT
+//! Knowledge of RockSample the planners may use ([`crate::pomdp`]): the DESPOT
 //! upper bound and default policy of the C++ DESPOT code, and the POMCP preferred-action
 //! prior of Silver & Veness (2010).
 
 use super::{Cell, MAX_ROCKS, RockAction, RockObservation, RockSample, RockState};
 
-use crate::pomdp::knowledge::{ActionPreference, DefaultPolicy, RolloutPolicy, UpperBound};
+use crate::pomdp::{ActionPreference, DefaultPolicy, RolloutPolicy, UpperBound};
 
 /// A valid upper bound on the value of a RockSample state: every good rock collected at
 /// the earliest time it could be reached, plus the exit at the earliest time it could be

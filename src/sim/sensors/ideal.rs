@@ -13,15 +13,13 @@
 //! * the road-condition hint is right with probability 0.8.
 
 use crate::intersection::zones::{approaching, zone_of};
+use crate::pomdp::right_of_way::Agent;
+use crate::pomdp::right_of_way::NoiseConfig;
 use crate::pomdp::right_of_way::RowModel;
-use crate::pomdp::right_of_way::model::NoiseConfig;
-use crate::pomdp::right_of_way::observation::{
-    CrosswalkView, Cue, Order, RowObservation, VehicleView,
-};
-use crate::pomdp::right_of_way::state::Agent;
-use crate::pomdp::right_of_way::state::VEHICLE_SLOTS;
+use crate::pomdp::right_of_way::VEHICLE_SLOTS;
+use crate::pomdp::right_of_way::{CrosswalkView, Cue, Order, RowObservation, VehicleView};
 use crate::rng::SimRng;
-use crate::sim::world::World;
+use crate::sim::World;
 use rand::RngExt;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
@@ -198,7 +196,7 @@ mod tests {
     use crate::pomdp::right_of_way::{RowConfig, RowContext};
     use crate::rng::rng_from_seed;
     use crate::sim::scenario::{GeneratorConfig, generate};
-    use crate::sim::simulation::{SimConfig, Simulation};
+    use crate::sim::{SimConfig, Simulation};
 
     #[test]
     fn the_noise_rates_are_the_papers() {

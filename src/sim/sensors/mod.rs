@@ -1,13 +1,18 @@
 //! Synthetic sensors rendered from the simulated world, one per perception path of the
 //! suite:
 //!
-//! * [`rig`]: camera boxes and lidar returns from the default rig (`--perception
-//!   sensors`), which go through fusion, tracking and perception as the service runs them;
-//! * [`objects`]: an upstream object-list stack with the paper's noise (`--perception
-//!   objects`);
-//! * [`ideal`]: the paper's noise model applied straight to the true state
+//! * [`SyntheticSensorRig`]: camera boxes and lidar returns from the default rig
+//!   (`--perception sensors`), which go through fusion, tracking and perception as the
+//!   service runs them;
+//! * [`SyntheticObjectStack`]: an upstream object-list stack with the paper's noise
+//!   (`--perception objects`);
+//! * [`IdealPerception`]: the paper's noise model applied straight to the true state
 //!   (`--perception ideal`), skipping perception.
 
-pub mod ideal;
-pub mod objects;
-pub mod rig;
+mod ideal;
+mod objects;
+mod rig;
+
+pub use ideal::{IdealPerception, IdealPerceptionConfig};
+pub use objects::{SyntheticObjectStack, SyntheticStackConfig};
+pub use rig::{RenderTruth, SensorRigConfig, SyntheticSensorRig};

@@ -16,12 +16,12 @@
 //! derives it from the positions, so position noise is what makes it uncertain.
 
 use crate::intersection::{Approach, Route};
-use crate::pomdp::right_of_way::model::NoiseConfig;
+use crate::pomdp::right_of_way::NoiseConfig;
 use crate::rng::SimRng;
 use crate::sensors::{
     EgoState, Frame, ObjectClass, ObjectList, RoadSurface, TrackedObject, TurnSignal,
 };
-use crate::sim::world::World;
+use crate::sim::World;
 use rand::RngExt;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};

@@ -24,12 +24,12 @@
 
 use super::objects::{drawn_signal, normal};
 use crate::intersection::{Approach, Route};
-use crate::pomdp::right_of_way::model::NoiseConfig;
+use crate::pomdp::right_of_way::NoiseConfig;
 use crate::rng::SimRng;
-use crate::sensors::points::{LidarPoint, encode};
-use crate::sensors::rig::{PinholeCamera, RigConfig, VehiclePose};
 use crate::sensors::{CameraBox, EgoState, Frame, ObjectClass, RoadSurface, TurnSignal};
-use crate::sim::world::World;
+use crate::sensors::{LidarPoint, encode};
+use crate::sensors::{PinholeCamera, RigConfig, VehiclePose};
+use crate::sim::World;
 use nalgebra::Vector3;
 use rand::RngExt;
 use rand_distr::Distribution;
