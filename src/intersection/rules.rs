@@ -23,6 +23,18 @@ pub enum Control {
 /// The vehicle on the right goes first; between opposite approaches, a left turn yields to
 /// traffic going straight or turning right; a remaining tie goes to the approach that comes
 /// first clockwise from north.
+///
+/// ```
+/// use rowguard::intersection::{Approach, Route, tie_break};
+/// use std::cmp::Ordering;
+///
+/// // Arriving from the south, the vehicle from the east is on the right: it goes first.
+/// let ego_first = tie_break(Approach::South, Route::Straight, Approach::East, Route::Straight);
+/// assert_eq!(ego_first, Ordering::Greater);
+/// // Between opposite approaches the left turn waits for the one going straight.
+/// let left_first = tie_break(Approach::South, Route::Left, Approach::North, Route::Straight);
+/// assert_eq!(left_first, Ordering::Greater);
+/// ```
 pub fn tie_break(a: Approach, ra: Route, b: Approach, rb: Route) -> Ordering {
     if b == a.right_hand() {
         return Ordering::Greater;

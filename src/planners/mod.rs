@@ -14,6 +14,23 @@
 //! Every planner honours a [`Budget`] of simulations and wall-clock time, whichever ends
 //! first, draws all its randomness from the seed it was built with, and returns a
 //! [`Decision`] with the action, a confidence, per-action values and [`SearchStats`].
+//!
+//! ```
+//! use rowguard::belief::DiscreteBelief;
+//! use rowguard::planners::{Planner, QmdpConfig, QmdpPlanner};
+//! use rowguard::pomdp::tiger::{Tiger, TigerAction, TigerObservation};
+//!
+//! let tiger = Tiger::default();
+//! let mut qmdp = QmdpPlanner::new(&tiger, QmdpConfig::default()).unwrap();
+//! let mut belief = DiscreteBelief::initial(&tiger).unwrap();
+//! // Not knowing where the tiger is, listen.
+//! assert_eq!(qmdp.plan(&tiger, &belief).unwrap().action, TigerAction::Listen);
+//! // Two growls from the left make the right door the one to open.
+//! for _ in 0..2 {
+//!     belief.update(&tiger, TigerAction::Listen, &TigerObservation::HearLeft);
+//! }
+//! assert_eq!(qmdp.plan(&tiger, &belief).unwrap().action, TigerAction::OpenRight);
+//! ```
 
 mod despot;
 mod fsm;
