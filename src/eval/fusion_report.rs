@@ -16,18 +16,15 @@
 
 use super::closed_loop::{ClosedLoop, DecisionRecord};
 use super::suite::{PerceptionPath, SuiteConfig, scenario_model};
-use crate::fusion::CameraView;
-use crate::fusion::{Detection, SensorFusion};
-use crate::fusion::{MultiObjectTracker, TrackerConfig};
+use crate::fusion::{Detection, FusedFrame, MultiObjectTracker, SensorFusion, TrackerConfig};
 use crate::intersection::ConflictTable;
 use crate::perception::ObjectPerception;
 use crate::pomdp::right_of_way::NoiseConfig;
 use crate::pomdp::right_of_way::RowAction;
 use crate::pomdp::right_of_way::VEHICLE_SLOTS;
-use crate::pomdp::right_of_way::{CrosswalkView, Order, RowObservation, VehicleView};
+use crate::pomdp::right_of_way::{CrosswalkView, Order, RowModel, RowObservation, VehicleView};
 use crate::rng::child_rng;
-use crate::sensors::{LidarPoint, decode_into};
-use crate::sensors::{PinholeCamera, VehiclePose};
+use crate::sensors::{Frame, ObjectList};
 use crate::sim::scenario::Scenario;
 use crate::sim::sensors::SyntheticObjectStack;
 use crate::sim::sensors::{IdealPerception, IdealPerceptionConfig};
@@ -347,12 +344,130 @@ fn compare(
     }
 }
 
-fn decode(frame: &crate::sensors::Frame) -> Vec<LidarPoint> {
-    let mut points = Vec::new();
-    for b in &frame.lidar {
-        decode_into(b, 120.0, &mut points);
+/// What the report runs over one scenario: an estimator per RQ1 source, the session's
+/// fusion, and the perception stages of the sensors and object-list paths (RQ2).
+struct ScenarioProbe {
+    model: RowModel,
+    camera: Estimator,
+    lidar: Estimator,
+    fused: Estimator,
+    fusion: SensorFusion,
+    sensor_perception: ObjectPerception,
+    object_perception: ObjectPerception,
+}
+
+impl ScenarioProbe {
+    fn new(model: RowModel, config: &SuiteConfig) -> Self {
+        let estimator = |track_monocular: bool| Estimator {
+            errors: EstimatorErrors::default(),
+            tracker: MultiObjectTracker::new(TrackerConfig {
+                track_monocular,
+                ..config.session.fusion.tracker.clone()
+            }),
+        };
+        let (layout, step) = (model.layout().clone(), model.config.step_seconds);
+        ScenarioProbe {
+            camera: estimator(true),
+            lidar: estimator(false),
+            fused: estimator(false),
+            fusion: SensorFusion::new(&layout, config.session.fusion.clone()),
+            sensor_perception: ObjectPerception::new(&layout, step),
+            object_perception: ObjectPerception::new(&layout, step),
+            model,
+        }
     }
-    points
+
+    /// RQ1 on one frame: each source's detections scored against the true objects in
+    /// range, and fed to its tracker; returns the session fusion's own detections.
+    fn estimate(
+        &mut self,
+        report: &mut FusionReport,
+        frame: &Frame,
+        truth: &RenderTruth,
+    ) -> FusedFrame {
+        let t = frame.timestamp_s;
+        let ego = Vector2::new(frame.ego.x, frame.ego.y);
+        let in_range: Vec<(Vector2<f64>, Vector4<f64>)> = truth
+            .objects
+            .iter()
+            .map(|o| (Vector2::new(o.x, o.y), Vector4::new(o.x, o.y, o.vx, o.vy)))
+            .filter(|(p, _)| (p - ego).norm() <= SCORED_RANGE)
+            .collect();
+        let scan = self.fusion.scan(frame);
+        let fuser = self.fusion.fuser();
+        let fused = self.fusion.detect_scan(&scan);
+        let c = self
+            .camera
+            .score(t, &fuser.camera_only(&scan.pose, &scan.views), &in_range);
+        let l = self
+            .lidar
+            .score(t, &fuser.lidar_only(&scan.pose, &scan.points), &in_range);
+        let f = self.fused.score(t, &fused.detections, &in_range);
+        report.camera_vs_fused.add(&c, &f);
+        report.lidar_vs_fused.add(&l, &f);
+        fused
+    }
+
+    /// RQ2 on one frame: the sensors path's observation (from `list`, the session's
+    /// fusion) against the noise-free one, with the occlusion flags it reported.
+    fn interpret(
+        &mut self,
+        report: &mut FusionReport,
+        frame: &Frame,
+        list: Option<&ObjectList>,
+        truth: &RenderTruth,
+        truth_obs: &RowObservation,
+    ) {
+        let model = &self.model;
+        let sensed =
+            self.sensor_perception
+                .observe_list(frame.timestamp_s, &frame.ego, list, model);
+        let Some(list) = list else {
+            return;
+        };
+        let road = |k: usize| {
+            if k < VEHICLE_SLOTS {
+                model.slot_approach(k)
+            } else if k == VEHICLE_SLOTS {
+                model.context.ego_approach
+            } else {
+                model.context.ego_route.exit(model.context.ego_approach)
+            }
+        };
+        let mut reported = [false; 5];
+        let mut hidden = [false; 5];
+        for k in 0..5 {
+            let (r, h) = if k < VEHICLE_SLOTS {
+                (&list.occluded_approaches, &truth.occluded_approaches)
+            } else {
+                (&list.occluded_crosswalks, &truth.occluded_crosswalks)
+            };
+            reported[k] = r.contains(&road(k));
+            hidden[k] = h.contains(&road(k));
+        }
+        compare(
+            &mut report.sensors,
+            &sensed,
+            truth_obs,
+            Some((&reported, &hidden)),
+        );
+    }
+
+    /// Adds this scenario's RQ1 errors to the report's totals.
+    fn add_errors(self, report: &mut FusionReport) {
+        for (total, e) in [
+            (&mut report.camera, self.camera.errors),
+            (&mut report.lidar, self.lidar.errors),
+            (&mut report.fused, self.fused.errors),
+        ] {
+            total.detections += e.detections;
+            total.tracks += e.tracks;
+            total.truth_in_range += e.truth_in_range;
+            for k in 0..6 {
+                total.sums[k] += e.sums[k];
+            }
+        }
+    }
 }
 
 /// Runs the report over `scenarios`.
@@ -371,118 +486,37 @@ pub fn run(seed: &str, scenarios: &[Scenario], config: &SuiteConfig) -> FusionRe
     let stack = SyntheticObjectStack::new(config.objects.clone());
     let ideal = IdealPerception::new(config.perception.clone());
     let exact = IdealPerception::new(zero_noise());
-    let step = config.session.model.step_seconds;
     for scenario in scenarios {
         let model = scenario_model(scenario, &config.session.model, conflicts.clone());
+        let mut probe = ScenarioProbe::new(model, &config);
         let mut world = ClosedLoop::new(scenario, &config);
         let mut rngs = (1..=4)
             .map(|k| child_rng(scenario.seed, 100 + k))
             .collect::<Vec<_>>();
-        let estimator = |track_monocular: bool| Estimator {
-            errors: EstimatorErrors::default(),
-            tracker: MultiObjectTracker::new(TrackerConfig {
-                track_monocular,
-                ..config.session.fusion.tracker.clone()
-            }),
-        };
-        let (mut camera, mut lidar, mut fused) =
-            (estimator(true), estimator(false), estimator(false));
-        let mut fusion = SensorFusion::new(&config.sim.layout, config.session.fusion.clone());
-        let mut sensor_perception = ObjectPerception::new(&config.sim.layout, step);
-        let mut object_perception = ObjectPerception::new(&config.sim.layout, step);
         while world.next_decision() {
             let w = world.world();
-            let t = w.time;
-            let (frame, truth): (_, RenderTruth) = rig.render_with_truth(w, &mut rngs[0]);
+            let (frame, truth) = rig.render_with_truth(w, &mut rngs[0]);
             report.frames += 1;
-            // RQ1.
-            if !truth.dropout {
-                let pose = VehiclePose::of(&frame.ego);
-                let ego = Vector2::new(frame.ego.x, frame.ego.y);
-                let in_range: Vec<(Vector2<f64>, Vector4<f64>)> = truth
-                    .objects
-                    .iter()
-                    .map(|o| (Vector2::new(o.x, o.y), Vector4::new(o.x, o.y, o.vx, o.vy)))
-                    .filter(|(p, _)| (p - ego).norm() <= SCORED_RANGE)
-                    .collect();
-                let points = decode(&frame);
-                let views: Vec<CameraView<'_>> = frame
-                    .cameras
-                    .iter()
-                    .map(|c| CameraView {
-                        camera: PinholeCamera::from_frame(c),
-                        boxes: &c.boxes,
-                    })
-                    .collect();
-                let fuser = fusion.fuser();
-                let sets = [
-                    fuser.camera_only(&pose, &views),
-                    fuser.lidar_only(&pose, &points),
-                    fuser.fuse(&pose, &points, &views),
-                ];
-                let c = camera.score(t, &sets[0], &in_range);
-                let l = lidar.score(t, &sets[1], &in_range);
-                let f = fused.score(t, &sets[2], &in_range);
-                report.camera_vs_fused.add(&c, &f);
-                report.lidar_vs_fused.add(&l, &f);
+            let list = if truth.dropout {
+                for e in [&mut probe.camera, &mut probe.lidar, &mut probe.fused] {
+                    e.tracker.coast(w.time);
+                }
+                probe.fusion.observe(&frame)
             } else {
-                for e in [&mut camera, &mut lidar, &mut fused] {
-                    e.tracker.coast(t);
-                }
-            }
-            // RQ2.
-            let truth_obs = exact.observe(w, &model, &mut rngs[1]);
-            let list = fusion.observe(&frame);
-            let sensed = sensor_perception.observe_list(t, &frame.ego, list.as_ref(), &model);
-            let roads = |k: usize| -> crate::intersection::Approach {
-                if k < VEHICLE_SLOTS {
-                    model.slot_approach(k)
-                } else if k == VEHICLE_SLOTS {
-                    model.context.ego_approach
-                } else {
-                    model.context.ego_route.exit(model.context.ego_approach)
-                }
+                let fused = probe.estimate(&mut report, &frame, &truth);
+                probe.fusion.track(&frame, fused)
             };
-            if let Some(list) = &list {
-                let mut reported = [false; 5];
-                let mut hidden = [false; 5];
-                for k in 0..5 {
-                    let road = roads(k);
-                    let (r, h) = if k < VEHICLE_SLOTS {
-                        (&list.occluded_approaches, &truth.occluded_approaches)
-                    } else {
-                        (&list.occluded_crosswalks, &truth.occluded_crosswalks)
-                    };
-                    reported[k] = r.contains(&road);
-                    hidden[k] = h.contains(&road);
-                }
-                compare(
-                    &mut report.sensors,
-                    &sensed,
-                    &truth_obs,
-                    Some((&reported, &hidden)),
-                );
-            }
+            let truth_obs = exact.observe(w, &probe.model, &mut rngs[1]);
+            probe.interpret(&mut report, &frame, list.as_ref(), &truth, &truth_obs);
             let object_frame = stack.render(w, &mut rngs[2]);
-            let listed = object_perception.observe(&object_frame, &model);
+            let listed = probe.object_perception.observe(&object_frame, &probe.model);
             compare(&mut report.objects, &listed, &truth_obs, None);
-            let noisy = ideal.observe(w, &model, &mut rngs[3]);
+            let noisy = ideal.observe(w, &probe.model, &mut rngs[3]);
             compare(&mut report.ideal, &noisy, &truth_obs, None);
             let action = world.label().map_or(RowAction::Go, |l| l.action);
             world.apply(DecisionRecord::acted(action), &|_| None);
         }
-        for (total, e) in [
-            (&mut report.camera, camera.errors),
-            (&mut report.lidar, lidar.errors),
-            (&mut report.fused, fused.errors),
-        ] {
-            total.detections += e.detections;
-            total.tracks += e.tracks;
-            total.truth_in_range += e.truth_in_range;
-            for k in 0..6 {
-                total.sums[k] += e.sums[k];
-            }
-        }
+        probe.add_errors(&mut report);
     }
     for e in [&mut report.camera, &mut report.lidar, &mut report.fused] {
         e.finish();

@@ -114,6 +114,17 @@ impl Estimate {
     }
 }
 
+/// A box claiming lidar points: its camera, the box, and its near cluster's points.
+type Claim<'a, 'c> = (&'a CameraView<'c>, &'a CameraBox, Vec<usize>);
+
+/// What the boxes of one frame claimed: per lidar segment the boxes that see it, boxes
+/// whose points lie on no segment, and monocular detections of boxes without lidar.
+struct Claims<'a, 'c> {
+    by_segment: Vec<Vec<Claim<'a, 'c>>>,
+    unsegmented: Vec<Claim<'a, 'c>>,
+    monocular: Vec<Detection>,
+}
+
 /// Turns camera boxes and lidar points into detections.
 #[derive(Clone, Debug)]
 pub struct FrustumFuser {
@@ -346,18 +357,58 @@ impl FrustumFuser {
     ) -> Vec<Detection> {
         let obstacles = self.obstacles(points);
         let segments = self.grid_clusters(points, &obstacles);
+        let claims = self.claim_segments(pose, points, &obstacles, &segments, cameras);
+        let mut detections = self.resolve_claims(pose, points, &segments, &claims);
+        // A monocular range is poor: where any lidar segment lies near, the box most likely
+        // sees that object (or one hidden behind it) and adds nothing but a duplicate.
+        let segment_positions: Vec<Vector2<f64>> = if claims.monocular.is_empty() {
+            Vec::new()
+        } else {
+            segments
+                .iter()
+                .map(|seg| world_estimate(pose, &self.fit_box(points, seg, None)).0)
+                .collect()
+        };
+        let lidar_near = |m: &Detection| {
+            segment_positions
+                .iter()
+                .any(|p| (p - m.position).norm() < 4.0)
+        };
+        for m in claims.monocular {
+            if !detections
+                .iter()
+                .any(|d| (d.position - m.position).norm() < 4.0)
+                && !lidar_near(&m)
+            {
+                detections.push(m);
+            }
+        }
+        detections
+    }
+
+    /// Which lidar segment each box sees: the segment holding most of the box's dominant
+    /// near cluster, if it holds at least half of it; boxes without enough lidar points
+    /// become monocular detections.
+    fn claim_segments<'a, 'c>(
+        &self,
+        pose: &VehiclePose,
+        points: &[LidarPoint],
+        obstacles: &[usize],
+        segments: &[Vec<usize>],
+        cameras: &'a [CameraView<'c>],
+    ) -> Claims<'a, 'c> {
         let mut owner: Vec<u32> = vec![u32::MAX; points.len()];
         for (c, members) in segments.iter().enumerate() {
             for &i in members {
                 owner[i] = c as u32;
             }
         }
-        let frustums = self.frustums(points, &obstacles, cameras);
-        // Per segment: the boxes that see it, with their own near points.
-        let mut claims: Vec<Vec<(&CameraView<'_>, &CameraBox, Vec<usize>)>> =
-            vec![Vec::new(); segments.len()];
-        let mut unsegmented = Vec::new();
-        let mut monocular = Vec::new();
+        let frustums = self.frustums(points, obstacles, cameras);
+        let mut claims = Claims {
+            by_segment: vec![Vec::new(); segments.len()],
+            unsegmented: Vec::new(),
+            monocular: Vec::new(),
+        };
         for (view, inside) in cameras.iter().zip(frustums) {
             for (b, candidates) in view.boxes.iter().zip(inside) {
                 if b.score < self.config.min_score {
@@ -366,14 +417,10 @@ impl FrustumFuser {
                 let near = self.near_cluster(points, candidates);
                 if near.len() < self.config.min_points {
                     if let Some(m) = self.monocular(&view.camera, b) {
-                        monocular.push(to_world(
-                            pose,
-                            m,
-                            Some(b.class),
-                            DetectionSource::Camera,
-                            b,
-                            0,
-                        ));
+                        let source = DetectionSource::Camera;
+                        claims
+                            .monocular
+                            .push(to_world(pose, m, Some(b.class), source, b, 0));
                     }
                     continue;
                 }
@@ -384,11 +431,26 @@ impl FrustumFuser {
                     }
                 }
                 match votes.into_iter().max_by_key(|(c, n)| (*n, usize::MAX - c)) {
-                    Some((c, n)) if 2 * n >= near.len() => claims[c].push((view, b, near)),
-                    _ => unsegmented.push((view, b, near)),
+                    Some((c, n)) if 2 * n >= near.len() => {
+                        claims.by_segment[c].push((view, b, near))
+                    }
+                    _ => claims.unsegmented.push((view, b, near)),
                 }
             }
         }
+        claims
+    }
+
+    /// One detection per claimed segment whose boxes agree on the object (the whole
+    /// segment fitted, the best box's class), one per box where they do not, one per box
+    /// on no segment, and a lidar-only detection for each segment no box claims.
+    fn resolve_claims(
+        &self,
+        pose: &VehiclePose,
+        points: &[LidarPoint],
+        segments: &[Vec<usize>],
+        claims: &Claims<'_, '_>,
+    ) -> Vec<Detection> {
         let mut detections = Vec::new();
         let fused_one = |view: &CameraView<'_>, b: &CameraBox, idx: &[usize]| {
             let lidar = self.fit_box(points, idx, Some(b.class));
@@ -405,7 +467,7 @@ impl FrustumFuser {
                 idx.len(),
             )
         };
-        for (c, boxes) in claims.iter().enumerate() {
+        for (c, boxes) in claims.by_segment.iter().enumerate() {
             if boxes.is_empty() {
                 detections.push(self.lidar_detection(pose, points, &segments[c]));
                 continue;
@@ -433,32 +495,8 @@ impl FrustumFuser {
                 }
             }
         }
-        for (view, b, near) in &unsegmented {
+        for (view, b, near) in &claims.unsegmented {
             detections.push(fused_one(view, b, near));
-        }
-        // A monocular range is poor: where any lidar segment lies near, the box most likely
-        // sees that object (or one hidden behind it) and adds nothing but a duplicate.
-        let segment_positions: Vec<Vector2<f64>> = if monocular.is_empty() {
-            Vec::new()
-        } else {
-            segments
-                .iter()
-                .map(|seg| world_estimate(pose, &self.fit_box(points, seg, None)).0)
-                .collect()
-        };
-        let lidar_near = |m: &Detection| {
-            segment_positions
-                .iter()
-                .any(|p| (p - m.position).norm() < 4.0)
-        };
-        for m in monocular {
-            if !detections
-                .iter()
-                .any(|d| (d.position - m.position).norm() < 4.0)
-                && !lidar_near(&m)
-            {
-                detections.push(m);
-            }
         }
         detections
     }

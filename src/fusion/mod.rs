@@ -86,6 +86,20 @@ pub struct FusedFrame {
     pub dropped_points: usize,
 }
 
+/// A frame as fusion sees it ([`SensorFusion::scan`]).
+pub struct Scan<'f> {
+    /// The ego's pose.
+    pub pose: VehiclePose,
+    /// The decoded lidar points of every batch.
+    pub points: Vec<LidarPoint>,
+    /// Points dropped as non-finite or out of range.
+    pub dropped_points: usize,
+    /// Each camera's model and boxes.
+    pub views: Vec<CameraView<'f>>,
+    /// Whether the frame carried any lidar batch.
+    pub has_lidar: bool,
+}
+
 /// One session's fusion: detections per frame, tracks across frames.
 #[derive(Clone, Debug)]
 pub struct SensorFusion {
@@ -128,34 +142,49 @@ impl SensorFusion {
             .sum()
     }
 
+    /// A validated frame as fusion sees it: the ego's pose, the decoded lidar points and
+    /// each camera with its boxes. Decoded per frame, not kept: an idle session holds no
+    /// scan.
+    pub fn scan<'f>(&self, frame: &'f Frame) -> Scan<'f> {
+        let mut points = Vec::new();
+        let dropped_points = self.decode(frame, &mut points);
+        Scan {
+            pose: VehiclePose::of(&frame.ego),
+            points,
+            dropped_points,
+            views: frame
+                .cameras
+                .iter()
+                .map(|c| CameraView {
+                    camera: PinholeCamera::from_frame(c),
+                    boxes: &c.boxes,
+                })
+                .collect(),
+            has_lidar: !frame.lidar.is_empty(),
+        }
+    }
+
     /// Detections of a validated frame, without touching the tracks.
     pub fn detect(&self, frame: &Frame) -> FusedFrame {
-        // Decoded per frame, not kept: an idle session holds no scan.
-        let mut points = Vec::new();
-        let dropped = self.decode(frame, &mut points);
-        let pose = VehiclePose::of(&frame.ego);
-        let views: Vec<CameraView<'_>> = frame
-            .cameras
-            .iter()
-            .map(|c| CameraView {
-                camera: PinholeCamera::from_frame(c),
-                boxes: &c.boxes,
-            })
-            .collect();
-        let detections = self.fuser.fuse(&pose, &points, &views);
-        let (occluded_approaches, occluded_crosswalks) = if frame.lidar.is_empty() {
-            (Vec::new(), Vec::new())
-        } else {
-            let view = VisibilityMap::new(pose, &points, self.fuser.config().ground_height);
+        self.detect_scan(&self.scan(frame))
+    }
+
+    /// Detections of a scan, and the approaches and crosswalks it could not see.
+    pub fn detect_scan(&self, scan: &Scan<'_>) -> FusedFrame {
+        let detections = self.fuser.fuse(&scan.pose, &scan.points, &scan.views);
+        let (occluded_approaches, occluded_crosswalks) = if scan.has_lidar {
+            let ground = self.fuser.config().ground_height;
+            let view = VisibilityMap::new(scan.pose, &scan.points, ground);
             self.occlusion.occluded(&view)
+        } else {
+            (Vec::new(), Vec::new())
         };
-        let used = points.len();
         FusedFrame {
             detections,
             occluded_approaches,
             occluded_crosswalks,
-            points: used,
-            dropped_points: dropped,
+            points: scan.points.len(),
+            dropped_points: scan.dropped_points,
         }
     }
 
@@ -184,6 +213,13 @@ impl SensorFusion {
             });
         }
         let fused = self.detect(frame);
+        self.track(frame, fused)
+    }
+
+    /// [`SensorFusion::observe`] of a frame with raw sensors whose detections are already
+    /// known (`fused` is [`SensorFusion::detect`] of `frame`).
+    pub fn track(&mut self, frame: &Frame, fused: FusedFrame) -> Option<ObjectList> {
+        let t = frame.timestamp_s;
         self.tracker.step(t, &fused.detections);
         let mut list = ObjectList {
             objects: self.tracked_objects(),

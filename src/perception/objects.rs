@@ -19,7 +19,9 @@ use crate::pomdp::right_of_way::Agent;
 use crate::pomdp::right_of_way::RowModel;
 use crate::pomdp::right_of_way::VEHICLE_SLOTS;
 use crate::pomdp::right_of_way::{CrosswalkView, Cue, Order, RowObservation, VehicleView};
-use crate::sensors::{EgoState, Frame, ObjectClass, ObjectList, RoadSurface, TurnSignal};
+use crate::sensors::{
+    EgoState, Frame, ObjectClass, ObjectList, RoadSurface, TrackedObject, TurnSignal,
+};
 use std::collections::HashMap;
 
 /// What the stage remembers of one vehicle track.
@@ -98,25 +100,7 @@ impl ObjectPerception {
         model: &RowModel,
     ) -> RowObservation {
         let step = self.step_of(t);
-        let ego_location = self.map.locate((ego.x, ego.y));
-        let ego_moving = ego.speed >= STOPPED_SPEED;
-        if let Location::Inbound { s, approach } = ego_location
-            && approach == model.context.ego_approach
-            && s > -ARRIVAL_ZONE
-            && s <= 0.5
-            && !ego_moving
-        {
-            self.ego.stopped_once = true;
-        }
-        if self.ego.arrival.is_none() && arrived(ego_location, ego_moving) {
-            self.ego.arrival = Some(step);
-        }
-        let ego = Agent {
-            zone: self.map.zone(ego_location).unwrap_or(FAR),
-            moving: ego_moving,
-            stopped_once: self.ego.stopped_once,
-            arrival: self.ego.arrival,
-        };
+        let ego = self.observe_ego(step, ego, model);
         let Some(list) = list else {
             return RowObservation {
                 ego,
@@ -126,69 +110,57 @@ impl ObjectPerception {
                 dropout: true,
             };
         };
-        // The best candidate per slot: the vehicle farthest along, not yet cleared.
+        RowObservation {
+            ego,
+            vehicles: self.observe_vehicles(t, step, list, model),
+            crosswalks: self.observe_crosswalks(list, model),
+            slippery_hint: list.road_surface == RoadSurface::Slippery,
+            dropout: false,
+        }
+    }
+
+    /// The ego's agent state at decision step `step`, remembering its stop at the line and
+    /// its arrival.
+    fn observe_ego(&mut self, step: u8, ego: &EgoState, model: &RowModel) -> Agent {
+        let location = self.map.locate((ego.x, ego.y));
+        let moving = ego.speed >= STOPPED_SPEED;
+        if let Location::Inbound { s, approach } = location
+            && approach == model.context.ego_approach
+            && s > -ARRIVAL_ZONE
+            && s <= 0.5
+            && !moving
+        {
+            self.ego.stopped_once = true;
+        }
+        if self.ego.arrival.is_none() && arrived(location, moving) {
+            self.ego.arrival = Some(step);
+        }
+        Agent {
+            zone: self.map.zone(location).unwrap_or(FAR),
+            moving,
+            stopped_once: self.ego.stopped_once,
+            arrival: self.ego.arrival,
+        }
+    }
+
+    /// The view of each other approach: its vehicle farthest along and not yet cleared,
+    /// occluded where the list says it could not see, else absent.
+    fn observe_vehicles(
+        &mut self,
+        t: f64,
+        step: u8,
+        list: &ObjectList,
+        model: &RowModel,
+    ) -> [VehicleView; VEHICLE_SLOTS] {
         let mut best: [Option<(f64, VehicleView)>; VEHICLE_SLOTS] = [None; VEHICLE_SLOTS];
         for o in list
             .objects
             .iter()
             .filter(|o| o.class == ObjectClass::Vehicle)
         {
-            let location = self.map.locate((o.x, o.y));
-            let approach = match (location, self.tracks.get(&o.id)) {
-                (Location::Inbound { approach, .. }, _) => approach,
-                (_, Some(m)) => m.approach,
-                _ => continue,
-            };
-            if approach == model.context.ego_approach {
-                continue;
-            }
-            let Some(slot) = model.slot_of(approach) else {
-                continue;
-            };
-            let speed = o.speed();
-            let moving = speed >= STOPPED_SPEED;
-            let memory = self.tracks.entry(o.id).or_insert(TrackMemory {
-                approach,
-                last_time: t,
-                last_speed: speed,
-                arrival: None,
-            });
-            let dt = t - memory.last_time;
-            let accel = if dt > 1e-6 {
-                (speed - memory.last_speed) / dt
-            } else {
-                0.0
-            };
-            memory.last_time = t;
-            memory.last_speed = speed;
-            if memory.arrival.is_none() && arrived(location, moving) {
-                memory.arrival = Some(step);
-            }
-            let arrival = memory.arrival;
-            let Some(zone) = self.map.zone(location) else {
-                continue;
-            };
-            if zone == CLEARED {
-                continue;
-            }
-            let (progress, approaching) = match location {
-                Location::Inbound { s, .. } => (s, moving && approaching(s)),
-                Location::Box => (100.0, false),
-                Location::Outbound { d, .. } => (200.0 + d, false),
-                Location::Off => continue,
-            };
-            let view = VehicleView::Seen {
-                zone,
-                moving,
-                decelerating: approaching && accel < BRAKING,
-                cue: match o.turn_signal {
-                    TurnSignal::Left => Cue::Left,
-                    TurnSignal::Right => Cue::Right,
-                    TurnSignal::Off | TurnSignal::Unknown => Cue::None,
-                },
-                order: Order::between(arrival, self.ego.arrival),
-            };
-            if best[slot].is_none_or(|(p, _)| progress > p) {
+            if let Some((slot, progress, view)) = self.vehicle_view(o, t, step, model)
+                && best[slot].is_none_or(|(p, _)| progress > p)
+            {
                 best[slot] = Some((progress, view));
             }
         }
@@ -202,31 +174,89 @@ impl ObjectPerception {
                 None => VehicleView::Absent,
             };
         }
+        vehicles
+    }
+
+    /// One vehicle's slot, how far along it is, and its view; its track's memory (approach,
+    /// speed, arrival) is updated. `None` for the ego's approach, off the map, or cleared.
+    fn vehicle_view(
+        &mut self,
+        o: &TrackedObject,
+        t: f64,
+        step: u8,
+        model: &RowModel,
+    ) -> Option<(usize, f64, VehicleView)> {
+        let location = self.map.locate((o.x, o.y));
+        let approach = match (location, self.tracks.get(&o.id)) {
+            (Location::Inbound { approach, .. }, _) => approach,
+            (_, Some(m)) => m.approach,
+            _ => return None,
+        };
+        if approach == model.context.ego_approach {
+            return None;
+        }
+        let slot = model.slot_of(approach)?;
+        let speed = o.speed();
+        let moving = speed >= STOPPED_SPEED;
+        let memory = self.tracks.entry(o.id).or_insert(TrackMemory {
+            approach,
+            last_time: t,
+            last_speed: speed,
+            arrival: None,
+        });
+        let dt = t - memory.last_time;
+        let accel = if dt > 1e-6 {
+            (speed - memory.last_speed) / dt
+        } else {
+            0.0
+        };
+        memory.last_time = t;
+        memory.last_speed = speed;
+        if memory.arrival.is_none() && arrived(location, moving) {
+            memory.arrival = Some(step);
+        }
+        let arrival = memory.arrival;
+        let zone = self.map.zone(location).filter(|z| *z != CLEARED)?;
+        let (progress, approaching) = match location {
+            Location::Inbound { s, .. } => (s, moving && approaching(s)),
+            Location::Box => (100.0, false),
+            Location::Outbound { d, .. } => (200.0 + d, false),
+            Location::Off => return None,
+        };
+        let view = VehicleView::Seen {
+            zone,
+            moving,
+            decelerating: approaching && accel < BRAKING,
+            cue: match o.turn_signal {
+                TurnSignal::Left => Cue::Left,
+                TurnSignal::Right => Cue::Right,
+                TurnSignal::Off | TurnSignal::Unknown => Cue::None,
+            },
+            order: Order::between(arrival, self.ego.arrival),
+        };
+        Some((slot, progress, view))
+    }
+
+    /// The ego's entry and exit crosswalks: occupied by a pedestrian or cyclist in the
+    /// band, occluded where the list could not see, else clear.
+    fn observe_crosswalks(&self, list: &ObjectList, model: &RowModel) -> [CrosswalkView; 2] {
         let roads = [
             model.context.ego_approach,
             model.context.ego_route.exit(model.context.ego_approach),
         ];
-        let mut crosswalks = [CrosswalkView::Clear; 2];
-        for (c, road) in roads.iter().enumerate() {
+        roads.map(|road| {
             let occupied = list.objects.iter().any(|o| {
                 matches!(o.class, ObjectClass::Pedestrian | ObjectClass::Cyclist)
-                    && self.map.on_crosswalk((o.x, o.y), *road)
+                    && self.map.on_crosswalk((o.x, o.y), road)
             });
-            crosswalks[c] = if occupied {
+            if occupied {
                 CrosswalkView::Occupied
-            } else if list.occluded_crosswalks.contains(road) {
+            } else if list.occluded_crosswalks.contains(&road) {
                 CrosswalkView::Occluded
             } else {
                 CrosswalkView::Clear
-            };
-        }
-        RowObservation {
-            ego,
-            vehicles,
-            crosswalks,
-            slippery_hint: list.road_surface == RoadSurface::Slippery,
-            dropout: false,
-        }
+            }
+        })
     }
 }
 

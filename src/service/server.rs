@@ -21,6 +21,8 @@ use tokio_stream::wrappers::TcpListenerStream;
 use tonic::codec::CompressionEncoding;
 use tonic::service::interceptor::InterceptedService;
 use tonic_health::ServingStatus;
+use tonic_health::pb::health_server::{Health, HealthServer};
+use tonic_health::server::HealthReporter;
 
 /// How logs are written.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
@@ -119,7 +121,7 @@ impl ServeConfig {
     }
 }
 
-async fn set_health(health: &tonic_health::server::HealthReporter, serving: bool) {
+async fn set_health(health: &HealthReporter, serving: bool) {
     let status = if serving {
         ServingStatus::Serving
     } else {
@@ -160,7 +162,7 @@ pub struct RunningServer {
     /// The core both layers share.
     pub core: Arc<DecisionService>,
     shutdown: watch::Sender<bool>,
-    health: tonic_health::server::HealthReporter,
+    health: HealthReporter,
     tasks: Vec<JoinHandle<()>>,
     drain: Duration,
 }
@@ -194,23 +196,76 @@ pub async fn start(config: ServeConfig) -> Result<RunningServer, ServerError> {
     // NOT_SERVING until the warm-up is done; then SERVING until shutdown.
     let warm = core.is_warm();
     set_health(&health, warm).await;
-    let warm_task = (!warm).then(|| {
-        let (core, health, mut stop) = (core.clone(), health.clone(), stop.clone());
-        tokio::spawn(async move {
-            let started = std::time::Instant::now();
-            while !core.is_warm() {
-                tokio::select! {
-                    _ = tokio::time::sleep(Duration::from_millis(50)) => {}
-                    _ = stop.wait_for(|s| *s) => return,
-                }
+    let warm_task = (!warm).then(|| report_warm(core.clone(), health.clone(), stop.clone()));
+    let auth = BearerAuth::new(config.auth_token.as_deref())?;
+    if auth.enabled() {
+        tracing::info!("bearer-token authentication on");
+    }
+    let grpc = serve_grpc(
+        &config,
+        core.clone(),
+        identity.as_ref(),
+        auth.clone(),
+        health_service,
+        grpc_listener,
+        stop.clone(),
+    )?;
+    let app = rest::router(core.clone(), config.max_message_bytes, auth);
+    let mut http_stop = stop.clone();
+    let stopped = async move {
+        let _ = http_stop.wait_for(|s| *s).await;
+    };
+    let http = match &identity {
+        None => serve_rest(http_listener, app, stopped),
+        Some(identity) => serve_rest(identity.rest_listener(http_listener)?, app, stopped),
+    };
+    let period = Duration::from_secs_f64((config.core.idle_timeout_s / 4.0).clamp(0.05, 30.0));
+    let expiry = expire_idle_sessions(core.clone(), period, stop);
+    tracing::info!(%grpc_addr, %http_addr, "rowguard serving");
+    Ok(RunningServer {
+        grpc_addr,
+        http_addr,
+        core,
+        shutdown,
+        health,
+        tasks: [grpc, http, expiry].into_iter().chain(warm_task).collect(),
+        drain: Duration::from_secs_f64(config.drain_timeout_s.clamp(0.0, 3600.0)),
+    })
+}
+
+/// Turns health SERVING once the core's warm-up is done (unless the server stops first).
+fn report_warm(
+    core: Arc<DecisionService>,
+    health: HealthReporter,
+    mut stop: watch::Receiver<bool>,
+) -> tokio::task::JoinHandle<()> {
+    tokio::spawn(async move {
+        let started = std::time::Instant::now();
+        while !core.is_warm() {
+            tokio::select! {
+                _ = tokio::time::sleep(Duration::from_millis(50)) => {}
+                _ = stop.wait_for(|s| *s) => return,
             }
-            set_health(&health, true).await;
-            tracing::info!(
-                seconds = started.elapsed().as_secs_f64(),
-                "warm-up done: serving"
-            );
-        })
-    });
+        }
+        set_health(&health, true).await;
+        tracing::info!(
+            seconds = started.elapsed().as_secs_f64(),
+            "warm-up done: serving"
+        );
+    })
+}
+
+/// Serves gRPC on `listener`: health, reflection (v1 and v1alpha) and the decision
+/// service, behind the bearer token and over TLS when `identity` is given.
+fn serve_grpc(
+    config: &ServeConfig,
+    core: Arc<DecisionService>,
+    identity: Option<&ServerIdentity>,
+    auth: BearerAuth,
+    health_service: HealthServer<impl Health>,
+    listener: TcpListener,
+    mut stop: watch::Receiver<bool>,
+) -> Result<tokio::task::JoinHandle<()>, ServerError> {
     let reflection_builder = || {
         tonic_reflection::server::Builder::configure()
             .register_encoded_file_descriptor_set(super::proto::FILE_DESCRIPTOR_SET)
@@ -228,7 +283,7 @@ pub async fn start(config: ServeConfig) -> Result<RunningServer, ServerError> {
         .saturating_mul(2)
         .saturating_add(1 << 20);
     let decisions = DecisionServiceServer::new(GrpcService::new(
-        core.clone(),
+        core,
         stop.clone(),
         config.max_message_bytes,
     ))
@@ -236,75 +291,54 @@ pub async fn start(config: ServeConfig) -> Result<RunningServer, ServerError> {
     .max_encoding_message_size(config.max_message_bytes)
     .accept_compressed(CompressionEncoding::Gzip)
     .send_compressed(CompressionEncoding::Gzip);
-    let auth = BearerAuth::new(config.auth_token.as_deref())?;
-    if auth.enabled() {
-        tracing::info!("bearer-token authentication on");
-    }
     let decisions = InterceptedService::new(decisions, auth.clone());
     let reflection = InterceptedService::new(reflection, auth.clone());
-    let reflection_alpha = InterceptedService::new(reflection_alpha, auth.clone());
-    let mut grpc_builder = tonic::transport::Server::builder()
+    let reflection_alpha = InterceptedService::new(reflection_alpha, auth);
+    let mut builder = tonic::transport::Server::builder()
         .http2_keepalive_interval(Some(Duration::from_secs(20)))
         .http2_keepalive_timeout(Some(Duration::from_secs(10)))
         .tcp_nodelay(true);
-    if let Some(identity) = &identity {
-        grpc_builder = grpc_builder
+    if let Some(identity) = identity {
+        builder = builder
             .tls_config(identity.grpc_config())
             .map_err(|e| TlsError::Config(e.to_string()))?;
         tracing::info!("TLS on");
     }
-    let mut grpc_stop = stop.clone();
-    let grpc = tokio::spawn(async move {
-        let result = grpc_builder
+    Ok(tokio::spawn(async move {
+        let result = builder
             .add_service(health_service)
             .add_service(reflection)
             .add_service(reflection_alpha)
             .add_service(decisions)
-            .serve_with_incoming_shutdown(TcpListenerStream::new(grpc_listener), async move {
-                let _ = grpc_stop.wait_for(|s| *s).await;
+            .serve_with_incoming_shutdown(TcpListenerStream::new(listener), async move {
+                let _ = stop.wait_for(|s| *s).await;
             })
             .await;
         if let Err(e) = result {
             tracing::error!(error = %e, "gRPC server failed");
         }
-    });
+    }))
+}
 
-    let app = rest::router(core.clone(), config.max_message_bytes, auth);
-    let mut http_stop = stop.clone();
-    let stopped = async move {
-        let _ = http_stop.wait_for(|s| *s).await;
-    };
-    let http = match &identity {
-        None => serve_rest(http_listener, app, stopped),
-        Some(identity) => serve_rest(identity.rest_listener(http_listener)?, app, stopped),
-    };
-
-    let expiry_core = core.clone();
-    let mut expiry_stop = stop.clone();
-    let period = Duration::from_secs_f64((config.core.idle_timeout_s / 4.0).clamp(0.05, 30.0));
-    let expiry = tokio::spawn(async move {
+/// Closes idle sessions every `period` until the server stops.
+fn expire_idle_sessions(
+    core: Arc<DecisionService>,
+    period: Duration,
+    mut stop: watch::Receiver<bool>,
+) -> tokio::task::JoinHandle<()> {
+    tokio::spawn(async move {
         let mut tick = tokio::time::interval(period);
         loop {
             tokio::select! {
                 _ = tick.tick() => {
-                    let n = expiry_core.expire_idle();
+                    let n = core.expire_idle();
                     if n > 0 {
                         tracing::info!(expired = n, "closed idle sessions");
                     }
                 }
-                _ = expiry_stop.wait_for(|s| *s) => break,
+                _ = stop.wait_for(|s| *s) => break,
             }
         }
-    });
-    tracing::info!(%grpc_addr, %http_addr, "rowguard serving");
-    Ok(RunningServer {
-        grpc_addr,
-        http_addr,
-        core,
-        shutdown,
-        health,
-        tasks: [grpc, http, expiry].into_iter().chain(warm_task).collect(),
-        drain: Duration::from_secs_f64(config.drain_timeout_s.clamp(0.0, 3600.0)),
     })
 }
 

@@ -554,6 +554,137 @@ async fn connect(config: &LoadConfig, target: &str) -> Result<Client, LoadError>
     }
 }
 
+/// Everything the workers of one run share.
+struct Run {
+    client: Client,
+    scenarios: Vec<Scenario>,
+    references: Vec<Vec<Option<f64>>>,
+    /// Every (scenario, planner) pair of one pass over the suite.
+    per_pass: Vec<(usize, PlannerKind)>,
+    suite_config: SuiteConfig,
+    tally: Tally,
+    pacer: Pacer,
+    next: AtomicUsize,
+    bar: ProgressBar,
+    start: Instant,
+    /// Sessions to run; `None` with a duration.
+    total_items: Option<usize>,
+    duration: Option<Duration>,
+    deadline_ms: Option<f64>,
+}
+
+impl Tally {
+    fn new(planners: &[PlannerKind]) -> Self {
+        let counters = || planners.iter().map(|p| (*p, AtomicU64::new(0))).collect();
+        Tally {
+            latency: planners
+                .iter()
+                .map(|p| (*p, Mutex::new(new_histogram())))
+                .collect(),
+            decisions: counters(),
+            deadline_misses: counters(),
+            degraded: counters(),
+            errors: Mutex::new(BTreeMap::new()),
+            records: Mutex::new(BTreeMap::new()),
+            sessions: AtomicU64::new(0),
+            sent: AtomicU64::new(0),
+            window: Mutex::new(new_histogram()),
+        }
+    }
+
+    fn errors(&self) -> std::sync::MutexGuard<'_, BTreeMap<String, u64>> {
+        self.errors.lock().unwrap_or_else(|e| e.into_inner())
+    }
+}
+
+/// The progress bar of a run: sessions done, or seconds of a timed run.
+fn progress_bar(config: &LoadConfig, total_items: usize) -> ProgressBar {
+    if !config.progress {
+        return ProgressBar::hidden();
+    }
+    let bar = match config.duration {
+        Some(d) => ProgressBar::new(d.as_secs().max(1)),
+        None => ProgressBar::new(total_items as u64),
+    };
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar
+}
+
+/// One worker: takes the next (scenario, planner) pair and runs its session, until the
+/// suite's passes are done or the duration is up.
+async fn worker(run: Arc<Run>) {
+    loop {
+        let i = run.next.fetch_add(1, Ordering::Relaxed);
+        match (run.duration, run.total_items) {
+            (Some(d), _) if run.start.elapsed() >= d => break,
+            (None, Some(total)) if i >= total => break,
+            _ => {}
+        }
+        let (s, planner) = run.per_pass[i % run.per_pass.len()];
+        let outcome = run_session(
+            &run.client,
+            &run.scenarios[s],
+            planner,
+            &run.suite_config,
+            &run.references[s],
+            run.deadline_ms,
+            &run.tally,
+            &run.pacer,
+        )
+        .await;
+        if let Err(e) = outcome {
+            *run.tally.errors().entry(e.code).or_insert(0) += 1;
+        }
+        match run.duration {
+            Some(_) => run.bar.set_position(run.start.elapsed().as_secs()),
+            None => run.bar.inc(1),
+        }
+    }
+}
+
+/// Samples the run's latency window every `every`, and once more when `finished` says the
+/// workers are done, with the server's resident memory when `pid` is given.
+fn sample_timeline(
+    run: Arc<Run>,
+    every: Duration,
+    pid: Option<u32>,
+    mut finished: tokio::sync::watch::Receiver<bool>,
+) -> tokio::task::JoinHandle<Vec<TimelinePoint>> {
+    tokio::spawn(async move {
+        let mut points = Vec::new();
+        let mut tick = tokio::time::interval(every);
+        tick.tick().await;
+        let mut since = Instant::now();
+        loop {
+            // A point every interval, and a last, shorter one when the workers finish.
+            let last = tokio::select! {
+                _ = tick.tick() => false,
+                _ = finished.wait_for(|d| *d) => true,
+            };
+            let seconds = since.elapsed().as_secs_f64().max(1e-9);
+            since = Instant::now();
+            let window = std::mem::replace(
+                &mut *run.tally.window.lock().unwrap_or_else(|e| e.into_inner()),
+                new_histogram(),
+            );
+            points.push(TimelinePoint {
+                t_s: run.start.elapsed().as_secs_f64(),
+                decisions: window.len(),
+                decisions_per_s: window.len() as f64 / seconds,
+                latency_ms: percentiles(&window),
+                errors: run.tally.errors().values().sum(),
+                server_rss_mib: pid.and_then(resident_mib),
+            });
+            if last {
+                return points;
+            }
+        }
+    })
+}
+
 /// Runs the load and returns its report.
 pub async fn run(config: LoadConfig) -> Result<LoadReport, LoadError> {
     if config.planners.is_empty() || config.scenarios == 0 || config.concurrency == 0 {
@@ -568,7 +699,7 @@ pub async fn run(config: LoadConfig) -> Result<LoadReport, LoadError> {
         ..SuiteConfig::default()
     };
     let list = scenarios::suite(&GeneratorConfig::default(), config.seed, config.scenarios);
-    let references: Vec<Vec<Option<f64>>> = list
+    let references = list
         .iter()
         .map(|s| reference_run(s, &suite_config.sim))
         .collect();
@@ -579,152 +710,60 @@ pub async fn run(config: LoadConfig) -> Result<LoadReport, LoadError> {
         .flat_map(|i| planners.iter().map(move |p| (i, *p)))
         .collect();
     let total_items = per_pass.len() * config.repeat.max(1);
-    let tally = Tally {
-        latency: planners
-            .iter()
-            .map(|p| (*p, Mutex::new(new_histogram())))
-            .collect(),
-        decisions: planners.iter().map(|p| (*p, AtomicU64::new(0))).collect(),
-        deadline_misses: planners.iter().map(|p| (*p, AtomicU64::new(0))).collect(),
-        degraded: planners.iter().map(|p| (*p, AtomicU64::new(0))).collect(),
-        errors: Mutex::new(BTreeMap::new()),
-        records: Mutex::new(BTreeMap::new()),
-        sessions: AtomicU64::new(0),
-        sent: AtomicU64::new(0),
-        window: Mutex::new(new_histogram()),
-    };
-    let bar = if config.progress {
-        let bar = match config.duration {
-            Some(d) => ProgressBar::new(d.as_secs().max(1)),
-            None => ProgressBar::new(total_items as u64),
-        };
-        bar.set_style(
-            ProgressStyle::with_template(
-                "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} {msg}",
-            )
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-        );
-        bar
-    } else {
-        ProgressBar::hidden()
-    };
-    let pacer = Pacer {
-        start: tokio::time::Instant::now(),
-        rate: config.rate,
-    };
-    let start = Instant::now();
-    let next = AtomicUsize::new(0);
-    let shared = Arc::new((
+    let run = Arc::new(Run {
         client,
-        list,
+        scenarios: list,
         references,
         per_pass,
         suite_config,
-        tally,
-        pacer,
-        next,
-        bar,
-    ));
-    let workers: Vec<_> = (0..config.concurrency)
-        .map(|_| {
-            let shared = shared.clone();
-            let duration = config.duration;
-            let deadline_ms = config.deadline_ms;
-            tokio::spawn(async move {
-                let (client, list, references, per_pass, suite_config, tally, pacer, next, bar) =
-                    &*shared;
-                loop {
-                    let i = next.fetch_add(1, Ordering::Relaxed);
-                    match duration {
-                        Some(d) if start.elapsed() >= d => break,
-                        None if i >= total_items => break,
-                        _ => {}
-                    }
-                    let (s, planner) = per_pass[i % per_pass.len()];
-                    let outcome = run_session(
-                        client,
-                        &list[s],
-                        planner,
-                        suite_config,
-                        &references[s],
-                        deadline_ms,
-                        tally,
-                        pacer,
-                    )
-                    .await;
-                    if let Err(e) = outcome {
-                        *tally
-                            .errors
-                            .lock()
-                            .unwrap_or_else(|e| e.into_inner())
-                            .entry(e.code)
-                            .or_insert(0) += 1;
-                    }
-                    match duration {
-                        Some(_) => bar.set_position(start.elapsed().as_secs()),
-                        None => bar.inc(1),
-                    }
-                }
-            })
-        })
-        .collect();
-    let (done, mut finished) = tokio::sync::watch::channel(false);
-    let sampler = config.timeline.map(|every| {
-        let (shared, pid) = (shared.clone(), config.server_pid);
-        tokio::spawn(async move {
-            let tally = &shared.5;
-            let mut points = Vec::new();
-            let mut tick = tokio::time::interval(every);
-            tick.tick().await;
-            let mut since = Instant::now();
-            loop {
-                // A point every interval, and a last, shorter one when the workers finish.
-                let last = tokio::select! {
-                    _ = tick.tick() => false,
-                    _ = finished.wait_for(|d| *d) => true,
-                };
-                let seconds = since.elapsed().as_secs_f64().max(1e-9);
-                since = Instant::now();
-                let window = std::mem::replace(
-                    &mut *tally.window.lock().unwrap_or_else(|e| e.into_inner()),
-                    new_histogram(),
-                );
-                let errors = tally
-                    .errors
-                    .lock()
-                    .unwrap_or_else(|e| e.into_inner())
-                    .values()
-                    .sum();
-                points.push(TimelinePoint {
-                    t_s: start.elapsed().as_secs_f64(),
-                    decisions: window.len(),
-                    decisions_per_s: window.len() as f64 / seconds,
-                    latency_ms: percentiles(&window),
-                    errors,
-                    server_rss_mib: pid.and_then(resident_mib),
-                });
-                if last {
-                    return points;
-                }
-            }
-        })
+        tally: Tally::new(&planners),
+        pacer: Pacer {
+            start: tokio::time::Instant::now(),
+            rate: config.rate,
+        },
+        next: AtomicUsize::new(0),
+        bar: progress_bar(&config, total_items),
+        start: Instant::now(),
+        total_items: config.duration.is_none().then_some(total_items),
+        duration: config.duration,
+        deadline_ms: config.deadline_ms,
     });
+    let workers: Vec<_> = (0..config.concurrency)
+        .map(|_| tokio::spawn(worker(run.clone())))
+        .collect();
+    let (done, finished) = tokio::sync::watch::channel(false);
+    let sampler = config
+        .timeline
+        .map(|every| sample_timeline(run.clone(), every, config.server_pid, finished));
     for w in workers {
         let _ = w.await;
     }
-    let elapsed = start.elapsed().as_secs_f64().max(1e-9);
+    let elapsed = run.start.elapsed().as_secs_f64().max(1e-9);
     let _ = done.send(true);
     let timeline = match sampler {
         Some(s) => s.await.unwrap_or_default(),
         None => Vec::new(),
     };
-    let (_, list, _, _, suite_config, tally, _, _, bar) = &*shared;
-    bar.finish_and_clear();
+    run.bar.finish_and_clear();
+    Ok(load_report(
+        &config, target, &run, &planners, elapsed, timeline,
+    ))
+}
+
+/// The report of a finished run.
+fn load_report(
+    config: &LoadConfig,
+    target: String,
+    run: &Run,
+    planners: &[PlannerKind],
+    elapsed: f64,
+    timeline: Vec<TimelinePoint>,
+) -> LoadReport {
+    let tally = &run.tally;
     let mut all = new_histogram();
     let mut per_planner = BTreeMap::new();
-    let mut decisions = 0;
-    let mut misses = 0;
-    for p in &planners {
+    let (mut decisions, mut misses) = (0, 0);
+    for p in planners {
         let h = tally.latency[p].lock().unwrap_or_else(|e| e.into_inner());
         let _ = all.add(&*h);
         let n = tally.decisions[p].load(Ordering::Relaxed);
@@ -749,13 +788,13 @@ pub async fn run(config: LoadConfig) -> Result<LoadReport, LoadError> {
         .values()
         .cloned()
         .collect();
-    let run = SuiteRun {
+    let suite = SuiteRun {
         seed: config.seed.to_string(),
-        scenarios: list.clone(),
-        config: suite_config.clone(),
+        scenarios: run.scenarios.clone(),
+        config: run.suite_config.clone(),
         records,
     };
-    Ok(LoadReport {
+    LoadReport {
         transport: config.transport,
         target,
         concurrency: config.concurrency,
@@ -767,14 +806,10 @@ pub async fn run(config: LoadConfig) -> Result<LoadReport, LoadError> {
         latency_ms: percentiles(&all),
         planners: per_planner,
         deadline_misses: misses,
-        errors: tally
-            .errors
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .clone(),
-        quality: report::summarise(&run),
+        errors: tally.errors().clone(),
+        quality: report::summarise(&suite),
         timeline,
-    })
+    }
 }
 
 /// The load table: one row per planner.

@@ -530,7 +530,6 @@ impl RowModel {
     /// Draws an observation of `s` from the observation model (what the planners imagine
     /// perception would report).
     pub fn sample_observation<R: Rng + ?Sized>(&self, s: &RowState, rng: &mut R) -> RowObservation {
-        use super::observation::Order;
         let noise = &self.config.noise;
         let mut obs = RowObservation {
             ego: s.ego,
@@ -558,73 +557,7 @@ impl RowModel {
                     if u < noise.occlusion + miss {
                         VehicleView::Absent
                     } else {
-                        let j: f64 = rng.random::<f64>();
-                        let zone = if j < noise.zone_adjacent {
-                            (o.agent.zone + 1).min(FAR)
-                        } else if j < 2.0 * noise.zone_adjacent {
-                            (o.agent.zone - 1).max(CLEARED)
-                        } else {
-                            o.agent.zone
-                        };
-                        let moving = if rng.random_bool(noise.motion_correct) {
-                            o.agent.moving
-                        } else {
-                            !o.agent.moving
-                        };
-                        let right = if o.runner {
-                            noise.runner_cue_correct
-                        } else {
-                            noise.cue_correct
-                        };
-                        let cue = if rng.random_bool(right) {
-                            Cue::of(o.route)
-                        } else {
-                            let wrong: Vec<Cue> = Cue::ALL
-                                .iter()
-                                .copied()
-                                .filter(|c| *c != Cue::of(o.route))
-                                .collect();
-                            wrong[rng.random_range(0..2)]
-                        };
-                        let truth = Order::between(o.agent.arrival, s.ego.arrival);
-                        let order = match truth {
-                            Order::Unknown => Order::Unknown,
-                            t => {
-                                let v: f64 = rng.random::<f64>();
-                                if v < noise.order_correct {
-                                    t
-                                } else {
-                                    let shifted = if v < (1.0 + noise.order_correct) / 2.0 {
-                                        -1
-                                    } else {
-                                        1
-                                    };
-                                    match (t, shifted) {
-                                        (Order::Earlier, 1) | (Order::Later, -1) => Order::Tie,
-                                        (Order::Tie, -1) => Order::Earlier,
-                                        (Order::Tie, _) => Order::Later,
-                                        (t, _) => t,
-                                    }
-                                }
-                            }
-                        };
-                        let decelerating = match super::observation::brakes(&o) {
-                            Some(t) => {
-                                if rng.random_bool(noise.braking_correct) {
-                                    t
-                                } else {
-                                    !t
-                                }
-                            }
-                            None => rng.random_bool(noise.braking_elsewhere),
-                        };
-                        VehicleView::Seen {
-                            zone,
-                            moving,
-                            decelerating,
-                            cue,
-                            order,
-                        }
+                        self.sample_seen(&o, s.ego.arrival, rng)
                     }
                 }
             };
@@ -652,6 +585,85 @@ impl RowModel {
             !s.slippery
         };
         obs
+    }
+
+    /// The view of a vehicle `o` that perception sees: its zone, motion, turn cue, arrival
+    /// order against the ego's `ego_arrival` and braking, each drawn with its noise.
+    fn sample_seen<R: Rng + ?Sized>(
+        &self,
+        o: &Other,
+        ego_arrival: Option<u8>,
+        rng: &mut R,
+    ) -> VehicleView {
+        use super::observation::Order;
+        let noise = &self.config.noise;
+        let j: f64 = rng.random::<f64>();
+        let zone = if j < noise.zone_adjacent {
+            (o.agent.zone + 1).min(FAR)
+        } else if j < 2.0 * noise.zone_adjacent {
+            (o.agent.zone - 1).max(CLEARED)
+        } else {
+            o.agent.zone
+        };
+        let moving = if rng.random_bool(noise.motion_correct) {
+            o.agent.moving
+        } else {
+            !o.agent.moving
+        };
+        let right = if o.runner {
+            noise.runner_cue_correct
+        } else {
+            noise.cue_correct
+        };
+        let cue = if rng.random_bool(right) {
+            Cue::of(o.route)
+        } else {
+            let wrong: Vec<Cue> = Cue::ALL
+                .iter()
+                .copied()
+                .filter(|c| *c != Cue::of(o.route))
+                .collect();
+            wrong[rng.random_range(0..2)]
+        };
+        let truth = Order::between(o.agent.arrival, ego_arrival);
+        let order = match truth {
+            Order::Unknown => Order::Unknown,
+            t => {
+                let v: f64 = rng.random::<f64>();
+                if v < noise.order_correct {
+                    t
+                } else {
+                    let shifted = if v < (1.0 + noise.order_correct) / 2.0 {
+                        -1
+                    } else {
+                        1
+                    };
+                    match (t, shifted) {
+                        (Order::Earlier, 1) | (Order::Later, -1) => Order::Tie,
+                        (Order::Tie, -1) => Order::Earlier,
+                        (Order::Tie, _) => Order::Later,
+                        (t, _) => t,
+                    }
+                }
+            }
+        };
+        let decelerating = match super::observation::brakes(o) {
+            Some(t) => {
+                if rng.random_bool(noise.braking_correct) {
+                    t
+                } else {
+                    !t
+                }
+            }
+            None => rng.random_bool(noise.braking_elsewhere),
+        };
+        VehicleView::Seen {
+            zone,
+            moving,
+            decelerating,
+            cue,
+            order,
+        }
     }
 }
 

@@ -1,0 +1,224 @@
+//! `rowguard validate`: every planner on the reference problems, against published values.
+//!
+//! Each [`Case`] runs one planner on one problem for a number of episodes, each from its
+//! own seed, with the exact Bayes filter as the belief, and reports the mean discounted
+//! return with its standard error beside the reference value. A case passes when the two
+//! agree within two combined standard errors (plus, in `--quick` runs, a stated slack for
+//! the smaller budgets); one-sided cases only require not falling below the reference.
+//! `docs/VALIDATION.md` lists every case, its settings and why its reference applies.
+
+mod cases;
+mod episodes;
+
+pub use cases::{Case, Check, Effort, Problem, Reference, Solver, cases};
+pub use episodes::run_case;
+
+use crate::belief::BeliefError;
+use crate::planners::PlanError;
+use serde::Serialize;
+
+/// Errors of a validation run.
+#[derive(Debug, thiserror::Error)]
+pub enum ValidateError {
+    /// A planner refused to plan.
+    #[error("{case}: {source}")]
+    Plan {
+        /// The case.
+        case: String,
+        /// What went wrong.
+        source: PlanError,
+    },
+    /// The initial belief could not be built.
+    #[error("{case}: {source}")]
+    Belief {
+        /// The case.
+        case: String,
+        /// What went wrong.
+        source: BeliefError,
+    },
+    /// A filter matched no case.
+    #[error("no validation case matches {0:?}")]
+    NoCase(String),
+}
+
+/// Options of a validation run.
+#[derive(Clone, Debug)]
+pub struct ValidateOptions {
+    /// Use the quick (CI-sized) efforts.
+    pub quick: bool,
+    /// Override the episode count of every case.
+    pub episodes: Option<usize>,
+    /// Only cases whose id contains this.
+    pub filter: Option<String>,
+    /// Top-level seed; episode `i` of a case uses a stream derived from it.
+    pub seed: u64,
+    /// Worker threads for episodes.
+    pub jobs: usize,
+}
+
+impl Default for ValidateOptions {
+    fn default() -> Self {
+        ValidateOptions {
+            quick: false,
+            episodes: None,
+            filter: None,
+            seed: 2026,
+            jobs: std::thread::available_parallelism().map_or(1, |n| n.get()),
+        }
+    }
+}
+
+/// The outcome of one case.
+#[derive(Clone, Debug, Serialize)]
+pub struct CaseResult {
+    /// `problem/planner`.
+    pub id: String,
+    /// The case definition.
+    pub case: Case,
+    /// The effort actually used.
+    pub effort: Effort,
+    /// Episodes run.
+    pub episodes: usize,
+    /// Mean discounted return, from posterior-expected rewards (the judged figure).
+    pub mean: f64,
+    /// Standard error of `mean`.
+    pub std_error: f64,
+    /// Mean discounted return from the sampled rewards.
+    pub sampled_mean: f64,
+    /// Standard error of `sampled_mean`.
+    pub sampled_std_error: f64,
+    /// Mean steps per episode.
+    pub steps_per_episode: f64,
+    /// Mean planning time per step, milliseconds.
+    pub ms_per_step: f64,
+    /// Mean simulations (or trials, or belief states) per step.
+    pub simulations_per_step: f64,
+    /// `Some(true)` passed, `Some(false)` failed, `None` informational.
+    pub passed: Option<bool>,
+}
+
+/// The cases selected by `options.filter`.
+pub fn selected_cases(options: &ValidateOptions) -> Result<Vec<Case>, ValidateError> {
+    let all = cases();
+    let chosen: Vec<Case> = match &options.filter {
+        None => all,
+        Some(f) => all
+            .into_iter()
+            .filter(|c| c.id().contains(f.as_str()))
+            .collect(),
+    };
+    if chosen.is_empty() {
+        return Err(ValidateError::NoCase(
+            options.filter.clone().unwrap_or_default(),
+        ));
+    }
+    Ok(chosen)
+}
+
+/// The whole report of a run.
+#[derive(Clone, Debug, Serialize)]
+pub struct ValidationReport {
+    /// Whether the quick efforts were used.
+    pub quick: bool,
+    /// The top-level seed.
+    pub seed: u64,
+    /// One entry per case.
+    pub results: Vec<CaseResult>,
+}
+
+impl ValidationReport {
+    /// Whether no judged case failed.
+    pub fn passed(&self) -> bool {
+        self.results.iter().all(|r| r.passed != Some(false))
+    }
+
+    /// The report as a text table.
+    pub fn table(&self) -> String {
+        let mut t = comfy_table::Table::new();
+        t.load_style(comfy_table::presets::ASCII_MARKDOWN);
+        t.set_header([
+            "case",
+            "episodes",
+            "return (mean ± s.e.)",
+            "reference",
+            "check",
+            "result",
+            "ms/step",
+            "sims/step",
+        ]);
+        for r in &self.results {
+            let reference = match r.case.reference.std_error {
+                Some(se) => format!("{:.2} ± {:.2}", r.case.reference.value, se),
+                None => format!("{:.2}", r.case.reference.value),
+            };
+            let check = match r.case.check {
+                Check::TwoSided => "two-sided",
+                Check::AtLeast => "at least",
+                Check::Informational(_) => "info",
+            };
+            let result = match r.passed {
+                Some(true) => "pass",
+                Some(false) => "FAIL",
+                None => "-",
+            };
+            t.add_row([
+                r.id.clone(),
+                r.episodes.to_string(),
+                format!("{:.2} ± {:.2}", r.mean, r.std_error),
+                reference,
+                check.to_string(),
+                result.to_string(),
+                format!("{:.2}", r.ms_per_step),
+                format!("{:.0}", r.simulations_per_step),
+            ]);
+        }
+        t.to_string()
+    }
+}
+
+/// Runs every selected case.
+pub fn run(
+    options: &ValidateOptions,
+    show_progress: bool,
+) -> Result<ValidationReport, ValidateError> {
+    let chosen = selected_cases(options)?;
+    let mut results = Vec::new();
+    for case in &chosen {
+        let effort = if options.quick { case.quick } else { case.full };
+        let n = options.episodes.unwrap_or(effort.episodes) as u64;
+        let bar = if show_progress {
+            indicatif::ProgressBar::new(n)
+        } else {
+            indicatif::ProgressBar::hidden()
+        };
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{prefix:>24} [{bar:30}] {pos}/{len} episodes {elapsed}",
+            )
+            .expect("valid template")
+            .progress_chars("=> "),
+        );
+        bar.set_prefix(case.id());
+        results.push(run_case(case, options, &bar)?);
+        bar.finish_and_clear();
+    }
+    Ok(ValidationReport {
+        quick: options.quick,
+        seed: options.seed,
+        results,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn filter_must_match() {
+        let o = ValidateOptions {
+            filter: Some("nonesuch".into()),
+            ..Default::default()
+        };
+        assert!(matches!(selected_cases(&o), Err(ValidateError::NoCase(_))));
+    }
+}
