@@ -5,7 +5,7 @@
 //! are derived with [`derive_seed`], so a run is reproducible from its top-level seed alone
 //! and adding a stream never shifts the numbers of another.
 
-use rand::SeedableRng;
+use rand::{Rng, RngExt, SeedableRng};
 
 /// The generator used everywhere: Xoshiro256++, a fixed, documented algorithm (so the same
 /// seed gives the same numbers on every platform and every `rand` release).
@@ -34,6 +34,16 @@ fn splitmix64(mut z: u64) -> u64 {
 /// same seed.
 pub fn derive_seed(parent: u64, index: u64) -> u64 {
     splitmix64(parent ^ splitmix64(index ^ 0xD1B5_4A32_D192_ED03))
+}
+
+/// A yes/no reading that is right with probability `p_correct`: `truth`, or its negation
+/// (one draw from `rng`). The sensor models' noisy cues (moving, braking, a slippery road).
+pub fn noisy_reading<R: Rng + ?Sized>(truth: bool, p_correct: f64, rng: &mut R) -> bool {
+    if rng.random_bool(p_correct) {
+        truth
+    } else {
+        !truth
+    }
 }
 
 /// Creates the generator of child stream `index` of `parent`.

@@ -90,13 +90,12 @@ impl FromStr for Column {
     type Err = String;
 
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        Column::ALL
-            .iter()
-            .copied()
-            .find(|c| c.name().eq_ignore_ascii_case(s.trim()))
-            .ok_or_else(|| {
-                format!("unknown planner {s:?}: expected fsm, qmdp, pomcp, despot or oracle")
-            })
+        if s.trim().eq_ignore_ascii_case("oracle") {
+            return Ok(Column::Oracle);
+        }
+        s.parse::<PlannerKind>().map(Column::Planner).map_err(|_| {
+            format!("unknown planner {s:?}: expected fsm, qmdp, pomcp, despot or oracle")
+        })
     }
 }
 

@@ -1,20 +1,11 @@
 //! The three recommendations the service gives a driver.
 
 use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
 
 /// A recommendation to the driver: the action space `A` of the right-of-way POMDP.
 #[derive(
-    Clone,
-    Copy,
-    Debug,
-    PartialEq,
-    Eq,
-    Hash,
-    PartialOrd,
-    Ord,
-    Serialize,
-    Deserialize,
-    utoipa::ToSchema,
+    Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize, ToSchema,
 )]
 #[serde(rename_all = "SCREAMING_SNAKE_CASE")]
 pub enum RowAction {

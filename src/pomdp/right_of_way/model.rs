@@ -13,7 +13,7 @@ use crate::intersection::Intent;
 use crate::intersection::zones::{CLEARED, FAR, IN_BOX, LINE};
 use crate::intersection::{Approach, ConflictTable, Layout, Route};
 use crate::pomdp::{GroundTruth, ObservationModel, Pomdp, Step};
-use crate::rng::SimRng;
+use crate::rng::{SimRng, noisy_reading};
 use rand::{Rng, RngExt};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
@@ -579,11 +579,7 @@ impl RowModel {
                 CrosswalkView::Clear
             };
         }
-        obs.slippery_hint = if rng.random_bool(noise.road_hint_correct) {
-            s.slippery
-        } else {
-            !s.slippery
-        };
+        obs.slippery_hint = noisy_reading(s.slippery, noise.road_hint_correct, rng);
         obs
     }
 
@@ -605,26 +601,13 @@ impl RowModel {
         } else {
             o.agent.zone
         };
-        let moving = if rng.random_bool(noise.motion_correct) {
-            o.agent.moving
-        } else {
-            !o.agent.moving
-        };
+        let moving = noisy_reading(o.agent.moving, noise.motion_correct, rng);
         let right = if o.runner {
             noise.runner_cue_correct
         } else {
             noise.cue_correct
         };
-        let cue = if rng.random_bool(right) {
-            Cue::of(o.route)
-        } else {
-            let wrong: Vec<Cue> = Cue::ALL
-                .iter()
-                .copied()
-                .filter(|c| *c != Cue::of(o.route))
-                .collect();
-            wrong[rng.random_range(0..2)]
-        };
+        let cue = Cue::sampled(o.route, right, rng);
         let truth = Order::between(o.agent.arrival, ego_arrival);
         let order = match truth {
             Order::Unknown => Order::Unknown,
@@ -648,13 +631,7 @@ impl RowModel {
             }
         };
         let decelerating = match super::observation::brakes(o) {
-            Some(t) => {
-                if rng.random_bool(noise.braking_correct) {
-                    t
-                } else {
-                    !t
-                }
-            }
+            Some(t) => noisy_reading(t, noise.braking_correct, rng),
             None => rng.random_bool(noise.braking_elsewhere),
         };
         VehicleView::Seen {

@@ -10,6 +10,7 @@ use super::model::NoiseConfig;
 use super::state::{Agent, Other, RowState, VEHICLE_SLOTS};
 use crate::intersection::Route;
 use crate::intersection::zones::{CLEARED, FAR, MID, NEAR};
+use rand::{Rng, RngExt};
 use serde::Serialize;
 
 /// A turn signal.
@@ -34,6 +35,21 @@ impl Cue {
             Route::Straight => Cue::None,
             Route::Left => Cue::Left,
             Route::Right => Cue::Right,
+        }
+    }
+
+    /// The cue perception reports of a driver taking `route`: the right one with
+    /// probability `p_correct`, else one of the two wrong ones at random.
+    pub fn sampled<R: Rng + ?Sized>(route: Route, p_correct: f64, rng: &mut R) -> Cue {
+        if rng.random_bool(p_correct) {
+            Cue::of(route)
+        } else {
+            let wrong: Vec<Cue> = Cue::ALL
+                .iter()
+                .copied()
+                .filter(|c| *c != Cue::of(route))
+                .collect();
+            wrong[rng.random_range(0..2)]
         }
     }
 }

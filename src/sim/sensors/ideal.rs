@@ -18,7 +18,7 @@ use crate::pomdp::right_of_way::NoiseConfig;
 use crate::pomdp::right_of_way::RowModel;
 use crate::pomdp::right_of_way::VEHICLE_SLOTS;
 use crate::pomdp::right_of_way::{CrosswalkView, Cue, Order, RowObservation, VehicleView};
-use crate::rng::SimRng;
+use crate::rng::{SimRng, noisy_reading};
 use crate::sim::World;
 use rand::RngExt;
 use rand_distr::{Distribution, Normal};
@@ -109,26 +109,13 @@ impl IdealPerception {
             }
             let s = v.s + self.position.sample(rng);
             let zone = zone_of(s, world.path(i));
-            let moving = if rng.random_bool(noise.motion_correct) {
-                !v.stopped()
-            } else {
-                v.stopped()
-            };
+            let moving = noisy_reading(!v.stopped(), noise.motion_correct, rng);
             let right = if v.stop_runner {
                 noise.runner_cue_correct
             } else {
                 noise.cue_correct
             };
-            let cue = if rng.random_bool(right) {
-                Cue::of(v.route)
-            } else {
-                let wrong: Vec<Cue> = Cue::ALL
-                    .iter()
-                    .copied()
-                    .filter(|c| *c != Cue::of(v.route))
-                    .collect();
-                wrong[rng.random_range(0..2)]
-            };
+            let cue = Cue::sampled(v.route, right, rng);
             let arrival = v.arrived_at.map(|t| {
                 let step = Self::step_of(model, t) as i32;
                 let u: f64 = rng.random::<f64>();
@@ -145,11 +132,7 @@ impl IdealPerception {
             let braking = v.accel < -0.5;
             let approaching = !v.stopped() && approaching(s);
             let decelerating = if approaching {
-                if rng.random_bool(noise.braking_correct) {
-                    braking
-                } else {
-                    !braking
-                }
+                noisy_reading(braking, noise.braking_correct, rng)
             } else {
                 rng.random_bool(noise.braking_elsewhere)
             };
@@ -181,11 +164,7 @@ impl IdealPerception {
                 CrosswalkView::Clear
             };
         }
-        obs.slippery_hint = if rng.random_bool(noise.road_hint_correct) {
-            world.slippery
-        } else {
-            !world.slippery
-        };
+        obs.slippery_hint = noisy_reading(world.slippery, noise.road_hint_correct, rng);
         obs
     }
 }

@@ -17,7 +17,7 @@
 
 use crate::intersection::{Approach, Route};
 use crate::pomdp::right_of_way::NoiseConfig;
-use crate::rng::SimRng;
+use crate::rng::{SimRng, noisy_reading};
 use crate::sensors::{
     EgoState, Frame, ObjectClass, ObjectList, RoadSurface, TrackedObject, TurnSignal,
 };
@@ -197,11 +197,7 @@ impl SyntheticObjectStack {
                 turn_signal: TurnSignal::Unknown,
             });
         }
-        let slippery = if rng.random_bool(noise.road_hint_correct) {
-            world.slippery
-        } else {
-            !world.slippery
-        };
+        let slippery = noisy_reading(world.slippery, noise.road_hint_correct, rng);
         list.road_surface = if slippery {
             RoadSurface::Slippery
         } else {

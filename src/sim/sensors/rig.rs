@@ -25,7 +25,7 @@
 use super::objects::{drawn_signal, normal};
 use crate::intersection::{Approach, Route};
 use crate::pomdp::right_of_way::NoiseConfig;
-use crate::rng::SimRng;
+use crate::rng::{SimRng, noisy_reading};
 use crate::sensors::{CameraBox, EgoState, Frame, ObjectClass, RoadSurface, TurnSignal};
 use crate::sensors::{LidarPoint, encode};
 use crate::sensors::{PinholeCamera, RigConfig, VehiclePose};
@@ -340,11 +340,7 @@ impl SyntheticSensorRig {
                 .cameras
                 .push(cam.to_frame(&self.config.rig.cameras[k].id, detections));
         }
-        let slippery = if rng.random_bool(noise.road_hint_correct) {
-            world.slippery
-        } else {
-            !world.slippery
-        };
+        let slippery = noisy_reading(world.slippery, noise.road_hint_correct, rng);
         frame.road_surface = if slippery {
             RoadSurface::Slippery
         } else {
