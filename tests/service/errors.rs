@@ -106,42 +106,25 @@ async fn raw_decide(addr: std::net::SocketAddr, body: Vec<u8>) -> tonic::Status 
         .expect_err("malformed bytes are refused")
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn grpc_rejects_bad_frames_and_keeps_the_session() {
-    let server = common::start_with(ServeConfig {
-        max_message_bytes: 64 * 1024,
-        core: CoreConfig {
-            frame_limits: FrameLimits {
-                max_points: 1000,
-                ..FrameLimits::default()
-            },
-            ..CoreConfig::default()
-        },
-        ..ServeConfig::default()
-    })
-    .await;
-    let mut c = common::grpc(&server).await;
-    let id = open(&mut c, PlannerKind::Qmdp).await;
-    let ok = c
-        .decide(pb::DecideRequest {
-            session_id: id.clone(),
-            frame: Some(frame(1.0)),
-        })
-        .await
-        .unwrap();
-    assert_eq!(ok.into_inner().decision.unwrap().frame_index, 0);
-    let state = |s: pb::Session| (s.frames, s.last_timestamp_s, s.belief.map(|b| b.particles));
-    let before = state(
-        c.get_session(pb::GetSessionRequest {
-            session_id: id.clone(),
+type GrpcClient = pb::decision_service_client::DecisionServiceClient<tonic::transport::Channel>;
+
+/// What a rejected frame must leave as it was: frames decided, the last timestamp, the
+/// belief's particles.
+async fn grpc_state(c: &mut GrpcClient, id: &str) -> (u64, f64, Option<u32>) {
+    let s = c
+        .get_session(pb::GetSessionRequest {
+            session_id: id.to_string(),
         })
         .await
         .unwrap()
         .into_inner()
         .session
-        .unwrap(),
-    );
+        .unwrap();
+    (s.frames, s.last_timestamp_s, s.belief.map(|b| b.particles))
+}
 
+/// Frames the gRPC edge must refuse: each with its status and a text its message holds.
+fn bad_grpc_frames() -> Vec<(&'static str, pb::Frame, Code, &'static str)> {
     let mut nan = frame(2.0);
     nan.ego.as_mut().unwrap().x = f64::NAN;
     let mut inf = frame(2.0);
@@ -170,7 +153,7 @@ async fn grpc_rejects_bad_frames_and_keeps_the_session() {
     narrow.cameras = vec![camera(0, 0.0, 0.0)];
     let mut negative = frame(2.0);
     negative.ego.as_mut().unwrap().speed = -3.0;
-    let cases: Vec<(&str, pb::Frame, Code, &str)> = vec![
+    vec![
         ("NaN", nan, Code::InvalidArgument, "frame.ego.x"),
         (
             "infinity",
@@ -241,8 +224,110 @@ async fn grpc_rejects_bad_frames_and_keeps_the_session() {
             Code::ResourceExhausted,
             "exceeds the limit",
         ),
+    ]
+}
+
+/// Bytes that are no message, a message cut short, a string field sent as a number: each
+/// INVALID_ARGUMENT, named as malformed protobuf.
+async fn grpc_refuses_malformed_protobuf(addr: std::net::SocketAddr, id: &str) {
+    let whole = prost::Message::encode_to_vec(&pb::DecideRequest {
+        session_id: id.to_string(),
+        frame: Some(frame(2.0)),
+    });
+    for (name, bytes) in [
+        ("garbage", vec![0xff, 0xff, 0xff, 0xff]),
+        ("truncated", whole[..whole.len() - 7].to_vec()),
+        ("wrong wire type", vec![0x08, 0x01]),
+    ] {
+        let e = raw_decide(addr, bytes).await;
+        assert_eq!(e.code(), Code::InvalidArgument, "{name}: {e:?}");
+        assert!(
+            e.message().contains("malformed protobuf message"),
+            "{name}: {}",
+            e.message()
+        );
+    }
+}
+
+/// Unknown and closed sessions are NOT_FOUND, naming the session.
+async fn grpc_refuses_missing_sessions(c: &mut GrpcClient) {
+    let e = c
+        .decide(pb::DecideRequest {
+            session_id: "0123".into(),
+            frame: Some(frame(3.0)),
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::NotFound);
+    let closed = open(c, PlannerKind::Fsm).await;
+    c.close_session(pb::CloseSessionRequest {
+        session_id: closed.clone(),
+    })
+    .await
+    .unwrap();
+    let e = c
+        .decide(pb::DecideRequest {
+            session_id: closed.clone(),
+            frame: Some(frame(3.0)),
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::NotFound);
+    assert!(e.message().contains(&closed), "{}", e.message());
+}
+
+/// A rejected frame on a stream ends the stream with its status; the session keeps the
+/// frames decided before it.
+async fn grpc_stream_ends_on_a_rejected_frame(c: &mut GrpcClient, id: &str) {
+    let requests = vec![
+        pb::DriveRequest {
+            session_id: id.to_string(),
+            frame: Some(frame(3.0)),
+        },
+        pb::DriveRequest {
+            session_id: id.to_string(),
+            frame: Some(frame(2.5)),
+        },
     ];
-    for (name, f, code, text) in cases {
+    let mut out = c
+        .drive(tokio_stream::iter(requests))
+        .await
+        .unwrap()
+        .into_inner();
+    let first = out.message().await.unwrap().unwrap().decision.unwrap();
+    assert_eq!(first.frame_index, 2);
+    let e = out.message().await.unwrap_err();
+    assert_eq!(e.code(), Code::InvalidArgument);
+    let (frames, last, _) = grpc_state(c, id).await;
+    assert_eq!((frames, last), (3, 3.0));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn grpc_rejects_bad_frames_and_keeps_the_session() {
+    let server = common::start_with(ServeConfig {
+        max_message_bytes: 64 * 1024,
+        core: CoreConfig {
+            frame_limits: FrameLimits {
+                max_points: 1000,
+                ..FrameLimits::default()
+            },
+            ..CoreConfig::default()
+        },
+        ..ServeConfig::default()
+    })
+    .await;
+    let mut c = common::grpc(&server).await;
+    let id = open(&mut c, PlannerKind::Qmdp).await;
+    let ok = c
+        .decide(pb::DecideRequest {
+            session_id: id.clone(),
+            frame: Some(frame(1.0)),
+        })
+        .await
+        .unwrap();
+    assert_eq!(ok.into_inner().decision.unwrap().frame_index, 0);
+    let before = grpc_state(&mut c, &id).await;
+    for (name, f, code, text) in bad_grpc_frames() {
         let e = c
             .decide(pb::DecideRequest {
                 session_id: id.clone(),
@@ -252,48 +337,15 @@ async fn grpc_rejects_bad_frames_and_keeps_the_session() {
             .unwrap_err();
         assert_eq!(e.code(), code, "{name}: {e:?}");
         assert!(e.message().contains(text), "{name}: {:?}", e.message());
-        let now = state(
-            c.get_session(pb::GetSessionRequest {
-                session_id: id.clone(),
-            })
-            .await
-            .unwrap()
-            .into_inner()
-            .session
-            .unwrap(),
-        );
-        assert_eq!(now, before, "{name} changed the session");
-    }
-    // Malformed protobuf: bytes that are no message, a message cut short, a string field
-    // sent as a number.
-    let whole = prost::Message::encode_to_vec(&pb::DecideRequest {
-        session_id: id.clone(),
-        frame: Some(frame(2.0)),
-    });
-    for (name, bytes) in [
-        ("garbage", vec![0xff, 0xff, 0xff, 0xff]),
-        ("truncated", whole[..whole.len() - 7].to_vec()),
-        ("wrong wire type", vec![0x08, 0x01]),
-    ] {
-        let e = raw_decide(server.grpc_addr, bytes).await;
-        assert_eq!(e.code(), Code::InvalidArgument, "{name}: {e:?}");
-        assert!(
-            e.message().contains("malformed protobuf message"),
-            "{name}: {}",
-            e.message()
+        assert_eq!(
+            grpc_state(&mut c, &id).await,
+            before,
+            "{name} changed the session"
         );
     }
+    grpc_refuses_malformed_protobuf(server.grpc_addr, &id).await;
     assert_eq!(
-        state(
-            c.get_session(pb::GetSessionRequest {
-                session_id: id.clone(),
-            })
-            .await
-            .unwrap()
-            .into_inner()
-            .session
-            .unwrap(),
-        ),
+        grpc_state(&mut c, &id).await,
         before,
         "malformed messages changed the session"
     );
@@ -313,32 +365,7 @@ async fn grpc_rejects_bad_frames_and_keeps_the_session() {
         "{}",
         e.message()
     );
-
-    let e = c
-        .decide(pb::DecideRequest {
-            session_id: "0123".into(),
-            frame: Some(frame(3.0)),
-        })
-        .await
-        .unwrap_err();
-    assert_eq!(e.code(), Code::NotFound);
-    // A closed session is gone: its frames are NOT_FOUND.
-    let closed = open(&mut c, PlannerKind::Fsm).await;
-    c.close_session(pb::CloseSessionRequest {
-        session_id: closed.clone(),
-    })
-    .await
-    .unwrap();
-    let e = c
-        .decide(pb::DecideRequest {
-            session_id: closed.clone(),
-            frame: Some(frame(3.0)),
-        })
-        .await
-        .unwrap_err();
-    assert_eq!(e.code(), Code::NotFound);
-    assert!(e.message().contains(&closed), "{}", e.message());
-
+    grpc_refuses_missing_sessions(&mut c).await;
     // The next good frame continues where the session was.
     let d = c
         .decide(pb::DecideRequest {
@@ -351,43 +378,7 @@ async fn grpc_rejects_bad_frames_and_keeps_the_session() {
         .decision
         .unwrap();
     assert_eq!(d.frame_index, 1);
-
-    // A rejected frame on a stream ends the stream with its status; the session stays.
-    let requests = vec![
-        pb::DriveRequest {
-            session_id: id.clone(),
-            frame: Some(frame(3.0)),
-        },
-        pb::DriveRequest {
-            session_id: id.clone(),
-            frame: Some(frame(2.5)),
-        },
-    ];
-    let mut out = c
-        .drive(tokio_stream::iter(requests))
-        .await
-        .unwrap()
-        .into_inner();
-    assert_eq!(
-        out.message()
-            .await
-            .unwrap()
-            .unwrap()
-            .decision
-            .unwrap()
-            .frame_index,
-        2
-    );
-    let e = out.message().await.unwrap_err();
-    assert_eq!(e.code(), Code::InvalidArgument);
-    let s = c
-        .get_session(pb::GetSessionRequest { session_id: id })
-        .await
-        .unwrap()
-        .into_inner()
-        .session
-        .unwrap();
-    assert_eq!((s.frames, s.last_timestamp_s), (3, 3.0));
+    grpc_stream_ends_on_a_rejected_frame(&mut c, &id).await;
     server.shutdown().await;
 }
 
@@ -448,35 +439,16 @@ async fn post(http: &reqwest::Client, url: String, body: Value) -> (u16, Value) 
     (status, r.json().await.unwrap_or(Value::Null))
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn rest_rejects_bad_input_with_stable_codes() {
-    let server = common::start_with(ServeConfig {
-        max_message_bytes: 64 * 1024,
-        core: CoreConfig {
-            max_sessions: 2,
-            frame_limits: FrameLimits {
-                max_points: 1000,
-                ..FrameLimits::default()
-            },
-            ..CoreConfig::default()
-        },
-        ..ServeConfig::default()
-    })
-    .await;
-    let base = common::rest(&server);
-    let http = reqwest::Client::new();
-    let create = serde_json::to_value(common::create(PlannerKind::Qmdp)).unwrap();
-    let (status, info) = post(&http, format!("{base}/v1/sessions"), create.clone()).await;
-    assert_eq!(status, 201);
-    let id = info["session_id"].as_str().unwrap().to_string();
-    let frames = format!("{base}/v1/sessions/{id}/frames");
-    let good = |t: f64| {
-        json!({"timestamp_s": t, "ego": {"x": 1.75, "y": -30.0, "speed": 4.0},
-               "objects": {"objects": []}})
-    };
-    let (status, d) = post(&http, frames.clone(), good(1.0)).await;
-    assert_eq!(status, 200, "{d}");
+/// A good REST frame at time `t`.
+fn good_json(t: f64) -> Value {
+    json!({"timestamp_s": t, "ego": {"x": 1.75, "y": -30.0, "speed": 4.0},
+           "objects": {"objects": []}})
+}
 
+/// JSON frames the REST edge must refuse: each with its status, its error code and a text
+/// its message holds.
+fn bad_json_frames() -> Vec<(&'static str, Value, u16, &'static str, &'static str)> {
+    let good = good_json;
     let lidar = |bytes: usize, points: u32| {
         json!({"timestamp_s": 2.0, "ego": {"x": 1.75, "y": -30.0, "speed": 4.0},
                "lidar": [{"fields": [
@@ -492,7 +464,7 @@ async fn rest_rejects_bad_input_with_stable_codes() {
     class["objects"]["objects"] = json!([{"id": 1, "class": "spaceship", "x": 0.0, "y": 20.0}]);
     let mut negative = good(2.0);
     negative["ego"]["speed"] = json!(-3.0);
-    let cases: Vec<(&str, Value, u16, &str, &str)> = vec![
+    vec![
         ("huge", huge, 400, "invalid_argument", "frame.ego.x"),
         (
             "negative speed",
@@ -544,25 +516,12 @@ async fn rest_rejects_bad_input_with_stable_codes() {
             "invalid_argument",
             "",
         ),
-    ];
-    for (name, body, want, code, text) in cases {
-        let (status, err) = post(&http, frames.clone(), body).await;
-        assert_eq!(status, want, "{name}: {err}");
-        assert_eq!(err["error"]["code"], code, "{name}: {err}");
-        let message = err["error"]["message"].as_str().unwrap_or_default();
-        assert!(message.contains(text), "{name}: {message}");
-        let info: Value = http
-            .get(format!("{base}/v1/sessions/{id}"))
-            .send()
-            .await
-            .unwrap()
-            .json()
-            .await
-            .unwrap();
-        assert_eq!(info["frames"], 1, "{name} changed the session");
-        assert_eq!(info["last_timestamp_s"], 1.0, "{name} changed the session");
-    }
-    // Malformed JSON, and numbers JSON cannot carry or our types cannot hold.
+    ]
+}
+
+/// Bodies that are no JSON frame: malformed JSON, and numbers JSON cannot carry or our
+/// types cannot hold; each with a text its message holds.
+fn malformed_json_bodies() -> Vec<(&'static str, String, &'static str)> {
     let frame_text =
         |ego: &str, extra: &str| format!(r#"{{"timestamp_s": 2.0, "ego": {{{ego}}}{extra}}}"#);
     let lidar_text = |step: &str, count: &str| {
@@ -573,7 +532,7 @@ async fn rest_rejects_bad_input_with_stable_codes() {
             ),
         )
     };
-    let raw_cases: Vec<(&str, String, &str)> = vec![
+    vec![
         ("truncated", "{\"timestamp_s\": ".into(), ""),
         (
             "NaN",
@@ -593,8 +552,78 @@ async fn rest_rejects_bad_input_with_stable_codes() {
             "ego.x",
         ),
         ("not JSON", "\u{0}\u{1}binary".into(), ""),
-    ];
-    for (name, body, text) in raw_cases {
+    ]
+}
+
+/// Bad session requests: each 400, and once two sessions are open, a third is 429.
+async fn rest_refuses_bad_sessions(http: &reqwest::Client, base: &str, create: &Value) {
+    let url = format!("{base}/v1/sessions");
+    for (name, field, value, text) in [
+        ("unknown planner", "planner", json!("magic"), "magic"),
+        (
+            "too many particles",
+            "settings",
+            json!({"particles": 100000}),
+            "settings.particles",
+        ),
+        (
+            "negative deadline",
+            "settings",
+            json!({"deadline_ms": -1}),
+            "deadline_ms",
+        ),
+        ("the oracle", "planner", json!("oracle"), "oracle"),
+    ] {
+        let mut bad = create.clone();
+        bad[field] = value;
+        let (status, err) = post(http, url.clone(), bad).await;
+        assert_eq!(status, 400, "{name}: {err}");
+        let message = err["error"]["message"].as_str().unwrap_or_default();
+        assert!(message.contains(text), "{name}: {message}");
+    }
+    let (status, _) = post(http, url.clone(), create.clone()).await;
+    assert_eq!(status, 201);
+    let (status, err) = post(http, url, create.clone()).await;
+    assert_eq!(status, 429);
+    assert_eq!(err["error"]["code"], "resource_exhausted");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn rest_rejects_bad_input_with_stable_codes() {
+    let server = common::start_with(ServeConfig {
+        max_message_bytes: 64 * 1024,
+        core: CoreConfig {
+            max_sessions: 2,
+            frame_limits: FrameLimits {
+                max_points: 1000,
+                ..FrameLimits::default()
+            },
+            ..CoreConfig::default()
+        },
+        ..ServeConfig::default()
+    })
+    .await;
+    let base = common::rest(&server);
+    let http = reqwest::Client::new();
+    let create = serde_json::to_value(common::create(PlannerKind::Qmdp)).unwrap();
+    let (status, info) = post(&http, format!("{base}/v1/sessions"), create.clone()).await;
+    assert_eq!(status, 201);
+    let id = info["session_id"].as_str().unwrap().to_string();
+    let frames = format!("{base}/v1/sessions/{id}/frames");
+    let (status, d) = post(&http, frames.clone(), good_json(1.0)).await;
+    assert_eq!(status, 200, "{d}");
+    let session = format!("{base}/v1/sessions/{id}");
+    for (name, body, want, code, text) in bad_json_frames() {
+        let (status, err) = post(&http, frames.clone(), body).await;
+        assert_eq!(status, want, "{name}: {err}");
+        assert_eq!(err["error"]["code"], code, "{name}: {err}");
+        let message = err["error"]["message"].as_str().unwrap_or_default();
+        assert!(message.contains(text), "{name}: {message}");
+        let info = common::get_json(&http, session.clone()).await;
+        assert_eq!(info["frames"], 1, "{name} changed the session");
+        assert_eq!(info["last_timestamp_s"], 1.0, "{name} changed the session");
+    }
+    for (name, body, text) in malformed_json_bodies() {
         let r = http
             .post(frames.clone())
             .header("content-type", "application/json")
@@ -607,10 +636,10 @@ async fn rest_rejects_bad_input_with_stable_codes() {
         assert_eq!(err["error"]["code"], "invalid_argument", "{name}");
         let message = err["error"]["message"].as_str().unwrap_or_default();
         assert!(message.contains(text), "{name}: {message}");
-        let info = common::get_json(&http, format!("{base}/v1/sessions/{id}")).await;
+        let info = common::get_json(&http, session.clone()).await;
         assert_eq!(info["frames"], 1, "{name} changed the session");
     }
-    // A closed session's frames are not found.
+    // A closed session's frames are not found, and so are an unknown one's.
     let other = common::open_rest(&http, &base, PlannerKind::Fsm).await;
     let r = http
         .delete(format!("{base}/v1/sessions/{other}"))
@@ -618,52 +647,16 @@ async fn rest_rejects_bad_input_with_stable_codes() {
         .await
         .unwrap();
     assert_eq!(r.status(), 200);
-    let (status, err) = post(
-        &http,
-        format!("{base}/v1/sessions/{other}/frames"),
-        good(5.0),
-    )
-    .await;
-    assert_eq!(
-        (status, err["error"]["code"].as_str()),
-        (404, Some("not_found"))
-    );
-
-    let (status, err) = post(&http, format!("{base}/v1/sessions/abc/frames"), good(5.0)).await;
-    assert_eq!(
-        (status, err["error"]["code"].as_str()),
-        (404, Some("not_found"))
-    );
-
-    let mut bad = create.clone();
-    bad["planner"] = json!("magic");
-    let (status, err) = post(&http, format!("{base}/v1/sessions"), bad).await;
-    assert_eq!(status, 400, "{err}");
-    assert!(err["error"]["message"].as_str().unwrap().contains("magic"));
-    let mut bad = create.clone();
-    bad["settings"] = json!({"particles": 100000});
-    let (status, err) = post(&http, format!("{base}/v1/sessions"), bad).await;
-    assert_eq!(status, 400);
-    assert!(
-        err["error"]["message"]
-            .as_str()
-            .unwrap()
-            .contains("settings.particles")
-    );
-    let mut bad = create.clone();
-    bad["settings"] = json!({"deadline_ms": -1});
-    let (status, _) = post(&http, format!("{base}/v1/sessions"), bad).await;
-    assert_eq!(status, 400);
-    let mut bad = create.clone();
-    bad["planner"] = json!("oracle");
-    let (status, _) = post(&http, format!("{base}/v1/sessions"), bad).await;
-    assert_eq!(status, 400);
-
-    let (status, _) = post(&http, format!("{base}/v1/sessions"), create.clone()).await;
-    assert_eq!(status, 201);
-    let (status, err) = post(&http, format!("{base}/v1/sessions"), create).await;
-    assert_eq!(status, 429);
-    assert_eq!(err["error"]["code"], "resource_exhausted");
+    for missing in [other.as_str(), "abc"] {
+        let url = format!("{base}/v1/sessions/{missing}/frames");
+        let (status, err) = post(&http, url, good_json(5.0)).await;
+        assert_eq!(
+            (status, err["error"]["code"].as_str()),
+            (404, Some("not_found")),
+            "{missing}"
+        );
+    }
+    rest_refuses_bad_sessions(&http, &base, &create).await;
     server.shutdown().await;
 }
 
