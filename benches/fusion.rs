@@ -7,9 +7,10 @@ use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use nalgebra::Vector3;
 use rowguard::fusion::{SensorFusion, SensorFusionConfig};
 use rowguard::intersection::Layout;
-use rowguard::sensors::{CameraBox, EgoState, Frame, FrameLimits, ObjectClass, TurnSignal};
-use rowguard::sensors::{LidarPoint, encode};
-use rowguard::sensors::{PinholeCamera, RigConfig};
+use rowguard::sensors::{
+    CameraBox, EgoState, Frame, FrameLimits, LidarPoint, ObjectClass, PinholeCamera, RigConfig,
+    TurnSignal, encode,
+};
 use std::hint::black_box;
 
 const POINTS: usize = 120_000;

@@ -12,14 +12,13 @@
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use rowguard::belief::DiscreteBelief;
-use rowguard::planners::{Budget, Planner};
-use rowguard::planners::{DespotConfig, DespotPlanner, MdpUpperBound};
-use rowguard::planners::{PomcpConfig, PomcpPlanner};
-use rowguard::planners::{ValueIteration, ValueIterationConfig};
-use rowguard::pomdp::BlindPolicy;
-use rowguard::pomdp::EnumerablePomdp;
+use rowguard::planners::{
+    Budget, DespotConfig, DespotPlanner, MdpUpperBound, Planner, PomcpConfig, PomcpPlanner,
+    ValueIteration, ValueIterationConfig,
+};
 use rowguard::pomdp::rocksample::{NearestGoodRockPolicy, RockSample};
 use rowguard::pomdp::tiger::{Tiger, TigerAction};
+use rowguard::pomdp::{BlindPolicy, EnumerablePomdp};
 use std::hint::black_box;
 use std::time::Duration;
 

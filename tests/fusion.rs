@@ -3,10 +3,8 @@
 //! against the world.
 
 use rowguard::fusion::{SensorFusion, SensorFusionConfig};
-use rowguard::intersection::Control;
-use rowguard::intersection::{Approach, Layout, Route};
-use rowguard::pomdp::right_of_way::NoiseConfig;
-use rowguard::pomdp::right_of_way::RowAction;
+use rowguard::intersection::{Approach, Control, Layout, Route};
+use rowguard::pomdp::right_of_way::{NoiseConfig, RowAction};
 use rowguard::rng::child_rng;
 use rowguard::sensors::{FrameError, FrameLimits, ObjectClass};
 use rowguard::sim::scenario::{Scenario, VehicleSpec};

@@ -2,11 +2,10 @@
 
 use nalgebra::{Matrix2, Vector2, Vector3};
 use proptest::prelude::*;
-use rowguard::fusion::ConstantVelocityKalman;
-use rowguard::fusion::{Detection, DetectionSource};
-use rowguard::fusion::{MultiObjectTracker, TrackerConfig};
-use rowguard::sensors::{ObjectClass, TurnSignal};
-use rowguard::sensors::{PinholeCamera, RigConfig, VehiclePose};
+use rowguard::fusion::{
+    ConstantVelocityKalman, Detection, DetectionSource, MultiObjectTracker, TrackerConfig,
+};
+use rowguard::sensors::{ObjectClass, PinholeCamera, RigConfig, TurnSignal, VehiclePose};
 
 fn detection(x: f64, y: f64, sigma: f64, vehicle: bool, lidar: bool) -> Detection {
     Detection {

@@ -4,11 +4,10 @@
 
 use proptest::prelude::*;
 use rowguard::belief::{Belief, DiscreteBelief, ParticleFilter, ParticleFilterConfig};
-use rowguard::planners::{Budget, Planner};
-use rowguard::planners::{DespotConfig, DespotPlanner, MdpUpperBound};
-use rowguard::planners::{PomcpConfig, PomcpPlanner};
-use rowguard::planners::{QmdpConfig, QmdpPlanner};
-use rowguard::planners::{ValueIteration, ValueIterationConfig};
+use rowguard::planners::{
+    Budget, DespotConfig, DespotPlanner, MdpUpperBound, Planner, PomcpConfig, PomcpPlanner,
+    QmdpConfig, QmdpPlanner, ValueIteration, ValueIterationConfig,
+};
 use rowguard::pomdp::rocksample::{
     Cell, NearestGoodRockPolicy, RockAction, RockSample, RockSamplePreferredActions, RockState,
 };

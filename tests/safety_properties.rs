@@ -5,15 +5,13 @@
 //! probabilities that are probabilities).
 
 use proptest::prelude::*;
-use rowguard::intersection::Control;
-use rowguard::intersection::{Approach, Route};
-use rowguard::pipeline::DEFAULT_STALENESS_S;
-use rowguard::pipeline::PlannerKind;
+use rowguard::intersection::{Approach, Control, Route};
+use rowguard::pipeline::{DEFAULT_STALENESS_S, PlannerKind};
 use rowguard::pomdp::right_of_way::RowAction;
 use rowguard::sensors::{EgoState, Frame, ObjectClass, ObjectList, TrackedObject};
-use rowguard::service::CoreConfig;
-use rowguard::service::DecisionService;
-use rowguard::service::{CreateSession, IntersectionContext, SessionSettings};
+use rowguard::service::{
+    CoreConfig, CreateSession, DecisionService, IntersectionContext, SessionSettings,
+};
 use std::sync::OnceLock;
 
 /// One core for every case (QMDP solves its components once).

@@ -3,14 +3,12 @@
 //! timestamp check, fusion, perception, the belief, the planner) and checks what comes
 //! back.
 
+use rowguard::intersection::{Approach, Control, Route};
 use rowguard::pipeline::PlannerKind;
-use rowguard::service::{CreateSession, IntersectionContext, SessionSettings};
-use rowguard::service::DecisionService;
-use rowguard::service::ServiceError;
-use rowguard::service::CoreConfig;
 use rowguard::sensors::Frame;
-use rowguard::intersection::{Approach, Route};
-use rowguard::intersection::Control;
+use rowguard::service::{
+    CoreConfig, CreateSession, DecisionService, IntersectionContext, ServiceError, SessionSettings,
+};
 use std::cell::RefCell;
 
 /// The core, the runtime that drives it, the session frames go to, and a count.

@@ -5,22 +5,16 @@
 //! acted on.
 
 use super::suite::{Column, PerceptionPath, ScenarioRecord, StepRecord, SuiteConfig};
-use crate::intersection::Approach;
-use crate::intersection::Intent;
+use crate::intersection::{Approach, Intent};
 use crate::pipeline::{PlannerKind, StepResult};
-use crate::pomdp::right_of_way::RowAction;
-use crate::pomdp::right_of_way::RowModel;
-use crate::pomdp::right_of_way::RowObservation;
+use crate::pomdp::right_of_way::{RowAction, RowModel, RowObservation};
 use crate::rng::{SimRng, child_rng};
 use crate::sensors::Frame;
 use crate::service::{CreateSession, IntersectionContext, SessionSettings};
-use crate::sim::Simulation;
-use crate::sim::World;
 use crate::sim::oracle::{self, Label};
 use crate::sim::scenario::Scenario;
-use crate::sim::sensors::IdealPerception;
-use crate::sim::sensors::SyntheticObjectStack;
-use crate::sim::sensors::SyntheticSensorRig;
+use crate::sim::sensors::{IdealPerception, SyntheticObjectStack, SyntheticSensorRig};
+use crate::sim::{Simulation, World};
 
 /// What the driver was told at one decision, and how it was reached.
 #[derive(Clone, Debug, PartialEq)]

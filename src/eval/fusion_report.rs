@@ -19,16 +19,16 @@ use super::suite::{PerceptionPath, SuiteConfig, scenario_model};
 use crate::fusion::{Detection, FusedFrame, MultiObjectTracker, SensorFusion, TrackerConfig};
 use crate::intersection::ConflictTable;
 use crate::perception::ObjectPerception;
-use crate::pomdp::right_of_way::NoiseConfig;
-use crate::pomdp::right_of_way::RowAction;
-use crate::pomdp::right_of_way::VEHICLE_SLOTS;
-use crate::pomdp::right_of_way::{CrosswalkView, Order, RowModel, RowObservation, VehicleView};
+use crate::pomdp::right_of_way::{
+    CrosswalkView, NoiseConfig, Order, RowAction, RowModel, RowObservation, VEHICLE_SLOTS,
+    VehicleView,
+};
 use crate::rng::child_rng;
 use crate::sensors::{Frame, ObjectList};
 use crate::sim::scenario::Scenario;
-use crate::sim::sensors::SyntheticObjectStack;
-use crate::sim::sensors::{IdealPerception, IdealPerceptionConfig};
-use crate::sim::sensors::{RenderTruth, SyntheticSensorRig};
+use crate::sim::sensors::{
+    IdealPerception, IdealPerceptionConfig, RenderTruth, SyntheticObjectStack, SyntheticSensorRig,
+};
 use nalgebra::{Vector2, Vector4};
 use pathfinding::kuhn_munkres::kuhn_munkres_min;
 use pathfinding::matrix::Matrix;

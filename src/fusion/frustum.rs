@@ -15,9 +15,7 @@
 //! [`FrustumFuser::camera_only`] and [`FrustumFuser::lidar_only`].
 
 use super::{Detection, DetectionSource};
-use crate::sensors::LidarPoint;
-use crate::sensors::{CameraBox, ObjectClass};
-use crate::sensors::{PinholeCamera, VehiclePose};
+use crate::sensors::{CameraBox, LidarPoint, ObjectClass, PinholeCamera, VehiclePose};
 use nalgebra::{Matrix2, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
@@ -651,8 +649,7 @@ fn to_world(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sensors::RigConfig;
-    use crate::sensors::TurnSignal;
+    use crate::sensors::{RigConfig, TurnSignal};
 
     /// A car-shaped wall of points: the near face of a box at `x` ahead, 1.8 m wide.
     fn car_face(x: f32) -> Vec<LidarPoint> {

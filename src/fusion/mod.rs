@@ -21,8 +21,7 @@ pub use crate::intersection::Layout;
 use crate::sensors::{
     Frame, FrameError, FrameLimits, ObjectClass, ObjectList, RoadSurface, TrackedObject, TurnSignal,
 };
-use crate::sensors::{LidarPoint, decode_into};
-use crate::sensors::{PinholeCamera, VehiclePose};
+use crate::sensors::{LidarPoint, PinholeCamera, VehiclePose, decode_into};
 pub use frustum::{CameraView, FrustumConfig, FrustumFuser};
 pub use kalman::{ConstantVelocityKalman, Innovation};
 use nalgebra::{Matrix2, Vector2};

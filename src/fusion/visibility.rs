@@ -9,10 +9,8 @@
 //! 40 m before its line, are hidden; a crosswalk when half or more of its corners and
 //! centre are.
 
-use crate::intersection::{Approach, Layout, Path, Route};
-use crate::intersection::{IntersectionMap, Location};
-use crate::sensors::LidarPoint;
-use crate::sensors::VehiclePose;
+use crate::intersection::{Approach, IntersectionMap, Layout, Location, Path, Route};
+use crate::sensors::{LidarPoint, VehiclePose};
 
 const BINS: usize = 360;
 /// How much nearer than a target a return must be to block it, metres.

@@ -15,10 +15,9 @@ use crate::intersection::zones::{CLEARED, FAR, approaching};
 use crate::intersection::{
     ARRIVAL_ZONE, Approach, IntersectionMap, Layout, Location, STOPPED_SPEED,
 };
-use crate::pomdp::right_of_way::Agent;
-use crate::pomdp::right_of_way::RowModel;
-use crate::pomdp::right_of_way::VEHICLE_SLOTS;
-use crate::pomdp::right_of_way::{CrosswalkView, Cue, Order, RowObservation, VehicleView};
+use crate::pomdp::right_of_way::{
+    Agent, CrosswalkView, Cue, Order, RowModel, RowObservation, VEHICLE_SLOTS, VehicleView,
+};
 use crate::sensors::{
     EgoState, Frame, ObjectClass, ObjectList, RoadSurface, TrackedObject, TurnSignal,
 };

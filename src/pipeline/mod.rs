@@ -17,9 +17,7 @@ use crate::intersection::IntersectionMap;
 use crate::intersection::zones::{FAR, LINE};
 use crate::perception::ObjectPerception;
 use crate::planners::{Decision, PlanError, Planner};
-use crate::pomdp::right_of_way::RowObservation;
-use crate::pomdp::right_of_way::RowState;
-use crate::pomdp::right_of_way::{RowAction, RowConfig, RowModel};
+use crate::pomdp::right_of_way::{RowAction, RowConfig, RowModel, RowObservation, RowState};
 use crate::rng::{SimRng, child_rng, derive_seed};
 use crate::sensors::Frame;
 use serde::{Deserialize, Serialize};
@@ -338,8 +336,7 @@ impl SessionPipeline {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::intersection::Control;
-    use crate::intersection::{Approach, Route};
+    use crate::intersection::{Approach, Control, Route};
     use crate::pomdp::right_of_way::RowContext;
     use crate::sensors::{EgoState, ObjectList};
 

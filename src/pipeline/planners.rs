@@ -3,15 +3,13 @@
 //! place a planner is built for a session's model.
 
 use crate::intersection::{Control, Route};
-use crate::planners::FsmPlanner;
-use crate::planners::ValueIteration;
-use crate::planners::{Budget, PlanError, Planner};
-use crate::planners::{DespotConfig, DespotPlanner};
-use crate::planners::{FactoredQmdpPlanner, QmdpConfig};
-use crate::planners::{PomcpConfig, PomcpPlanner};
-use crate::pomdp::right_of_way::RowDecomposition;
-use crate::pomdp::right_of_way::RowModel;
-use crate::pomdp::right_of_way::{ClearingUpperBound, MajorityOraclePolicy, OracleRollout};
+use crate::planners::{
+    Budget, DespotConfig, DespotPlanner, FactoredQmdpPlanner, FsmPlanner, PlanError, Planner,
+    PomcpConfig, PomcpPlanner, QmdpConfig, ValueIteration,
+};
+use crate::pomdp::right_of_way::{
+    ClearingUpperBound, MajorityOraclePolicy, OracleRollout, RowDecomposition, RowModel,
+};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::str::FromStr;

@@ -23,15 +23,12 @@ use super::{
     StopReason, oracle_confidence,
 };
 use crate::belief::Belief;
-use crate::intersection::Control;
-use crate::intersection::Intent;
-use crate::intersection::Route;
-use crate::intersection::tie_break;
 use crate::intersection::zones::{EXITING, IN_BOX};
-use crate::pomdp::right_of_way::RowState;
-use crate::pomdp::right_of_way::VEHICLE_SLOTS;
-use crate::pomdp::right_of_way::{CrosswalkView, Cue, Order, RowObservation, VehicleView};
-use crate::pomdp::right_of_way::{RowAction, RowModel};
+use crate::intersection::{Control, Intent, Route, tie_break};
+use crate::pomdp::right_of_way::{
+    CrosswalkView, Cue, Order, RowAction, RowModel, RowObservation, RowState, VEHICLE_SLOTS,
+    VehicleView,
+};
 use serde::Serialize;
 use std::cmp::Ordering;
 use std::time::Instant;

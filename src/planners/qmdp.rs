@@ -10,8 +10,7 @@ use super::{
     StopReason, argmax, intent_marginals, oracle_confidence,
 };
 use crate::belief::Belief;
-use crate::pomdp::Decomposition;
-use crate::pomdp::{EnumerablePomdp, Pomdp};
+use crate::pomdp::{Decomposition, EnumerablePomdp, Pomdp};
 use serde::{Deserialize, Serialize};
 use std::time::Duration;
 

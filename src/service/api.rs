@@ -5,8 +5,7 @@
 use crate::intersection::{Approach, Control, Intent, Route};
 use crate::pipeline::{PlannerKind, SessionPipeline, StepResult};
 use crate::planners::{IntentMarginal, intent_marginals};
-use crate::pomdp::right_of_way::VEHICLE_SLOTS;
-use crate::pomdp::right_of_way::{RowAction, RowModel};
+use crate::pomdp::right_of_way::{RowAction, RowModel, VEHICLE_SLOTS};
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 

@@ -8,8 +8,7 @@ use super::api::{
 use super::core::DecisionService;
 use super::error::ServiceError;
 use super::proto as pb;
-use crate::intersection::Control;
-use crate::intersection::{Approach, Route};
+use crate::intersection::{Approach, Control, Route};
 use crate::pipeline::PlannerKind;
 use crate::pomdp::right_of_way::RowAction;
 use crate::sensors::{

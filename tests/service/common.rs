@@ -1,13 +1,13 @@
 //! Helpers shared by the service tests: a real server on loopback ports, clients, frames.
 
-use rowguard::intersection::Control;
-use rowguard::intersection::{Approach, Route};
+use rowguard::intersection::{Approach, Control, Route};
 use rowguard::pipeline::PlannerKind;
 use rowguard::service::CoreConfig;
 use rowguard::service::proto as pb;
 use rowguard::service::proto::decision_service_client::DecisionServiceClient;
-use rowguard::service::{self, RunningServer, ServeConfig};
-use rowguard::service::{CreateSession, IntersectionContext, SessionSettings};
+use rowguard::service::{
+    self, CreateSession, IntersectionContext, RunningServer, ServeConfig, SessionSettings,
+};
 use tonic::transport::Channel;
 
 /// A server on ephemeral loopback ports.

@@ -4,9 +4,8 @@
 use super::common::{self, frame, open};
 use rowguard::pipeline::PlannerKind;
 use rowguard::sensors::FrameLimits;
-use rowguard::service::CoreConfig;
-use rowguard::service::ServeConfig;
 use rowguard::service::proto as pb;
+use rowguard::service::{CoreConfig, ServeConfig};
 use serde_json::{Value, json};
 use tonic::Code;
 

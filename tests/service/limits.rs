@@ -4,9 +4,8 @@
 use super::common::{self, frame, frames_of, open};
 use rowguard::intersection::Control;
 use rowguard::pipeline::PlannerKind;
-use rowguard::service::CoreConfig;
-use rowguard::service::DecisionService;
 use rowguard::service::proto as pb;
+use rowguard::service::{CoreConfig, DecisionService};
 use serde_json::Value;
 use tonic::Code;
 

@@ -2,8 +2,7 @@
 
 use super::common;
 use rowguard::pipeline::PlannerKind;
-use rowguard::service::CoreConfig;
-use rowguard::service::{ClosedSession, DecisionOut, SessionInfo};
+use rowguard::service::{ClosedSession, CoreConfig, DecisionOut, SessionInfo};
 use serde_json::{Value, json};
 
 fn frame(t: f64) -> Value {

@@ -1,12 +1,10 @@
 //! `rowguard-load` against a local server gives the quality metrics `rowguard suite
 //! --perception objects` gives for the same seed and planners (timing fields exempt).
 
-use rowguard::eval::PlannerMetrics;
-use rowguard::eval::report;
 use rowguard::eval::suite::{self, Column, PerceptionPath, SuiteConfig};
+use rowguard::eval::{PlannerMetrics, report};
 use rowguard::pipeline::PlannerKind;
-use rowguard::service::CoreConfig;
-use rowguard::service::{self, ServeConfig};
+use rowguard::service::{self, CoreConfig, ServeConfig};
 use rowguard::sim::scenario::{self as scenarios, GeneratorConfig, SuiteSeed};
 use rowguard_load::{LoadConfig, Transport, run};
 

@@ -8,8 +8,7 @@
 
 use super::scenarios::{ScenarioStreams, step_and_group};
 use crate::planners::ValueIteration;
-use crate::pomdp::{DefaultPolicy, TrivialUpperBound, UpperBound};
-use crate::pomdp::{EnumerablePomdp, Pomdp};
+use crate::pomdp::{DefaultPolicy, EnumerablePomdp, Pomdp, TrivialUpperBound, UpperBound};
 
 /// The fully observable MDP value `V*_MDP(s)`, from value iteration.
 #[derive(Clone, Debug)]
@@ -133,9 +132,9 @@ mod tests {
     use crate::intersection::{Approach, Control, Route};
     use crate::planners::{ValueIteration, ValueIterationConfig};
     use crate::pomdp::BlindPolicy;
-    use crate::pomdp::right_of_way::ClearingUpperBound;
-    use crate::pomdp::right_of_way::{ComponentKind, ComponentModel};
-    use crate::pomdp::right_of_way::{RowConfig, RowContext, RowModel};
+    use crate::pomdp::right_of_way::{
+        ClearingUpperBound, ComponentKind, ComponentModel, RowConfig, RowContext, RowModel,
+    };
     use crate::pomdp::rocksample::{
         Cell, NearestGoodRockPolicy, RockSample, RockSampleUpperBound, RockState,
     };

@@ -21,8 +21,7 @@ use super::{
     StopReason, argmax, intent_marginals, oracle_confidence,
 };
 use crate::belief::Belief;
-use crate::pomdp::Pomdp;
-use crate::pomdp::{DefaultPolicy, UpperBound};
+use crate::pomdp::{DefaultPolicy, Pomdp, UpperBound};
 use crate::rng::{SimRng, rng_from_seed};
 use bounds::default_policy_value;
 use rand::Rng;

@@ -16,8 +16,7 @@ use super::{
     argmax, intent_marginals, oracle_confidence,
 };
 use crate::belief::Belief;
-use crate::pomdp::Pomdp;
-use crate::pomdp::{ActionPreference, RolloutPolicy, UniformRollout};
+use crate::pomdp::{ActionPreference, Pomdp, RolloutPolicy, UniformRollout};
 use crate::rng::{SimRng, rng_from_seed};
 use serde::{Deserialize, Serialize};
 use std::time::Duration;

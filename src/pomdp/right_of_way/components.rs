@@ -20,8 +20,7 @@ use super::observation::{RowObservation, likelihood};
 use super::state::{Agent, Other, RowState, VEHICLE_SLOTS};
 use crate::intersection::Route;
 use crate::intersection::zones::{CLEARED, EXITING, FAR, LINE};
-use crate::pomdp::Decomposition;
-use crate::pomdp::{EnumerablePomdp, ObservationModel, Pomdp, Step};
+use crate::pomdp::{Decomposition, EnumerablePomdp, ObservationModel, Pomdp, Step};
 use rand::Rng;
 
 /// Which component a [`ComponentModel`] is.
@@ -433,8 +432,7 @@ impl Decomposition<RowModel> for RowDecomposition {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::intersection::Approach;
-    use crate::intersection::Control;
+    use crate::intersection::{Approach, Control};
     use crate::pomdp::right_of_way::{RowConfig, RowContext};
 
     fn full() -> RowModel {

@@ -9,10 +9,8 @@
 use super::RowAction;
 use super::model::RowModel;
 use super::state::{Agent, Other, RowState};
-use crate::intersection::Control;
-use crate::intersection::tie_break;
 use crate::intersection::zones::{CLEARED, EXITING, FAR, IN_BOX, LINE, NEAR};
-use crate::intersection::{Approach, Route};
+use crate::intersection::{Approach, Control, Route, tie_break};
 use crate::pomdp::GroundTruth;
 use std::cmp::Ordering;
 

@@ -8,10 +8,8 @@ use super::dynamics::{
 };
 use super::observation::{CrosswalkView, Cue, RowObservation, VehicleView, likelihood};
 use super::state::{Agent, Other, RowState, VEHICLE_SLOTS};
-use crate::intersection::Control;
-use crate::intersection::Intent;
 use crate::intersection::zones::{CLEARED, FAR, IN_BOX, LINE};
-use crate::intersection::{Approach, ConflictTable, Layout, Route};
+use crate::intersection::{Approach, ConflictTable, Control, Intent, Layout, Route};
 use crate::pomdp::{GroundTruth, ObservationModel, Pomdp, Step};
 use crate::rng::{SimRng, noisy_reading};
 use rand::{Rng, RngExt};

@@ -5,9 +5,9 @@ use super::RowAction;
 use super::model::RowModel;
 use super::state::RowState;
 use crate::intersection::zones::CLEARED;
-use crate::pomdp::{ActionPreference, RolloutPolicy};
-use crate::pomdp::{DefaultPolicy, UpperBound};
-use crate::pomdp::{GroundTruth, Pomdp};
+use crate::pomdp::{
+    ActionPreference, DefaultPolicy, GroundTruth, Pomdp, RolloutPolicy, UpperBound,
+};
 use crate::rng::SimRng;
 
 /// Rollouts that act as the oracle would on the simulated state (an optimistic, fully

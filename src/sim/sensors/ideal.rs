@@ -13,11 +13,10 @@
 //! * the road-condition hint is right with probability 0.8.
 
 use crate::intersection::zones::{approaching, zone_of};
-use crate::pomdp::right_of_way::Agent;
-use crate::pomdp::right_of_way::NoiseConfig;
-use crate::pomdp::right_of_way::RowModel;
-use crate::pomdp::right_of_way::VEHICLE_SLOTS;
-use crate::pomdp::right_of_way::{CrosswalkView, Cue, Order, RowObservation, VehicleView};
+use crate::pomdp::right_of_way::{
+    Agent, CrosswalkView, Cue, NoiseConfig, Order, RowModel, RowObservation, VEHICLE_SLOTS,
+    VehicleView,
+};
 use crate::rng::{SimRng, noisy_reading};
 use crate::sim::World;
 use rand::RngExt;

@@ -26,9 +26,10 @@ use super::objects::{drawn_signal, normal};
 use crate::intersection::{Approach, Route};
 use crate::pomdp::right_of_way::NoiseConfig;
 use crate::rng::{SimRng, noisy_reading};
-use crate::sensors::{CameraBox, EgoState, Frame, ObjectClass, RoadSurface, TurnSignal};
-use crate::sensors::{LidarPoint, encode};
-use crate::sensors::{PinholeCamera, RigConfig, VehiclePose};
+use crate::sensors::{
+    CameraBox, EgoState, Frame, LidarPoint, ObjectClass, PinholeCamera, RigConfig, RoadSurface,
+    TurnSignal, VehiclePose, encode,
+};
 use crate::sim::World;
 use nalgebra::Vector3;
 use rand::RngExt;
