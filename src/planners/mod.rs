@@ -251,6 +251,34 @@ pub struct Decision<A> {
     pub stats: SearchStats,
 }
 
+impl<A: Copy + PartialEq> Decision<A> {
+    /// A search's decision on `belief`: `action_values[chosen]`'s action, its confidence the
+    /// belief's oracle mass where the model has a ground truth (else `own_confidence()`,
+    /// the planner's own figure and its basis), and the belief's intent marginals.
+    pub(crate) fn reported<M: Pomdp<Action = A>>(
+        model: &M,
+        belief: &dyn Belief<M::State>,
+        action_values: Vec<ActionValue<A>>,
+        chosen: usize,
+        own_confidence: impl FnOnce() -> (f64, ConfidenceBasis),
+        stats: SearchStats,
+    ) -> Self {
+        let action = action_values[chosen].action;
+        let (confidence, confidence_basis) = match oracle_confidence(model, belief, action) {
+            Some(c) => (c, ConfidenceBasis::OracleMass),
+            None => own_confidence(),
+        };
+        Decision {
+            action,
+            confidence,
+            confidence_basis,
+            action_values,
+            intents: intent_marginals(model, belief),
+            stats,
+        }
+    }
+}
+
 /// Errors a planner returns instead of a decision.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum PlanError {

@@ -7,7 +7,7 @@
 use super::value_iteration::{ValueIteration, ValueIterationConfig};
 use super::{
     ActionValue, Budget, ConfidenceBasis, Decision, PlanError, Planner, SearchClock, SearchStats,
-    StopReason, argmax, intent_marginals, oracle_confidence,
+    StopReason, argmax,
 };
 use crate::belief::Belief;
 use crate::pomdp::{Decomposition, EnumerablePomdp, Pomdp};
@@ -130,36 +130,36 @@ fn belief_q_decision<M: Pomdp>(
         best_mass.iter_mut().for_each(|v| *v /= mass);
     }
     let chosen = argmax(q.iter().copied()).expect("at least one action");
-    let action = actions[chosen];
-    let (confidence, confidence_basis) = match oracle_confidence(model, belief, action) {
-        Some(c) => (c, ConfidenceBasis::OracleMass),
-        None => (
+    let values = actions
+        .iter()
+        .zip(&q)
+        .map(|(a, v)| ActionValue {
+            action: *a,
+            value: Some(*v),
+            visits: clock.done(),
+        })
+        .collect();
+    let state_argmax_mass = || {
+        (
             best_mass[chosen].clamp(0.0, 1.0),
             ConfidenceBasis::StateArgmaxMass,
-        ),
+        )
     };
-    Ok(Decision {
-        action,
-        confidence,
-        confidence_basis,
-        intents: intent_marginals(model, belief),
-        action_values: actions
-            .iter()
-            .zip(&q)
-            .map(|(a, v)| ActionValue {
-                action: *a,
-                value: Some(*v),
-                visits: clock.done(),
-            })
-            .collect(),
-        stats: SearchStats {
-            simulations: clock.done(),
-            depth_reached: 1,
-            tree_nodes: 0,
-            elapsed: clock.elapsed(),
-            stop,
-        },
-    })
+    let stats = SearchStats {
+        simulations: clock.done(),
+        depth_reached: 1,
+        tree_nodes: 0,
+        elapsed: clock.elapsed(),
+        stop,
+    };
+    Ok(Decision::reported(
+        model,
+        belief,
+        values,
+        chosen,
+        state_argmax_mass,
+        stats,
+    ))
 }
 
 /// QMDP on a model too large to enumerate: each component model is solved exactly, and a

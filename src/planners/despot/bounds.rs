@@ -55,22 +55,11 @@ pub(crate) fn default_policy_value<M: Pomdp, P: DefaultPolicy<M>>(
     simulated_policy_value(model, policy, streams, &mut live, depth, max_depth)
 }
 
-/// [`default_policy_value`] by simulation only, ignoring any closed form.
+/// [`default_policy_value`] by simulation only, ignoring any closed form, on non-terminal
+/// scenarios stepped in place: after each step the slice is partitioned by observation
+/// (and terminal states moved out), and each part continues on its own, so the policy
+/// acts on what a history can tell apart.
 pub(crate) fn simulated_policy_value<M: Pomdp, P: DefaultPolicy<M>>(
-    model: &M,
-    policy: &P,
-    streams: &ScenarioStreams,
-    live: &mut [(u32, M::State)],
-    depth: usize,
-    max_depth: usize,
-) -> f64 {
-    branch_value(model, policy, streams, live, depth, max_depth)
-}
-
-/// [`default_policy_value`] on non-terminal scenarios, stepped in place: after each step
-/// the slice is partitioned by observation (and terminal states moved out), and each part
-/// continues on its own, so the policy acts on what a history can tell apart.
-fn branch_value<M: Pomdp, P: DefaultPolicy<M>>(
     model: &M,
     policy: &P,
     streams: &ScenarioStreams,
@@ -93,7 +82,7 @@ fn branch_value<M: Pomdp, P: DefaultPolicy<M>>(
     let (rewards, groups) = step_and_group(model, streams, action, live, depth);
     let future: f64 = groups
         .into_iter()
-        .map(|g| branch_value(model, policy, streams, &mut live[g], depth + 1, max_depth))
+        .map(|g| simulated_policy_value(model, policy, streams, &mut live[g], depth + 1, max_depth))
         .sum();
     rewards + model.discount() * future
 }

@@ -18,7 +18,7 @@ pub use bounds::MdpUpperBound;
 
 use super::{
     ActionValue, Budget, ConfidenceBasis, Decision, PlanError, Planner, SearchClock, SearchStats,
-    StopReason, argmax, intent_marginals, oracle_confidence,
+    StopReason, argmax,
 };
 use crate::belief::Belief;
 use crate::pomdp::{DefaultPolicy, Pomdp, UpperBound};
@@ -357,41 +357,39 @@ where
         let range = search.tree.action_range(0);
         let nodes = &search.tree.actions[range];
         let chosen = argmax(nodes.iter().map(|n| n.l)).expect("actions exist");
-        let action = actions[chosen];
-        let (confidence, confidence_basis) = match oracle_confidence(model, belief, action) {
-            Some(c) => (c, ConfidenceBasis::OracleMass),
-            None => {
-                let total: u64 = nodes.iter().map(|n| n.visits).sum();
-                let share = if total == 0 {
-                    1.0 / nodes.len() as f64
-                } else {
-                    nodes[chosen].visits as f64 / total as f64
-                };
-                (share, ConfidenceBasis::VisitShare)
-            }
+        let values = actions
+            .iter()
+            .zip(nodes)
+            .map(|(a, n)| ActionValue {
+                action: *a,
+                value: Some(n.lower),
+                visits: n.visits,
+            })
+            .collect();
+        let visit_share = || {
+            let total: u64 = nodes.iter().map(|n| n.visits).sum();
+            let share = if total == 0 {
+                1.0 / nodes.len() as f64
+            } else {
+                nodes[chosen].visits as f64 / total as f64
+            };
+            (share, ConfidenceBasis::VisitShare)
         };
-        Ok(Decision {
-            action,
-            confidence,
-            confidence_basis,
-            intents: intent_marginals(model, belief),
-            action_values: actions
-                .iter()
-                .zip(nodes)
-                .map(|(a, n)| ActionValue {
-                    action: *a,
-                    value: Some(n.lower),
-                    visits: n.visits,
-                })
-                .collect(),
-            stats: SearchStats {
-                simulations: clock.done(),
-                depth_reached: search.depth_reached,
-                tree_nodes: search.tree.len(),
-                elapsed: clock.elapsed(),
-                stop,
-            },
-        })
+        let stats = SearchStats {
+            simulations: clock.done(),
+            depth_reached: search.depth_reached,
+            tree_nodes: search.tree.len(),
+            elapsed: clock.elapsed(),
+            stop,
+        };
+        Ok(Decision::reported(
+            model,
+            belief,
+            values,
+            chosen,
+            visit_share,
+            stats,
+        ))
     }
 }
 

@@ -13,7 +13,7 @@ mod tree;
 
 use super::{
     ActionValue, Budget, ConfidenceBasis, Decision, PlanError, Planner, SearchClock, SearchStats,
-    argmax, intent_marginals, oracle_confidence,
+    argmax,
 };
 use crate::belief::Belief;
 use crate::pomdp::{ActionPreference, Pomdp, RolloutPolicy, UniformRollout};
@@ -335,37 +335,35 @@ impl<M: Pomdp, P: RolloutPolicy<M>> Planner<M> for PomcpPlanner<M, P> {
             }
         }))
         .unwrap_or(0);
-        let action = actions[chosen];
-        let (confidence, confidence_basis) = match oracle_confidence(model, belief, action) {
-            Some(c) => (c, ConfidenceBasis::OracleMass),
-            None => {
-                let total: u64 = nodes.iter().filter(|n| n.legal).map(|n| n.visits).sum();
-                let share = nodes[chosen].visits as f64 / total.max(1) as f64;
-                (share, ConfidenceBasis::VisitShare)
-            }
+        let values = actions
+            .iter()
+            .zip(nodes)
+            .map(|(a, n)| ActionValue {
+                action: *a,
+                value: (n.legal && n.visits > 0).then_some(n.value),
+                visits: n.visits,
+            })
+            .collect();
+        let visit_share = || {
+            let total: u64 = nodes.iter().filter(|n| n.legal).map(|n| n.visits).sum();
+            let share = nodes[chosen].visits as f64 / total.max(1) as f64;
+            (share, ConfidenceBasis::VisitShare)
         };
-        Ok(Decision {
-            action,
-            confidence,
-            confidence_basis,
-            intents: intent_marginals(model, belief),
-            action_values: actions
-                .iter()
-                .zip(nodes)
-                .map(|(a, n)| ActionValue {
-                    action: *a,
-                    value: (n.legal && n.visits > 0).then_some(n.value),
-                    visits: n.visits,
-                })
-                .collect(),
-            stats: SearchStats {
-                simulations: clock.done(),
-                depth_reached,
-                tree_nodes: self.tree.len(),
-                elapsed: clock.elapsed(),
-                stop,
-            },
-        })
+        let stats = SearchStats {
+            simulations: clock.done(),
+            depth_reached,
+            tree_nodes: self.tree.len(),
+            elapsed: clock.elapsed(),
+            stop,
+        };
+        Ok(Decision::reported(
+            model,
+            belief,
+            values,
+            chosen,
+            visit_share,
+            stats,
+        ))
     }
 
     fn advance(&mut self, model: &M, action: M::Action, observation: &M::Observation) {

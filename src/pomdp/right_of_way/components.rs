@@ -199,29 +199,11 @@ impl ComponentModel {
             .collect();
         for k in 0..VEHICLE_SLOTS {
             let outs = other_outcomes(&self.model, s, k);
-            partial = partial
-                .into_iter()
-                .flat_map(|(n, p)| {
-                    outs.iter().map(move |(o, q)| {
-                        let mut m = n;
-                        m.others[k] = *o;
-                        (m, p * q)
-                    })
-                })
-                .collect();
+            partial = branch(partial, &outs, |m, o| m.others[k] = o);
         }
         for c in 0..2 {
             let outs = crosswalk_outcomes(&self.model, s, c);
-            partial = partial
-                .into_iter()
-                .flat_map(|(n, p)| {
-                    outs.iter().map(move |(r, q)| {
-                        let mut m = n;
-                        m.crosswalks[c] = *r;
-                        (m, p * q)
-                    })
-                })
-                .collect();
+            partial = branch(partial, &outs, |m, r| m.crosswalks[c] = r);
         }
         partial
             .into_iter()
@@ -231,6 +213,26 @@ impl ComponentModel {
             })
             .collect()
     }
+}
+
+/// Every state of `partial` continued by every outcome of `outs` (set into it by `set`),
+/// with the product of their probabilities, in order.
+fn branch<T: Copy>(
+    partial: Vec<(RowState, f64)>,
+    outs: &[(T, f64)],
+    set: impl Fn(&mut RowState, T),
+) -> Vec<(RowState, f64)> {
+    let set = &set;
+    partial
+        .into_iter()
+        .flat_map(|(n, p)| {
+            outs.iter().map(move |&(o, q)| {
+                let mut m = n;
+                set(&mut m, o);
+                (m, p * q)
+            })
+        })
+        .collect()
 }
 
 impl Pomdp for ComponentModel {
