@@ -8,8 +8,10 @@
 //! may run ([`PlannerKind`], [`build_planner`]); [`SessionDefaults`] is what every session starts from.
 
 mod planners;
+mod plausibility;
 
 pub use planners::{PlannerKind, PlannerSettings, QmdpCache, build_planner};
+pub use plausibility::{Implausibility, PlausibilityCheck, PlausibilityLimits};
 
 use crate::belief::{BeliefError, ParticleFilter, ParticleFilterConfig, WeightedStates};
 use crate::fusion::{SensorFusion, SensorFusionConfig};
@@ -64,6 +66,8 @@ pub enum Fallback {
         /// The deadline, milliseconds.
         deadline_ms: f64,
     },
+    /// The frame cannot describe the session's scene.
+    Implausible(Implausibility),
 }
 
 impl std::fmt::Display for Fallback {
@@ -80,6 +84,9 @@ impl std::fmt::Display for Fallback {
                 f,
                 "planner missed the {deadline_ms} ms deadline: conservative fallback"
             ),
+            Fallback::Implausible(why) => {
+                write!(f, "implausible frame, {why}: conservative fallback")
+            }
         }
     }
 }
@@ -133,6 +140,9 @@ pub struct SessionDefaults {
     /// With no perception data for longer than this, decisions fall back, seconds.
     #[serde(default = "default_staleness")]
     pub staleness_s: f64,
+    /// The bounds of the plausibility checks.
+    #[serde(default)]
+    pub plausibility: PlausibilityLimits,
 }
 
 fn default_staleness() -> f64 {
@@ -151,6 +161,7 @@ impl Default for SessionDefaults {
             },
             deadline: Duration::from_millis(50),
             staleness_s: DEFAULT_STALENESS_S,
+            plausibility: PlausibilityLimits::default(),
         }
     }
 }
@@ -164,6 +175,9 @@ pub struct SessionPipeline {
     filter_rng: SimRng,
     belief: Option<ParticleFilter<RowState>>,
     map: IntersectionMap,
+    plausibility: PlausibilityCheck,
+    /// What the last perceived frame failed, for the step that decides on it.
+    implausible: Option<Implausibility>,
     perception: ObjectPerception,
     fusion: SensorFusion,
     last_action: RowAction,
@@ -196,6 +210,13 @@ impl SessionPipeline {
         Ok(SessionPipeline {
             kind,
             map: IntersectionMap::new(layout),
+            plausibility: PlausibilityCheck::new(
+                layout,
+                model.context.ego_approach,
+                model.context.ego_route,
+                defaults.plausibility.clone(),
+            ),
+            implausible: None,
             perception: ObjectPerception::new(layout, model.config.step_seconds),
             fusion: SensorFusion::new(layout, defaults.fusion.clone()),
             model,
@@ -246,7 +267,11 @@ impl SessionPipeline {
 
     /// The observation of a validated frame: camera boxes and lidar through fusion and
     /// tracking, then (with any upstream object list) the perception stage.
+    ///
+    /// The frame is checked for plausibility first; the next [`SessionPipeline::step`]
+    /// falls back if it failed.
     pub fn perceive(&mut self, frame: &Frame) -> RowObservation {
+        self.implausible = self.plausibility.check(frame);
         let list = tracing::info_span!("fusion").in_scope(|| self.fusion.observe(frame));
         self.perception
             .observe_list(frame.timestamp_s, &frame.ego, list.as_ref(), &self.model)
@@ -298,8 +323,8 @@ impl SessionPipeline {
         self.last_action = action;
     }
 
-    /// The whole step at time `time_s`: the belief update, the staleness guard, the
-    /// planner, the fallback on failure, and the commit of the action.
+    /// The whole step at time `time_s`: the belief update, the plausibility and staleness
+    /// guards, the planner, the fallback on failure, and the commit of the action.
     pub fn step(&mut self, obs: &RowObservation, time_s: f64) -> Result<StepResult, BeliefError> {
         let update = tracing::info_span!("belief").in_scope(|| self.update(obs))?;
         if !obs.dropout {
@@ -308,7 +333,9 @@ impl SessionPipeline {
         let since = self.last_fresh_s.map(|t| time_s - t);
         let start = Instant::now();
         let stale = since.is_none_or(|s| s > self.staleness_s);
-        let (decision, fallback) = if stale {
+        let (decision, fallback) = if let Some(why) = self.implausible.take() {
+            (None, Some(Fallback::Implausible(why)))
+        } else if stale {
             (None, Some(Fallback::Stale { seconds: since }))
         } else {
             match tracing::info_span!("plan").in_scope(|| self.plan()) {

@@ -7,6 +7,7 @@ mod errors;
 mod faults;
 mod grpc;
 mod limits;
+mod plausibility;
 mod rest;
 mod shutdown;
 mod tls;
