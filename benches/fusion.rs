@@ -73,7 +73,7 @@ fn scene() -> Frame {
                 class: if pedestrian {
                     ObjectClass::Pedestrian
                 } else {
-                    ObjectClass::Vehicle
+                    ObjectClass::Car
                 },
                 score: 0.9,
                 x_min: (u0 - 3.0).max(0.0) as f32,

@@ -76,9 +76,9 @@ fn one_rendered_car_gives_one_track_at_its_place() {
         let vehicles: Vec<_> = list
             .objects
             .iter()
-            .filter(|o| o.class == ObjectClass::Vehicle)
+            .filter(|o| o.class == ObjectClass::Car)
             .collect();
-        let (x, y) = sim.world.vehicle_position(1);
+        let ((x, y), _) = sim.world.body_centre(1);
         assert_eq!(
             vehicles.len(),
             1,
@@ -116,8 +116,8 @@ fn two_rendered_cars_keep_their_identities() {
         sim.recommend(RowAction::Stop);
         let frame = rig.render(&sim.world, &mut rng);
         fusion.process(&frame, &FrameLimits::default()).unwrap();
-        let east = sim.world.vehicle_position(1);
-        let west = sim.world.vehicle_position(2);
+        let (east, _) = sim.world.body_centre(1);
+        let (west, _) = sim.world.body_centre(2);
         let nearest = |p: (f64, f64)| {
             fusion
                 .tracker()

@@ -10,7 +10,7 @@ use rowguard::sensors::{ObjectClass, PinholeCamera, RigConfig, TurnSignal, Vehic
 fn detection(x: f64, y: f64, sigma: f64, vehicle: bool, lidar: bool) -> Detection {
     Detection {
         class: Some(if vehicle {
-            ObjectClass::Vehicle
+            ObjectClass::Car
         } else {
             ObjectClass::Pedestrian
         }),

@@ -71,7 +71,7 @@ fn frame(t: f64, y: f64, speed: f64, data: &Data) -> Frame {
                 .enumerate()
                 .map(|(k, &(x, y, vx, vy))| TrackedObject {
                     id: k as u64 + 1,
-                    class: ObjectClass::Vehicle,
+                    class: ObjectClass::Car,
                     x,
                     y,
                     vx,
@@ -79,6 +79,9 @@ fn frame(t: f64, y: f64, speed: f64, data: &Data) -> Frame {
                     heading: vy.atan2(vx),
                     covariance: Vec::new(),
                     turn_signal: Default::default(),
+                    length: None,
+                    width: None,
+                    existence_probability: None,
                 })
                 .collect(),
             ..ObjectList::default()
@@ -124,6 +127,7 @@ proptest! {
                 control: Control::AllWayStop,
                 ego_approach: Approach::South,
                 ego_route: Route::Straight,
+                ego_vehicle: Default::default(),
             },
         })).unwrap();
         let id = session.session_id;

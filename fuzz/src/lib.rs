@@ -76,6 +76,7 @@ impl Harness {
                     control: Control::AllWayStop,
                     ego_approach: Approach::South,
                     ego_route: Route::Straight,
+                    ego_vehicle: Default::default(),
                 },
             };
             let info = self

@@ -9,12 +9,22 @@ use crate::intersection::{Approach, Intent};
 use crate::pipeline::{PlannerKind, StepResult};
 use crate::pomdp::right_of_way::{RowAction, RowModel, RowObservation};
 use crate::rng::{SimRng, child_rng};
-use crate::sensors::Frame;
+use crate::sensors::{EgoReference, EgoVehicle, Frame};
 use crate::service::{CreateSession, IntersectionContext, SessionSettings};
 use crate::sim::oracle::{self, Label};
 use crate::sim::scenario::Scenario;
 use crate::sim::sensors::{IdealPerception, SyntheticObjectStack, SyntheticSensorRig};
-use crate::sim::{Simulation, World};
+use crate::sim::{CAR_LENGTH, CAR_WIDTH, Simulation, World};
+
+/// The simulator's ego as a session describes it: a car whose position is its body centre.
+pub fn ego_vehicle() -> EgoVehicle {
+    EgoVehicle {
+        length: CAR_LENGTH,
+        width: CAR_WIDTH,
+        reference: EgoReference::Centre,
+        ..EgoVehicle::default()
+    }
+}
 
 /// What the driver was told at one decision, and how it was reached.
 #[derive(Clone, Debug, PartialEq)]
@@ -123,6 +133,7 @@ impl ClosedLoop {
                 control: scenario.control,
                 ego_approach: scenario.ego_approach,
                 ego_route: scenario.ego_route,
+                ego_vehicle: ego_vehicle(),
             },
         }
     }

@@ -12,7 +12,7 @@
 //! Planning uses simulation budgets, so every quality figure is a function of the seed;
 //! wall-clock time is measured and compared with the deadline, not used to stop a search.
 
-use super::closed_loop::{ClosedLoop, DecisionRecord};
+use super::closed_loop::{ClosedLoop, DecisionRecord, ego_vehicle};
 use crate::intersection::{Approach, ConflictTable, Intent};
 use crate::pipeline::{PipelineError, PlannerKind, QmdpCache, SessionDefaults, SessionPipeline};
 use crate::planners::Decision;
@@ -339,8 +339,9 @@ fn run_planner(
         source,
     };
     let model = scenario_model(scenario, &config.session.model, conflicts);
-    let mut pipeline =
-        SessionPipeline::new(kind, model, scenario.seed, &config.session, cache).map_err(failed)?;
+    let mut pipeline = SessionPipeline::new(kind, model, scenario.seed, &config.session, cache)
+        .map_err(failed)?
+        .with_ego_vehicle(ego_vehicle());
     let mut world = ClosedLoop::new(scenario, config);
     while world.next_decision() {
         let obs = match config.perception_path {

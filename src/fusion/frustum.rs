@@ -61,8 +61,9 @@ impl Default for FrustumConfig {
 /// that offset over the orientations it may have.
 fn depth_prior(class: Option<ObjectClass>) -> (f64, f64) {
     match class {
-        Some(ObjectClass::Vehicle) | None => (1.4, 0.7),
-        Some(ObjectClass::Cyclist) => (0.5, 0.3),
+        Some(ObjectClass::Car | ObjectClass::Unknown) | None => (1.4, 0.7),
+        Some(ObjectClass::Truck | ObjectClass::Bus) => (2.5, 1.2),
+        Some(ObjectClass::Motorcycle | ObjectClass::Bicycle) => (0.5, 0.3),
         Some(ObjectClass::Pedestrian) => (0.25, 0.1),
     }
 }
@@ -70,11 +71,7 @@ fn depth_prior(class: Option<ObjectClass>) -> (f64, f64) {
 /// Length and width of an object of the class, metres (the renderer's road users; an
 /// unclassified cluster is sized as a car).
 fn size_prior(class: Option<ObjectClass>) -> (f64, f64) {
-    match class {
-        Some(ObjectClass::Vehicle) | None => (4.5, 1.8),
-        Some(ObjectClass::Cyclist) => (1.8, 0.6),
-        Some(ObjectClass::Pedestrian) => (0.5, 0.5),
-    }
+    class.unwrap_or(ObjectClass::Car).default_size()
 }
 
 /// A camera with its boxes.
@@ -586,7 +583,7 @@ impl FrustumFuser {
         let class = if footprint(points, members) < self.config.pedestrian_footprint {
             ObjectClass::Pedestrian
         } else {
-            ObjectClass::Vehicle
+            ObjectClass::Car
         };
         let estimate = self.fit_box(points, members, Some(class));
         let (position, covariance) = world_estimate(pose, &estimate);
@@ -617,7 +614,7 @@ fn footprint(points: &[LidarPoint], members: &[usize]) -> f64 {
 
 fn compatible(a: Option<ObjectClass>, b: Option<ObjectClass>) -> bool {
     match (a, b) {
-        (Some(a), Some(b)) => (a == ObjectClass::Vehicle) == (b == ObjectClass::Vehicle),
+        (Some(a), Some(b)) => a.is_vehicle() == b.is_vehicle(),
         _ => true,
     }
 }
@@ -696,7 +693,7 @@ mod tests {
             }
         }
         CameraBox {
-            class: ObjectClass::Vehicle,
+            class: ObjectClass::Car,
             score: 0.9,
             x_min: lo.0 as f32,
             y_min: lo.1 as f32,
@@ -753,7 +750,7 @@ mod tests {
             (d.source, d.class, d.turn_signal),
             (
                 DetectionSource::Fused,
-                Some(ObjectClass::Vehicle),
+                Some(ObjectClass::Car),
                 TurnSignal::Left
             )
         );
@@ -787,7 +784,7 @@ mod tests {
         assert_eq!(out.len(), 1);
         assert_eq!(
             (out[0].source, out[0].class),
-            (DetectionSource::Lidar, Some(ObjectClass::Vehicle))
+            (DetectionSource::Lidar, Some(ObjectClass::Car))
         );
         // Facing west from x = 5, a face 12 m behind is at x = 17; a face as wide as a car
         // is its front, so its centre is half a car length farther, at x = 19.25.

@@ -255,7 +255,7 @@ impl SensorFusion {
                 );
                 TrackedObject {
                     id: FUSED_ID_BASE + t.id,
-                    class: t.class.unwrap_or(ObjectClass::Vehicle),
+                    class: t.class.unwrap_or(ObjectClass::Car),
                     x: p.x,
                     y: p.y,
                     vx: v.x,
@@ -263,6 +263,9 @@ impl SensorFusion {
                     heading: v.y.atan2(v.x),
                     covariance: vec![c[(0, 0)], c[(0, 1)], c[(1, 0)], c[(1, 1)]],
                     turn_signal: t.turn_signal.0,
+                    length: None,
+                    width: None,
+                    existence_probability: None,
                 }
             })
             .collect()

@@ -64,7 +64,7 @@ pub struct Track {
     pub filter: ConstantVelocityKalman,
     /// Its class by majority of the classified detections (`None`: never classified).
     pub class: Option<ObjectClass>,
-    votes: [u32; 3],
+    votes: [u32; ObjectClass::ALL.len()],
     /// The last turn signal a camera reported, and when.
     pub turn_signal: (TurnSignal, f64),
     /// Detections folded in.
@@ -84,20 +84,15 @@ impl Track {
     }
 
     fn vote(&mut self, class: ObjectClass) {
-        let k = match class {
-            ObjectClass::Vehicle => 0,
-            ObjectClass::Pedestrian => 1,
-            ObjectClass::Cyclist => 2,
-        };
+        let n = ObjectClass::ALL.len();
+        let k = ObjectClass::ALL
+            .iter()
+            .position(|c| *c == class)
+            .unwrap_or(0);
         self.votes[k] += 1;
-        let best = (0..3).max_by_key(|k| (self.votes[*k], 3 - k)).unwrap_or(0);
-        self.class = Some(
-            [
-                ObjectClass::Vehicle,
-                ObjectClass::Pedestrian,
-                ObjectClass::Cyclist,
-            ][best],
-        );
+        // Ties go to the class listed first.
+        let best = (0..n).max_by_key(|k| (self.votes[*k], n - k)).unwrap_or(0);
+        self.class = Some(ObjectClass::ALL[best]);
     }
 }
 
@@ -121,13 +116,9 @@ pub struct MultiObjectTracker {
     time: Option<f64>,
 }
 
-fn vehicle_like(c: ObjectClass) -> bool {
-    c == ObjectClass::Vehicle
-}
-
 fn compatible(a: Option<ObjectClass>, b: Option<ObjectClass>) -> bool {
     match (a, b) {
-        (Some(a), Some(b)) => vehicle_like(a) == vehicle_like(b),
+        (Some(a), Some(b)) => a.is_vehicle() == b.is_vehicle(),
         _ => true,
     }
 }
@@ -159,7 +150,7 @@ impl MultiObjectTracker {
 
     fn accel_sigma(&self, class: Option<ObjectClass>) -> f64 {
         match class {
-            Some(ObjectClass::Vehicle) => self.config.vehicle_accel_sigma,
+            Some(c) if c.is_vehicle() => self.config.vehicle_accel_sigma,
             _ => self.config.pedestrian_accel_sigma,
         }
     }
@@ -310,12 +301,13 @@ impl MultiObjectTracker {
                     d.position,
                     d.covariance,
                     match d.class {
-                        Some(ObjectClass::Vehicle) | None => self.config.initial_velocity_sigma,
+                        None => self.config.initial_velocity_sigma,
+                        Some(c) if c.is_vehicle() => self.config.initial_velocity_sigma,
                         Some(_) => self.config.initial_velocity_sigma / 3.0,
                     },
                 ),
                 class: None,
-                votes: [0; 3],
+                votes: [0; ObjectClass::ALL.len()],
                 turn_signal: (d.turn_signal, t),
                 hits: 1,
                 // Seen by camera and lidar at once: two sensors agree, no need to wait.
@@ -350,7 +342,7 @@ mod tests {
 
     fn det(x: f64, y: f64) -> Detection {
         Detection {
-            class: Some(ObjectClass::Vehicle),
+            class: Some(ObjectClass::Car),
             position: Vector2::new(x, y),
             covariance: Matrix2::identity() * 0.04,
             source: DetectionSource::Fused,
@@ -374,7 +366,7 @@ mod tests {
             "{}",
             t.filter.velocity()
         );
-        assert_eq!(t.class, Some(ObjectClass::Vehicle));
+        assert_eq!(t.class, Some(ObjectClass::Car));
     }
 
     #[test]

@@ -2,9 +2,13 @@
 
 use serde::{Deserialize, Serialize};
 
-/// How far past the exit crosswalk a path runs, metres: a vehicle whose reference point is
-/// beyond it has cleared.
+/// How far past the exit crosswalk a path runs, metres: the front of a 4.5 m car whose rear
+/// has cleared ([`CLEAR_MARGIN`]) is there.
 pub const EXIT_MARGIN: f64 = 6.0;
+
+/// A road user whose rear is this far past the exit crosswalk has cleared the junction,
+/// metres.
+pub const CLEAR_MARGIN: f64 = 1.5;
 
 /// Dimensions of the intersection.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -49,9 +53,15 @@ impl Layout {
         2.0 * self.lane_width + 2.0
     }
 
-    /// Distance from the centre, along an outbound lane, past which a vehicle has cleared
-    /// the intersection: [`EXIT_MARGIN`] beyond the far edge of the exit crosswalk.
-    pub fn cleared_distance(&self) -> f64 {
+    /// Distance from the centre, along an outbound lane, where a path ends:
+    /// [`EXIT_MARGIN`] beyond the far edge of the exit crosswalk.
+    pub fn path_end_distance(&self) -> f64 {
         self.crosswalk_band().1 + EXIT_MARGIN
+    }
+
+    /// Distance from the centre, along an outbound lane, past which a road user's rear has
+    /// cleared the junction: [`CLEAR_MARGIN`] beyond the far edge of the exit crosswalk.
+    pub fn cleared_distance(&self) -> f64 {
+        self.crosswalk_band().1 + CLEAR_MARGIN
     }
 }

@@ -32,7 +32,8 @@ pub enum Location {
 #[derive(Clone, Debug)]
 pub struct IntersectionMap {
     layout: Layout,
-    /// How far from the centre a vehicle on an outbound lane counts as cleared.
+    /// How far from the centre the rear of a road user on an outbound lane must be for it
+    /// to have cleared.
     cleared_at: f64,
     /// Length of a crosswalk across its road.
     crossing_length: f64,
@@ -78,14 +79,43 @@ impl IntersectionMap {
         Location::Off
     }
 
-    /// The zone of a vehicle at `location`.
-    pub fn zone(&self, location: Location) -> Option<i8> {
-        Some(match location {
-            Location::Inbound { s, .. } => approach_zone(s),
-            Location::Box => IN_BOX,
-            Location::Outbound { d, .. } if d >= self.cleared_at => CLEARED,
-            Location::Outbound { .. } => EXITING,
-            Location::Off => return None,
+    /// Where the front of a body lies whose point `at` (its centre, say) is `ahead` metres
+    /// behind its front: along its lane on an approach or an outbound lane, so that a
+    /// heading is not needed there, and along `heading` (radians counter-clockwise from
+    /// east) inside the box.
+    pub fn front_of(&self, at: (f64, f64), heading: f64, ahead: f64) -> Location {
+        match self.locate(at) {
+            Location::Inbound { approach, s } => Location::Inbound {
+                approach,
+                s: s + ahead,
+            },
+            Location::Outbound { road, d } => Location::Outbound { road, d: d + ahead },
+            Location::Box => {
+                let front = (at.0 + ahead * heading.cos(), at.1 + ahead * heading.sin());
+                match self.locate(front) {
+                    out @ Location::Outbound { .. } => out,
+                    _ => Location::Box,
+                }
+            }
+            Location::Off => Location::Off,
+        }
+    }
+
+    /// The zone of a body whose front lies at `front` and whose rear is `behind` metres
+    /// back from the point at `at`: the front's zone (at the line, in the box, leaving), and
+    /// cleared once the rear is [`crate::intersection::CLEAR_MARGIN`] past the exit
+    /// crosswalk.
+    pub fn body_zone(&self, front: Location, at: Location, behind: f64) -> Option<i8> {
+        Some(match (front, at) {
+            (Location::Inbound { s, .. }, _) => approach_zone(s),
+            (Location::Box, _) => IN_BOX,
+            (Location::Outbound { .. }, Location::Outbound { d, .. })
+                if d - behind >= self.cleared_at =>
+            {
+                CLEARED
+            }
+            (Location::Outbound { .. }, _) => EXITING,
+            (Location::Off, _) => return None,
         })
     }
 

@@ -15,7 +15,7 @@ pub mod zones;
 
 pub use approach::{Approach, Route};
 pub use intent::Intent;
-pub use layout::{EXIT_MARGIN, Layout};
+pub use layout::{CLEAR_MARGIN, EXIT_MARGIN, Layout};
 pub use map::{IntersectionMap, Location};
 pub use paths::{CONFLICT_DISTANCE, ConflictPoint, ConflictTable, Path, STEP, conflict};
 pub use rules::{Control, tie_break};

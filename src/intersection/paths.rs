@@ -84,7 +84,7 @@ impl Path {
         // Exit: along the outbound lane of `exit` to past its crosswalk plus a margin.
         let (ox, oy) = exit.outward();
         let (px, py) = (oy, -ox); // the outbound lane is on the right of a leaving vehicle
-        let out_len = layout.cleared_distance() - layout.half_box();
+        let out_len = layout.path_end_distance() - layout.half_box();
         let mut u = STEP;
         while u <= out_len + 1e-9 {
             let d = layout.half_box() + u;

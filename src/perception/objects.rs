@@ -19,7 +19,7 @@ use crate::pomdp::right_of_way::{
     Agent, CrosswalkView, Cue, Order, RowModel, RowObservation, VEHICLE_SLOTS, VehicleView,
 };
 use crate::sensors::{
-    EgoState, Frame, ObjectClass, ObjectList, RoadSurface, TrackedObject, TurnSignal,
+    EgoState, EgoVehicle, Frame, ObjectList, RoadSurface, TrackedObject, TurnSignal,
 };
 use std::collections::HashMap;
 
@@ -46,6 +46,7 @@ pub struct ObjectPerception {
     step_seconds: f64,
     tracks: HashMap<u64, TrackMemory>,
     ego: EgoMemory,
+    ego_body: EgoVehicle,
 }
 
 /// Braking harder than this (m/s²) while approaching counts as decelerating.
@@ -71,7 +72,28 @@ impl ObjectPerception {
             },
             tracks: HashMap::new(),
             ego: EgoMemory::default(),
+            ego_body: EgoVehicle::default(),
         }
+    }
+
+    /// The stage for an ego of body `ego` (its size and the point its positions give).
+    pub fn with_ego_vehicle(mut self, ego: EgoVehicle) -> Self {
+        self.ego_body = ego;
+        self
+    }
+
+    /// Where the ego's front is, from its position in `ego`.
+    fn ego_front(&self, ego: &EgoState) -> Location {
+        self.map
+            .front_of((ego.x, ego.y), ego.heading, self.ego_body.front_offset())
+    }
+
+    /// The ego's zone, from its position and body alone (no memory of earlier frames).
+    pub fn ego_zone(&self, ego: &EgoState) -> i8 {
+        let at = self.map.locate((ego.x, ego.y));
+        self.map
+            .body_zone(self.ego_front(ego), at, self.ego_body.rear_offset())
+            .unwrap_or(FAR)
     }
 
     /// Vehicle tracks remembered.
@@ -121,7 +143,7 @@ impl ObjectPerception {
     /// The ego's agent state at decision step `step`, remembering its stop at the line and
     /// its arrival.
     fn observe_ego(&mut self, step: u8, ego: &EgoState, model: &RowModel) -> Agent {
-        let location = self.map.locate((ego.x, ego.y));
+        let location = self.ego_front(ego);
         let moving = ego.speed >= STOPPED_SPEED;
         if let Location::Inbound { s, approach } = location
             && approach == model.context.ego_approach
@@ -135,7 +157,7 @@ impl ObjectPerception {
             self.ego.arrival = Some(step);
         }
         Agent {
-            zone: self.map.zone(location).unwrap_or(FAR),
+            zone: self.ego_zone(ego),
             moving,
             stopped_once: self.ego.stopped_once,
             arrival: self.ego.arrival,
@@ -152,11 +174,7 @@ impl ObjectPerception {
         model: &RowModel,
     ) -> [VehicleView; VEHICLE_SLOTS] {
         let mut best: [Option<(f64, VehicleView)>; VEHICLE_SLOTS] = [None; VEHICLE_SLOTS];
-        for o in list
-            .objects
-            .iter()
-            .filter(|o| o.class == ObjectClass::Vehicle)
-        {
+        for o in list.objects.iter().filter(|o| o.class.is_vehicle()) {
             if let Some((slot, progress, view)) = self.vehicle_view(o, t, step, model)
                 && best[slot].is_none_or(|(p, _)| progress > p)
             {
@@ -185,7 +203,10 @@ impl ObjectPerception {
         step: u8,
         model: &RowModel,
     ) -> Option<(usize, f64, VehicleView)> {
-        let location = self.map.locate((o.x, o.y));
+        // Zones, arrival and progress are the front's; clearing is the rear's.
+        let centre = self.map.locate((o.x, o.y));
+        let half = o.size().0 / 2.0;
+        let location = self.map.front_of((o.x, o.y), o.heading, half);
         let approach = match (location, self.tracks.get(&o.id)) {
             (Location::Inbound { approach, .. }, _) => approach,
             (_, Some(m)) => m.approach,
@@ -215,7 +236,10 @@ impl ObjectPerception {
             memory.arrival = Some(step);
         }
         let arrival = memory.arrival;
-        let zone = self.map.zone(location).filter(|z| *z != CLEARED)?;
+        let zone = self
+            .map
+            .body_zone(location, centre, half)
+            .filter(|z| *z != CLEARED)?;
         let (progress, approaching) = match location {
             Location::Inbound { s, .. } => (s, moving && approaching(s)),
             Location::Box => (100.0, false),
@@ -244,10 +268,10 @@ impl ObjectPerception {
             model.context.ego_route.exit(model.context.ego_approach),
         ];
         roads.map(|road| {
-            let occupied = list.objects.iter().any(|o| {
-                matches!(o.class, ObjectClass::Pedestrian | ObjectClass::Cyclist)
-                    && self.map.on_crosswalk((o.x, o.y), road)
-            });
+            let occupied = list
+                .objects
+                .iter()
+                .any(|o| o.class.crosses_on_foot() && self.map.on_crosswalk((o.x, o.y), road));
             if occupied {
                 CrosswalkView::Occupied
             } else if list.occluded_crosswalks.contains(&road) {
@@ -275,7 +299,9 @@ mod tests {
                 while s < path.end + 3.0 {
                     let p = path.position(s);
                     let want = crate::intersection::zone_of(s, &path);
-                    let got = map.zone(map.locate(p)).expect("on the map");
+                    // The path's point is a car's front; its rear is a car length behind.
+                    let at = map.locate(p);
+                    let got = map.body_zone(at, at, 4.5).expect("on the map");
                     // Within a step of the zone boundaries the two may differ by one zone.
                     let edge = [-16.0, -8.0, -1.5, 0.0, path.box_exit, path.end]
                         .iter()
@@ -288,5 +314,168 @@ mod tests {
                 }
             }
         }
+    }
+
+    use crate::intersection::Control;
+    use crate::intersection::zones::{EXITING, IN_BOX, LINE, NEAR};
+    use crate::pomdp::right_of_way::{RowConfig, RowContext};
+    use crate::sensors::{EgoReference, ObjectClass};
+
+    fn model() -> RowModel {
+        RowModel::new(
+            RowContext {
+                control: Control::AllWayStop,
+                ego_approach: Approach::South,
+                ego_route: Route::Straight,
+            },
+            RowConfig::default(),
+        )
+    }
+
+    /// A stopped vehicle of `class` from the east (heading west) with its centre at `x` on
+    /// its inbound lane, `length` long if given.
+    fn from_east(class: ObjectClass, x: f64, length: Option<f64>) -> TrackedObject {
+        TrackedObject {
+            id: 3,
+            class,
+            x,
+            y: 1.75,
+            vx: 0.0,
+            vy: 0.0,
+            heading: std::f64::consts::PI,
+            covariance: Vec::new(),
+            turn_signal: TurnSignal::Off,
+            length,
+            width: None,
+            existence_probability: None,
+        }
+    }
+
+    /// The east slot's view after the stage has seen `track`, one object a second.
+    fn view_after(track: &[TrackedObject]) -> VehicleView {
+        let mut p = ObjectPerception::new(&Layout::default(), 1.0);
+        let ego = EgoState {
+            x: 1.75,
+            y: -30.0,
+            speed: 5.0,
+            heading: std::f64::consts::FRAC_PI_2,
+        };
+        let m = model();
+        let mut last = VehicleView::Absent;
+        for (t, o) in track.iter().enumerate() {
+            let list = ObjectList {
+                objects: vec![o.clone()],
+                ..ObjectList::default()
+            };
+            let obs = p.observe_list(t as f64, &ego, Some(&list), &m);
+            last = obs.vehicles[m.slot_of(Approach::East).expect("a slot")];
+        }
+        last
+    }
+
+    fn view(o: TrackedObject) -> VehicleView {
+        view_after(&[o])
+    }
+
+    fn zone(v: VehicleView) -> Option<i8> {
+        match v {
+            VehicleView::Seen { zone, .. } => Some(zone),
+            _ => None,
+        }
+    }
+
+    #[test]
+    fn a_body_is_at_the_line_when_its_front_is() {
+        // The east stop line is 7.5 m from the centre; bodies are centred behind it.
+        type Case = (&'static str, ObjectClass, f64, Option<f64>, Option<i8>);
+        let cases: Vec<Case> = vec![
+            // A car stopped at its line: centre 3 m back, front 0.75 m short of it.
+            ("car at the line", ObjectClass::Car, 10.5, None, Some(LINE)),
+            (
+                "car a little back",
+                ObjectClass::Car,
+                12.0,
+                None,
+                Some(NEAR),
+            ),
+            (
+                "stated length",
+                ObjectClass::Car,
+                12.0,
+                Some(7.0),
+                Some(LINE),
+            ),
+            (
+                "truck at the line",
+                ObjectClass::Truck,
+                13.0,
+                None,
+                Some(LINE),
+            ),
+            ("bus at the line", ObjectClass::Bus, 14.0, None, Some(LINE)),
+            ("motorcycle", ObjectClass::Motorcycle, 9.0, None, Some(LINE)),
+            (
+                "unknown is a vehicle",
+                ObjectClass::Unknown,
+                10.5,
+                None,
+                Some(LINE),
+            ),
+            ("car nosing in", ObjectClass::Car, 8.0, None, Some(IN_BOX)),
+            (
+                "a bicycle is no vehicle",
+                ObjectClass::Bicycle,
+                8.0,
+                None,
+                None,
+            ),
+        ];
+        for (name, class, x, length, want) in cases {
+            assert_eq!(zone(view(from_east(class, x, length))), want, "{name}");
+        }
+    }
+
+    #[test]
+    fn a_body_has_cleared_when_its_rear_has() {
+        // Leaving to the west along the west road's outbound lane (y = +1.75 is the west
+        // road's outbound side for traffic from the east): the crosswalk's far edge is
+        // 6.5 m out, and the rear must be 1.5 m past it.
+        let leaving = |class, x: f64| {
+            let mut o = from_east(class, x, None);
+            o.vx = -5.0;
+            // First seen on its approach, so that its approach is known on the way out.
+            zone(view_after(&[from_east(class, 20.0, None), o]))
+        };
+        assert_eq!(leaving(ObjectClass::Car, -10.3), None, "cleared");
+        assert_eq!(leaving(ObjectClass::Car, -10.2), Some(EXITING));
+        // A truck with its centre as far out is still on the crosswalk.
+        assert_eq!(leaving(ObjectClass::Truck, -10.3), Some(EXITING));
+        assert_eq!(leaving(ObjectClass::Truck, -13.1), None, "cleared");
+    }
+
+    #[test]
+    fn the_ego_is_at_the_line_by_its_front_whatever_its_reference() {
+        let at = |reference, y: f64| {
+            let p = ObjectPerception::new(&Layout::default(), 1.0).with_ego_vehicle(EgoVehicle {
+                reference,
+                ..EgoVehicle::default()
+            });
+            p.ego_zone(&EgoState {
+                x: 1.75,
+                y,
+                speed: 0.0,
+                heading: std::f64::consts::FRAC_PI_2,
+            })
+        };
+        // The south stop line is at y = -7.5. A 4.5 m car whose front is 0.5 m short of it
+        // has its centre at -10.25 and its rear axle (1 m from the rear) at -11.5.
+        assert_eq!(at(EgoReference::Centre, -10.25), LINE);
+        assert_eq!(at(EgoReference::RearAxle, -11.5), LINE);
+        // The same positions read the other way are 1.25 m off: the rear axle at -10.25 puts
+        // the front past the line, the centre at -11.5 leaves it 1.75 m short.
+        assert_eq!(at(EgoReference::RearAxle, -10.25), IN_BOX);
+        assert_eq!(at(EgoReference::Centre, -11.5), NEAR);
+        // Its front in the box.
+        assert_eq!(at(EgoReference::Centre, -5.0), IN_BOX);
     }
 }

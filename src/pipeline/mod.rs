@@ -15,13 +15,12 @@ pub use plausibility::{Implausibility, PlausibilityCheck, PlausibilityLimits};
 
 use crate::belief::{BeliefError, ParticleFilter, ParticleFilterConfig, WeightedStates};
 use crate::fusion::{SensorFusion, SensorFusionConfig};
-use crate::intersection::IntersectionMap;
-use crate::intersection::zones::{FAR, LINE};
+use crate::intersection::zones::LINE;
 use crate::perception::ObjectPerception;
 use crate::planners::{Decision, PlanError, Planner};
 use crate::pomdp::right_of_way::{RowAction, RowConfig, RowModel, RowObservation, RowState};
 use crate::rng::{SimRng, child_rng, derive_seed};
-use crate::sensors::Frame;
+use crate::sensors::{EgoVehicle, Frame};
 use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
 
@@ -174,7 +173,6 @@ pub struct SessionPipeline {
     filter: ParticleFilterConfig,
     filter_rng: SimRng,
     belief: Option<ParticleFilter<RowState>>,
-    map: IntersectionMap,
     plausibility: PlausibilityCheck,
     /// What the last perceived frame failed, for the step that decides on it.
     implausible: Option<Implausibility>,
@@ -209,7 +207,6 @@ impl SessionPipeline {
         let layout = model.layout();
         Ok(SessionPipeline {
             kind,
-            map: IntersectionMap::new(layout),
             plausibility: PlausibilityCheck::new(
                 layout,
                 model.context.ego_approach,
@@ -238,11 +235,14 @@ impl SessionPipeline {
     /// box, YIELD inside it), known before perception runs: what a decision that cannot
     /// wait for the planner answers.
     pub fn fallback_for(&self, frame: &Frame) -> RowAction {
-        let zone = self
-            .map
-            .zone(self.map.locate((frame.ego.x, frame.ego.y)))
-            .unwrap_or(FAR);
-        fallback_action(zone)
+        fallback_action(self.perception.ego_zone(&frame.ego))
+    }
+
+    /// The pipeline for an ego of body `ego`: its size and which point of it the frames'
+    /// positions give (the default: a 4.5 m car, positions at its centre).
+    pub fn with_ego_vehicle(mut self, ego: EgoVehicle) -> Self {
+        self.perception = self.perception.with_ego_vehicle(ego);
+        self
     }
 
     /// The planner.

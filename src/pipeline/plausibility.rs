@@ -400,7 +400,7 @@ mod tests {
             f.objects = Some(ObjectList {
                 objects: vec![TrackedObject {
                     id: 7,
-                    class: ObjectClass::Vehicle,
+                    class: ObjectClass::Car,
                     x: -1.75,
                     y,
                     vx: 0.0,
@@ -408,6 +408,9 @@ mod tests {
                     heading: 0.0,
                     covariance: Vec::new(),
                     turn_signal: Default::default(),
+                    length: None,
+                    width: None,
+                    existence_probability: None,
                 }],
                 ..ObjectList::default()
             });

@@ -55,6 +55,7 @@ impl Default for FrameLimits {
 
 /// One frame of a session.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
 pub struct Frame {
     /// Seconds since the session's epoch; strictly increasing within a session.
     pub timestamp_s: f64,
@@ -76,6 +77,7 @@ pub struct Frame {
 
 /// The ego's odometry.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
 pub struct EgoState {
     /// Position east, metres.
     pub x: f64,
@@ -88,16 +90,74 @@ pub struct EgoState {
     pub heading: f64,
 }
 
-/// A class of road user.
+/// A class of road user, as perception stacks name them (Autoware's
+/// `ObjectClassification`, Apollo's `PerceptionObstacle` types).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum ObjectClass {
-    /// A car, van or truck.
-    Vehicle,
+    /// A car or van (`vehicle` is read as one, for clients of the first API).
+    #[serde(alias = "vehicle")]
+    Car,
+    /// A truck or trailer.
+    Truck,
+    /// A bus.
+    Bus,
+    /// A motorcycle.
+    Motorcycle,
+    /// A bicycle and its rider (`cyclist` is read as one): counted on crosswalks, not yet
+    /// as a vehicle on the road.
+    #[serde(alias = "cyclist")]
+    Bicycle,
     /// A person on foot.
     Pedestrian,
-    /// A cyclist (treated as a pedestrian on crosswalks, ignored on the road for now).
-    Cyclist,
+    /// Something the stack could not classify: counted as a vehicle on the lanes and as a
+    /// person on the crosswalks, the cautious reading of both.
+    Unknown,
+}
+
+impl ObjectClass {
+    /// Every class.
+    pub const ALL: [ObjectClass; 7] = [
+        ObjectClass::Car,
+        ObjectClass::Truck,
+        ObjectClass::Bus,
+        ObjectClass::Motorcycle,
+        ObjectClass::Bicycle,
+        ObjectClass::Pedestrian,
+        ObjectClass::Unknown,
+    ];
+
+    /// Whether perception takes it for a vehicle on the lanes.
+    pub fn is_vehicle(self) -> bool {
+        matches!(
+            self,
+            ObjectClass::Car
+                | ObjectClass::Truck
+                | ObjectClass::Bus
+                | ObjectClass::Motorcycle
+                | ObjectClass::Unknown
+        )
+    }
+
+    /// Whether perception takes it for someone crossing on a crosswalk.
+    pub fn crosses_on_foot(self) -> bool {
+        matches!(
+            self,
+            ObjectClass::Pedestrian | ObjectClass::Bicycle | ObjectClass::Unknown
+        )
+    }
+
+    /// Length and width of its body when a stack gives none, metres (docs/API.md).
+    pub fn default_size(self) -> (f64, f64) {
+        match self {
+            ObjectClass::Car | ObjectClass::Unknown => (4.5, 1.8),
+            ObjectClass::Truck => (10.0, 2.5),
+            ObjectClass::Bus => (12.0, 2.55),
+            ObjectClass::Motorcycle => (2.2, 0.8),
+            ObjectClass::Bicycle => (1.8, 0.6),
+            ObjectClass::Pedestrian => (0.5, 0.5),
+        }
+    }
 }
 
 /// A turn indicator.
@@ -130,6 +190,7 @@ pub enum RoadSurface {
 
 /// A tracked object from an upstream perception stack.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
 pub struct TrackedObject {
     /// Track id, stable across frames.
     pub id: u64,
@@ -154,6 +215,17 @@ pub struct TrackedObject {
     /// Its turn indicator.
     #[serde(default)]
     pub turn_signal: TurnSignal,
+    /// Length of its body, metres (`x`, `y` are the body's centre); absent: its class's
+    /// default.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub length: Option<f64>,
+    /// Width of its body, metres; absent: its class's default.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub width: Option<f64>,
+    /// The stack's probability that it exists, in [0, 1]; absent: 1. Carried and checked;
+    /// every listed object counts whatever its figure (the cautious reading).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub existence_probability: Option<f64>,
 }
 
 impl TrackedObject {
@@ -161,10 +233,101 @@ impl TrackedObject {
     pub fn speed(&self) -> f64 {
         self.vx.hypot(self.vy)
     }
+
+    /// Length and width of its body: as given, else its class's default.
+    pub fn size(&self) -> (f64, f64) {
+        let (length, width) = self.class.default_size();
+        (self.length.unwrap_or(length), self.width.unwrap_or(width))
+    }
+}
+
+/// Which point of the ego its position gives.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum EgoReference {
+    /// The centre of its body.
+    #[default]
+    Centre,
+    /// The centre of its rear axle, as ROS `base_link` (Autoware) and Apollo's
+    /// localization report it.
+    RearAxle,
+}
+
+/// The ego's body, given once per session: its size and which point of it the position
+/// of each frame gives.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct EgoVehicle {
+    /// Length, metres. Default 4.5.
+    #[serde(default = "EgoVehicle::default_length")]
+    pub length: f64,
+    /// Width, metres. Default 1.8.
+    #[serde(default = "EgoVehicle::default_width")]
+    pub width: f64,
+    /// The point the position gives. Default `centre`.
+    #[serde(default)]
+    pub reference: EgoReference,
+    /// From the rear bumper to the rear axle, metres (for `rear_axle`). Default 1.0.
+    #[serde(default = "EgoVehicle::default_rear_overhang")]
+    pub rear_overhang: f64,
+}
+
+impl Default for EgoVehicle {
+    fn default() -> Self {
+        EgoVehicle {
+            length: Self::default_length(),
+            width: Self::default_width(),
+            reference: EgoReference::Centre,
+            rear_overhang: Self::default_rear_overhang(),
+        }
+    }
+}
+
+impl EgoVehicle {
+    fn default_length() -> f64 {
+        4.5
+    }
+
+    fn default_width() -> f64 {
+        1.8
+    }
+
+    fn default_rear_overhang() -> f64 {
+        1.0
+    }
+
+    /// From the reference point forward to the front bumper, metres.
+    pub fn front_offset(&self) -> f64 {
+        match self.reference {
+            EgoReference::Centre => self.length / 2.0,
+            EgoReference::RearAxle => self.length - self.rear_overhang,
+        }
+    }
+
+    /// From the reference point back to the rear bumper, metres.
+    pub fn rear_offset(&self) -> f64 {
+        match self.reference {
+            EgoReference::Centre => self.length / 2.0,
+            EgoReference::RearAxle => self.rear_overhang,
+        }
+    }
+
+    /// Checks the numbers; `field` prefixes the name of the one at fault.
+    pub fn validate(&self, field: &str) -> Result<(), FrameError> {
+        within(|| format!("{field}.length"), self.length, 1.0, 30.0)?;
+        within(|| format!("{field}.width"), self.width, 0.5, 5.0)?;
+        within(
+            || format!("{field}.rear_overhang"),
+            self.rear_overhang,
+            0.0,
+            self.length,
+        )
+    }
 }
 
 /// What an upstream stack reports for one frame.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
 pub struct ObjectList {
     /// The objects.
     #[serde(default)]
@@ -190,6 +353,7 @@ pub enum PointFieldType {
 
 /// One field of a lidar point, as in sensor_msgs/PointField.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
 pub struct PointField {
     /// Its name: `x`, `y` and `z` are required.
     pub name: String,
@@ -201,6 +365,7 @@ pub struct PointField {
 
 /// A lidar batch: `point_count` points of `point_step` bytes, little-endian, packed.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
 pub struct LidarBatch {
     /// Which lidar.
     #[serde(default)]
@@ -219,6 +384,7 @@ pub struct LidarBatch {
 
 /// A 2D detection in a camera image, pixels.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
 pub struct CameraBox {
     /// What it is.
     pub class: ObjectClass,
@@ -239,6 +405,7 @@ pub struct CameraBox {
 
 /// One camera's detections with its calibration.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
 pub struct CameraFrame {
     /// Which camera.
     #[serde(default)]
@@ -384,6 +551,15 @@ impl Frame {
                         field: f("covariance"),
                         reason: "a negative variance".into(),
                     });
+                }
+                if let Some(l) = o.length {
+                    within(|| f("length"), l, 0.1, 30.0)?;
+                }
+                if let Some(w) = o.width {
+                    within(|| f("width"), w, 0.1, 5.0)?;
+                }
+                if let Some(p) = o.existence_probability {
+                    within(|| f("existence_probability"), p, 0.0, 1.0)?;
                 }
             }
             for (name, list) in [
@@ -577,7 +753,7 @@ mod tests {
         f.objects = Some(ObjectList {
             objects: vec![TrackedObject {
                 id: 1,
-                class: ObjectClass::Vehicle,
+                class: ObjectClass::Car,
                 x: 1.0,
                 y: f64::INFINITY,
                 vx: 0.0,
@@ -585,6 +761,9 @@ mod tests {
                 heading: 0.0,
                 covariance: vec![],
                 turn_signal: TurnSignal::Off,
+                length: None,
+                width: None,
+                existence_probability: None,
             }],
             ..ObjectList::default()
         });

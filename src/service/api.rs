@@ -6,11 +6,13 @@ use crate::intersection::{Approach, Control, Intent, Route};
 use crate::pipeline::{PlannerKind, SessionPipeline, StepResult};
 use crate::planners::{IntentMarginal, intent_marginals};
 use crate::pomdp::right_of_way::{RowAction, RowModel, VEHICLE_SLOTS};
+use crate::sensors::EgoVehicle;
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 /// What the service knows about the intersection and the driver's plan.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
 pub struct IntersectionContext {
     /// How the intersection is controlled.
     pub control: Control,
@@ -18,6 +20,10 @@ pub struct IntersectionContext {
     pub ego_approach: Approach,
     /// The route the driver intends.
     pub ego_route: Route,
+    /// The ego's body and the point of it each frame's position gives (default: a
+    /// 4.5 × 1.8 m car, positions at its body centre).
+    #[serde(default)]
+    pub ego_vehicle: EgoVehicle,
 }
 
 /// Planner settings of a session; a field left out takes the default (the paper's).

@@ -284,6 +284,9 @@ impl DecisionService {
             Err(e) => return self.fail(e),
         };
         let c = request.context;
+        if let Err(e) = c.ego_vehicle.validate("context.ego_vehicle") {
+            return self.fail(ServiceError::InvalidArgument(e.to_string()));
+        }
         let model = RowModel::with_conflicts(
             RowContext {
                 control: c.control,
@@ -298,7 +301,8 @@ impl DecisionService {
         let (kind, seed) = (request.planner, settings.seed);
         let (tx, rx) = oneshot::channel();
         self.pool.spawn(move || {
-            let _ = tx.send(SessionPipeline::new(kind, model, seed, &defaults, &cache));
+            let built = SessionPipeline::new(kind, model, seed, &defaults, &cache);
+            let _ = tx.send(built.map(|p| p.with_ego_vehicle(c.ego_vehicle)));
         });
         let pipeline = match rx.await {
             Ok(Ok(p)) => p,

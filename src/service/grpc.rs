@@ -12,8 +12,8 @@ use crate::intersection::{Approach, Control, Route};
 use crate::pipeline::PlannerKind;
 use crate::pomdp::right_of_way::RowAction;
 use crate::sensors::{
-    CameraBox, CameraFrame, EgoState, Frame, LidarBatch, ObjectClass, ObjectList, PointField,
-    PointFieldType, RoadSurface, TrackedObject, TurnSignal,
+    CameraBox, CameraFrame, EgoReference, EgoState, EgoVehicle, Frame, LidarBatch, ObjectClass,
+    ObjectList, PointField, PointFieldType, RoadSurface, TrackedObject, TurnSignal,
 };
 use std::pin::Pin;
 use std::sync::Arc;
@@ -114,7 +114,42 @@ fn context_from(c: Option<pb::IntersectionContext>) -> Result<IntersectionContex
                 ));
             }
         },
+        ego_vehicle: ego_vehicle_from(c.ego_vehicle)?,
     })
+}
+
+/// The ego's body from the wire: unset, or a field at zero, takes the default.
+fn ego_vehicle_from(v: Option<pb::EgoVehicle>) -> Result<EgoVehicle, Status> {
+    let d = EgoVehicle::default();
+    let Some(v) = v else { return Ok(d) };
+    let or = |x: f64, default: f64| if x == 0.0 { default } else { x };
+    Ok(EgoVehicle {
+        length: or(v.length, d.length),
+        width: or(v.width, d.width),
+        reference: match pb::EgoReference::try_from(v.reference) {
+            Ok(pb::EgoReference::Unspecified | pb::EgoReference::Centre) => EgoReference::Centre,
+            Ok(pb::EgoReference::RearAxle) => EgoReference::RearAxle,
+            Err(_) => {
+                return Err(invalid(
+                    "context.ego_vehicle.reference",
+                    format!("unknown reference {}", v.reference),
+                ));
+            }
+        },
+        rear_overhang: or(v.rear_overhang, d.rear_overhang),
+    })
+}
+
+fn ego_vehicle_to(v: &EgoVehicle) -> pb::EgoVehicle {
+    pb::EgoVehicle {
+        length: v.length,
+        width: v.width,
+        reference: (match v.reference {
+            EgoReference::Centre => pb::EgoReference::Centre,
+            EgoReference::RearAxle => pb::EgoReference::RearAxle,
+        }) as i32,
+        rear_overhang: v.rear_overhang,
+    }
 }
 
 fn context_to(c: &IntersectionContext) -> pb::IntersectionContext {
@@ -129,6 +164,7 @@ fn context_to(c: &IntersectionContext) -> pb::IntersectionContext {
             Route::Left => pb::Route::Left,
             Route::Right => pb::Route::Right,
         }) as i32,
+        ego_vehicle: Some(ego_vehicle_to(&c.ego_vehicle)),
     }
 }
 
@@ -161,9 +197,13 @@ fn settings_to(s: &SessionSettings) -> pb::PlannerSettings {
 
 fn class_from(v: i32, field: &str) -> Result<ObjectClass, Status> {
     match pb::ObjectClass::try_from(v) {
-        Ok(pb::ObjectClass::Vehicle) => Ok(ObjectClass::Vehicle),
+        Ok(pb::ObjectClass::Vehicle) => Ok(ObjectClass::Car),
         Ok(pb::ObjectClass::Pedestrian) => Ok(ObjectClass::Pedestrian),
-        Ok(pb::ObjectClass::Cyclist) => Ok(ObjectClass::Cyclist),
+        Ok(pb::ObjectClass::Cyclist) => Ok(ObjectClass::Bicycle),
+        Ok(pb::ObjectClass::Truck) => Ok(ObjectClass::Truck),
+        Ok(pb::ObjectClass::Bus) => Ok(ObjectClass::Bus),
+        Ok(pb::ObjectClass::Motorcycle) => Ok(ObjectClass::Motorcycle),
+        Ok(pb::ObjectClass::Unknown) => Ok(ObjectClass::Unknown),
         _ => Err(invalid(field, format!("unknown class {v}"))),
     }
 }
@@ -204,46 +244,48 @@ fn surface_to(s: RoadSurface) -> i32 {
     }) as i32
 }
 
+/// An upstream object list from the wire.
+fn object_list_from(list: pb::ObjectList) -> Result<ObjectList, Status> {
+    let approaches = |values: &[i32], name: &str| {
+        values
+            .iter()
+            .enumerate()
+            .map(|(i, a)| approach_from(*a, &format!("frame.objects.{name}[{i}]")))
+            .collect::<Result<Vec<_>, _>>()
+    };
+    Ok(ObjectList {
+        objects: list
+            .objects
+            .into_iter()
+            .enumerate()
+            .map(|(i, o)| {
+                let field = |n: &str| format!("frame.objects.objects[{i}].{n}");
+                Ok(TrackedObject {
+                    id: o.id,
+                    class: class_from(o.object_class, &field("object_class"))?,
+                    x: o.x,
+                    y: o.y,
+                    vx: o.vx,
+                    vy: o.vy,
+                    heading: o.heading,
+                    covariance: o.covariance,
+                    turn_signal: signal_from(o.turn_signal, &field("turn_signal"))?,
+                    length: o.length,
+                    width: o.width,
+                    existence_probability: o.existence_probability,
+                })
+            })
+            .collect::<Result<_, Status>>()?,
+        occluded_approaches: approaches(&list.occluded_approaches, "occluded_approaches")?,
+        occluded_crosswalks: approaches(&list.occluded_crosswalks, "occluded_crosswalks")?,
+        road_surface: surface_from(list.road_surface, "frame.objects.road_surface")?,
+    })
+}
+
 /// A frame from the wire; enum values are checked here, numbers by the core.
 pub fn frame_from(f: pb::Frame) -> Result<Frame, Status> {
     let ego = f.ego.ok_or_else(|| invalid("frame.ego", "missing"))?;
-    let objects = match f.objects {
-        None => None,
-        Some(list) => Some(ObjectList {
-            objects: list
-                .objects
-                .into_iter()
-                .enumerate()
-                .map(|(i, o)| {
-                    let field = |n: &str| format!("frame.objects.objects[{i}].{n}");
-                    Ok(TrackedObject {
-                        id: o.id,
-                        class: class_from(o.object_class, &field("object_class"))?,
-                        x: o.x,
-                        y: o.y,
-                        vx: o.vx,
-                        vy: o.vy,
-                        heading: o.heading,
-                        covariance: o.covariance,
-                        turn_signal: signal_from(o.turn_signal, &field("turn_signal"))?,
-                    })
-                })
-                .collect::<Result<_, Status>>()?,
-            occluded_approaches: list
-                .occluded_approaches
-                .iter()
-                .enumerate()
-                .map(|(i, a)| approach_from(*a, &format!("frame.objects.occluded_approaches[{i}]")))
-                .collect::<Result<_, _>>()?,
-            occluded_crosswalks: list
-                .occluded_crosswalks
-                .iter()
-                .enumerate()
-                .map(|(i, a)| approach_from(*a, &format!("frame.objects.occluded_crosswalks[{i}]")))
-                .collect::<Result<_, _>>()?,
-            road_surface: surface_from(list.road_surface, "frame.objects.road_surface")?,
-        }),
-    };
+    let objects = f.objects.map(object_list_from).transpose()?;
     let cameras = f
         .cameras
         .into_iter()
@@ -610,9 +652,13 @@ impl pb::decision_service_server::DecisionService for GrpcService {
 pub fn frame_to(f: &Frame) -> pb::Frame {
     let class = |c: ObjectClass| {
         (match c {
-            ObjectClass::Vehicle => pb::ObjectClass::Vehicle,
+            ObjectClass::Car => pb::ObjectClass::Vehicle,
             ObjectClass::Pedestrian => pb::ObjectClass::Pedestrian,
-            ObjectClass::Cyclist => pb::ObjectClass::Cyclist,
+            ObjectClass::Bicycle => pb::ObjectClass::Cyclist,
+            ObjectClass::Truck => pb::ObjectClass::Truck,
+            ObjectClass::Bus => pb::ObjectClass::Bus,
+            ObjectClass::Motorcycle => pb::ObjectClass::Motorcycle,
+            ObjectClass::Unknown => pb::ObjectClass::Unknown,
         }) as i32
     };
     pb::Frame {
@@ -637,6 +683,9 @@ pub fn frame_to(f: &Frame) -> pb::Frame {
                     heading: o.heading,
                     covariance: o.covariance.clone(),
                     turn_signal: signal_to(o.turn_signal),
+                    length: o.length,
+                    width: o.width,
+                    existence_probability: o.existence_probability,
                 })
                 .collect(),
             occluded_approaches: l

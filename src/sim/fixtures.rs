@@ -1,6 +1,6 @@
 //! Test fixtures of the simulator: a world at a given moment, and vehicles placed on it.
 
-use super::world::{Kinematics, Vehicle, World};
+use super::world::{CAR_LENGTH, Kinematics, Vehicle, World};
 use crate::intersection::{Approach, ConflictTable, Control, Layout, Route};
 
 /// The default layout at `time` under `control`, with `vehicles` and nobody else.
@@ -36,6 +36,7 @@ pub(crate) fn car(id: usize, approach: Approach, route: Route, s: f64, v: f64) -
         cleared_at: None,
         free_arrival: 0.0,
         accel: 0.0,
+        length: CAR_LENGTH,
     }
 }
 

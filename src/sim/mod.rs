@@ -16,6 +16,6 @@ mod world;
 pub use agents::{DriverConfig, EgoDriver};
 pub use simulation::{SimConfig, Simulation};
 pub use world::{
-    Encounter, Kinematics, PEDESTRIAN_COLLISION_DISTANCE, Pedestrian, VEHICLE_COLLISION_DISTANCE,
-    Vehicle, World,
+    CAR_LENGTH, CAR_WIDTH, Encounter, Kinematics, PEDESTRIAN_COLLISION_DISTANCE, Pedestrian,
+    VEHICLE_COLLISION_DISTANCE, Vehicle, World,
 };

@@ -3,7 +3,7 @@
 
 use super::agents::{DriverConfig, EgoDriver, other_driver_accel};
 use super::scenario::Scenario;
-use super::world::{Kinematics, Pedestrian, Vehicle, World};
+use super::world::{CAR_LENGTH, Kinematics, Pedestrian, Vehicle, World};
 use crate::intersection::{ConflictTable, Layout};
 use crate::pomdp::right_of_way::RowAction;
 use serde::{Deserialize, Serialize};
@@ -70,6 +70,7 @@ impl Simulation {
             cleared_at: None,
             free_arrival: scenario.ego_arrival,
             accel: 0.0,
+            length: CAR_LENGTH,
         }];
         for (k, o) in scenario.others.iter().enumerate() {
             vehicles.push(Vehicle {
@@ -86,6 +87,7 @@ impl Simulation {
                 cleared_at: None,
                 free_arrival: o.arrival,
                 accel: 0.0,
+                length: CAR_LENGTH,
             });
         }
         let pedestrians = scenario

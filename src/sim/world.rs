@@ -17,6 +17,11 @@ pub const VEHICLE_COLLISION_DISTANCE: f64 = 2.0;
 /// Centre distance below which a vehicle hits a pedestrian, metres.
 pub const PEDESTRIAN_COLLISION_DISTANCE: f64 = 1.5;
 
+/// Length of the simulator's cars, metres (their width is [`CAR_WIDTH`]).
+pub const CAR_LENGTH: f64 = 4.5;
+/// Width of the simulator's cars, metres.
+pub const CAR_WIDTH: f64 = 1.8;
+
 /// Kinematic limits of the vehicles.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Kinematics {
@@ -73,6 +78,8 @@ pub struct Vehicle {
     pub free_arrival: f64,
     /// Its acceleration over the last step, m/s².
     pub accel: f64,
+    /// Length of its body, metres; `s` is its front.
+    pub length: f64,
 }
 
 impl Vehicle {
@@ -183,12 +190,23 @@ impl World {
 
     /// The unit direction of travel of vehicle `i` (its path's tangent where it is).
     pub fn vehicle_direction(&self, i: usize) -> (f64, f64) {
+        self.direction_at(i, self.vehicles[i].s)
+    }
+
+    fn direction_at(&self, i: usize, s: f64) -> (f64, f64) {
         let path = self.path(i);
-        let s = self.vehicles[i].s;
         let (a, b) = (path.position(s - 0.25), path.position(s + 0.25));
         let (dx, dy) = (b.0 - a.0, b.1 - a.1);
         let n = dx.hypot(dy).max(1e-9);
         (dx / n, dy / n)
+    }
+
+    /// The centre of vehicle `i`'s body and its direction there: half its length behind
+    /// its front (its arc length `s`) along its path. What sensors and stacks report.
+    pub fn body_centre(&self, i: usize) -> ((f64, f64), (f64, f64)) {
+        let v = &self.vehicles[i];
+        let s = v.s - v.length / 2.0;
+        (self.path(i).position(s), self.direction_at(i, s))
     }
 
     /// World position of pedestrian `p` (on the kerb before they start or after they

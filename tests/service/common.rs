@@ -51,6 +51,7 @@ pub fn create(planner: PlannerKind) -> CreateSession {
             control: Control::AllWayStop,
             ego_approach: Approach::South,
             ego_route: Route::Straight,
+            ego_vehicle: Default::default(),
         },
     }
 }
@@ -76,6 +77,7 @@ pub fn frame(t: f64) -> pb::Frame {
                 heading: std::f64::consts::PI,
                 covariance: vec![1.0, 0.0, 0.0, 0.04],
                 turn_signal: pb::TurnSignal::Off as i32,
+                ..Default::default()
             }],
             occluded_approaches: vec![],
             occluded_crosswalks: vec![],

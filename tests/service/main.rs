@@ -1,6 +1,7 @@
 //! Tests of the decision service against a real server over real loopback sockets.
 
 mod auth;
+mod bodies;
 mod common;
 mod equivalence;
 mod errors;

@@ -21,7 +21,7 @@ use crate::rng::{SimRng, noisy_reading};
 use crate::sensors::{
     EgoState, Frame, ObjectClass, ObjectList, RoadSurface, TrackedObject, TurnSignal,
 };
-use crate::sim::World;
+use crate::sim::{CAR_WIDTH, World};
 use rand::RngExt;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
@@ -112,8 +112,7 @@ impl SyntheticObjectStack {
         let c = &self.config;
         let noise = &c.noise;
         let ego = &world.vehicles[0];
-        let (ex, ey) = world.vehicle_position(0);
-        let (tx, ty) = world.vehicle_direction(0);
+        let ((ex, ey), (tx, ty)) = world.body_centre(0);
         let mut frame = Frame {
             timestamp_s: world.time,
             ego: EgoState {
@@ -152,15 +151,14 @@ impl SyntheticObjectStack {
             if v.cleared() || hidden || v.distance_to_line() > c.range {
                 continue;
             }
-            let (x, y) = world.vehicle_position(i);
-            let (tx, ty) = world.vehicle_direction(i);
+            let ((x, y), (tx, ty)) = world.body_centre(i);
             let (a, b) = (along.sample(rng), across.sample(rng));
             let turn_signal = drawn_signal(v.route, v.stop_runner, noise, rng);
             let (vx, vy) = (v.v * tx + vel.sample(rng), v.v * ty + vel.sample(rng));
             let (sa, sc) = (c.along_sigma.powi(2), c.across_sigma.powi(2));
             list.objects.push(TrackedObject {
                 id: i as u64,
-                class: ObjectClass::Vehicle,
+                class: ObjectClass::Car,
                 x: x + a * tx - b * ty,
                 y: y + a * ty + b * tx,
                 vx,
@@ -173,6 +171,9 @@ impl SyntheticObjectStack {
                     sa * ty * ty + sc * tx * tx,
                 ],
                 turn_signal,
+                length: Some(v.length),
+                width: Some(CAR_WIDTH),
+                existence_probability: None,
             });
         }
         let ped = normal(c.pedestrian_sigma);
@@ -195,6 +196,9 @@ impl SyntheticObjectStack {
                 heading: 0.0,
                 covariance: vec![var, 0.0, 0.0, var],
                 turn_signal: TurnSignal::Unknown,
+                length: None,
+                width: None,
+                existence_probability: None,
             });
         }
         let slippery = noisy_reading(world.slippery, noise.road_hint_correct, rng);

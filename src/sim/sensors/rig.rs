@@ -30,7 +30,7 @@ use crate::sensors::{
     CameraBox, EgoState, Frame, LidarPoint, ObjectClass, PinholeCamera, RigConfig, RoadSurface,
     TurnSignal, VehiclePose, encode,
 };
-use crate::sim::World;
+use crate::sim::{CAR_WIDTH, World};
 use nalgebra::Vector3;
 use rand::RngExt;
 use rand_distr::Distribution;
@@ -108,17 +108,16 @@ pub fn scene(world: &World) -> Vec<SceneObject> {
         if v.cleared() && v.s > world.path(i).end + 20.0 {
             continue;
         }
-        let (x, y) = world.vehicle_position(i);
-        let (tx, ty) = world.vehicle_direction(i);
+        let ((x, y), (tx, ty)) = world.body_centre(i);
         out.push(SceneObject {
             id: i as u64,
-            class: ObjectClass::Vehicle,
+            class: ObjectClass::Car,
             x,
             y,
             vx: v.v * tx,
             vy: v.v * ty,
             yaw: ty.atan2(tx),
-            size: [4.5, 1.8, 1.5],
+            size: [v.length, CAR_WIDTH, 1.5],
             route: Some(v.route),
             stop_runner: v.stop_runner,
         });
@@ -277,8 +276,7 @@ impl SyntheticSensorRig {
     /// The frame of `world` now and what the renderer knows of it.
     pub fn render_with_truth(&self, world: &World, rng: &mut SimRng) -> (Frame, RenderTruth) {
         let noise = &self.config.noise;
-        let (ex, ey) = world.vehicle_position(0);
-        let (tx, ty) = world.vehicle_direction(0);
+        let ((ex, ey), (tx, ty)) = world.body_centre(0);
         let ego = EgoState {
             x: ex,
             y: ey,
@@ -521,7 +519,7 @@ impl SyntheticSensorRig {
                 rng.random_range(cam.height / 3.0..cam.height - h),
             );
             let class = if rng.random_bool(0.7) {
-                ObjectClass::Vehicle
+                ObjectClass::Car
             } else {
                 ObjectClass::Pedestrian
             };
