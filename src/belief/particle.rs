@@ -1,7 +1,7 @@
 //! The weighted particle filter (sequential importance resampling).
 
 use super::{Belief, BeliefError, Recovery, UpdateReport, WeightedStates};
-use crate::pomdp::ObservationModel;
+use crate::pomdp::{ObservationModel, Pomdp};
 use crate::rng::SimRng;
 
 /// Settings of a [`ParticleFilter`].
@@ -96,6 +96,19 @@ impl<S: Clone> ParticleFilter<S> {
         let weights = self.belief.weights().to_vec();
         let mut states = self.belief.states().to_vec();
         states.iter_mut().for_each(&mut f);
+        self.belief = WeightedStates::from_weighted(states, weights).expect("weights unchanged");
+    }
+
+    /// Moves every particle one step under `action` with nothing observed (a model step no
+    /// frame reported); the weights stay.
+    pub fn predict<M: Pomdp<State = S>>(&mut self, model: &M, action: M::Action, rng: &mut SimRng) {
+        let states = self
+            .belief
+            .states()
+            .iter()
+            .map(|s| model.step(s, action, rng).next)
+            .collect();
+        let weights = self.belief.weights().to_vec();
         self.belief = WeightedStates::from_weighted(states, weights).expect("weights unchanged");
     }
 
@@ -224,8 +237,8 @@ impl<S: Clone> Belief<S> for ParticleFilter<S> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::pomdp::Step;
     use crate::pomdp::tiger::{Tiger, TigerAction, TigerObservation, TigerState};
-    use crate::pomdp::{Pomdp, Step};
     use crate::rng::rng_from_seed;
     use rand::Rng;
 

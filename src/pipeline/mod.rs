@@ -173,6 +173,8 @@ pub struct SessionPipeline {
     filter: ParticleFilterConfig,
     filter_rng: SimRng,
     belief: Option<ParticleFilter<RowState>>,
+    /// The model step the belief is at.
+    belief_step: u64,
     plausibility: PlausibilityCheck,
     /// What the last perceived frame failed, for the step that decides on it.
     implausible: Option<Implausibility>,
@@ -221,6 +223,7 @@ impl SessionPipeline {
             filter: defaults.filter.clone(),
             filter_rng: child_rng(seed, 2),
             belief: None,
+            belief_step: 0,
             last_action: RowAction::Yield,
             staleness_s: if defaults.staleness_s.is_finite() && defaults.staleness_s > 0.0 {
                 defaults.staleness_s
@@ -282,12 +285,29 @@ impl SessionPipeline {
         &self.fusion
     }
 
-    /// Updates the belief with `obs` (initialising it on the first) and tells the planner
-    /// what happened since the last decision.
-    pub fn update(&mut self, obs: &RowObservation) -> Result<UpdateOutcome, BeliefError> {
+    /// The model step time `time_s` falls in.
+    fn model_step(&self, time_s: f64) -> u64 {
+        (time_s / self.model.config.step_seconds + 1e-9)
+            .floor()
+            .max(0.0) as u64
+    }
+
+    /// Updates the belief with `obs` at time `time_s` (initialising it on the first) and
+    /// tells the planner what happened since the last decision.
+    ///
+    /// The belief advances by elapsed time in model steps (`RowConfig::step_seconds`):
+    /// a frame in the step the belief is in only sets the ego's measured state; a frame
+    /// `k` steps later predicts `k - 1` unobserved steps, then updates with its observation
+    /// (at most the model's episode length of steps at once).
+    pub fn update(
+        &mut self,
+        obs: &RowObservation,
+        time_s: f64,
+    ) -> Result<UpdateOutcome, BeliefError> {
         let start = Instant::now();
+        let step = self.model_step(time_s);
         let mut recovered = false;
-        match self.belief.as_mut() {
+        let moved = match self.belief.as_mut() {
             None => {
                 let initial = WeightedStates::uniform(self.model.initial_particles(
                     obs,
@@ -295,17 +315,32 @@ impl SessionPipeline {
                     &mut self.filter_rng,
                 ))?;
                 self.belief = Some(ParticleFilter::from_weighted(initial, self.filter.clone())?);
+                1
             }
             Some(b) => {
-                recovered = b
-                    .update(&self.model, self.last_action, obs, &mut self.filter_rng)
-                    .recovery
-                    .is_some();
+                let k = step.saturating_sub(self.belief_step);
+                let k = k.min(self.model.config.max_steps as u64);
+                if k > 0 {
+                    for _ in 1..k {
+                        b.predict(&self.model, self.last_action, &mut self.filter_rng);
+                    }
+                    recovered = b
+                        .update(&self.model, self.last_action, obs, &mut self.filter_rng)
+                        .recovery
+                        .is_some();
+                }
                 // The ego's own state is measured: set it rather than estimate it.
                 b.condition(|s| s.ego = obs.ego);
+                k
             }
+        };
+        self.belief_step = self.belief_step.max(step);
+        match moved {
+            0 => {}
+            1 => self.planner.advance(&self.model, self.last_action, obs),
+            // Steps no frame reported: the search tree has no branch for them.
+            _ => self.planner.reset(),
         }
-        self.planner.advance(&self.model, self.last_action, obs);
         Ok(UpdateOutcome {
             recovered,
             seconds: start.elapsed().as_secs_f64(),
@@ -326,7 +361,7 @@ impl SessionPipeline {
     /// The whole step at time `time_s`: the belief update, the plausibility and staleness
     /// guards, the planner, the fallback on failure, and the commit of the action.
     pub fn step(&mut self, obs: &RowObservation, time_s: f64) -> Result<StepResult, BeliefError> {
-        let update = tracing::info_span!("belief").in_scope(|| self.update(obs))?;
+        let update = tracing::info_span!("belief").in_scope(|| self.update(obs, time_s))?;
         if !obs.dropout {
             self.last_fresh_s = Some(time_s);
         }
