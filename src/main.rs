@@ -357,6 +357,10 @@ struct SuiteArgs {
     /// Particles of the belief filter.
     #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
     particles: u64,
+    /// Frames (and decisions) a second: 1 (the paper's decision step), 2, 5 or 10 (the
+    /// simulator's rate). The per-step scores count one decision a second at any rate.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=10))]
+    frame_rate: u64,
     /// Worker threads (default: all cores).
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=1024))]
     jobs: Option<u64>,
@@ -373,6 +377,12 @@ fn run_suite(args: SuiteArgs) -> Result<ExitCode> {
         anyhow::bail!(
             "--pomcp-exploration must be a finite non-negative number, got {}",
             args.pomcp_exploration
+        );
+    }
+    if 10 % args.frame_rate != 0 {
+        anyhow::bail!(
+            "--frame-rate must divide the simulator's 10 Hz (1, 2, 5 or 10), got {}",
+            args.frame_rate
         );
     }
     let mut planners = args.planners.clone();
@@ -397,6 +407,7 @@ fn run_suite(args: SuiteArgs) -> Result<ExitCode> {
     config.session.planners.despot.max_depth = args.despot_depth as usize;
     config.session.planners.despot.budget = Budget::simulations(args.despot_trials);
     config.session.filter.particles = args.particles as usize;
+    config.sim.decision_interval = 1.0 / args.frame_rate as f64;
     let jobs = args.jobs.map_or_else(
         || std::thread::available_parallelism().map_or(1, |n| n.get()),
         |j| j as usize,

@@ -97,6 +97,9 @@ pub struct ClosedLoop {
     ideal: IdealPerception,
     rng: SimRng,
     scored_steps: usize,
+    /// Scored decisions so far: the first decision of each model step counts.
+    scored: usize,
+    step_seconds: f64,
     steps: Vec<StepRecord>,
     label: Option<Label>,
 }
@@ -115,6 +118,8 @@ impl ClosedLoop {
             ideal: IdealPerception::new(config.perception.clone()),
             rng: child_rng(scenario.seed, 1),
             scored_steps: config.sim.scored_steps,
+            scored: 0,
+            step_seconds: config.session.model.step_seconds,
             steps: Vec::new(),
             label: None,
         }
@@ -217,10 +222,16 @@ impl ClosedLoop {
             })
             .unwrap_or_default();
         let step = self.steps.len();
+        // At any frame rate the per-step scores count one decision per model step (the
+        // first at or after each step's start) over the paper's horizon.
+        let due = self.scored as f64 * self.step_seconds;
+        let scored =
+            self.label.is_some() && self.scored < self.scored_steps && world.time + 1e-6 >= due;
+        self.scored += scored as usize;
         self.steps.push(StepRecord {
             step,
             time_s: world.time,
-            scored: step < self.scored_steps && self.label.is_some(),
+            scored,
             true_action: self.label.as_ref().map(|l| l.action),
             chosen_action: decision.action,
             confidence: decision.confidence,

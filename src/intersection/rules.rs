@@ -18,6 +18,10 @@ pub enum Control {
     AllWayStop,
 }
 
+/// Arrivals at the line closer than this (seconds) count as simultaneous, and go to
+/// [`tie_break`].
+pub const TIE_WINDOW: f64 = 1.0;
+
 /// Tie-break between two vehicles that arrived together: `Less` if `a` goes first.
 ///
 /// The vehicle on the right goes first; between opposite approaches, a left turn yields to

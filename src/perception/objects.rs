@@ -6,14 +6,14 @@
 //! or a road's outbound lane) and remembered by track id, so that a vehicle keeps its
 //! approach once it has entered the box. From the map position follow its zone; from its
 //! speed whether it moves; from its speed between frames whether it brakes for its line;
-//! from the first frame it stood at its line (or passed it) its arrival step, and from that
-//! its order against the ego's. Pedestrians count on a crosswalk when they stand inside
+//! from the first frame it stood at its line (or passed it) its arrival time, and from that
+//! its order against the ego's (a tie within [`TIE_WINDOW`]). Pedestrians count on a crosswalk when they stand inside
 //! its band. What the list says it could not see stays marked as occluded; a frame with no
 //! object list is a dropout.
 
 use crate::intersection::zones::{CLEARED, FAR, approaching};
 use crate::intersection::{
-    ARRIVAL_ZONE, Approach, IntersectionMap, Layout, Location, STOPPED_SPEED,
+    ARRIVAL_ZONE, Approach, IntersectionMap, Layout, Location, STOPPED_SPEED, TIE_WINDOW,
 };
 use crate::pomdp::right_of_way::{
     Agent, CrosswalkView, Cue, Order, RowModel, RowObservation, VEHICLE_SLOTS, VehicleView,
@@ -21,22 +21,76 @@ use crate::pomdp::right_of_way::{
 use crate::sensors::{
     EgoState, EgoVehicle, Frame, ObjectList, RoadSurface, TrackedObject, TurnSignal,
 };
-use std::collections::HashMap;
+use std::collections::{HashMap, VecDeque};
 
 /// What the stage remembers of one vehicle track.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 struct TrackMemory {
     approach: Approach,
-    last_time: f64,
-    last_speed: f64,
-    arrival: Option<u8>,
+    /// `(time, speed)` of the frames of the last two cue windows, oldest first.
+    speeds: VecDeque<(f64, f64)>,
+    /// When it arrived at its line, seconds.
+    arrival: Option<f64>,
 }
+
+/// Braking is judged over about this long, seconds, whatever the frame rate: a speed
+/// change over 0.1 s is mostly noise at 10 Hz.
+const CUE_WINDOW_S: f64 = 1.0;
+
+impl TrackMemory {
+    /// The acceleration over the last cue window: the change of the smoothed speed since
+    /// the latest frame at least a window old (the oldest remembered if none is), then
+    /// remembers this frame.
+    fn accel(&mut self, t: f64, speed: f64) -> f64 {
+        let reference = self
+            .speeds
+            .iter()
+            .rev()
+            .find(|(seen, _)| t - seen >= CUE_WINDOW_S - 0.05)
+            .or(self.speeds.front())
+            .map(|(seen, _)| *seen);
+        self.speeds.push_back((t, speed));
+        let accel = match reference {
+            Some(seen) if t - seen > 1e-6 => {
+                (self.smoothed_speed(t) - self.smoothed_speed(seen)) / (t - seen)
+            }
+            _ => 0.0,
+        };
+        // Forget what no later window can need.
+        while self
+            .speeds
+            .front()
+            .is_some_and(|(seen, _)| t - seen > 2.0 * CUE_WINDOW_S + 1e-6)
+        {
+            self.speeds.pop_front();
+        }
+        accel
+    }
+
+    /// The mean speed of the frames of the [`MOTION_WINDOW_S`] up to `t` (the frame at `t`
+    /// included): whether a vehicle moves, and how its speed changes, are read from it, so
+    /// that one noisy frame at a high frame rate does not stop, start or brake it (at 1 Hz
+    /// no earlier frame is that recent).
+    fn smoothed_speed(&self, t: f64) -> f64 {
+        let recent: Vec<f64> = self
+            .speeds
+            .iter()
+            .filter(|(seen, _)| *seen <= t + 1e-9 && t - seen < MOTION_WINDOW_S)
+            .map(|(_, v)| *v)
+            .collect();
+        recent.iter().sum::<f64>() / recent.len().max(1) as f64
+    }
+}
+
+/// Whether a vehicle moves is judged over this long, seconds.
+const MOTION_WINDOW_S: f64 = 0.5;
 
 /// What the stage remembers of the ego.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 struct EgoMemory {
     stopped_once: bool,
-    arrival: Option<u8>,
+    /// When the ego arrived at its line, seconds.
+    arrival: Option<f64>,
 }
 
 /// The perception stage of one session.
@@ -120,8 +174,7 @@ impl ObjectPerception {
         list: Option<&ObjectList>,
         model: &RowModel,
     ) -> RowObservation {
-        let step = self.step_of(t);
-        let ego = self.observe_ego(step, ego, model);
+        let ego = self.observe_ego(t, ego, model);
         let Some(list) = list else {
             return RowObservation {
                 ego,
@@ -133,16 +186,16 @@ impl ObjectPerception {
         };
         RowObservation {
             ego,
-            vehicles: self.observe_vehicles(t, step, list, model),
+            vehicles: self.observe_vehicles(t, list, model),
             crosswalks: self.observe_crosswalks(list, model),
             slippery_hint: list.road_surface == RoadSurface::Slippery,
             dropout: false,
         }
     }
 
-    /// The ego's agent state at decision step `step`, remembering its stop at the line and
-    /// its arrival.
-    fn observe_ego(&mut self, step: u8, ego: &EgoState, model: &RowModel) -> Agent {
+    /// The ego's agent state at time `t`, remembering its stop at the line and its arrival
+    /// (the model's state holds the arrival's decision step).
+    fn observe_ego(&mut self, t: f64, ego: &EgoState, model: &RowModel) -> Agent {
         let location = self.ego_front(ego);
         let moving = ego.speed >= STOPPED_SPEED;
         if let Location::Inbound { s, approach } = location
@@ -154,13 +207,13 @@ impl ObjectPerception {
             self.ego.stopped_once = true;
         }
         if self.ego.arrival.is_none() && arrived(location, moving) {
-            self.ego.arrival = Some(step);
+            self.ego.arrival = Some(t);
         }
         Agent {
             zone: self.ego_zone(ego),
             moving,
             stopped_once: self.ego.stopped_once,
-            arrival: self.ego.arrival,
+            arrival: self.ego.arrival.map(|at| self.step_of(at)),
         }
     }
 
@@ -169,13 +222,12 @@ impl ObjectPerception {
     fn observe_vehicles(
         &mut self,
         t: f64,
-        step: u8,
         list: &ObjectList,
         model: &RowModel,
     ) -> [VehicleView; VEHICLE_SLOTS] {
         let mut best: [Option<(f64, VehicleView)>; VEHICLE_SLOTS] = [None; VEHICLE_SLOTS];
         for o in list.objects.iter().filter(|o| o.class.is_vehicle()) {
-            if let Some((slot, progress, view)) = self.vehicle_view(o, t, step, model)
+            if let Some((slot, progress, view)) = self.vehicle_view(o, t, model)
                 && best[slot].is_none_or(|(p, _)| progress > p)
             {
                 best[slot] = Some((progress, view));
@@ -200,7 +252,6 @@ impl ObjectPerception {
         &mut self,
         o: &TrackedObject,
         t: f64,
-        step: u8,
         model: &RowModel,
     ) -> Option<(usize, f64, VehicleView)> {
         // Zones, arrival and progress are the front's; clearing is the rear's.
@@ -217,23 +268,15 @@ impl ObjectPerception {
         }
         let slot = model.slot_of(approach)?;
         let speed = o.speed();
-        let moving = speed >= STOPPED_SPEED;
         let memory = self.tracks.entry(o.id).or_insert(TrackMemory {
             approach,
-            last_time: t,
-            last_speed: speed,
+            speeds: VecDeque::new(),
             arrival: None,
         });
-        let dt = t - memory.last_time;
-        let accel = if dt > 1e-6 {
-            (speed - memory.last_speed) / dt
-        } else {
-            0.0
-        };
-        memory.last_time = t;
-        memory.last_speed = speed;
+        let accel = memory.accel(t, speed);
+        let moving = memory.smoothed_speed(t) >= STOPPED_SPEED;
         if memory.arrival.is_none() && arrived(location, moving) {
-            memory.arrival = Some(step);
+            memory.arrival = Some(t);
         }
         let arrival = memory.arrival;
         let zone = self
@@ -255,7 +298,7 @@ impl ObjectPerception {
                 TurnSignal::Right => Cue::Right,
                 TurnSignal::Off | TurnSignal::Unknown => Cue::None,
             },
-            order: Order::between(arrival, self.ego.arrival),
+            order: Order::between_times(arrival, self.ego.arrival, TIE_WINDOW),
         };
         Some((slot, progress, view))
     }
@@ -477,5 +520,121 @@ mod tests {
         assert_eq!(at(EgoReference::Centre, -11.5), NEAR);
         // Its front in the box.
         assert_eq!(at(EgoReference::Centre, -5.0), IN_BOX);
+    }
+
+    /// Irregular frame times at about 20 Hz from 0 to `end` s (gaps of 30, 70 and 50 ms).
+    fn irregular_frames(end: f64) -> Vec<f64> {
+        let gaps = [0.03, 0.07, 0.05];
+        let mut t = 0.0;
+        let mut times = Vec::new();
+        for k in 0.. {
+            if t > end {
+                break;
+            }
+            times.push(t);
+            t += gaps[k % gaps.len()];
+        }
+        times
+    }
+
+    #[test]
+    fn arrival_order_is_read_from_times_at_any_frame_rate() {
+        // The ego stops at its line at 3 s; the car from the east stops at its line at
+        // `other` s. Arrivals within the rules' tie window are a tie.
+        let order_of = |other: f64| {
+            let mut p = ObjectPerception::new(&Layout::default(), 1.0);
+            let m = model();
+            let mut last = VehicleView::Absent;
+            for t in irregular_frames(6.0) {
+                let ego = EgoState {
+                    x: 1.75,
+                    y: if t >= 3.0 { -10.25 } else { -30.0 },
+                    speed: if t >= 3.0 { 0.0 } else { 5.0 },
+                    heading: std::f64::consts::FRAC_PI_2,
+                };
+                let objects = if t >= other {
+                    vec![from_east(ObjectClass::Car, 10.5, None)]
+                } else {
+                    Vec::new()
+                };
+                let list = ObjectList {
+                    objects,
+                    ..ObjectList::default()
+                };
+                let obs = p.observe_list(t, &ego, Some(&list), &m);
+                last = obs.vehicles[m.slot_of(Approach::East).expect("a slot")];
+            }
+            match last {
+                VehicleView::Seen { order, .. } => order,
+                other => panic!("the car is seen, not {other:?}"),
+            }
+        };
+        for (other, want) in [
+            (1.0, Order::Earlier),
+            (1.9, Order::Earlier),
+            (2.3, Order::Tie),
+            (3.0, Order::Tie),
+            (3.8, Order::Tie),
+            (4.2, Order::Later),
+            (5.5, Order::Later),
+        ] {
+            assert_eq!(order_of(other), want, "the other arrives at {other} s");
+        }
+    }
+
+    #[test]
+    fn braking_and_motion_are_judged_over_windows_not_frames() {
+        // A car from the east approaching at 20 Hz with irregular gaps, its speed reading
+        // noisy by ±0.4 m/s frame to frame: `braking` m/s² from 2 s on.
+        let seen = |braking: f64| {
+            let mut p = ObjectPerception::new(&Layout::default(), 1.0);
+            let m = model();
+            let ego = EgoState {
+                x: 1.75,
+                y: -30.0,
+                speed: 5.0,
+                heading: std::f64::consts::FRAC_PI_2,
+            };
+            let (mut x, mut last_t) = (45.0, 0.0);
+            let mut views = Vec::new();
+            for (k, t) in irregular_frames(3.5).into_iter().enumerate() {
+                let v = 8.0 + braking * (t - 2.0_f64).max(0.0);
+                x -= v * (t - last_t);
+                last_t = t;
+                let noise = if k % 2 == 0 { 0.4 } else { -0.4 };
+                let mut o = from_east(ObjectClass::Car, x, None);
+                o.vx = -(v + noise);
+                let list = ObjectList {
+                    objects: vec![o],
+                    ..ObjectList::default()
+                };
+                let obs = p.observe_list(t, &ego, Some(&list), &m);
+                views.push((t, obs.vehicles[m.slot_of(Approach::East).expect("a slot")]));
+            }
+            views
+        };
+        let decelerating = |t: f64, v: VehicleView| match v {
+            VehicleView::Seen {
+                decelerating,
+                moving,
+                ..
+            } => {
+                assert!(moving, "a car at 8 m/s moves at {t} s");
+                decelerating
+            }
+            other => panic!("the car is seen at {t} s, not {other:?}"),
+        };
+        // At a steady speed the frame-to-frame noise (±16 m/s² between frames) is no cue.
+        for (t, v) in seen(0.0) {
+            assert!(!decelerating(t, v), "no braking at {t} s");
+        }
+        // Braking at 2 m/s² shows within the window, and holds.
+        for (t, v) in seen(-2.0) {
+            if t < 2.0 {
+                assert!(!decelerating(t, v), "not braking yet at {t} s");
+            } else if t > 2.6 {
+                assert!(decelerating(t, v), "braking at {t} s");
+            }
+        }
     }
 }

@@ -296,9 +296,10 @@ impl SessionPipeline {
     /// tells the planner what happened since the last decision.
     ///
     /// The belief advances by elapsed time in model steps (`RowConfig::step_seconds`):
-    /// a frame in the step the belief is in only sets the ego's measured state; a frame
-    /// `k` steps later predicts `k - 1` unobserved steps, then updates with its observation
-    /// (at most the model's episode length of steps at once).
+    /// a frame in the step the belief is in leaves it as it is (the model's state is the
+    /// step's); a frame `k` steps later predicts `k - 1` unobserved steps, then updates
+    /// with its observation and sets the ego's measured state (at most the model's episode
+    /// length of steps at once). See docs/MODEL.md, "Time".
     pub fn update(
         &mut self,
         obs: &RowObservation,
@@ -328,9 +329,9 @@ impl SessionPipeline {
                         .update(&self.model, self.last_action, obs, &mut self.filter_rng)
                         .recovery
                         .is_some();
+                    // The ego's own state is measured: set it rather than estimate it.
+                    b.condition(|s| s.ego = obs.ego);
                 }
-                // The ego's own state is measured: set it rather than estimate it.
-                b.condition(|s| s.ego = obs.ego);
                 k
             }
         };
@@ -470,6 +471,30 @@ mod tests {
             // Fresh data again: back to the planner.
             let r = step(&mut p, &frame(6.0, 2.0, true));
             assert!(r.fallback.is_none(), "{kind:?}");
+        }
+    }
+
+    #[test]
+    fn the_belief_advances_by_elapsed_time_at_any_frame_rate() {
+        let mut p = pipeline(PlannerKind::Fsm);
+        // Irregular frames: several in one model step, then a gap of two steps.
+        for (t, model_step) in [
+            (0.0, 0),
+            (0.1, 0),
+            (0.35, 0),
+            (0.9, 0),
+            (1.05, 1),
+            (1.5, 1),
+            (3.7, 3),
+        ] {
+            step(&mut p, &frame(t, -30.0 + 5.0 * t, true));
+            let belief = p.belief().expect("a belief");
+            let steps: Vec<u8> = belief.particles().states().iter().map(|s| s.t).collect();
+            assert!(
+                steps.iter().all(|k| *k == model_step),
+                "at {t} s the belief is at model step {model_step}, not {:?}",
+                &steps[..3]
+            );
         }
     }
 }

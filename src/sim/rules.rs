@@ -15,11 +15,8 @@
 //! Rules 2–4 apply only between vehicles whose paths conflict.
 
 use super::world::{Vehicle, World};
-use crate::intersection::{Control, tie_break};
+use crate::intersection::{Control, TIE_WINDOW, tie_break};
 use std::cmp::Ordering;
-
-/// Arrivals closer than this (seconds) count as simultaneous.
-pub const TIE_WINDOW: f64 = 1.0;
 
 /// A vehicle whose expected arrival is more than this many seconds away does not yet take
 /// part in the order.

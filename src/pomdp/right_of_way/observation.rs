@@ -60,7 +60,7 @@ impl Cue {
 pub enum Order {
     /// Before the ego.
     Earlier,
-    /// In the same step.
+    /// Together: in the same step, or within the rules' tie window.
     Tie,
     /// After the ego.
     Later,
@@ -74,6 +74,18 @@ impl Order {
         match (other, ego) {
             (Some(o), Some(e)) if o < e => Order::Earlier,
             (Some(o), Some(e)) if o == e => Order::Tie,
+            (Some(_), Some(_)) => Order::Later,
+            _ => Order::Unknown,
+        }
+    }
+
+    /// The order of an arrival at time `other` against one at `ego` (seconds): within
+    /// `tie_window` of each other they are a tie.
+    pub fn between_times(other: Option<f64>, ego: Option<f64>, tie_window: f64) -> Order {
+        match (other, ego) {
+            // (Frame times carry rounding: a whole window apart is not a tie.)
+            (Some(o), Some(e)) if (o - e).abs() < tie_window - 1e-6 => Order::Tie,
+            (Some(o), Some(e)) if o < e => Order::Earlier,
             (Some(_), Some(_)) => Order::Later,
             _ => Order::Unknown,
         }
