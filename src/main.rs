@@ -7,6 +7,7 @@ use clap::{Parser, Subcommand};
 use rowguard::eval::suite::{self, Column, PerceptionPath, SuiteConfig};
 use rowguard::eval::validate::{self, ValidateOptions};
 use rowguard::eval::{figures, report};
+use rowguard::intersection::Control;
 use rowguard::pipeline::PlannerKind;
 use rowguard::planners::Budget;
 use rowguard::service::{self, LogFormat, ServeConfig};
@@ -361,6 +362,11 @@ struct SuiteArgs {
     /// simulator's rate). The per-step scores count one decision a second at any rate.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=10))]
     frame_rate: u64,
+    /// One rule set for every scenario instead of the paper's mix (40 % all-way stop, else
+    /// uncontrolled): uncontrolled, all_way_stop, right_before_left, priority_north_south
+    /// or priority_east_west. The scenarios are otherwise the same.
+    #[arg(long, value_name = "RULE_SET", value_parser = parse_rule_set)]
+    rule_set: Option<Control>,
     /// Worker threads (default: all cores).
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=1024))]
     jobs: Option<u64>,
@@ -370,6 +376,16 @@ struct SuiteArgs {
     /// Skip the figures.
     #[arg(long)]
     no_figures: bool,
+}
+
+/// A rule set's name on the command line, as the API spells it.
+fn parse_rule_set(name: &str) -> Result<Control, String> {
+    serde_json::from_value(serde_json::Value::String(name.to_string())).map_err(|_| {
+        format!(
+            "unknown rule set {name:?}: one of uncontrolled, all_way_stop, right_before_left, \
+             priority_north_south, priority_east_west"
+        )
+    })
 }
 
 fn run_suite(args: SuiteArgs) -> Result<ExitCode> {
@@ -391,7 +407,11 @@ fn run_suite(args: SuiteArgs) -> Result<ExitCode> {
     let count = args
         .scenarios
         .map_or(args.seed.default_count(), |n| n as usize);
-    let list = scenarios::suite(&GeneratorConfig::default(), args.seed, count);
+    let generator = GeneratorConfig {
+        rule_set: args.rule_set,
+        ..GeneratorConfig::default()
+    };
+    let list = scenarios::suite(&generator, args.seed, count);
     let mut config = SuiteConfig {
         perception_path: match args.perception {
             Perception::Sensors => PerceptionPath::Sensors,

@@ -18,5 +18,5 @@ pub use intent::Intent;
 pub use layout::{CLEAR_MARGIN, EXIT_MARGIN, Layout};
 pub use map::{IntersectionMap, Location};
 pub use paths::{CONFLICT_DISTANCE, ConflictPoint, ConflictTable, Path, STEP, conflict};
-pub use rules::{Control, TIE_WINDOW, tie_break};
+pub use rules::{Claim, Control, OrderClock, TIE_WINDOW, tie_break};
 pub use zones::{ARRIVAL_ZONE, STOPPED_SPEED, zone_of};

@@ -2,7 +2,7 @@
 //! default), the solved QMDP components every session of a context shares, and the one
 //! place a planner is built for a session's model.
 
-use crate::intersection::{Control, Route};
+use crate::intersection::{Approach, Control, Route};
 use crate::planners::{
     Budget, DespotConfig, DespotPlanner, FactoredQmdpPlanner, FsmPlanner, PlanError, Planner,
     PomcpConfig, PomcpPlanner, QmdpConfig, ValueIteration,
@@ -108,11 +108,16 @@ impl Default for PlannerSettings {
     }
 }
 
-/// The solved QMDP components, shared by every scenario with the same control and route.
+/// The solved QMDP components, shared by every scenario with the same control and route
+/// (and, on a priority road, the same ego approach: the rows differ by arm there).
 #[derive(Default)]
 pub struct QmdpCache {
-    solved: Mutex<HashMap<(Control, Route), SolvedComponents>>,
+    solved: Mutex<HashMap<QmdpKey, SolvedComponents>>,
 }
+
+/// What a QMDP solution depends on: the rule set, the ego's arm where the rule set is not
+/// the same from every arm, and the ego's route.
+type QmdpKey = (Control, Option<Approach>, Route);
 
 /// The vehicle and pedestrian components, solved.
 type SolvedComponents = Arc<Vec<ValueIteration>>;
@@ -124,7 +129,9 @@ impl QmdpCache {
         model: &RowModel,
         config: &QmdpConfig,
     ) -> Result<Arc<Vec<ValueIteration>>, PlanError> {
-        let key = (model.context.control, model.context.ego_route);
+        let c = &model.context;
+        let arm = (!c.control.is_symmetric()).then_some(c.ego_approach);
+        let key = (c.control, arm, c.ego_route);
         if let Some(v) = self.solved.lock().expect("no poisoning").get(&key) {
             return Ok(v.clone());
         }

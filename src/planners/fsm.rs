@@ -24,13 +24,12 @@ use super::{
 };
 use crate::belief::Belief;
 use crate::intersection::zones::{EXITING, IN_BOX};
-use crate::intersection::{Control, Intent, Route, tie_break};
+use crate::intersection::{Claim, Intent, OrderClock, Route};
 use crate::pomdp::right_of_way::{
     CrosswalkView, Cue, Order, RowAction, RowModel, RowObservation, RowState, VEHICLE_SLOTS,
     VehicleView,
 };
 use serde::Serialize;
-use std::cmp::Ordering;
 use std::time::Instant;
 
 /// The FSM's phase.
@@ -99,21 +98,29 @@ fn has_precedence(model: &RowModel, obs: &RowObservation, k: usize) -> bool {
     {
         return false;
     }
-    if zone == IN_BOX {
-        return true;
-    }
-    let tie = || tie_break(ea, er, va, vr) == Ordering::Greater;
-    match order {
-        Order::Earlier => true,
-        Order::Later => false,
-        Order::Tie => tie(),
-        // Neither has arrived: first come, first served, judged by distance.
-        Order::Unknown => match zone.cmp(&obs.ego.zone.max(0)) {
-            Ordering::Less => true,
-            Ordering::Greater => false,
-            Ordering::Equal => tie(),
+    // The arrivals as the observation orders them: relative, or, before both have
+    // arrived, the zones left to the line (first come, first served by distance).
+    let (other_arrival, ego_arrival) = match order {
+        Order::Earlier => (-1.0, 0.0),
+        Order::Later => (1.0, 0.0),
+        Order::Tie => (0.0, 0.0),
+        Order::Unknown => (zone as f64, obs.ego.zone.max(0) as f64),
+    };
+    let claim = |approach, route, committed, arrival| Claim {
+        approach,
+        route,
+        committed,
+        arrival,
+    };
+    model.context.control.yields(
+        &claim(ea, er, false, ego_arrival),
+        &claim(va, vr, zone == IN_BOX, other_arrival),
+        &OrderClock {
+            now: 0.0,
+            tie_window: 0.5,
+            horizon: 4.0,
         },
-    }
+    )
 }
 
 impl FsmPlanner {
@@ -129,7 +136,9 @@ impl FsmPlanner {
             self.phase
         } else if obs.crosswalks.contains(&CrosswalkView::Occupied) {
             FsmPhase::WaitingForPedestrian
-        } else if model.context.control == Control::AllWayStop && !obs.ego.stopped_once {
+        } else if model.context.control.must_stop(model.context.ego_approach)
+            && !obs.ego.stopped_once
+        {
             FsmPhase::StoppingAtSign
         } else if (0..VEHICLE_SLOTS).any(|k| has_precedence(model, obs, k)) {
             FsmPhase::WaitingForRightOfWay

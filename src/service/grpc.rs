@@ -95,6 +95,9 @@ fn context_from(c: Option<pb::IntersectionContext>) -> Result<IntersectionContex
         control: match pb::Control::try_from(c.control) {
             Ok(pb::Control::Uncontrolled) => Control::Uncontrolled,
             Ok(pb::Control::AllWayStop) => Control::AllWayStop,
+            Ok(pb::Control::RightBeforeLeft) => Control::RightBeforeLeft,
+            Ok(pb::Control::PriorityNorthSouth) => Control::PriorityNorthSouth,
+            Ok(pb::Control::PriorityEastWest) => Control::PriorityEastWest,
             _ => {
                 return Err(invalid(
                     "context.control",
@@ -157,6 +160,9 @@ fn context_to(c: &IntersectionContext) -> pb::IntersectionContext {
         control: (match c.control {
             Control::Uncontrolled => pb::Control::Uncontrolled,
             Control::AllWayStop => pb::Control::AllWayStop,
+            Control::RightBeforeLeft => pb::Control::RightBeforeLeft,
+            Control::PriorityNorthSouth => pb::Control::PriorityNorthSouth,
+            Control::PriorityEastWest => pb::Control::PriorityEastWest,
         }) as i32,
         ego_approach: approach_to(c.ego_approach),
         ego_route: (match c.ego_route {

@@ -4,7 +4,6 @@
 
 use super::rules::{committed, may_proceed, must_yield_to};
 use super::world::{World, braking_to_stop_in};
-use crate::intersection::Control;
 use crate::pomdp::right_of_way::RowAction;
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
@@ -69,11 +68,11 @@ pub fn other_driver_accel(world: &World, i: usize) -> f64 {
     if v.stop_runner || committed(world, v) {
         return toward(v.v, v.cruise, k.accel, k.comfort_brake);
     }
-    let must_stop = world.control == Control::AllWayStop && !v.stopped_at_line;
+    let must_stop = world.control.must_stop(v.approach) && !v.stopped_at_line;
     let go = (may_proceed(world, i) || deadlocked(world, i)) && !must_stop;
     if go {
-        // Through an uncontrolled intersection drivers roll at the approach speed.
-        let slow = world.control == Control::Uncontrolled && v.distance_to_line() < SLOW_ZONE;
+        // Through an unsigned arm drivers roll at the approach speed.
+        let slow = world.control.unsigned(v.approach) && v.distance_to_line() < SLOW_ZONE;
         let target = if slow {
             UNCONTROLLED_APPROACH_SPEED.min(v.cruise)
         } else {

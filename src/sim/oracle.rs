@@ -14,7 +14,7 @@
 
 use super::rules::{must_yield_to, pedestrian_blocks};
 use super::world::World;
-use crate::intersection::{Control, Intent};
+use crate::intersection::Intent;
 use crate::pomdp::right_of_way::RowAction;
 use serde::{Deserialize, Serialize};
 
@@ -63,7 +63,7 @@ pub fn label(world: &World) -> Option<Label> {
     let action = if in_box {
         RowAction::Go
     } else if pedestrian_blocks(world, 0)
-        || (world.control == Control::AllWayStop && !ego.stopped_at_line && ego.s < 0.0)
+        || (world.control.must_stop(ego.approach) && !ego.stopped_at_line && ego.s < 0.0)
     {
         RowAction::Stop
     } else if runner_threat(world) || (1..world.vehicles.len()).any(|j| must_yield_to(world, 0, j))
@@ -96,7 +96,7 @@ pub fn label(world: &World) -> Option<Label> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::intersection::{Approach, Route};
+    use crate::intersection::{Approach, Control, Route};
     use crate::sim::fixtures::{car, waiting};
     use crate::sim::{Pedestrian, Vehicle};
 

@@ -1,7 +1,7 @@
-//! Right of way: who goes first at the intersection.
-//!
-//! The same rules drive the compliant drivers of the simulator, the oracle's labels and the
-//! FSM baseline, so all three agree on what the law says:
+//! Right of way in the simulator: who goes first at the intersection, by the rule set of
+//! [`crate::intersection::rules`] on the simulator's reading of each vehicle (arrival in
+//! seconds, commitment by its braking distance). The compliant drivers and the oracle's
+//! labels both use it. For the paper's two rule sets it reads:
 //!
 //! 1. Pedestrians on a crosswalk in a vehicle's path go first.
 //! 2. A vehicle already past its stop line goes first (it is committed).
@@ -15,28 +15,20 @@
 //! Rules 2–4 apply only between vehicles whose paths conflict.
 
 use super::world::{Vehicle, World};
-use crate::intersection::{Control, TIE_WINDOW, tie_break};
-use std::cmp::Ordering;
+use crate::intersection::{Claim, Control, OrderClock, TIE_WINDOW};
 
 /// A vehicle whose expected arrival is more than this many seconds away does not yet take
 /// part in the order.
 pub const ORDER_HORIZON: f64 = 4.0;
 
-/// When `v` arrives or arrived at its line: the recorded arrival, or for a vehicle still
-/// approaching, `now` plus its distance over its speed (at least 1 m/s).
+/// When `v` arrives or arrived at its line: the recorded arrival (on a stop-controlled arm,
+/// once it has stopped), or for a vehicle still approaching, `now` plus its distance over
+/// its speed (at least 1 m/s), plus a second for the stop it has still to make.
 pub fn expected_arrival(v: &Vehicle, now: f64, control: Control) -> f64 {
-    match (control, v.arrived_at) {
-        // At an all-way stop a vehicle has its place in the order once it has stopped.
-        (Control::AllWayStop, Some(t)) if v.stopped_at_line => t,
-        (Control::Uncontrolled, Some(t)) => t,
-        _ => {
-            now + v.distance_to_line().max(0.0) / v.v.max(1.0)
-                + if control == Control::AllWayStop {
-                    1.0
-                } else {
-                    0.0
-                }
-        }
+    let must_stop = control.must_stop(v.approach);
+    match v.arrived_at {
+        Some(t) if !must_stop || v.stopped_at_line => t,
+        _ => now + v.distance_to_line().max(0.0) / v.v.max(1.0) + if must_stop { 1.0 } else { 0.0 },
     }
 }
 
@@ -71,25 +63,21 @@ pub fn must_yield_to(world: &World, i: usize, j: usize) -> bool {
     }
     // A vehicle past its line, or too fast to stop before it, has committed: it goes
     // first, and it no longer yields to anyone who has not.
-    let (a_in, b_in) = (committed(world, a), committed(world, b));
-    if a_in && !b_in {
-        return false;
-    }
-    if b_in && !a_in {
-        return true;
-    }
-    let ta = expected_arrival(a, world.time, world.control);
-    let tb = expected_arrival(b, world.time, world.control);
-    if tb > world.time + ORDER_HORIZON {
-        return false;
-    }
-    if tb + TIE_WINDOW < ta {
-        return true;
-    }
-    if ta + TIE_WINDOW < tb {
-        return false;
-    }
-    tie_break(a.approach, a.route, b.approach, b.route) == Ordering::Greater
+    let claim = |v: &Vehicle| Claim {
+        approach: v.approach,
+        route: v.route,
+        committed: committed(world, v),
+        arrival: expected_arrival(v, world.time, world.control),
+    };
+    world.control.yields(
+        &claim(a),
+        &claim(b),
+        &OrderClock {
+            now: world.time,
+            tie_window: TIE_WINDOW,
+            horizon: ORDER_HORIZON,
+        },
+    )
 }
 
 /// Whether a pedestrian is on, or about to step onto, a crosswalk that vehicle `i` has

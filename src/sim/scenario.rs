@@ -84,6 +84,9 @@ impl Scenario {
             match self.control {
                 Control::Uncontrolled => "uncontrolled;",
                 Control::AllWayStop => "all-way stop;",
+                Control::RightBeforeLeft => "right before left;",
+                Control::PriorityNorthSouth => "priority road north-south;",
+                Control::PriorityEastWest => "priority road east-west;",
             },
             self.ego_approach,
             self.ego_route,
@@ -119,6 +122,11 @@ pub struct GeneratorConfig {
     pub slippery: f64,
     /// Probability of an all-way stop (else uncontrolled).
     pub all_way_stop: f64,
+    /// One rule set for every scenario instead of the paper's mix; everything else about
+    /// each scenario is drawn as it would be, so that rule sets compare scenario by
+    /// scenario.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rule_set: Option<Control>,
     /// Probability that another driver runs the sign, outside the adversarial mix.
     pub stop_runner: f64,
     /// In adversarial scenarios: probability that one driver is a stop-runner.
@@ -140,6 +148,7 @@ impl Default for GeneratorConfig {
             pedestrian_probability: (0.12, 0.25),
             slippery: 0.12,
             all_way_stop: 0.4,
+            rule_set: None,
             stop_runner: 0.03,
             adversarial_stop_runner: 0.5,
             adversarial_pedestrian: 0.5,
@@ -215,11 +224,12 @@ fn pick(weights: &[f64], rng: &mut SimRng) -> usize {
 pub fn generate(config: &GeneratorConfig, seed: u64, index: usize, adversarial: bool) -> Scenario {
     let scenario_seed = derive_seed(seed, index as u64);
     let mut rng = child_rng(scenario_seed, 0);
-    let control = if rng.random_bool(config.all_way_stop) {
+    let paper_control = if rng.random_bool(config.all_way_stop) {
         Control::AllWayStop
     } else {
         Control::Uncontrolled
     };
+    let control = config.rule_set.unwrap_or(paper_control);
     let slippery = rng.random_bool(config.slippery);
     let ego_approach = Approach::ALL[rng.random_range(0..4)];
     let ego_route = Route::ALL[pick(&config.ego_route, &mut rng)];

@@ -10,6 +10,7 @@ mod grpc;
 mod limits;
 mod plausibility;
 mod rest;
+mod rules;
 mod shutdown;
 mod tls;
 mod tracing;

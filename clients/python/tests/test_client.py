@@ -162,3 +162,32 @@ def test_tls_and_the_token_over_rest(secure_server):
     with pytest.raises(RestError) as e:
         RestClient(base, cafile=str(ca)).session(info["session_id"])
     assert (e.value.status, e.value.code) == (401, "unauthenticated")
+
+
+def test_every_rule_set_over_both_transports(server):
+    """Each rule set names the same context over gRPC and REST; the FSM on the same frames
+    goes under first come, first served and yields to the car on its right under right
+    before left (it arrives later)."""
+    request, _ = read_recording(RECORDING)
+    frames = [{"timestamp_s": float(t),
+               "ego": {"x": 1.75, "y": -10.25, "speed": 0.0, "heading": 1.5707963},
+               "objects": {"objects": [{"id": 4, "class": "vehicle", "x": 29.75 - 5.0 * t,
+                                        "y": 1.75, "vx": -5.0, "heading": 3.1415927}]}}
+              for t in range(3)]
+    grpc_client, rest = GrpcClient(server[0]), RestClient("http://" + server[1])
+    actions = {}
+    for control in ["uncontrolled", "all_way_stop", "right_before_left",
+                    "priority_north_south", "priority_east_west"]:
+        r = dict(request, planner="fsm",
+                 context=dict(request["context"], control=control, ego_approach="south"))
+        session = grpc_client.create_session(r)
+        assert session.context.control == getattr(pb, "CONTROL_" + control.upper())
+        by_grpc = [action_name(grpc_client.decide(session.session_id, f)) for f in frames]
+        info = rest.create_session(r)
+        assert info["context"]["control"] == control
+        by_rest = [rest.decide(info["session_id"], f)["action"] for f in frames]
+        assert by_grpc == by_rest, control
+        actions[control] = by_grpc[-1]
+    grpc_client.close()
+    assert actions["uncontrolled"] == "GO"
+    assert actions["right_before_left"] == "YIELD"

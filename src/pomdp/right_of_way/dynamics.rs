@@ -10,9 +10,8 @@ use super::RowAction;
 use super::model::RowModel;
 use super::state::{Agent, Other, RowState};
 use crate::intersection::zones::{CLEARED, EXITING, FAR, IN_BOX, LINE, NEAR};
-use crate::intersection::{Approach, Control, Route, tie_break};
+use crate::intersection::{Approach, Claim, Control, OrderClock, Route};
 use crate::pomdp::GroundTruth;
-use std::cmp::Ordering;
 
 /// A vehicle as the precedence rules see it.
 #[derive(Clone, Copy, Debug)]
@@ -22,16 +21,17 @@ pub(crate) struct Party<'a> {
     pub route: Route,
 }
 
-/// The step at which `a` reached or is expected to reach its line (zones count as steps).
-fn expected_arrival(a: &Agent, t: u8, control: Control) -> i32 {
+/// The step at which `a` (on `approach`) reached or is expected to reach its line (zones
+/// count as steps; on a stop-controlled arm, arrival counts once it has stopped).
+fn expected_arrival(a: &Agent, approach: Approach, t: u8, control: Control) -> f64 {
     match a.arrival {
-        Some(step) if control == Control::Uncontrolled || a.stopped_once => step as i32,
-        _ => t as i32 + a.zone.max(0) as i32,
+        Some(step) if !control.must_stop(approach) || a.stopped_once => step as f64,
+        _ => t as f64 + a.zone.max(0) as f64,
     }
 }
 
-/// Whether `x` must let `y` go first: the simulator's right of way on zones (earlier
-/// arrival first, ties by [`crate::intersection::tie_break`]).
+/// Whether `x` must let `y` go first: the session's rule set ([`Control::yields`]) on
+/// zones and steps. A vehicle in the box never yields (the model has no stop in the box).
 pub(crate) fn must_yield(model: &RowModel, t: u8, x: Party, y: Party) -> bool {
     if model
         .conflicts()
@@ -49,18 +49,22 @@ pub(crate) fn must_yield(model: &RowModel, t: u8, x: Party, y: Party) -> bool {
         _ => {}
     }
     let control = model.context.control;
-    let (ex, ey) = (
-        expected_arrival(x.agent, t, control),
-        expected_arrival(y.agent, t, control),
-    );
-    if ey > t as i32 + 4 {
-        return false;
-    }
-    match ey.cmp(&ex) {
-        Ordering::Less => true,
-        Ordering::Greater => false,
-        Ordering::Equal => tie_break(x.approach, x.route, y.approach, y.route) == Ordering::Greater,
-    }
+    let claim = |p: Party| Claim {
+        approach: p.approach,
+        route: p.route,
+        committed: p.agent.entered(),
+        arrival: expected_arrival(p.agent, p.approach, t, control),
+    };
+    // Steps are whole: arrivals in the same step tie, a step apart do not.
+    control.yields(
+        &claim(x),
+        &claim(y),
+        &OrderClock {
+            now: t as f64,
+            tie_window: 0.5,
+            horizon: 4.0,
+        },
+    )
 }
 
 /// The ego as a party.
@@ -192,7 +196,7 @@ fn other_may_go(model: &RowModel, s: &RowState, k: usize, o: &Other) -> bool {
     if o.runner {
         return true;
     }
-    if model.context.control == Control::AllWayStop && !o.agent.stopped_once {
+    if model.context.control.must_stop(model.slot_approach(k)) && !o.agent.stopped_once {
         return false;
     }
     let me = other_party(model, k, o);
@@ -340,7 +344,7 @@ pub(crate) fn settle(
         if ego_must_yield(model, s) {
             reward += r.violation;
         }
-        if model.context.control == Control::AllWayStop && !s.ego.stopped_once {
+        if model.context.control.must_stop(model.context.ego_approach) && !s.ego.stopped_once {
             reward += r.violation;
         }
     }

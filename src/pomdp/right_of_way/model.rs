@@ -513,7 +513,7 @@ impl GroundTruth<RowState, RowAction> for RowModel {
         Some(if s.ego.zone <= IN_BOX {
             RowAction::Go
         } else if s.crosswalks.iter().any(|c| *c > 0)
-            || (self.context.control == Control::AllWayStop && !s.ego.stopped_once)
+            || (self.context.control.must_stop(self.context.ego_approach) && !s.ego.stopped_once)
         {
             RowAction::Stop
         } else if ego_must_yield(self, s) || runner_threat(self, s) {
