@@ -12,10 +12,10 @@
 //! |---|---|---|
 //! | [`Control::Uncontrolled`] | the earlier arrival; within [`TIE_WINDOW`], [`tie_break`] | US Uniform Vehicle Code §11-401 |
 //! | [`Control::AllWayStop`] | the earlier arrival once stopped; within the window, [`tie_break`] | UVC §11-403, MUTCD 2B.07 |
-//! | [`Control::RightBeforeLeft`] | [`tie_break`], whatever the arrival: the vehicle from the right; a left turn yields to oncoming traffic | StVO §8(1) and §9(3), Vienna Convention art. 18 |
+//! | [`Control::RightBeforeLeft`] | [`tie_break`], whatever the arrival: the vehicle from the right; a left turn yields to oncoming traffic. With a vehicle waiting on every arm ([`Control::standoff`]), the earliest arrival | StVO §8(1) and §9(3), Vienna Convention art. 18 |
 //! | [`Control::PriorityNorthSouth`], [`Control::PriorityEastWest`] | a vehicle on the priority road; on it, a left turn yields to oncoming traffic; between the stop-controlled minor arms, the earlier stop, then [`tie_break`] | UVC §11-403(b), StVO §8(1) and Zeichen 306 |
 
-use super::{Approach, Route};
+use super::{Approach, ConflictTable, Route};
 use serde::{Deserialize, Serialize};
 use std::cmp::Ordering;
 
@@ -66,6 +66,9 @@ pub struct OrderClock {
     /// A vehicle not committed whose expected arrival is more than this ahead takes no
     /// part in the order.
     pub horizon: f64,
+    /// Right before left names no first: a vehicle waits on every arm
+    /// ([`Control::standoff`]). The earliest arrival then goes (ties by [`tie_break`]).
+    pub standoff: bool,
 }
 
 impl Control {
@@ -112,6 +115,36 @@ impl Control {
         )
     }
 
+    /// Whether the vehicles `claims` are in a standoff under this rule set: under right
+    /// before left, every vehicle not committed and within the horizon must yield to
+    /// another on a conflicting path (a vehicle on every arm, or a cycle through a left
+    /// turn's duty to oncoming traffic). The traffic codes leave it to the drivers; the
+    /// rule set resolves it by arrival, so that nobody waits forever. Never under the
+    /// others, whose arrival order has no cycle.
+    pub fn standoff(self, claims: &[Claim], clock: &OrderClock, conflicts: &ConflictTable) -> bool {
+        if self != Control::RightBeforeLeft {
+            return false;
+        }
+        let plain = OrderClock {
+            standoff: false,
+            ..*clock
+        };
+        let waiting: Vec<&Claim> = claims
+            .iter()
+            .filter(|c| !c.committed && c.arrival <= clock.now + clock.horizon)
+            .collect();
+        waiting.len() >= 2
+            && waiting.iter().enumerate().all(|(i, me)| {
+                waiting.iter().enumerate().any(|(j, other)| {
+                    i != j
+                        && conflicts
+                            .conflict(me.approach, me.route, other.approach, other.route)
+                            .is_some()
+                        && self.yields(me, other, &plain)
+                })
+            })
+    }
+
     /// Whether `me` must let `other` go first, their paths conflicting: a committed
     /// vehicle goes first; one expected beyond the clock's horizon takes no part; then the
     /// rule set decides (see the module's table).
@@ -135,6 +168,7 @@ impl Control {
         };
         let order = match self {
             Control::Uncontrolled | Control::AllWayStop => by_arrival(),
+            Control::RightBeforeLeft if clock.standoff => by_arrival(),
             Control::RightBeforeLeft => {
                 tie_break(me.approach, me.route, other.approach, other.route)
             }
@@ -240,6 +274,7 @@ mod tests {
             now: 0.0,
             tie_window: TIE_WINDOW,
             horizon: 4.0,
+            standoff: false,
         };
         for (name, me, other, want) in cases {
             assert_eq!(
@@ -685,6 +720,55 @@ mod tests {
             ],
         );
         assert!(cases >= 20, "{cases} cases");
+    }
+
+    #[test]
+    fn a_right_before_left_standoff_goes_by_arrival() {
+        let clock = OrderClock {
+            now: 0.0,
+            tie_window: TIE_WINDOW,
+            horizon: 4.0,
+            standoff: false,
+        };
+        let rbl = Control::RightBeforeLeft;
+        let arms = |arrivals: [f64; 4]| -> Vec<Claim> {
+            Approach::ALL
+                .iter()
+                .zip(arrivals)
+                .map(|(a, t)| at(*a, Straight, t))
+                .collect()
+        };
+        let table = ConflictTable::new(&crate::intersection::Layout::default());
+        let standoff =
+            |control: Control, claims: &[Claim]| control.standoff(claims, &clock, &table);
+        assert!(standoff(rbl, &arms([0.0, 1.0, 2.0, 3.0])));
+        let mut three = arms([0.0, 1.0, 2.0, 3.0]);
+        three.pop();
+        assert!(!standoff(rbl, &three), "an arm empty");
+        assert!(
+            !standoff(rbl, &arms([0.0, 1.0, 2.0, 6.0])),
+            "one beyond the horizon"
+        );
+        let mut one_in = arms([0.0, 1.0, 2.0, 3.0]);
+        one_in[2].committed = true;
+        assert!(!standoff(rbl, &one_in), "one already in the junction");
+        for other in [
+            Control::Uncontrolled,
+            Control::AllWayStop,
+            Control::PriorityEastWest,
+        ] {
+            assert!(!standoff(other, &arms([0.0; 4])), "{other:?}");
+        }
+        // In a standoff the earlier arrival goes, ties to the right.
+        let stand = OrderClock {
+            standoff: true,
+            ..clock
+        };
+        let yields = |me, other| rbl.yields(&me, &other, &stand);
+        assert!(!yields(at(South, Straight, 0.0), at(East, Straight, 2.0)));
+        assert!(yields(at(South, Straight, 0.0), at(West, Straight, -2.0)));
+        assert!(yields(at(South, Straight, 0.0), at(East, Straight, 0.5)));
+        assert!(!yields(at(South, Straight, 0.0), at(West, Straight, 0.5)));
     }
 
     #[test]

@@ -24,7 +24,7 @@ use super::{
 };
 use crate::belief::Belief;
 use crate::intersection::zones::{EXITING, IN_BOX};
-use crate::intersection::{Claim, Intent, OrderClock, Route};
+use crate::intersection::{Claim, Control, Intent, OrderClock, Route};
 use crate::pomdp::right_of_way::{
     CrosswalkView, Cue, Order, RowAction, RowModel, RowObservation, RowState, VEHICLE_SLOTS,
     VehicleView,
@@ -112,14 +112,33 @@ fn has_precedence(model: &RowModel, obs: &RowObservation, k: usize) -> bool {
         committed,
         arrival,
     };
-    model.context.control.yields(
+    let mut clock = OrderClock {
+        now: 0.0,
+        tie_window: 0.5,
+        horizon: 4.0,
+        standoff: false,
+    };
+    let control = model.context.control;
+    if control == Control::RightBeforeLeft {
+        // Everyone seen and the ego, by the zones left to their lines.
+        let mut waiting = vec![claim(ea, er, false, obs.ego.zone.max(0) as f64)];
+        for (j, view) in obs.vehicles.iter().enumerate() {
+            if let VehicleView::Seen { zone, cue, .. } = *view {
+                let committed = zone <= IN_BOX;
+                waiting.push(claim(
+                    model.slot_approach(j),
+                    route_of(cue),
+                    committed,
+                    zone as f64,
+                ));
+            }
+        }
+        clock.standoff = control.standoff(&waiting, &clock, model.conflicts());
+    }
+    control.yields(
         &claim(ea, er, false, ego_arrival),
         &claim(va, vr, zone == IN_BOX, other_arrival),
-        &OrderClock {
-            now: 0.0,
-            tie_window: 0.5,
-            horizon: 4.0,
-        },
+        &clock,
     )
 }
 

@@ -69,15 +69,22 @@ pub fn must_yield_to(world: &World, i: usize, j: usize) -> bool {
         committed: committed(world, v),
         arrival: expected_arrival(v, world.time, world.control),
     };
-    world.control.yields(
-        &claim(a),
-        &claim(b),
-        &OrderClock {
-            now: world.time,
-            tie_window: TIE_WINDOW,
-            horizon: ORDER_HORIZON,
-        },
-    )
+    let mut clock = OrderClock {
+        now: world.time,
+        tie_window: TIE_WINDOW,
+        horizon: ORDER_HORIZON,
+        standoff: false,
+    };
+    if world.control == Control::RightBeforeLeft {
+        let waiting: Vec<Claim> = world
+            .vehicles
+            .iter()
+            .filter(|v| !v.cleared())
+            .map(claim)
+            .collect();
+        clock.standoff = world.control.standoff(&waiting, &clock, &world.conflicts);
+    }
+    world.control.yields(&claim(a), &claim(b), &clock)
 }
 
 /// Whether a pedestrian is on, or about to step onto, a crosswalk that vehicle `i` has
@@ -197,5 +204,41 @@ mod tests {
             vec![at_line(0, Approach::South, Route::Straight, 1.0), late],
         );
         assert!(must_yield_to(&w, 0, 1));
+    }
+
+    #[test]
+    fn right_before_left_breaks_a_four_way_standoff_by_arrival() {
+        use Approach::*;
+        // Three arms waiting: the one with nobody on its right goes (the north, whose
+        // right is the west), whoever came first.
+        let three = world(
+            Control::RightBeforeLeft,
+            vec![
+                at_line(0, South, Route::Straight, 1.0),
+                at_line(1, East, Route::Straight, 2.0),
+                at_line(2, North, Route::Straight, 4.0),
+            ],
+        );
+        let free: Vec<bool> = (0..3).map(|i| may_proceed(&three, i)).collect();
+        assert_eq!(free, [false, false, true]);
+        // A vehicle on every arm: each has someone on its right, so the earliest goes.
+        let four = world(
+            Control::RightBeforeLeft,
+            vec![
+                at_line(0, South, Route::Straight, 2.0),
+                at_line(1, East, Route::Straight, 0.5),
+                at_line(2, North, Route::Straight, 4.0),
+                at_line(3, West, Route::Straight, 3.0),
+            ],
+        );
+        let free: Vec<bool> = (0..4).map(|i| may_proceed(&four, i)).collect();
+        assert_eq!(free, [false, true, false, false]);
+        // First come, first served has no standoff to break: the same order.
+        let fcfs = World {
+            control: Control::Uncontrolled,
+            ..four.clone()
+        };
+        let free: Vec<bool> = (0..4).map(|i| may_proceed(&fcfs, i)).collect();
+        assert_eq!(free, [false, true, false, false]);
     }
 }

@@ -32,7 +32,7 @@ fn expected_arrival(a: &Agent, approach: Approach, t: u8, control: Control) -> f
 
 /// Whether `x` must let `y` go first: the session's rule set ([`Control::yields`]) on
 /// zones and steps. A vehicle in the box never yields (the model has no stop in the box).
-pub(crate) fn must_yield(model: &RowModel, t: u8, x: Party, y: Party) -> bool {
+pub(crate) fn must_yield(model: &RowModel, s: &RowState, x: Party, y: Party) -> bool {
     if model
         .conflicts()
         .conflict(x.approach, x.route, y.approach, y.route)
@@ -48,7 +48,7 @@ pub(crate) fn must_yield(model: &RowModel, t: u8, x: Party, y: Party) -> bool {
         (false, true) => return true,
         _ => {}
     }
-    let control = model.context.control;
+    let (control, t) = (model.context.control, s.t);
     let claim = |p: Party| Claim {
         approach: p.approach,
         route: p.route,
@@ -56,15 +56,20 @@ pub(crate) fn must_yield(model: &RowModel, t: u8, x: Party, y: Party) -> bool {
         arrival: expected_arrival(p.agent, p.approach, t, control),
     };
     // Steps are whole: arrivals in the same step tie, a step apart do not.
-    control.yields(
-        &claim(x),
-        &claim(y),
-        &OrderClock {
-            now: t as f64,
-            tie_window: 0.5,
-            horizon: 4.0,
-        },
-    )
+    let mut clock = OrderClock {
+        now: t as f64,
+        tie_window: 0.5,
+        horizon: 4.0,
+        standoff: false,
+    };
+    if control == Control::RightBeforeLeft {
+        let waiting: Vec<Claim> = std::iter::once(ego_party(model, s))
+            .chain(s.active_others().map(|(k, o)| other_party(model, k, o)))
+            .map(claim)
+            .collect();
+        clock.standoff = control.standoff(&waiting, &clock, model.conflicts());
+    }
+    control.yields(&claim(x), &claim(y), &clock)
 }
 
 /// The ego as a party.
@@ -89,7 +94,7 @@ pub(crate) fn other_party<'a>(model: &RowModel, k: usize, o: &'a Other) -> Party
 pub(crate) fn ego_must_yield(model: &RowModel, s: &RowState) -> bool {
     let ego = ego_party(model, s);
     s.active_others()
-        .any(|(k, o)| must_yield(model, s.t, ego, other_party(model, k, o)))
+        .any(|(k, o)| must_yield(model, s, ego, other_party(model, k, o)))
 }
 
 /// Whether a stop-runner on a conflicting path will reach the intersection about when the
@@ -200,11 +205,11 @@ fn other_may_go(model: &RowModel, s: &RowState, k: usize, o: &Other) -> bool {
         return false;
     }
     let me = other_party(model, k, o);
-    if must_yield(model, s.t, me, ego_party(model, s)) {
+    if must_yield(model, s, me, ego_party(model, s)) {
         return false;
     }
     !s.active_others()
-        .any(|(j, other)| j != k && must_yield(model, s.t, me, other_party(model, j, other)))
+        .any(|(j, other)| j != k && must_yield(model, s, me, other_party(model, j, other)))
 }
 
 /// The possible next states of slot `k` (a vehicle, or an empty approach where one may

@@ -271,7 +271,7 @@ impl RowModel {
         let o = s.others[k].filter(|o| !o.agent.cleared())?;
         let yields = !o.runner
             && !o.agent.entered()
-            && must_yield(self, s.t, other_party(self, k, &o), ego_party(self, s));
+            && must_yield(self, s, other_party(self, k, &o), ego_party(self, s));
         Some(if yields {
             Intent::Yield
         } else {
