@@ -72,13 +72,12 @@ impl TrackMemory {
     /// that one noisy frame at a high frame rate does not stop, start or brake it (at 1 Hz
     /// no earlier frame is that recent).
     fn smoothed_speed(&self, t: f64) -> f64 {
-        let recent: Vec<f64> = self
+        let (sum, n) = self
             .speeds
             .iter()
             .filter(|(seen, _)| *seen <= t + 1e-9 && t - seen < MOTION_WINDOW_S)
-            .map(|(_, v)| *v)
-            .collect();
-        recent.iter().sum::<f64>() / recent.len().max(1) as f64
+            .fold((0.0, 0usize), |(sum, n), (_, v)| (sum + v, n + 1));
+        sum / n.max(1) as f64
     }
 }
 

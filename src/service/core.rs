@@ -146,19 +146,13 @@ impl DecisionService {
         let cache = Arc::new(QmdpCache::default());
         let warming = Arc::new(std::sync::atomic::AtomicUsize::new(0));
         if config.warm_up {
-            // Every rule set; a priority road looks different from its major and its minor
-            // arms, so both are solved there. Readiness waits for the paper's two rule sets
-            // (the pool takes jobs in order); the others are solved behind them, and a
-            // session that needs one first solves it itself.
-            let contexts = Control::ALL.into_iter().flat_map(|control| {
-                let arms: &[Approach] = if control.is_symmetric() {
-                    &[Approach::South]
-                } else {
-                    &[Approach::South, Approach::East]
-                };
-                arms.iter()
-                    .flat_map(move |arm| Route::ALL.map(|route| (control, *arm, route)))
-            });
+            // The paper's two rule sets, which readiness waits for. The others are solved
+            // when a session first needs one, in its creation job on the pool (about a
+            // second, once per context): solving all 21 here would hold the pool for
+            // about 16 s after readiness, in front of the first live decisions.
+            let contexts = [Control::Uncontrolled, Control::AllWayStop]
+                .into_iter()
+                .flat_map(|control| Route::ALL.map(|route| (control, Approach::South, route)));
             for (control, ego_approach, route) in contexts {
                 let model = RowModel::with_conflicts(
                     RowContext {
@@ -171,13 +165,12 @@ impl DecisionService {
                 );
                 let (cache, warming) = (cache.clone(), warming.clone());
                 let qmdp = defaults.planners.qmdp.clone();
-                let awaited = matches!(control, Control::Uncontrolled | Control::AllWayStop);
-                warming.fetch_add(awaited as usize, Ordering::SeqCst);
+                warming.fetch_add(1, Ordering::SeqCst);
                 pool.spawn(move || {
                     if let Err(e) = cache.get(&model, &qmdp) {
                         tracing::error!(error = %e, "QMDP warm-up failed");
                     }
-                    warming.fetch_sub(awaited as usize, Ordering::SeqCst);
+                    warming.fetch_sub(1, Ordering::SeqCst);
                 });
             }
         }

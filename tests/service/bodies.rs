@@ -136,14 +136,7 @@ async fn every_class_and_body_is_accepted_and_bad_ones_are_named() {
         reference: pb::EgoReference::RearAxle as i32,
         rear_overhang: 1.1,
     });
-    let id = c
-        .create_session(request)
-        .await
-        .unwrap()
-        .into_inner()
-        .session
-        .unwrap()
-        .session_id;
+    let id = common::open_with(&mut c, request).await;
     let mut f = frame(1.0);
     let objects = &mut f.objects.as_mut().unwrap().objects;
     let template = objects[0].clone();
@@ -165,26 +158,11 @@ async fn every_class_and_body_is_accepted_and_bad_ones_are_named() {
             ..template.clone()
         });
     }
-    let d = c
-        .decide(pb::DecideRequest {
-            session_id: id.clone(),
-            frame: Some(f),
-        })
-        .await
-        .unwrap()
-        .into_inner()
-        .decision
-        .unwrap();
+    let d = common::decide(&mut c, &id, f).await.unwrap();
     assert_eq!(d.frame_index, 0);
     let mut bad = frame(2.0);
     bad.objects.as_mut().unwrap().objects[0].length = Some(-4.5);
-    let e = c
-        .decide(pb::DecideRequest {
-            session_id: id,
-            frame: Some(bad),
-        })
-        .await
-        .unwrap_err();
+    let e = common::decide(&mut c, &id, bad).await.unwrap_err();
     assert_eq!(e.code(), tonic::Code::InvalidArgument);
     assert!(
         e.message().contains("objects.objects[0].length"),

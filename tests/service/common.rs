@@ -91,8 +91,37 @@ pub fn frame(t: f64) -> pb::Frame {
 
 /// Opens a session over gRPC and returns its id.
 pub async fn open(client: &mut DecisionServiceClient<Channel>, planner: PlannerKind) -> String {
+    open_with(
+        client,
+        rowguard::service::grpc::create_session_to(&create(planner)),
+    )
+    .await
+}
+
+/// Decides `frame` in session `id` over gRPC: the decision, or the call's status.
+pub async fn decide(
+    client: &mut DecisionServiceClient<Channel>,
+    id: &str,
+    frame: pb::Frame,
+) -> Result<pb::Decision, tonic::Status> {
+    Ok(client
+        .decide(pb::DecideRequest {
+            session_id: id.to_string(),
+            frame: Some(frame),
+        })
+        .await?
+        .into_inner()
+        .decision
+        .expect("a decision"))
+}
+
+/// Opens the session `request` describes over gRPC and returns its id.
+pub async fn open_with(
+    client: &mut DecisionServiceClient<Channel>,
+    request: pb::CreateSessionRequest,
+) -> String {
     client
-        .create_session(rowguard::service::grpc::create_session_to(&create(planner)))
+        .create_session(request)
         .await
         .expect("created")
         .into_inner()

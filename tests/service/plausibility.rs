@@ -50,15 +50,9 @@ async fn implausible_frames_are_degraded_over_grpc() {
     for (name, bad, reason) in implausible(4.0) {
         let id = open(&mut c, PlannerKind::Qmdp).await;
         let mut decide = async |f: pb::Frame| {
-            c.decide(pb::DecideRequest {
-                session_id: id.clone(),
-                frame: Some(f),
-            })
-            .await
-            .expect("a valid frame is answered")
-            .into_inner()
-            .decision
-            .expect("a decision")
+            common::decide(&mut c, &id, f)
+                .await
+                .expect("a valid frame is answered")
         };
         for k in 0..4 {
             t = k as f64;

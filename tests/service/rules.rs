@@ -87,14 +87,7 @@ async fn action_over_grpc(
     let context = request.context.as_mut().unwrap();
     context.control = control as i32;
     context.ego_approach = ego_approach as i32;
-    let id = c
-        .create_session(request)
-        .await
-        .unwrap()
-        .into_inner()
-        .session
-        .unwrap()
-        .session_id;
+    let id = common::open_with(&mut c, request).await;
     // Stopped bodies, fronts 0.5 m short of their lines (7.5 m out; cars 4.5 m long).
     let ego = match ego_approach {
         pb::Approach::South => (1.75, -10.25, FRAC_PI_2),
@@ -111,16 +104,7 @@ async fn action_over_grpc(
         });
         let o = &mut f.objects.as_mut().unwrap().objects[0];
         (o.x, o.y, o.heading, o.vx, o.vy) = (other.0, other.1, other.2, 0.0, 0.0);
-        let d = c
-            .decide(pb::DecideRequest {
-                session_id: id.clone(),
-                frame: Some(f),
-            })
-            .await
-            .unwrap()
-            .into_inner()
-            .decision
-            .unwrap();
+        let d = common::decide(&mut c, &id, f).await.unwrap();
         action = pb::Action::try_from(d.action).unwrap();
     }
     action

@@ -21,18 +21,51 @@ pub(crate) struct Party<'a> {
     pub route: Route,
 }
 
-/// The step at which `a` (on `approach`) reached or is expected to reach its line (zones
-/// count as steps; on a stop-controlled arm, arrival counts once it has stopped).
-fn expected_arrival(a: &Agent, approach: Approach, t: u8, control: Control) -> f64 {
+/// The step at which `a` (on `approach`) reached or is expected to reach its line at step
+/// `now` (zones count as steps; on a stop-controlled arm, arrival counts once it has
+/// stopped).
+fn expected_arrival(a: &Agent, approach: Approach, now: f64, control: Control) -> f64 {
     match a.arrival {
         Some(step) if !control.must_stop(approach) || a.stopped_once => step as f64,
-        _ => t as f64 + a.zone.max(0) as f64,
+        _ => now + a.zone.max(0) as f64,
     }
 }
 
+/// A party as the rule set reads it at step `now`.
+fn claim(p: Party, now: f64, control: Control) -> Claim {
+    Claim {
+        approach: p.approach,
+        route: p.route,
+        committed: p.agent.entered(),
+        arrival: expected_arrival(p.agent, p.approach, now, control),
+    }
+}
+
+/// The order's clock in state `s`, once for every pair the state's precedence compares:
+/// steps are whole (arrivals in the same step tie, a step apart do not), and under right
+/// before left whether the state's vehicles are in a standoff.
+pub(crate) fn order_clock(model: &RowModel, s: &RowState) -> OrderClock {
+    let control = model.context.control;
+    let mut clock = OrderClock {
+        now: s.t as f64,
+        tie_window: 0.5,
+        horizon: 4.0,
+        standoff: false,
+    };
+    if control == Control::RightBeforeLeft {
+        let waiting: Vec<Claim> = std::iter::once(ego_party(model, s))
+            .chain(s.active_others().map(|(k, o)| other_party(model, k, o)))
+            .map(|p| claim(p, clock.now, control))
+            .collect();
+        clock.standoff = control.standoff(&waiting, &clock, model.conflicts());
+    }
+    clock
+}
+
 /// Whether `x` must let `y` go first: the session's rule set ([`Control::yields`]) on
-/// zones and steps. A vehicle in the box never yields (the model has no stop in the box).
-pub(crate) fn must_yield(model: &RowModel, s: &RowState, x: Party, y: Party) -> bool {
+/// zones and steps, on the state's [`order_clock`]. A vehicle in the box never yields (the
+/// model has no stop in the box).
+pub(crate) fn must_yield(model: &RowModel, clock: &OrderClock, x: Party, y: Party) -> bool {
     if model
         .conflicts()
         .conflict(x.approach, x.route, y.approach, y.route)
@@ -48,28 +81,12 @@ pub(crate) fn must_yield(model: &RowModel, s: &RowState, x: Party, y: Party) -> 
         (false, true) => return true,
         _ => {}
     }
-    let (control, t) = (model.context.control, s.t);
-    let claim = |p: Party| Claim {
-        approach: p.approach,
-        route: p.route,
-        committed: p.agent.entered(),
-        arrival: expected_arrival(p.agent, p.approach, t, control),
-    };
-    // Steps are whole: arrivals in the same step tie, a step apart do not.
-    let mut clock = OrderClock {
-        now: t as f64,
-        tie_window: 0.5,
-        horizon: 4.0,
-        standoff: false,
-    };
-    if control == Control::RightBeforeLeft {
-        let waiting: Vec<Claim> = std::iter::once(ego_party(model, s))
-            .chain(s.active_others().map(|(k, o)| other_party(model, k, o)))
-            .map(claim)
-            .collect();
-        clock.standoff = control.standoff(&waiting, &clock, model.conflicts());
-    }
-    control.yields(&claim(x), &claim(y), &clock)
+    let control = model.context.control;
+    control.yields(
+        &claim(x, clock.now, control),
+        &claim(y, clock.now, control),
+        clock,
+    )
 }
 
 /// The ego as a party.
@@ -92,9 +109,9 @@ pub(crate) fn other_party<'a>(model: &RowModel, k: usize, o: &'a Other) -> Party
 
 /// Whether the ego must yield to someone in `s`.
 pub(crate) fn ego_must_yield(model: &RowModel, s: &RowState) -> bool {
-    let ego = ego_party(model, s);
+    let (ego, clock) = (ego_party(model, s), order_clock(model, s));
     s.active_others()
-        .any(|(k, o)| must_yield(model, s, ego, other_party(model, k, o)))
+        .any(|(k, o)| must_yield(model, &clock, ego, other_party(model, k, o)))
 }
 
 /// Whether a stop-runner on a conflicting path will reach the intersection about when the
@@ -204,12 +221,12 @@ fn other_may_go(model: &RowModel, s: &RowState, k: usize, o: &Other) -> bool {
     if model.context.control.must_stop(model.slot_approach(k)) && !o.agent.stopped_once {
         return false;
     }
-    let me = other_party(model, k, o);
-    if must_yield(model, s, me, ego_party(model, s)) {
+    let (me, clock) = (other_party(model, k, o), order_clock(model, s));
+    if must_yield(model, &clock, me, ego_party(model, s)) {
         return false;
     }
     !s.active_others()
-        .any(|(j, other)| j != k && must_yield(model, s, me, other_party(model, j, other)))
+        .any(|(j, other)| j != k && must_yield(model, &clock, me, other_party(model, j, other)))
 }
 
 /// The possible next states of slot `k` (a vehicle, or an empty approach where one may

@@ -3,8 +3,8 @@
 
 use super::RowAction;
 use super::dynamics::{
-    crosswalk_outcomes, ego_must_yield, ego_outcomes, ego_party, must_yield, other_outcomes,
-    other_party, runner_threat, settle,
+    crosswalk_outcomes, ego_must_yield, ego_outcomes, ego_party, must_yield, order_clock,
+    other_outcomes, other_party, runner_threat, settle,
 };
 use super::observation::{CrosswalkView, Cue, RowObservation, VehicleView, likelihood};
 use super::state::{Agent, Other, RowState, VEHICLE_SLOTS};
@@ -271,7 +271,12 @@ impl RowModel {
         let o = s.others[k].filter(|o| !o.agent.cleared())?;
         let yields = !o.runner
             && !o.agent.entered()
-            && must_yield(self, s, other_party(self, k, &o), ego_party(self, s));
+            && must_yield(
+                self,
+                &order_clock(self, s),
+                other_party(self, k, &o),
+                ego_party(self, s),
+            );
         Some(if yields {
             Intent::Yield
         } else {
