@@ -78,6 +78,21 @@ enum Command {
         #[arg(long, value_name = "PATH")]
         json: Option<PathBuf>,
     },
+    /// Check a junction description (the `junction` of a session's context, as JSON):
+    /// print each arm's geometry as the service reads it, and draw it with `--svg`.
+    /// Exits 2, naming the field, if the description is refused.
+    Junction {
+        /// The description, a JSON file (`-`: standard input); default: the built-in
+        /// junction.
+        #[arg(value_name = "FILE")]
+        file: Option<PathBuf>,
+        /// Draw the junction (roads, box, crosswalks, stop lines, every path) to this SVG.
+        #[arg(long, value_name = "PATH")]
+        svg: Option<PathBuf>,
+        /// The drawing's title.
+        #[arg(long, default_value = "junction")]
+        title: String,
+    },
     /// Record one scenario of a suite as JSON lines: the session request, then one frame
     /// per decision interval (the world driven by the oracle), for clients to replay.
     Record {
@@ -113,6 +128,71 @@ fn run_fusion_report(
     if let Some(path) = json {
         std::fs::write(&path, serde_json::to_string_pretty(&report)? + "\n")
             .with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn run_junction(file: Option<PathBuf>, svg: Option<PathBuf>, title: &str) -> Result<ExitCode> {
+    use rowguard::intersection::{JunctionSpec, Layout, Route, junction_svg};
+    use std::io::Read;
+    let text = match &file {
+        None => "{}".to_string(),
+        Some(p) if p.as_os_str() == "-" => {
+            let mut s = String::new();
+            std::io::stdin().read_to_string(&mut s)?;
+            s
+        }
+        Some(p) => {
+            std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?
+        }
+    };
+    let spec: JunctionSpec = match serde_json::from_str(&text) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("junction: {e}");
+            return Ok(ExitCode::from(2));
+        }
+    };
+    let layout = match Layout::new(&spec) {
+        Ok(l) => l,
+        Err(e) => {
+            eprintln!("junction.{e}");
+            return Ok(ExitCode::from(2));
+        }
+    };
+    say!("{layout}");
+    say!(
+        "| arm | heading | lanes in × width | lanes out × width | box edge | crosswalk | stop line | sign | routes |"
+    );
+    say!("|---|---|---|---|---|---|---|---|---|");
+    for arm in layout.arms() {
+        let routes: Vec<String> = Route::ALL
+            .iter()
+            .filter(|r| layout.has_route(arm.approach, **r))
+            .map(|r| format!("{r:?}").to_lowercase())
+            .collect();
+        say!(
+            "| {:?} | {:.1}° | {} × {} m | {} × {} m | {:.2} m | {} | {:.2} m | {} | {} |",
+            arm.approach,
+            arm.out.1.atan2(arm.out.0).to_degrees().rem_euclid(360.0),
+            arm.lanes_in,
+            arm.lane_width_in,
+            arm.lanes_out,
+            arm.lane_width_out,
+            arm.box_edge,
+            arm.crosswalk
+                .map_or("none".to_string(), |(a, b)| format!("{a:.2}–{b:.2} m")),
+            arm.stop_line,
+            arm.control
+                .map_or("the rule set's".to_string(), |c| format!("{c:?}")
+                    .to_lowercase()),
+            routes.join(", ")
+        );
+    }
+    if let Some(path) = svg {
+        std::fs::write(&path, junction_svg(&layout, title))
+            .with_context(|| format!("writing {}", path.display()))?;
+        say!("drawn to {}", path.display());
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -505,6 +585,7 @@ fn run() -> Result<ExitCode> {
             scenarios,
             json,
         } => run_fusion_report(seed, scenarios, json),
+        Command::Junction { file, svg, title } => run_junction(file, svg, &title),
         Command::Record {
             seed,
             scenario,

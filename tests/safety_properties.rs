@@ -128,6 +128,7 @@ proptest! {
                 ego_approach: Approach::South,
                 ego_route: Route::Straight,
                 ego_vehicle: Default::default(),
+                junction: Default::default(),
             },
         })).unwrap();
         let id = session.session_id;

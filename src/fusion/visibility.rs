@@ -93,6 +93,7 @@ impl OcclusionReasoner {
     pub fn new(layout: &Layout) -> Self {
         let lanes = Approach::ALL
             .iter()
+            .filter(|a| layout.has(**a))
             .map(|a| {
                 let path = Path::new(layout, *a, Route::Straight);
                 (
@@ -103,19 +104,18 @@ impl OcclusionReasoner {
                 )
             })
             .collect();
-        let (near, far) = layout.crosswalk_band();
-        let half = layout.lane_width + 1.0;
-        let crosswalks = Approach::ALL
-            .iter()
-            .map(|a| {
-                let (ox, oy) = a.outward();
-                let mut pts = vec![(ox * (near + far) / 2.0, oy * (near + far) / 2.0)];
+        let crosswalks = layout
+            .arms()
+            .filter_map(|arm| {
+                let (near, far) = arm.crosswalk?;
+                let (lo, hi) = arm.crossing_span();
+                let mut pts = vec![arm.point((near + far) / 2.0, (lo + hi) / 2.0)];
                 for along in [near, far] {
-                    for across in [-half + 0.3, half - 0.3] {
-                        pts.push((ox * along - oy * across, oy * along + ox * across));
+                    for across in [lo + 0.3, hi - 0.3] {
+                        pts.push(arm.point(along, across));
                     }
                 }
-                (*a, pts)
+                Some((arm.approach, pts))
             })
             .collect();
         OcclusionReasoner {
@@ -180,7 +180,7 @@ mod tests {
         // The ego 10 m south of its line, facing north.
         let pose = VehiclePose {
             x: 1.75,
-            y: -layout.stop_line() - 10.0,
+            y: -layout.arm(Approach::South).stop_line - 10.0,
             heading: std::f64::consts::FRAC_PI_2,
         };
         let points = open_ground();

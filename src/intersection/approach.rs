@@ -1,7 +1,8 @@
 //! The approaches (arms) of the intersection and the routes through it.
 //!
-//! The frame has its origin at the centre of the intersection, `x` east and `y` north;
-//! each approach is named by where its traffic comes from.
+//! Each approach is named by where its traffic comes from, and fills one of four slots
+//! clockwise (north, east, south, west); where its arm really points is the layout's
+//! ([`crate::intersection::Layout`]).
 
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
@@ -46,8 +47,7 @@ impl Approach {
         self.rotated(2)
     }
 
-    /// The road on the right of a driver arriving from this approach (traffic keeps
-    /// right, so this is the road whose traffic has priority on a tie).
+    /// The road on the right of a driver arriving from this approach.
     pub fn right_hand(self) -> Approach {
         // A driver from the north heads south; their right is the west.
         self.rotated(3)
@@ -56,16 +56,6 @@ impl Approach {
     /// The road on the left of a driver arriving from this approach.
     pub fn left_hand(self) -> Approach {
         self.rotated(1)
-    }
-
-    /// Unit vector pointing from the centre out along this road.
-    pub fn outward(self) -> (f64, f64) {
-        match self {
-            Approach::North => (0.0, 1.0),
-            Approach::East => (1.0, 0.0),
-            Approach::South => (0.0, -1.0),
-            Approach::West => (-1.0, 0.0),
-        }
     }
 }
 

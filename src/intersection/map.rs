@@ -32,11 +32,6 @@ pub enum Location {
 #[derive(Clone, Debug)]
 pub struct IntersectionMap {
     layout: Layout,
-    /// How far from the centre the rear of a road user on an outbound lane must be for it
-    /// to have cleared.
-    cleared_at: f64,
-    /// Length of a crosswalk across its road.
-    crossing_length: f64,
 }
 
 impl IntersectionMap {
@@ -44,36 +39,40 @@ impl IntersectionMap {
     pub fn new(layout: &Layout) -> Self {
         IntersectionMap {
             layout: layout.clone(),
-            cleared_at: layout.cleared_distance(),
-            crossing_length: layout.crossing_length(),
         }
     }
 
-    fn along_and_across(p: (f64, f64), road: Approach) -> (f64, f64) {
-        let (ox, oy) = road.outward();
-        // Across: positive on the inbound lane (right of inbound traffic).
-        (p.0 * ox + p.1 * oy, p.0 * -oy + p.1 * ox)
+    /// The layout it maps.
+    pub fn layout(&self) -> &Layout {
+        &self.layout
     }
 
-    /// Where `p` lies.
+    /// Where `p` lies: in the box; else on the first arm (clockwise from north) whose
+    /// road it is on past the box's edge, inbound or outbound by its side of the arm; else
+    /// off the map.
     pub fn locate(&self, p: (f64, f64)) -> Location {
-        let h = self.layout.half_box();
-        let w = self.layout.lane_width;
-        if p.0.abs() <= h && p.1.abs() <= h {
+        if self.layout.in_box(p) {
             return Location::Box;
         }
-        for road in Approach::ALL {
-            let (d, across) = Self::along_and_across(p, road);
-            if d <= h || across.abs() > w + 1.0 {
+        for arm in self.layout.arms() {
+            let d = arm.along(p);
+            let across = arm.across(p);
+            if d <= arm.box_edge
+                || across > arm.inbound_width() + 1.0
+                || across < -(arm.outbound_width() + 1.0)
+            {
                 continue;
             }
             return if across >= 0.0 {
                 Location::Inbound {
-                    approach: road,
-                    s: self.layout.stop_line() - d,
+                    approach: arm.approach,
+                    s: arm.stop_line - d,
                 }
             } else {
-                Location::Outbound { road, d }
+                Location::Outbound {
+                    road: arm.approach,
+                    d,
+                }
             };
         }
         Location::Off
@@ -109,8 +108,8 @@ impl IntersectionMap {
         Some(match (front, at) {
             (Location::Inbound { s, .. }, _) => approach_zone(s),
             (Location::Box, _) => IN_BOX,
-            (Location::Outbound { .. }, Location::Outbound { d, .. })
-                if d - behind >= self.cleared_at =>
+            (Location::Outbound { .. }, Location::Outbound { d, road })
+                if d - behind >= self.layout.arm(road).cleared_distance() =>
             {
                 CLEARED
             }
@@ -121,8 +120,12 @@ impl IntersectionMap {
 
     /// Whether a pedestrian at `p` is on the crosswalk of `road`.
     pub fn on_crosswalk(&self, p: (f64, f64), road: Approach) -> bool {
-        let (near, far) = self.layout.crosswalk_band();
-        let (d, across) = Self::along_and_across(p, road);
-        (near..=far).contains(&d) && across.abs() < self.crossing_length / 2.0 - 0.05
+        let arm = self.layout.arm(road);
+        let Some((near, far)) = arm.crosswalk.filter(|_| arm.present) else {
+            return false;
+        };
+        let (lo, hi) = arm.crossing_span();
+        let across = arm.across(p);
+        (near..=far).contains(&arm.along(p)) && across > lo + 0.05 && across < hi - 0.05
     }
 }

@@ -6,6 +6,7 @@
 //! junction from here.
 
 mod approach;
+mod figure;
 mod intent;
 mod layout;
 mod map;
@@ -14,9 +15,13 @@ mod rules;
 pub mod zones;
 
 pub use approach::{Approach, Route};
+pub use figure::junction_svg;
 pub use intent::Intent;
-pub use layout::{CLEAR_MARGIN, EXIT_MARGIN, Layout};
+pub use layout::{
+    Arm, ArmControl, ArmSpec, CLEAR_MARGIN, EXIT_MARGIN, JunctionSpec, Layout, LayoutError,
+    MapFrame, TrafficSide,
+};
 pub use map::{IntersectionMap, Location};
 pub use paths::{CONFLICT_DISTANCE, ConflictPoint, ConflictTable, Path, STEP, conflict};
-pub use rules::{Claim, Control, OrderClock, TIE_WINDOW, tie_break};
+pub use rules::{Claim, Control, OrderClock, TIE_WINDOW, tie_break, tie_break_on};
 pub use zones::{ARRIVAL_ZONE, STOPPED_SPEED, zone_of};

@@ -1,13 +1,17 @@
-//! The paths vehicles follow through the intersection, and which paths conflict.
+//! The paths vehicles follow through the junction, and which paths conflict.
 //!
-//! The frame has its origin at the centre of a four-way intersection, `x` east and `y`
-//! north; traffic keeps right. Each road has one lane in and one lane out, `lane_width`
-//! wide, so the box is `2·lane_width` square. On each approach a crosswalk lies between the
-//! stop line and the box. A vehicle's path is a polyline parameterised by arc length `s`:
-//! `s = 0` at its stop line, negative before it; the path runs through the box to the end
-//! of the exit crosswalk.
+//! A vehicle's path is a polyline parameterised by arc length `s`: `s = 0` at its stop
+//! line, negative before it (where it runs straight back up its lane). From the line it
+//! runs along its inbound lane to the box's edge, through the box to its exit lane, and
+//! along that past the exit crosswalk. Inside the box the path is a straight line where
+//! the lanes line up, else a straight stretch and a circular arc tangent to both lanes
+//! (a quarter circle at a right-angled junction), else a cubic curve.
+//!
+//! With several lanes, a far-side turn (left under right-hand traffic) keeps to the lane
+//! next to the centre line, a near-side turn to the kerb lane, and straight traffic to the
+//! middle lane (rounding towards the centre line); each leaves by the matching lane.
 
-use super::{Approach, Layout, Route};
+use super::{Approach, Layout, Route, TrafficSide};
 
 /// A path through the intersection, sampled every `STEP` metres.
 #[derive(Clone, Debug, PartialEq)]
@@ -32,66 +36,153 @@ pub struct Path {
 /// Spacing of a path's sample points, metres.
 pub const STEP: f64 = 0.25;
 
+/// The lanes a route takes, in and out (0 next to the centre line).
+fn lanes(layout: &Layout, from: Approach, route: Route) -> (u32, u32) {
+    let (a_in, a_out) = (layout.arm(from), layout.arm(route.exit(from)));
+    let far_turn = match layout.traffic() {
+        TrafficSide::Right => Route::Left,
+        TrafficSide::Left => Route::Right,
+    };
+    if route == far_turn {
+        (0, 0)
+    } else if route == Route::Straight {
+        let k = (a_in.lanes_in - 1) / 2;
+        (k, k.min(a_out.lanes_out - 1))
+    } else {
+        (a_in.lanes_in - 1, a_out.lanes_out - 1)
+    }
+}
+
+/// A curve through the box as a function of the fraction of its length.
+type Curve = Box<dyn Fn(f64) -> (f64, f64)>;
+
+fn cross(a: (f64, f64), b: (f64, f64)) -> f64 {
+    a.0 * b.1 - a.1 * b.0
+}
+
+/// The path through the box from `p0` heading `h0` to `p1` heading `h1`, as a function of
+/// the fraction `u` of its length, and that length.
+fn through_box(p0: (f64, f64), h0: (f64, f64), p1: (f64, f64), h1: (f64, f64)) -> (f64, Curve) {
+    let d = (p1.0 - p0.0, p1.1 - p0.1);
+    let det = cross(h0, h1);
+    if det.abs() < 1e-9 {
+        if cross(h0, d).abs() < 1e-9 && d.0 * h0.0 + d.1 * h0.1 > 0.0 {
+            // The lanes line up: straight across.
+            let len = d.0.hypot(d.1);
+            return (
+                len,
+                Box::new(move |u| (p0.0 + u * len * h0.0, p0.1 + u * len * h0.1)),
+            );
+        }
+        return bezier(p0, h0, p1, h1);
+    }
+    // Where the two lanes' lines meet: p0 + t0·h0 = p1 − t1·h1.
+    let t0 = cross(d, h1) / det;
+    let t1 = cross(h0, d) / det;
+    if t0 <= 0.05 || t1 <= 0.05 {
+        return bezier(p0, h0, p1, h1);
+    }
+    let t = t0.min(t1);
+    let dot = h0.0 * h1.0 + h0.1 * h1.1;
+    // The arc tangent to both lines `t` before and after their meeting: its radius is
+    // t·tan(φ/2)⁻¹, with tan(φ/2) = |h0 × h1| / (1 + h0·h1).
+    let r = t * (1.0 + dot) / det.abs();
+    let phi = dot.clamp(-1.0, 1.0).acos();
+    let first = t0 - t;
+    let last = t1 - t;
+    let arc = r * phi;
+    let len = first + arc + last;
+    let a = (p0.0 + first * h0.0, p0.1 + first * h0.1);
+    let left = det > 0.0;
+    // The arc's centre, on the turning side of the first line.
+    let n = if left { (-h0.1, h0.0) } else { (h0.1, -h0.0) };
+    let c = (a.0 + r * n.0, a.1 + r * n.1);
+    let v0 = (a.0 - c.0, a.1 - c.1);
+    let b = (p1.0 - last * h1.0, p1.1 - last * h1.1);
+    let pure_arc = first == 0.0 && last == 0.0;
+    let at = move |u: f64| {
+        let ell = u * len;
+        if !pure_arc && ell < first {
+            return (p0.0 + ell * h0.0, p0.1 + ell * h0.1);
+        }
+        if !pure_arc && ell > first + arc {
+            let e = ell - first - arc;
+            return (b.0 + e * h1.0, b.1 + e * h1.1);
+        }
+        let frac = if pure_arc { u } else { (ell - first) / arc };
+        let angle = frac * phi;
+        let (sn, cs) = angle.sin_cos();
+        if left {
+            (c.0 + (v0.0 * cs - v0.1 * sn), c.1 + (v0.0 * sn + v0.1 * cs))
+        } else {
+            (
+                c.0 + (v0.0 * cs + v0.1 * sn),
+                c.1 + (-v0.0 * sn + v0.1 * cs),
+            )
+        }
+    };
+    (len, Box::new(at))
+}
+
+/// A cubic curve from `p0` heading `h0` to `p1` heading `h1`, for lanes that neither line
+/// up nor meet ahead of both ends; sampled by its parameter (nearly uniform in length).
+fn bezier(p0: (f64, f64), h0: (f64, f64), p1: (f64, f64), h1: (f64, f64)) -> (f64, Curve) {
+    let k = (p1.0 - p0.0).hypot(p1.1 - p0.1) / 3.0;
+    let c0 = (p0.0 + k * h0.0, p0.1 + k * h0.1);
+    let c1 = (p1.0 - k * h1.0, p1.1 - k * h1.1);
+    let at = move |u: f64| {
+        let w = 1.0 - u;
+        let (a, b, c, d) = (w * w * w, 3.0 * w * w * u, 3.0 * w * u * u, u * u * u);
+        (
+            a * p0.0 + b * c0.0 + c * c1.0 + d * p1.0,
+            a * p0.1 + b * c0.1 + c * c1.1 + d * p1.1,
+        )
+    };
+    let len: f64 = (0..100)
+        .map(|i| {
+            let (p, q) = (at(i as f64 / 100.0), at((i + 1) as f64 / 100.0));
+            (q.0 - p.0).hypot(q.1 - p.1)
+        })
+        .sum();
+    (len, Box::new(at))
+}
+
 impl Path {
-    /// The path from `from` along `route` in `layout`.
+    /// The path from `from` along `route` in `layout` (where the junction lacks one of
+    /// the two arms, the path runs through its nominal geometry, and nothing uses it).
     pub fn new(layout: &Layout, from: Approach, route: Route) -> Path {
-        let w = layout.lane_width;
-        let stop = layout.stop_line();
-        let (cw_near, cw_far) = layout.crosswalk_band();
         let exit = route.exit(from);
-        // Lane centres: inbound on `from` and outbound on `exit`, in the frame where the
-        // vehicle comes from the north heading south, then rotated.
-        let rot = from.index();
-        let local = |x: f64, y: f64| rotate(x, y, rot);
+        let (a_in, a_out) = (layout.arm(from), layout.arm(exit));
+        let (k_in, k_out) = lanes(layout, from, route);
+        let (off_in, off_out) = (a_in.inbound_lane(k_in), a_out.outbound_lane(k_out));
+        let stop = a_in.stop_line;
+        let (cw_near, cw_far) = a_in.crosswalk_band();
         let mut pts: Vec<(f64, f64)> = Vec::new();
-        // Entry: from the stop line to the box edge on x = -w/2.
-        let entry_len = stop - layout.half_box();
+        // Entry: from the stop line to the box's edge along the inbound lane.
+        let entry_len = stop - a_in.box_edge;
         let mut s = 0.0;
         while s < entry_len {
-            pts.push(local(-w / 2.0, stop - s));
+            pts.push(a_in.point(stop - s, off_in));
             s += STEP;
         }
         let box_entry = entry_len;
-        let inside: Vec<(f64, f64)> = match route {
-            Route::Straight => {
-                let len = 2.0 * layout.half_box();
-                sample(len, |u| local(-w / 2.0, layout.half_box() - u * len))
-            }
-            Route::Right => {
-                // Quarter circle about the box's north-west corner (-h, h), radius h - w/2.
-                let h = layout.half_box();
-                let r = h - w / 2.0;
-                let len = std::f64::consts::FRAC_PI_2 * r;
-                sample(len, |u| {
-                    let a = u * std::f64::consts::FRAC_PI_2;
-                    local(-h + r * a.cos(), h - r * a.sin())
-                })
-            }
-            Route::Left => {
-                // Quarter circle about the box's north-east corner (h, h), radius h + w/2.
-                let h = layout.half_box();
-                let r = h + w / 2.0;
-                let len = std::f64::consts::FRAC_PI_2 * r;
-                sample(len, |u| {
-                    let a = u * std::f64::consts::FRAC_PI_2;
-                    local(h - r * a.cos(), h - r * a.sin())
-                })
-            }
-        };
+        let h0 = (-a_in.out.0, -a_in.out.1);
+        let p0 = a_in.point(a_in.box_edge, off_in);
+        let p1 = a_out.point(a_out.box_edge, off_out);
+        let (len, at) = through_box(p0, h0, p1, a_out.out);
+        let inside = sample(len, at);
         let box_len = (inside.len() as f64 - 1.0) * STEP;
         pts.extend(inside.iter());
         let box_exit = box_entry + box_len;
-        // Exit: along the outbound lane of `exit` to past its crosswalk plus a margin.
-        let (ox, oy) = exit.outward();
-        let (px, py) = (oy, -ox); // the outbound lane is on the right of a leaving vehicle
-        let out_len = layout.path_end_distance() - layout.half_box();
+        // Exit: along the outbound lane past its crosswalk plus a margin.
+        let out_len = a_out.path_end_distance() - a_out.box_edge;
         let mut u = STEP;
         while u <= out_len + 1e-9 {
-            let d = layout.half_box() + u;
-            pts.push((ox * d + px * w / 2.0, oy * d + py * w / 2.0));
+            pts.push(a_out.point(a_out.box_edge + u, off_out));
             u += STEP;
         }
         let end = box_exit + out_len;
+        let (x_near, x_far) = a_out.crosswalk_band();
         Path {
             from,
             route,
@@ -101,8 +192,8 @@ impl Path {
             end,
             entry_crosswalk: (stop - cw_far, stop - cw_near),
             exit_crosswalk: (
-                box_exit + (cw_near - layout.half_box()),
-                box_exit + (cw_far - layout.half_box()),
+                box_exit + (x_near - a_out.box_edge),
+                box_exit + (x_far - a_out.box_edge),
             ),
         }
     }
@@ -140,15 +231,11 @@ impl Path {
             None
         }
     }
-}
 
-fn rotate(x: f64, y: f64, quarter_turns_clockwise: usize) -> (f64, f64) {
-    let mut p = (x, y);
-    for _ in 0..quarter_turns_clockwise % 4 {
-        // Clockwise by 90°: (x, y) -> (y, -x).
-        p = (p.1, -p.0);
+    /// The sample points, every [`STEP`] metres from the stop line (for drawing).
+    pub fn points(&self) -> &[(f64, f64)] {
+        &self.points
     }
-    p
 }
 
 fn sample(len: f64, f: impl Fn(f64) -> (f64, f64)) -> Vec<(f64, f64)> {
@@ -215,9 +302,14 @@ impl ConflictTable {
             .collect();
         let n = paths.len();
         let mut points = vec![None; n * n];
+        let real = |p: &Path| layout.has_route(p.from, p.route);
         for i in 0..n {
             for j in i..n {
-                let c = conflict(&paths[i], &paths[j]);
+                let c = if real(&paths[i]) && real(&paths[j]) {
+                    conflict(&paths[i], &paths[j])
+                } else {
+                    None
+                };
                 points[i * n + j] = c;
                 points[j * n + i] = c.map(|c| ConflictPoint {
                     s_a: c.s_b,
@@ -269,20 +361,20 @@ mod tests {
             for r in Route::ALL {
                 let p = Path::new(&layout, a, r);
                 let (x, y) = p.position(0.0);
-                let (ox, oy) = a.outward();
+                let (ox, oy) = layout.arm(a).out;
                 assert!(
-                    (x * ox + y * oy - layout.stop_line()).abs() < 1e-9,
+                    (x * ox + y * oy - layout.arm(a).stop_line).abs() < 1e-9,
                     "{a:?} {r:?}"
                 );
                 let (ex, ey) = p.position(p.end);
-                let (xo, yo) = r.exit(a).outward();
+                let (xo, yo) = layout.arm(r.exit(a)).out;
                 assert!(
-                    ex * xo + ey * yo > layout.crosswalk_band().1,
+                    ex * xo + ey * yo > layout.arm(r.exit(a)).crosswalk_band().1,
                     "{a:?} {r:?} ends on its exit road"
                 );
                 // Before the line, the path runs straight back up the approach.
                 let (bx, by) = p.position(-10.0);
-                assert!((bx * ox + by * oy - layout.stop_line() - 10.0).abs() < 1e-6);
+                assert!((bx * ox + by * oy - layout.arm(a).stop_line - 10.0).abs() < 1e-6);
             }
         }
     }
@@ -319,5 +411,118 @@ mod tests {
         assert_eq!(p.crosswalk_span(Approach::North), Some(p.exit_crosswalk));
         assert_eq!(p.crosswalk_span(Approach::West), Some(p.entry_crosswalk));
         assert_eq!(p.crosswalk_span(Approach::East), None);
+    }
+}
+
+#[cfg(test)]
+mod junction_tests {
+    use super::*;
+    use crate::intersection::{ArmSpec, JunctionSpec, TrafficSide};
+    use Approach::*;
+    use Route::*;
+
+    fn junction(arms: &[(Approach, f64)], traffic: TrafficSide) -> Layout {
+        Layout::new(&JunctionSpec {
+            traffic: Some(traffic),
+            arms: Some(
+                arms.iter()
+                    .map(|&(a, h)| ArmSpec {
+                        heading_deg: Some(h),
+                        ..ArmSpec::new(a)
+                    })
+                    .collect(),
+            ),
+            map_frame: None,
+        })
+        .unwrap()
+    }
+
+    /// Every path of `layout` starts on its stop line, runs continuously (no gap between
+    /// samples beyond a step and a bit) and ends beyond its exit crosswalk.
+    fn paths_are_whole(layout: &Layout) {
+        for a in Approach::ALL {
+            for r in Route::ALL {
+                if !layout.has_route(a, r) {
+                    continue;
+                }
+                let p = Path::new(layout, a, r);
+                let arm = layout.arm(a);
+                assert!((arm.along(p.position(0.0)) - arm.stop_line).abs() < 1e-9);
+                for w in p.points.windows(2) {
+                    let gap = (w[1].0 - w[0].0).hypot(w[1].1 - w[0].1);
+                    assert!(gap < 2.0 * STEP, "{a:?} {r:?}: a gap of {gap}");
+                }
+                let exit = layout.arm(r.exit(a));
+                assert!(exit.along(p.position(p.end)) > exit.crosswalk_band().1);
+                assert!(
+                    exit.across(p.position(p.end)) < 0.0,
+                    "leaves on the outbound side"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn skewed_and_t_junction_paths_are_whole_and_conflict_as_expected() {
+        let skewed = junction(
+            &[(North, 100.0), (East, 20.0), (South, 280.0), (West, 200.0)],
+            TrafficSide::Right,
+        );
+        paths_are_whole(&skewed);
+        let t = ConflictTable::new(&skewed);
+        assert!(t.conflict(North, Straight, East, Straight).is_some());
+        assert!(t.conflict(North, Straight, South, Straight).is_none());
+        assert!(t.conflict(South, Left, North, Straight).is_some());
+        let tee = junction(
+            &[(North, 90.0), (East, 0.0), (South, 270.0)],
+            TrafficSide::Right,
+        );
+        paths_are_whole(&tee);
+        let t = ConflictTable::new(&tee);
+        // The stem's left turn crosses the through road's traffic from the right, and
+        // nothing conflicts with a route into the missing arm.
+        assert!(t.conflict(East, Left, North, Straight).is_some());
+        assert!(t.conflict(East, Right, North, Straight).is_none());
+        assert!(
+            t.conflict(East, Right, South, Straight).is_some(),
+            "they merge"
+        );
+        assert!(t.conflict(South, Left, North, Straight).is_none());
+    }
+
+    #[test]
+    fn under_left_hand_traffic_the_right_turn_crosses_oncoming_traffic() {
+        let l = junction(
+            &[(North, 90.0), (East, 0.0), (South, 270.0), (West, 180.0)],
+            TrafficSide::Left,
+        );
+        paths_are_whole(&l);
+        let t = ConflictTable::new(&l);
+        assert!(t.conflict(South, Right, North, Straight).is_some());
+        assert!(t.conflict(South, Left, North, Straight).is_none());
+        assert!(t.conflict(South, Left, North, Left).is_none());
+        // A vehicle from the south keeps left: east of the axis is its lane.
+        let p = Path::new(&l, South, Straight);
+        assert!(p.position(-5.0).0 < 0.0, "{:?}", p.position(-5.0));
+    }
+
+    #[test]
+    fn a_two_lane_arm_puts_turns_in_their_lanes() {
+        let mut arms: Vec<ArmSpec> = Approach::ALL.iter().map(|&a| ArmSpec::new(a)).collect();
+        arms[2].lanes_in = Some(2);
+        arms[2].lanes_out = Some(2);
+        let l = Layout::new(&JunctionSpec {
+            arms: Some(arms),
+            ..Default::default()
+        })
+        .unwrap();
+        paths_are_whole(&l);
+        let south = l.arm(South);
+        let left = Path::new(&l, South, Left).position(-3.0);
+        let right = Path::new(&l, South, Right).position(-3.0);
+        assert!((south.across(left) - 1.75).abs() < 1e-9);
+        assert!((south.across(right) - 5.25).abs() < 1e-9);
+        // The wider road pushes the east and west arms' mouths out.
+        assert!(l.arm(East).box_edge > 3.5 && l.arm(North).box_edge == 3.5);
     }
 }

@@ -15,7 +15,7 @@
 //! | [`Control::RightBeforeLeft`] | [`tie_break`], whatever the arrival: the vehicle from the right; a left turn yields to oncoming traffic. With a vehicle waiting on every arm ([`Control::standoff`]), the earliest arrival | StVO §8(1) and §9(3), Vienna Convention art. 18 |
 //! | [`Control::PriorityNorthSouth`], [`Control::PriorityEastWest`] | a vehicle on the priority road; on it, a left turn yields to oncoming traffic; between the stop-controlled minor arms, the earlier stop, then [`tie_break`] | UVC §11-403(b), StVO §8(1) and Zeichen 306 |
 
-use super::{Approach, ConflictTable, Route};
+use super::{Approach, ArmControl, ConflictTable, Layout, Route, TrafficSide};
 use serde::{Deserialize, Serialize};
 use std::cmp::Ordering;
 
@@ -36,6 +36,20 @@ pub enum Control {
     PriorityNorthSouth,
     /// The east–west road has priority; the north and south arms have stop signs.
     PriorityEastWest,
+}
+
+/// A value by the name it has on the wire (`priority_north_south`), for messages.
+trait WireName {
+    fn wire_name(&self) -> String;
+}
+
+impl<T: Serialize> WireName for T {
+    fn wire_name(&self) -> String {
+        serde_json::to_value(self)
+            .ok()
+            .and_then(|v| v.as_str().map(str::to_string))
+            .unwrap_or_default()
+    }
 }
 
 /// Arrivals at the line closer than this (seconds) count as simultaneous, and go to
@@ -69,6 +83,9 @@ pub struct OrderClock {
     /// Right before left names no first: a vehicle waits on every arm
     /// ([`Control::standoff`]). The earliest arrival then goes (ties by [`tie_break`]).
     pub standoff: bool,
+    /// The side traffic keeps to, which says whose hand wins a tie and which turn crosses
+    /// oncoming traffic ([`tie_break_on`]).
+    pub traffic: TrafficSide,
 }
 
 impl Control {
@@ -104,6 +121,66 @@ impl Control {
     /// on its approach).
     pub fn unsigned(self, approach: Approach) -> bool {
         !self.must_stop(approach) && !self.is_priority(approach)
+    }
+
+    /// The sign the rule set puts on `approach` where the layout gives none.
+    pub fn default_sign(self, approach: Approach) -> ArmControl {
+        if self.is_priority(approach) {
+            ArmControl::Priority
+        } else if self.must_stop(approach) {
+            ArmControl::Stop
+        } else {
+            ArmControl::None
+        }
+    }
+
+    /// The sign on `approach` at `layout`: the arm's own, else the rule set's default.
+    pub fn sign_at(self, layout: &Layout, approach: Approach) -> ArmControl {
+        layout
+            .arm(approach)
+            .control
+            .unwrap_or(self.default_sign(approach))
+    }
+
+    /// Whether traffic on `approach` at `layout` must come to a full stop at its line: a
+    /// minor arm of a priority road may carry a yield sign instead of a stop sign.
+    pub fn must_stop_at(self, layout: &Layout, approach: Approach) -> bool {
+        self.sign_at(layout, approach) == ArmControl::Stop
+    }
+
+    /// Whether traffic on `approach` at `layout` slows and looks, rather than stopping or
+    /// having priority (no sign, or a yield sign).
+    pub fn slows_at(self, layout: &Layout, approach: Approach) -> bool {
+        matches!(
+            self.sign_at(layout, approach),
+            ArmControl::None | ArmControl::Yield
+        )
+    }
+
+    /// Checks that the signs `layout` gives its arms agree with this rule set: none under
+    /// first come first served and right before left, stop signs at an all-way stop, and
+    /// under a priority road the priority on its two arms and a stop or yield sign on
+    /// the others. The error names the arm's field.
+    pub fn check_signs(self, layout: &Layout) -> Result<(), String> {
+        for (i, arm) in layout.spec().arms.iter().flatten().enumerate() {
+            let Some(sign) = arm.control else { continue };
+            let want = self.default_sign(arm.approach);
+            let fits = sign == want
+                || (want == ArmControl::Stop
+                    && sign == ArmControl::Yield
+                    && !matches!(self, Control::AllWayStop));
+            if !fits {
+                let name = |v: &dyn WireName| v.wire_name();
+                return Err(format!(
+                    "junction.arms[{i}].control: {} on the {} arm does not fit the rule set {}, which puts {} there",
+                    name(&sign),
+                    name(&arm.approach),
+                    name(&self),
+                    name(&want),
+                ));
+            }
+        }
+        Ok(())
     }
 
     /// Whether the precedence of the rows depends on which approach the ego takes (the
@@ -163,15 +240,25 @@ impl Control {
             } else if me.arrival + clock.tie_window < other.arrival {
                 Ordering::Less
             } else {
-                tie_break(me.approach, me.route, other.approach, other.route)
+                tie_break_on(
+                    clock.traffic,
+                    me.approach,
+                    me.route,
+                    other.approach,
+                    other.route,
+                )
             }
         };
         let order = match self {
             Control::Uncontrolled | Control::AllWayStop => by_arrival(),
             Control::RightBeforeLeft if clock.standoff => by_arrival(),
-            Control::RightBeforeLeft => {
-                tie_break(me.approach, me.route, other.approach, other.route)
-            }
+            Control::RightBeforeLeft => tie_break_on(
+                clock.traffic,
+                me.approach,
+                me.route,
+                other.approach,
+                other.route,
+            ),
             Control::PriorityNorthSouth | Control::PriorityEastWest => {
                 match (
                     self.is_priority(me.approach),
@@ -179,7 +266,13 @@ impl Control {
                 ) {
                     (true, false) => Ordering::Less,
                     (false, true) => Ordering::Greater,
-                    (true, true) => tie_break(me.approach, me.route, other.approach, other.route),
+                    (true, true) => tie_break_on(
+                        clock.traffic,
+                        me.approach,
+                        me.route,
+                        other.approach,
+                        other.route,
+                    ),
                     (false, false) => by_arrival(),
                 }
             }
@@ -206,14 +299,31 @@ impl Control {
 /// assert_eq!(left_first, Ordering::Greater);
 /// ```
 pub fn tie_break(a: Approach, ra: Route, b: Approach, rb: Route) -> Ordering {
-    if b == a.right_hand() {
+    tie_break_on(TrafficSide::Right, a, ra, b, rb)
+}
+
+/// [`tie_break`] where traffic keeps to `traffic`'s side: under left-hand traffic the
+/// rules mirror, so the vehicle on the left goes first (Japan's Road Traffic Act art. 36)
+/// and a right turn yields to oncoming traffic.
+pub fn tie_break_on(
+    traffic: TrafficSide,
+    a: Approach,
+    ra: Route,
+    b: Approach,
+    rb: Route,
+) -> Ordering {
+    let (priority_hand, far_turn): (fn(Approach) -> Approach, Route) = match traffic {
+        TrafficSide::Right => (Approach::right_hand, Route::Left),
+        TrafficSide::Left => (Approach::left_hand, Route::Right),
+    };
+    if b == priority_hand(a) {
         return Ordering::Greater;
     }
-    if a == b.right_hand() {
+    if a == priority_hand(b) {
         return Ordering::Less;
     }
     if b == a.opposite() {
-        match (ra == Route::Left, rb == Route::Left) {
+        match (ra == far_turn, rb == far_turn) {
             (true, false) => return Ordering::Greater,
             (false, true) => return Ordering::Less,
             _ => {}
@@ -275,6 +385,7 @@ mod tests {
             tie_window: TIE_WINDOW,
             horizon: 4.0,
             standoff: false,
+            traffic: TrafficSide::Right,
         };
         for (name, me, other, want) in cases {
             assert_eq!(
@@ -729,6 +840,7 @@ mod tests {
             tie_window: TIE_WINDOW,
             horizon: 4.0,
             standoff: false,
+            traffic: TrafficSide::Right,
         };
         let rbl = Control::RightBeforeLeft;
         let arms = |arrivals: [f64; 4]| -> Vec<Claim> {
@@ -938,5 +1050,103 @@ mod tests {
         let ew = Control::PriorityEastWest;
         assert!(ew.is_priority(East) && ew.must_stop(North) && !ew.is_symmetric());
         assert!(Control::ALL.iter().filter(|c| c.is_symmetric()).count() == 3);
+    }
+
+    #[test]
+    fn under_left_hand_traffic_the_rules_mirror() {
+        let clock = OrderClock {
+            now: 0.0,
+            tie_window: TIE_WINDOW,
+            horizon: 4.0,
+            standoff: false,
+            traffic: TrafficSide::Left,
+        };
+        // Japan's Road Traffic Act art. 36: on a tie the vehicle from the left goes first;
+        // art. 37: a right turn yields to oncoming traffic.
+        let cases = [
+            (
+                "together, the other on the left",
+                at(South, Straight, 0.0),
+                at(West, Straight, 0.0),
+                true,
+            ),
+            (
+                "together, the other on the right",
+                at(South, Straight, 0.0),
+                at(East, Straight, 0.0),
+                false,
+            ),
+            (
+                "the right turn waits for oncoming traffic",
+                at(South, Right, 0.0),
+                at(North, Straight, 0.0),
+                true,
+            ),
+            (
+                "the oncoming right turn waits for the left turn",
+                at(South, Left, 0.0),
+                at(North, Right, 0.0),
+                false,
+            ),
+            (
+                "first come first served still",
+                at(South, Straight, 0.0),
+                at(East, Straight, -2.0),
+                true,
+            ),
+        ];
+        for (name, me, other, want) in cases {
+            assert_eq!(
+                Control::Uncontrolled.yields(&me, &other, &clock),
+                want,
+                "{name}"
+            );
+        }
+        assert!(
+            Control::RightBeforeLeft.yields(
+                &at(South, Straight, -3.0),
+                &at(West, Straight, 0.0),
+                &clock
+            ),
+            "left before right: the one on the left goes even if later"
+        );
+    }
+
+    #[test]
+    fn arm_signs_refine_the_rule_set_and_must_agree_with_it() {
+        use crate::intersection::{ArmControl, ArmSpec, JunctionSpec, Layout};
+        let with = |approach: Approach, sign: ArmControl| {
+            let mut arms: Vec<ArmSpec> = Approach::ALL.iter().map(|&a| ArmSpec::new(a)).collect();
+            arms[approach.index()].control = Some(sign);
+            Layout::new(&JunctionSpec {
+                arms: Some(arms),
+                ..Default::default()
+            })
+            .unwrap()
+        };
+        // A yield sign on a minor arm of a priority road: no full stop there.
+        let l = with(East, ArmControl::Yield);
+        let p = Control::PriorityNorthSouth;
+        assert!(p.check_signs(&l).is_ok());
+        assert!(!p.must_stop_at(&l, East) && p.must_stop_at(&l, West));
+        assert!(p.slows_at(&l, East) && !p.slows_at(&l, North));
+        // Signs that contradict the rule set are refused, naming the arm.
+        let e = p.check_signs(&with(North, ArmControl::Stop)).unwrap_err();
+        assert!(e.contains("arms[0].control"), "{e}");
+        assert!(
+            Control::AllWayStop
+                .check_signs(&with(East, ArmControl::Yield))
+                .is_err()
+        );
+        assert!(
+            Control::Uncontrolled
+                .check_signs(&with(East, ArmControl::Stop))
+                .is_err()
+        );
+        assert!(
+            Control::AllWayStop
+                .check_signs(&with(East, ArmControl::Stop))
+                .is_ok()
+        );
     }
 }

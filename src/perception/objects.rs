@@ -236,7 +236,9 @@ impl ObjectPerception {
         for (k, v) in vehicles.iter_mut().enumerate() {
             *v = match best[k] {
                 Some((_, view)) => view,
-                None if list.occluded_approaches.contains(&model.slot_approach(k)) => {
+                None if list.occluded_approaches.contains(&model.slot_approach(k))
+                    && model.layout().has(model.slot_approach(k)) =>
+                {
                     VehicleView::Occluded
                 }
                 None => VehicleView::Absent,

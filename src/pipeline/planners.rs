@@ -115,9 +115,15 @@ pub struct QmdpCache {
     solved: Mutex<HashMap<QmdpKey, SolvedComponents>>,
 }
 
-/// What a QMDP solution depends on: the rule set, the ego's arm where the rule set is not
-/// the same from every arm, and the ego's route.
-type QmdpKey = (Control, Option<Approach>, Route);
+/// What a QMDP solution depends on: the rule set, the ego's arm where the rows differ by
+/// arm (an asymmetric rule set, or any junction but the built-in one), the ego's route,
+/// and the junction's geometry where it is not the built-in one.
+type QmdpKey = (Control, Option<Approach>, Route, Option<String>);
+
+/// Solutions for junctions other than the built-in one kept at most; past it, one is
+/// dropped (and solved again if a session needs it), so that clients describing ever new
+/// junctions cannot grow the cache without bound.
+const MAX_CUSTOM_JUNCTIONS: usize = 64;
 
 /// The vehicle and pedestrian components, solved.
 type SolvedComponents = Arc<Vec<ValueIteration>>;
@@ -130,8 +136,13 @@ impl QmdpCache {
         config: &QmdpConfig,
     ) -> Result<Arc<Vec<ValueIteration>>, PlanError> {
         let c = &model.context;
-        let arm = (!c.control.is_symmetric()).then_some(c.ego_approach);
-        let key = (c.control, arm, c.ego_route);
+        let layout = model.layout();
+        let junction = (!layout.is_builtin()).then(|| {
+            let arms: Vec<_> = layout.arms().collect();
+            format!("{:?}{arms:?}", layout.traffic())
+        });
+        let arm = (junction.is_some() || !c.control.is_symmetric()).then_some(c.ego_approach);
+        let key = (c.control, arm, c.ego_route, junction);
         if let Some(v) = self.solved.lock().expect("no poisoning").get(&key) {
             return Ok(v.clone());
         }
@@ -140,10 +151,16 @@ impl QmdpCache {
             FactoredQmdpPlanner::<RowDecomposition>::solve_component(&d.vehicle, config)?,
             FactoredQmdpPlanner::<RowDecomposition>::solve_component(&d.pedestrian, config)?,
         ]);
-        self.solved
-            .lock()
-            .expect("no poisoning")
-            .insert(key, solved.clone());
+        let mut cache = self.solved.lock().expect("no poisoning");
+        if key.3.is_some() {
+            let custom: Vec<QmdpKey> = cache.keys().filter(|k| k.3.is_some()).cloned().collect();
+            if custom.len() >= MAX_CUSTOM_JUNCTIONS
+                && let Some(old) = custom.into_iter().min_by(|a, b| a.3.cmp(&b.3))
+            {
+                cache.remove(&old);
+            }
+        }
+        cache.insert(key, solved.clone());
         Ok(solved)
     }
 }

@@ -117,6 +117,7 @@ fn has_precedence(model: &RowModel, obs: &RowObservation, k: usize) -> bool {
         tie_window: 0.5,
         horizon: 4.0,
         standoff: false,
+        traffic: model.layout().traffic(),
     };
     let control = model.context.control;
     if control == Control::RightBeforeLeft {
@@ -155,9 +156,7 @@ impl FsmPlanner {
             self.phase
         } else if obs.crosswalks.contains(&CrosswalkView::Occupied) {
             FsmPhase::WaitingForPedestrian
-        } else if model.context.control.must_stop(model.context.ego_approach)
-            && !obs.ego.stopped_once
-        {
+        } else if model.must_stop(model.context.ego_approach) && !obs.ego.stopped_once {
             FsmPhase::StoppingAtSign
         } else if (0..VEHICLE_SLOTS).any(|k| has_precedence(model, obs, k)) {
             FsmPhase::WaitingForRightOfWay

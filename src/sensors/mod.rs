@@ -19,7 +19,7 @@ mod rig;
 pub use points::{DecodeStats, LidarPoint, decode_into, encode};
 pub use rig::{CameraMount, LidarMount, PinholeCamera, RigConfig, VehiclePose, check_rotation};
 
-use crate::intersection::Approach;
+use crate::intersection::{Approach, MapFrame};
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
@@ -517,6 +517,39 @@ fn count(field: &str, count: usize, limit: usize) -> Result<(), FrameError> {
 }
 
 impl Frame {
+    /// Brings the frame's positions, velocities and headings (the ego's and the object
+    /// list's) from the map frame `map` into the junction frame; lidar and cameras are in
+    /// the vehicle frame and follow the ego. Run before [`Frame::validate`], whose limits
+    /// are the junction frame's (a number that is not finite stays so, and is refused
+    /// there).
+    pub fn into_junction_frame(&mut self, map: &MapFrame) {
+        (self.ego.x, self.ego.y) = map.to_junction((self.ego.x, self.ego.y));
+        self.ego.heading = map.heading_to_junction(self.ego.heading);
+        let Some(list) = self.objects.as_mut() else {
+            return;
+        };
+        let (s, c) = map.yaw_deg.to_radians().sin_cos();
+        for o in &mut list.objects {
+            (o.x, o.y) = map.to_junction((o.x, o.y));
+            (o.vx, o.vy) = map.vector_to_junction((o.vx, o.vy));
+            o.heading = map.heading_to_junction(o.heading);
+            if let [a, b, c2, d] = o.covariance[..] {
+                // R Σ Rᵀ with R the map-to-junction rotation.
+                let r = [[c, s], [-s, c]];
+                let m = [[a, b], [c2, d]];
+                let mut out = [0.0; 4];
+                for i in 0..2 {
+                    for j in 0..2 {
+                        out[i * 2 + j] = (0..2)
+                            .map(|k| (0..2).map(|l| r[i][k] * m[k][l] * r[j][l]).sum::<f64>())
+                            .sum();
+                    }
+                }
+                o.covariance = out.to_vec();
+            }
+        }
+    }
+
     /// Checks every number and size against `limits`.
     pub fn validate(&self, limits: &FrameLimits) -> Result<(), FrameError> {
         let c = limits.max_coordinate;

@@ -2,7 +2,7 @@
 //! serves them as JSON as they are, and the gRPC layer translates them to and from the
 //! protobuf messages.
 
-use crate::intersection::{Approach, Control, Intent, Route};
+use crate::intersection::{Approach, Control, Intent, JunctionSpec, Route};
 use crate::pipeline::{PlannerKind, SessionPipeline, StepResult};
 use crate::planners::{IntentMarginal, intent_marginals};
 use crate::pomdp::right_of_way::{RowAction, RowModel, VEHICLE_SLOTS};
@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 /// What the service knows about the intersection and the driver's plan.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct IntersectionContext {
     /// How the intersection is controlled.
@@ -24,6 +24,14 @@ pub struct IntersectionContext {
     /// 4.5 × 1.8 m car, positions at its body centre).
     #[serde(default)]
     pub ego_vehicle: EgoVehicle,
+    /// The junction (default: the built-in one, four 1-lane arms at the compass points,
+    /// right-hand traffic, positions in the junction frame).
+    #[serde(default, skip_serializing_if = "is_builtin")]
+    pub junction: JunctionSpec,
+}
+
+fn is_builtin(j: &JunctionSpec) -> bool {
+    *j == JunctionSpec::default()
 }
 
 /// Planner settings of a session; a field left out takes the default (the paper's).

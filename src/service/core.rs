@@ -10,7 +10,7 @@ use super::error::ServiceError;
 use super::limits::FrameRateLimit;
 use super::metrics::{DecisionLabels, PlannerLabels, ServiceMetrics};
 use super::settings::{self, CoreConfig};
-use crate::intersection::{Approach, ConflictTable, Control, Layout, Route};
+use crate::intersection::{Approach, ConflictTable, Control, Layout, MapFrame, Route};
 use crate::pipeline::{Fallback, PlannerKind, QmdpCache, SessionDefaults, SessionPipeline};
 use crate::pomdp::right_of_way::{RowAction, RowContext, RowModel};
 use crate::sensors::Frame;
@@ -67,6 +67,8 @@ struct Session {
     planner: PlannerKind,
     settings: SessionSettings,
     context: super::api::IntersectionContext,
+    /// The map frame the session's positions are in, if not the junction frame.
+    map_frame: Option<MapFrame>,
     state: Arc<Mutex<SessionState>>,
     /// Frames queue here, so that one session's frames run in arrival order.
     turn: Arc<tokio::sync::Mutex<()>>,
@@ -292,20 +294,30 @@ impl DecisionService {
         if let Err(e) = c.ego_vehicle.validate("context.ego_vehicle") {
             return self.fail(ServiceError::InvalidArgument(e.to_string()));
         }
-        let model = RowModel::with_conflicts(
-            RowContext {
-                control: c.control,
-                ego_approach: c.ego_approach,
-                ego_route: c.ego_route,
-            },
-            self.defaults.model.clone(),
-            self.conflicts.clone(),
-        );
+        let layout = match junction_of(&c) {
+            Ok(layout) => layout,
+            Err(e) => return self.fail(ServiceError::InvalidArgument(e)),
+        };
+        let map_frame = layout.map_frame().copied();
+        let context = RowContext {
+            control: c.control,
+            ego_approach: c.ego_approach,
+            ego_route: c.ego_route,
+        };
+        let (model_config, builtin) = (self.defaults.model.clone(), self.conflicts.clone());
         let defaults = settings::session_defaults(&settings, &self.defaults, &self.config);
         let cache = self.cache.clone();
         let (kind, seed) = (request.planner, settings.seed);
         let (tx, rx) = oneshot::channel();
         self.pool.spawn(move || {
+            // The built-in junction's paths are shared; another junction's are built here,
+            // on the pool (a few milliseconds).
+            let conflicts = if layout.is_builtin() {
+                builtin
+            } else {
+                Arc::new(ConflictTable::new(&layout))
+            };
+            let model = RowModel::with_conflicts(context, model_config, conflicts);
             let built = SessionPipeline::new(kind, model, seed, &defaults, &cache);
             let _ = tx.send(built.map(|p| p.with_ego_vehicle(c.ego_vehicle)));
         });
@@ -322,6 +334,7 @@ impl DecisionService {
             planner: request.planner,
             settings,
             context: c,
+            map_frame,
             state: Arc::new(Mutex::new(SessionState {
                 pipeline,
                 frames: 0,
@@ -360,7 +373,7 @@ impl DecisionService {
             session_id: s.id.clone(),
             planner: s.planner,
             settings: s.settings,
-            context: s.context,
+            context: s.context.clone(),
             frames: state.frames,
             last_timestamp_s: state.last_timestamp,
             idle_s: s.idle().as_secs_f64(),
@@ -426,11 +439,15 @@ impl DecisionService {
         if !self.is_accepting() {
             return self.fail(ServiceError::Unavailable);
         }
+        let session = self.session(id)?;
+        let mut frame = frame;
+        if let Some(map) = &session.map_frame {
+            frame.into_junction_frame(map);
+        }
         if let Err(e) = frame.validate(&self.config.frame_limits) {
             return self.fail(e.into());
         }
         let validate_ms = ms(start.elapsed().as_secs_f64());
-        let session = self.session(id)?;
         let allowed = session
             .rate
             .lock()
@@ -545,4 +562,31 @@ impl DecisionService {
         span.record("degraded", d.degraded);
         d
     }
+}
+
+/// The session's junction, validated against its context: the description itself, its
+/// signs against the rule set, and the ego's arm and route on it. The error names the
+/// field.
+fn junction_of(c: &super::api::IntersectionContext) -> Result<Layout, String> {
+    let layout = Layout::new(&c.junction).map_err(|e| format!("context.junction.{e}"))?;
+    c.control
+        .check_signs(&layout)
+        .map_err(|e| format!("context.{e}"))?;
+    if !layout.has(c.ego_approach) {
+        return Err(format!(
+            "context.ego_approach: the junction has no {:?} arm",
+            c.ego_approach
+        )
+        .to_lowercase());
+    }
+    if !layout.has_route(c.ego_approach, c.ego_route) {
+        return Err(format!(
+            "context.ego_route: {:?} from the {:?} arm leads to the {:?} slot, which the junction lacks",
+            c.ego_route,
+            c.ego_approach,
+            c.ego_route.exit(c.ego_approach)
+        )
+        .to_lowercase());
+    }
+    Ok(layout)
 }

@@ -8,7 +8,9 @@ use super::api::{
 use super::core::DecisionService;
 use super::error::ServiceError;
 use super::proto as pb;
-use crate::intersection::{Approach, Control, Route};
+use crate::intersection::{
+    Approach, ArmControl, ArmSpec, Control, JunctionSpec, MapFrame, Route, TrafficSide,
+};
 use crate::pipeline::PlannerKind;
 use crate::pomdp::right_of_way::RowAction;
 use crate::sensors::{
@@ -118,6 +120,113 @@ fn context_from(c: Option<pb::IntersectionContext>) -> Result<IntersectionContex
             }
         },
         ego_vehicle: ego_vehicle_from(c.ego_vehicle)?,
+        junction: junction_from(c.junction)?,
+    })
+}
+
+/// The junction from the wire: unset fields take their defaults.
+fn junction_from(j: Option<pb::Junction>) -> Result<JunctionSpec, Status> {
+    let Some(j) = j else {
+        return Ok(JunctionSpec::default());
+    };
+    let traffic = match pb::TrafficSide::try_from(j.traffic) {
+        Ok(pb::TrafficSide::Unspecified) => None,
+        Ok(pb::TrafficSide::Right) => Some(TrafficSide::Right),
+        Ok(pb::TrafficSide::Left) => Some(TrafficSide::Left),
+        Err(_) => {
+            return Err(invalid(
+                "context.junction.traffic",
+                format!("unknown traffic side {}", j.traffic),
+            ));
+        }
+    };
+    let mut arms = Vec::with_capacity(j.arms.len());
+    for (i, a) in j.arms.into_iter().enumerate() {
+        let field = |name: &str| format!("context.junction.arms[{i}].{name}");
+        let crosswalk_m = match a.crosswalk_m[..] {
+            [] => None,
+            [near, far] => Some([near, far]),
+            _ => {
+                return Err(invalid(
+                    &field("crosswalk_m"),
+                    format!("a band is [near, far], not {} numbers", a.crosswalk_m.len()),
+                ));
+            }
+        };
+        arms.push(ArmSpec {
+            approach: approach_from(a.approach, &field("approach"))?,
+            heading_deg: a.heading_deg,
+            lanes_in: a.lanes_in,
+            lanes_out: a.lanes_out,
+            lane_width_in_m: a.lane_width_in_m,
+            lane_width_out_m: a.lane_width_out_m,
+            crosswalk_m,
+            crosswalk: a.crosswalk,
+            stop_line_m: a.stop_line_m,
+            control: match pb::ArmControl::try_from(a.control) {
+                Ok(pb::ArmControl::Unspecified) => None,
+                Ok(pb::ArmControl::None) => Some(ArmControl::None),
+                Ok(pb::ArmControl::Stop) => Some(ArmControl::Stop),
+                Ok(pb::ArmControl::Yield) => Some(ArmControl::Yield),
+                Ok(pb::ArmControl::Priority) => Some(ArmControl::Priority),
+                Err(_) => {
+                    return Err(invalid(
+                        &field("control"),
+                        format!("unknown arm control {}", a.control),
+                    ));
+                }
+            },
+        });
+    }
+    Ok(JunctionSpec {
+        traffic,
+        arms: (!arms.is_empty()).then_some(arms),
+        map_frame: j.map_frame.map(|m| MapFrame {
+            x: m.x,
+            y: m.y,
+            yaw_deg: m.yaw_deg,
+        }),
+    })
+}
+
+fn junction_to(j: &JunctionSpec) -> Option<pb::Junction> {
+    if *j == JunctionSpec::default() {
+        return None;
+    }
+    Some(pb::Junction {
+        traffic: (match j.traffic {
+            None => pb::TrafficSide::Unspecified,
+            Some(TrafficSide::Right) => pb::TrafficSide::Right,
+            Some(TrafficSide::Left) => pb::TrafficSide::Left,
+        }) as i32,
+        arms: j
+            .arms
+            .iter()
+            .flatten()
+            .map(|a| pb::Arm {
+                approach: approach_to(a.approach),
+                heading_deg: a.heading_deg,
+                lanes_in: a.lanes_in,
+                lanes_out: a.lanes_out,
+                lane_width_in_m: a.lane_width_in_m,
+                lane_width_out_m: a.lane_width_out_m,
+                crosswalk_m: a.crosswalk_m.map(|b| b.to_vec()).unwrap_or_default(),
+                crosswalk: a.crosswalk,
+                stop_line_m: a.stop_line_m,
+                control: (match a.control {
+                    None => pb::ArmControl::Unspecified,
+                    Some(ArmControl::None) => pb::ArmControl::None,
+                    Some(ArmControl::Stop) => pb::ArmControl::Stop,
+                    Some(ArmControl::Yield) => pb::ArmControl::Yield,
+                    Some(ArmControl::Priority) => pb::ArmControl::Priority,
+                }) as i32,
+            })
+            .collect(),
+        map_frame: j.map_frame.map(|m| pb::MapFrame {
+            x: m.x,
+            y: m.y,
+            yaw_deg: m.yaw_deg,
+        }),
     })
 }
 
@@ -171,6 +280,7 @@ fn context_to(c: &IntersectionContext) -> pb::IntersectionContext {
             Route::Right => pb::Route::Right,
         }) as i32,
         ego_vehicle: Some(ego_vehicle_to(&c.ego_vehicle)),
+        junction: junction_to(&c.junction),
     }
 }
 

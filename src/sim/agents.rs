@@ -68,11 +68,12 @@ pub fn other_driver_accel(world: &World, i: usize) -> f64 {
     if v.stop_runner || committed(world, v) {
         return toward(v.v, v.cruise, k.accel, k.comfort_brake);
     }
-    let must_stop = world.control.must_stop(v.approach) && !v.stopped_at_line;
+    let must_stop = world.must_stop(v.approach) && !v.stopped_at_line;
     let go = (may_proceed(world, i) || deadlocked(world, i)) && !must_stop;
     if go {
         // Through an unsigned arm drivers roll at the approach speed.
-        let slow = world.control.unsigned(v.approach) && v.distance_to_line() < SLOW_ZONE;
+        let slow =
+            world.control.slows_at(&world.layout, v.approach) && v.distance_to_line() < SLOW_ZONE;
         let target = if slow {
             UNCONTROLLED_APPROACH_SPEED.min(v.cruise)
         } else {

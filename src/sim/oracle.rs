@@ -63,7 +63,7 @@ pub fn label(world: &World) -> Option<Label> {
     let action = if in_box {
         RowAction::Go
     } else if pedestrian_blocks(world, 0)
-        || (world.control.must_stop(ego.approach) && !ego.stopped_at_line && ego.s < 0.0)
+        || (world.must_stop(ego.approach) && !ego.stopped_at_line && ego.s < 0.0)
     {
         RowAction::Stop
     } else if runner_threat(world) || (1..world.vehicles.len()).any(|j| must_yield_to(world, 0, j))

@@ -24,8 +24,7 @@ pub const ORDER_HORIZON: f64 = 4.0;
 /// When `v` arrives or arrived at its line: the recorded arrival (on a stop-controlled arm,
 /// once it has stopped), or for a vehicle still approaching, `now` plus its distance over
 /// its speed (at least 1 m/s), plus a second for the stop it has still to make.
-pub fn expected_arrival(v: &Vehicle, now: f64, control: Control) -> f64 {
-    let must_stop = control.must_stop(v.approach);
+pub fn expected_arrival(v: &Vehicle, now: f64, must_stop: bool) -> f64 {
     match v.arrived_at {
         Some(t) if !must_stop || v.stopped_at_line => t,
         _ => now + v.distance_to_line().max(0.0) / v.v.max(1.0) + if must_stop { 1.0 } else { 0.0 },
@@ -67,13 +66,14 @@ pub fn must_yield_to(world: &World, i: usize, j: usize) -> bool {
         approach: v.approach,
         route: v.route,
         committed: committed(world, v),
-        arrival: expected_arrival(v, world.time, world.control),
+        arrival: expected_arrival(v, world.time, world.must_stop(v.approach)),
     };
     let mut clock = OrderClock {
         now: world.time,
         tie_window: TIE_WINDOW,
         horizon: ORDER_HORIZON,
         standoff: false,
+        traffic: world.layout.traffic(),
     };
     if world.control == Control::RightBeforeLeft {
         let waiting: Vec<Claim> = world
@@ -96,7 +96,7 @@ pub fn pedestrian_blocks(world: &World, i: usize) -> bool {
         let Some((_, end)) = path.crosswalk_span(ped.road) else {
             return false;
         };
-        let soon = ped.start - world.time < 1.0 && ped.walked < world.crossing_length();
+        let soon = ped.start - world.time < 1.0 && ped.walked < world.crossing_length(ped.road);
         (world.pedestrian_on_crosswalk(p) || soon) && v.s < end
     })
 }

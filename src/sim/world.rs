@@ -172,9 +172,16 @@ pub struct World {
 }
 
 impl World {
-    /// Length of a crosswalk (the road's width plus a kerb margin each side).
-    pub fn crossing_length(&self) -> f64 {
-        self.layout.crossing_length()
+    /// Length of the crosswalk across `road` (the road's width plus a kerb margin each
+    /// side).
+    pub fn crossing_length(&self, road: Approach) -> f64 {
+        self.layout.arm(road).crossing_length()
+    }
+
+    /// Whether traffic on `approach` must stop at its line (the rule set's sign there, or
+    /// the layout's own).
+    pub fn must_stop(&self, approach: Approach) -> bool {
+        self.control.must_stop_at(&self.layout, approach)
     }
 
     /// The path of vehicle `i`.
@@ -213,24 +220,26 @@ impl World {
     /// finish).
     pub fn pedestrian_position(&self, p: usize) -> (f64, f64) {
         let ped = &self.pedestrians[p];
-        let (ox, oy) = ped.road.outward();
-        let (near, far) = self.layout.crosswalk_band();
+        let arm = self.layout.arm(ped.road);
+        let (near, far) = arm.crosswalk_band();
         let along = (near + far) / 2.0;
-        // Across the road: the unit vector to the right of inbound traffic.
-        let (rx, ry) = (-oy, ox);
-        let half = self.crossing_length() / 2.0;
-        let walked = ped.walked.clamp(0.0, self.crossing_length());
+        // Across the road, from the kerb of the inbound lanes (`from_right`) or the other.
+        let (lo, hi) = arm.crossing_span();
+        let half = (hi - lo) / 2.0;
+        let middle = (lo + hi) / 2.0;
+        let walked = ped.walked.clamp(0.0, hi - lo);
         let offset = if ped.from_right {
             half - walked
         } else {
             walked - half
         };
-        (ox * along + rx * offset, oy * along + ry * offset)
+        arm.point(along, middle + offset)
     }
 
     /// Whether pedestrian `p` is on the crosswalk now.
     pub fn pedestrian_on_crosswalk(&self, p: usize) -> bool {
-        self.pedestrians[p].on_crosswalk(self.time, self.crossing_length())
+        let ped = &self.pedestrians[p];
+        ped.on_crosswalk(self.time, self.crossing_length(ped.road))
     }
 
     /// Hardest braking the road allows.
@@ -464,6 +473,7 @@ mod tests {
         assert!((dist(start, end) - 5.0).abs() < 1e-9);
         assert!(w.pedestrian_on_crosswalk(0));
         // The crosswalk lies across the north road, between the box and the stop line.
-        assert!(start.1 > w.layout.half_box() && start.1 < w.layout.stop_line());
+        let arm = w.layout.arm(Approach::North);
+        assert!(start.1 > arm.box_edge && start.1 < arm.stop_line);
     }
 }

@@ -52,6 +52,7 @@ pub fn create(planner: PlannerKind) -> CreateSession {
             ego_approach: Approach::South,
             ego_route: Route::Straight,
             ego_vehicle: Default::default(),
+            junction: Default::default(),
         },
     }
 }

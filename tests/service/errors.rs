@@ -391,12 +391,12 @@ async fn grpc_rejects_bad_sessions_and_enforces_the_limit() {
     let mut c = common::grpc(&server).await;
     let mut bad = rowguard::service::grpc::create_session_to(&common::create(PlannerKind::Pomcp));
     bad.planner = 99;
-    let e = c.create_session(bad).await.unwrap_err();
+    let e = c.create_session(bad.clone()).await.unwrap_err();
     assert_eq!(e.code(), Code::InvalidArgument);
     assert!(e.message().contains("planner"), "{}", e.message());
     bad.planner = pb::Planner::Pomcp as i32;
     bad.settings.as_mut().unwrap().particles = 1_000_000;
-    let e = c.create_session(bad).await.unwrap_err();
+    let e = c.create_session(bad.clone()).await.unwrap_err();
     assert!(
         e.message().contains("settings.particles"),
         "{}",
@@ -404,7 +404,7 @@ async fn grpc_rejects_bad_sessions_and_enforces_the_limit() {
     );
     bad.settings.as_mut().unwrap().particles = 0;
     bad.settings.as_mut().unwrap().exploration = f64::NAN;
-    let e = c.create_session(bad).await.unwrap_err();
+    let e = c.create_session(bad.clone()).await.unwrap_err();
     assert!(
         e.message().contains("settings.exploration"),
         "{}",
@@ -412,7 +412,7 @@ async fn grpc_rejects_bad_sessions_and_enforces_the_limit() {
     );
     bad.settings.as_mut().unwrap().exploration = 0.0;
     bad.context.as_mut().unwrap().ego_route = 0;
-    let e = c.create_session(bad).await.unwrap_err();
+    let e = c.create_session(bad.clone()).await.unwrap_err();
     assert!(e.message().contains("context.ego_route"), "{}", e.message());
 
     open(&mut c, PlannerKind::Fsm).await;

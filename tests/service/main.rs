@@ -7,6 +7,7 @@ mod equivalence;
 mod errors;
 mod faults;
 mod grpc;
+mod junctions;
 mod limits;
 mod plausibility;
 mod rest;

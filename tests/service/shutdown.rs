@@ -35,6 +35,7 @@ async fn sigterm_drains_the_stream_and_exits_cleanly() {
                 ego_approach: pb::Approach::South as i32,
                 ego_route: pb::Route::Straight as i32,
                 ego_vehicle: Default::default(),
+                junction: Default::default(),
             }),
         })
         .await

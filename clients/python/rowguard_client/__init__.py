@@ -30,6 +30,10 @@ def read_recording(path):
     return lines[0], lines[1:]
 
 
+# The REST names of classes whose protobuf name differs.
+_CLASS_NAMES = {"car": "vehicle", "bicycle": "cyclist"}
+
+
 def frame_to_proto(frame):
     """A JSON frame (as the REST API takes it) as a `rowguard.v1.Frame`."""
     ego = frame["ego"]
@@ -41,16 +45,20 @@ def frame_to_proto(frame):
     if objects is not None:
         out.objects.SetInParent()
         for o in objects.get("objects", []):
-            out.objects.objects.append(pb.TrackedObject(
+            tracked = pb.TrackedObject(
                 id=o["id"],
-                object_class=_enum(pb.ObjectClass, "OBJECT_CLASS", o["class"]),
+                object_class=_enum(pb.ObjectClass, "OBJECT_CLASS", _CLASS_NAMES.get(o["class"], o["class"])),
                 x=o["x"], y=o["y"], vx=o.get("vx", 0.0), vy=o.get("vy", 0.0),
                 heading=o.get("heading", 0.0),
                 covariance=o.get("covariance", []),
                 turn_signal=_enum(pb.TurnSignal, "TURN_SIGNAL",
                                   {"unknown": "unspecified"}.get(o.get("turn_signal", "unknown"),
                                                                  o.get("turn_signal", "unknown"))),
-            ))
+            )
+            for optional in ("length", "width", "existence_probability"):
+                if o.get(optional) is not None:
+                    setattr(tracked, optional, o[optional])
+            out.objects.objects.append(tracked)
         for a in objects.get("occluded_approaches", []):
             out.objects.occluded_approaches.append(_enum(pb.Approach, "APPROACH", a))
         for a in objects.get("occluded_crosswalks", []):
@@ -79,8 +87,52 @@ def _create_to_proto(request):
             control=_enum(pb.Control, "CONTROL", c["control"]),
             ego_approach=_enum(pb.Approach, "APPROACH", c["ego_approach"]),
             ego_route=_enum(pb.Route, "ROUTE", c["ego_route"]),
+            ego_vehicle=_ego_vehicle_to_proto(c.get("ego_vehicle")),
+            junction=_junction_to_proto(c.get("junction")),
         ),
     )
+
+
+def _ego_vehicle_to_proto(v):
+    """The context's `ego_vehicle` (JSON) as an `EgoVehicle`; None: the default body."""
+    if v is None:
+        return None
+    return pb.EgoVehicle(length=v.get("length", 0.0), width=v.get("width", 0.0),
+                         reference=_enum(pb.EgoReference, "EGO_REFERENCE", v.get("reference", "unspecified")),
+                         rear_overhang=v.get("rear_overhang", 0.0))
+
+
+_ARM_NUMBERS = ("heading_deg", "lanes_in", "lanes_out", "lane_width_in_m", "lane_width_out_m",
+                "stop_line_m", "crosswalk")
+
+
+def _junction_to_proto(j):
+    """The context's `junction` (JSON, as the REST API takes it) as a `Junction`; None: the
+    built-in junction. An unknown field raises ValueError naming it, as the REST API
+    refuses it."""
+    if j is None:
+        return None
+    unknown = set(j) - {"traffic", "arms", "map_frame"}
+    if unknown:
+        raise ValueError(f"junction: unknown field {sorted(unknown)[0]}")
+    out = pb.Junction()
+    if "traffic" in j:
+        out.traffic = _enum(pb.TrafficSide, "TRAFFIC_SIDE", j["traffic"])
+    for i, a in enumerate(j.get("arms", [])):
+        unknown = set(a) - {"approach", "crosswalk_m", "control", *_ARM_NUMBERS}
+        if unknown:
+            raise ValueError(f"junction.arms[{i}]: unknown field {sorted(unknown)[0]}")
+        arm = out.arms.add(approach=_enum(pb.Approach, "APPROACH", a["approach"]))
+        for k in _ARM_NUMBERS:
+            if k in a:
+                setattr(arm, k, a[k])
+        arm.crosswalk_m.extend(a.get("crosswalk_m", []))
+        if "control" in a:
+            arm.control = _enum(pb.ArmControl, "ARM_CONTROL", a["control"])
+    if "map_frame" in j:
+        m = j["map_frame"]
+        out.map_frame.CopyFrom(pb.MapFrame(x=m["x"], y=m["y"], yaw_deg=m.get("yaw_deg", 0.0)))
+    return out
 
 
 def action_name(decision):

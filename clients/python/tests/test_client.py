@@ -191,3 +191,52 @@ def test_every_rule_set_over_both_transports(server):
     grpc_client.close()
     assert actions["uncontrolled"] == "GO"
     assert actions["right_before_left"] == "YIELD"
+
+
+def test_a_described_junction_over_both_transports(server):
+    """A T junction (priority road north-south, yield sign on the east stem) reaches the
+    service whole over gRPC and REST, and the FSM on the stem waits for a car on the
+    through road the same way over both."""
+    request, _ = read_recording(RECORDING)
+    junction = {"arms": [{"approach": "north", "control": "priority", "lanes_in": 2},
+                         {"approach": "east", "control": "yield", "lane_width_in_m": 3.0,
+                          "stop_line_m": 9.0, "crosswalk_m": [3.5, 6.5]},
+                         {"approach": "south", "control": "priority"}],
+                "traffic": "right"}
+    r = dict(request, planner="fsm",
+             context=dict(request["context"], control="priority_north_south",
+                          ego_approach="east", ego_route="left", junction=junction))
+    # The ego stopped with its front 0.5 m before the east line (9 m out), a car on the
+    # north arm's inner lane about 20 m before its line (7 m out) coming at 8 m/s.
+    frames = [{"timestamp_s": float(t),
+               "ego": {"x": 11.75, "y": 1.5, "speed": 0.0, "heading": 3.1415927},
+               "objects": {"objects": [{"id": 4, "class": "car", "x": -1.75,
+                                        "y": 29.75 - 8.0 * t, "vy": -8.0,
+                                        "heading": -1.5707963}]}}
+              for t in range(3)]
+    grpc_client, rest = GrpcClient(server[0]), RestClient("http://" + server[1])
+    session = grpc_client.create_session(r)
+    arms = session.context.junction.arms
+    assert [pb.Approach.Name(a.approach) for a in arms] == ["APPROACH_NORTH", "APPROACH_EAST", "APPROACH_SOUTH"]
+    assert arms[1].control == pb.ARM_CONTROL_YIELD and arms[1].stop_line_m == 9.0
+    assert list(arms[1].crosswalk_m) == [3.5, 6.5] and arms[0].lanes_in == 2
+    assert not arms[0].HasField("heading_deg")
+    by_grpc = [action_name(grpc_client.decide(session.session_id, f)) for f in frames]
+    info = rest.create_session(r)
+    assert info["context"]["junction"] == junction
+    by_rest = [rest.decide(info["session_id"], f)["action"] for f in frames]
+    assert by_grpc == by_rest
+    assert "GO" not in by_grpc, by_grpc
+    # A route into the missing west arm is refused by name over both.
+    bad = dict(r, context=dict(r["context"], ego_route="straight"))
+    with pytest.raises(grpc.RpcError) as e:
+        grpc_client.create_session(bad)
+    assert e.value.code() == grpc.StatusCode.INVALID_ARGUMENT
+    assert "context.ego_route" in e.value.details()
+    with pytest.raises(RestError) as e:
+        rest.create_session(bad)
+    assert e.value.status == 400 and "context.ego_route" in str(e.value)
+    with pytest.raises(ValueError, match="lane_widht_m"):
+        grpc_client.create_session(dict(r, context=dict(r["context"], junction={"arms": [{"approach": "north", "lane_widht_m": 3}]})))
+    grpc_client.close()
+

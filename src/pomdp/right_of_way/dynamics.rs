@@ -24,20 +24,20 @@ pub(crate) struct Party<'a> {
 /// The step at which `a` (on `approach`) reached or is expected to reach its line at step
 /// `now` (zones count as steps; on a stop-controlled arm, arrival counts once it has
 /// stopped).
-fn expected_arrival(a: &Agent, approach: Approach, now: f64, control: Control) -> f64 {
+fn expected_arrival(a: &Agent, approach: Approach, now: f64, model: &RowModel) -> f64 {
     match a.arrival {
-        Some(step) if !control.must_stop(approach) || a.stopped_once => step as f64,
+        Some(step) if !model.must_stop(approach) || a.stopped_once => step as f64,
         _ => now + a.zone.max(0) as f64,
     }
 }
 
 /// A party as the rule set reads it at step `now`.
-fn claim(p: Party, now: f64, control: Control) -> Claim {
+fn claim(p: Party, now: f64, model: &RowModel) -> Claim {
     Claim {
         approach: p.approach,
         route: p.route,
         committed: p.agent.entered(),
-        arrival: expected_arrival(p.agent, p.approach, now, control),
+        arrival: expected_arrival(p.agent, p.approach, now, model),
     }
 }
 
@@ -51,11 +51,12 @@ pub(crate) fn order_clock(model: &RowModel, s: &RowState) -> OrderClock {
         tie_window: 0.5,
         horizon: 4.0,
         standoff: false,
+        traffic: model.layout().traffic(),
     };
     if control == Control::RightBeforeLeft {
         let waiting: Vec<Claim> = std::iter::once(ego_party(model, s))
             .chain(s.active_others().map(|(k, o)| other_party(model, k, o)))
-            .map(|p| claim(p, clock.now, control))
+            .map(|p| claim(p, clock.now, model))
             .collect();
         clock.standoff = control.standoff(&waiting, &clock, model.conflicts());
     }
@@ -83,8 +84,8 @@ pub(crate) fn must_yield(model: &RowModel, clock: &OrderClock, x: Party, y: Part
     }
     let control = model.context.control;
     control.yields(
-        &claim(x, clock.now, control),
-        &claim(y, clock.now, control),
+        &claim(x, clock.now, model),
+        &claim(y, clock.now, model),
         clock,
     )
 }
@@ -218,7 +219,7 @@ fn other_may_go(model: &RowModel, s: &RowState, k: usize, o: &Other) -> bool {
     if o.runner {
         return true;
     }
-    if model.context.control.must_stop(model.slot_approach(k)) && !o.agent.stopped_once {
+    if model.must_stop(model.slot_approach(k)) && !o.agent.stopped_once {
         return false;
     }
     let (me, clock) = (other_party(model, k, o), order_clock(model, s));
@@ -240,8 +241,9 @@ pub(crate) fn other_outcomes(
     let t = s.t;
     let Some(o) = s.others[k].filter(|o| !o.agent.cleared()) else {
         // An empty approach: a vehicle may come into view far out.
-        let mut v = vec![(None, 1.0 - d.spawn)];
-        for (route, pr) in Route::ALL.iter().zip(d.route_prior) {
+        let spawn = model.spawn_rate(k);
+        let mut v = vec![(None, 1.0 - spawn)];
+        for (route, pr) in Route::ALL.iter().zip(model.route_prior(k)) {
             for (runner, pc) in [(false, 1.0 - d.runner_prior), (true, d.runner_prior)] {
                 let agent = Agent {
                     zone: FAR,
@@ -255,7 +257,7 @@ pub(crate) fn other_outcomes(
                         route: *route,
                         runner,
                     }),
-                    d.spawn * pr * pc,
+                    spawn * pr * pc,
                 ));
             }
         }
@@ -305,9 +307,10 @@ pub(crate) fn other_outcomes(
         return v.into_iter().filter(|(_, p)| *p > 0.0).collect();
     }
     let mut out = Vec::with_capacity(v.len() * 6);
+    let prior = model.route_prior(k);
     for (next, p) in v {
         let Some(n) = next else { continue };
-        for (route, pr) in Route::ALL.iter().zip(d.route_prior) {
+        for (route, pr) in Route::ALL.iter().zip(prior) {
             for (runner, pc) in [(false, 1.0 - d.runner_prior), (true, d.runner_prior)] {
                 let mut q = change * pr * pc;
                 if *route == n.route && runner == n.runner {
@@ -366,7 +369,7 @@ pub(crate) fn settle(
         if ego_must_yield(model, s) {
             reward += r.violation;
         }
-        if model.context.control.must_stop(model.context.ego_approach) && !s.ego.stopped_once {
+        if model.must_stop(model.context.ego_approach) && !s.ego.stopped_once {
             reward += r.violation;
         }
     }

@@ -256,6 +256,45 @@ impl RowModel {
         self.conflicts.layout()
     }
 
+    /// Whether traffic on `approach` must stop at its line: the rule set's sign there, or
+    /// the layout's own.
+    pub fn must_stop(&self, approach: Approach) -> bool {
+        self.context.control.must_stop_at(self.layout(), approach)
+    }
+
+    /// The route prior of a vehicle in slot `k`: the configured one, with the routes into
+    /// an arm the junction lacks taken out and the rest scaled up.
+    pub fn route_prior(&self, k: usize) -> [f64; 3] {
+        let prior = self.config.dynamics.route_prior;
+        let from = self.slot_approach(k);
+        let layout = self.layout();
+        if Route::ALL.iter().all(|&r| layout.has_route(from, r)) {
+            return prior;
+        }
+        let mut masked = prior;
+        for (p, r) in masked.iter_mut().zip(Route::ALL) {
+            if !layout.has_route(from, r) {
+                *p = 0.0;
+            }
+        }
+        let total: f64 = masked.iter().sum();
+        if total > 0.0 {
+            masked.map(|p| p / total)
+        } else {
+            masked
+        }
+    }
+
+    /// How often a vehicle comes into view on slot `k`'s empty approach, per step: never on
+    /// an arm the junction lacks.
+    pub fn spawn_rate(&self, k: usize) -> f64 {
+        if self.layout().has(self.slot_approach(k)) {
+            self.config.dynamics.spawn
+        } else {
+            0.0
+        }
+    }
+
     /// The absolute approach of slot `k`.
     pub fn slot_approach(&self, k: usize) -> Approach {
         self.context.ego_approach.rotated(k + 1)
@@ -322,7 +361,7 @@ impl RowModel {
                     let vehicle = |zone: i8, moving: bool, cue: Cue, rng: &mut SimRng| {
                         let weights: Vec<f64> = Route::ALL
                             .iter()
-                            .zip(d.route_prior)
+                            .zip(self.route_prior(k))
                             .map(|(r, p)| {
                                 p * super::observation::cue_likelihood(noise, cue, *r, false)
                             })
@@ -426,8 +465,8 @@ impl Pomdp for RowModel {
 
     fn sample_initial_state<R: Rng + ?Sized>(&self, rng: &mut R) -> RowState {
         let mut others = [None; VEHICLE_SLOTS];
-        for o in others.iter_mut() {
-            if rng.random_bool(0.5) {
+        for (k, o) in others.iter_mut().enumerate() {
+            if self.layout().has(self.slot_approach(k)) && rng.random_bool(0.5) {
                 let zone = rng.random_range(LINE..=FAR);
                 *o = Some(Other {
                     agent: Agent {
@@ -436,7 +475,18 @@ impl Pomdp for RowModel {
                         stopped_once: zone == LINE,
                         arrival: (zone == LINE).then_some(0),
                     },
-                    route: Route::ALL[rng.random_range(0..3)],
+                    route: {
+                        let drawn = Route::ALL[rng.random_range(0..3)];
+                        let from = self.slot_approach(k);
+                        if self.layout().has_route(from, drawn) {
+                            drawn
+                        } else {
+                            Route::ALL
+                                .into_iter()
+                                .find(|&r| self.layout().has_route(from, r))
+                                .unwrap_or(drawn)
+                        }
+                    },
                     runner: rng.random_bool(self.config.runner_prior),
                 });
             }
@@ -518,7 +568,7 @@ impl GroundTruth<RowState, RowAction> for RowModel {
         Some(if s.ego.zone <= IN_BOX {
             RowAction::Go
         } else if s.crosswalks.iter().any(|c| *c > 0)
-            || (self.context.control.must_stop(self.context.ego_approach) && !s.ego.stopped_once)
+            || (self.must_stop(self.context.ego_approach) && !s.ego.stopped_once)
         {
             RowAction::Stop
         } else if ego_must_yield(self, s) || runner_threat(self, s) {

@@ -128,10 +128,10 @@ pub fn scene(world: &World) -> Vec<SceneObject> {
             continue;
         }
         let (x, y) = world.pedestrian_position(p);
-        let (ox, oy) = person.road.outward();
+        let side = world.layout.arm(person.road).inbound_side;
         let walking = world.pedestrian_on_crosswalk(p);
         let sign = if person.from_right { -1.0 } else { 1.0 };
-        let (dx, dy) = (-oy * sign, ox * sign);
+        let (dx, dy) = (side.0 * sign, side.1 * sign);
         let speed = if walking { person.speed } else { 0.0 };
         out.push(SceneObject {
             id: 1000 + p as u64,
@@ -577,13 +577,13 @@ pub fn lane_samples(world: &World, road: Approach, pose: &VehiclePose) -> Vec<(f
 
 /// The corners and centre of the crosswalk across `road`, vehicle frame.
 pub fn crosswalk_corners(world: &World, road: Approach, pose: &VehiclePose) -> Vec<(f64, f64)> {
-    let (ox, oy) = road.outward();
-    let (near, far) = world.layout.crosswalk_band();
-    let half = world.crossing_length() / 2.0;
-    let mut out = vec![pose.to_vehicle((ox * (near + far) / 2.0, oy * (near + far) / 2.0))];
+    let arm = world.layout.arm(road);
+    let (near, far) = arm.crosswalk_band();
+    let (lo, hi) = arm.crossing_span();
+    let mut out = vec![pose.to_vehicle(arm.point((near + far) / 2.0, (lo + hi) / 2.0))];
     for along in [near, far] {
-        for across in [-half, half] {
-            out.push(pose.to_vehicle((ox * along - oy * across, oy * along + ox * across)));
+        for across in [lo, hi] {
+            out.push(pose.to_vehicle(arm.point(along, across)));
         }
     }
     out
