@@ -447,6 +447,12 @@ struct SuiteArgs {
     /// or priority_east_west. The scenarios are otherwise the same.
     #[arg(long, value_name = "RULE_SET", value_parser = parse_rule_set)]
     rule_set: Option<Control>,
+    /// Which mix: `paper` (the paper's junction and scenario mix) or `varied` (each
+    /// scenario at a junction of its own: 3 or 4 arms at 60–120°, lanes 2.75–3.75 m, stop
+    /// lines 5–12 m, a fifth under left-hand traffic, every rule set, 2–10 Hz frames,
+    /// vehicles 4–12 m long; docs/SCENARIOS.md). `varied` ignores `--frame-rate`.
+    #[arg(long, value_enum, default_value_t = SuiteKind::Paper)]
+    suite: SuiteKind,
     /// Worker threads (default: all cores).
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=1024))]
     jobs: Option<u64>,
@@ -459,6 +465,15 @@ struct SuiteArgs {
 }
 
 /// A rule set's name on the command line, as the API spells it.
+/// The scenario mix of a suite.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum SuiteKind {
+    /// The paper's.
+    Paper,
+    /// Junctions, rule sets, frame rates and vehicles drawn per scenario.
+    Varied,
+}
+
 fn parse_rule_set(name: &str) -> Result<Control, String> {
     serde_json::from_value(serde_json::Value::String(name.to_string())).map_err(|_| {
         format!(
@@ -491,7 +506,10 @@ fn run_suite(args: SuiteArgs) -> Result<ExitCode> {
         rule_set: args.rule_set,
         ..GeneratorConfig::default()
     };
-    let list = scenarios::suite(&generator, args.seed, count);
+    let list = match args.suite {
+        SuiteKind::Paper => scenarios::suite(&generator, args.seed, count),
+        SuiteKind::Varied => rowguard::sim::varied::varied_suite(&generator, args.seed, count),
+    };
     let mut config = SuiteConfig {
         perception_path: match args.perception {
             Perception::Sensors => PerceptionPath::Sensors,
@@ -508,6 +526,11 @@ fn run_suite(args: SuiteArgs) -> Result<ExitCode> {
     config.session.planners.despot.budget = Budget::simulations(args.despot_trials);
     config.session.filter.particles = args.particles as usize;
     config.sim.decision_interval = 1.0 / args.frame_rate as f64;
+    if args.suite == SuiteKind::Varied {
+        // Long enough to tell a deadlock from a slow queue: the target is that whatever
+        // the oracle clears within 40 s is cleared within 60 s.
+        config.sim.time_cap = 60.0;
+    }
     let jobs = args.jobs.map_or_else(
         || std::thread::available_parallelism().map_or(1, |n| n.get()),
         |j| j as usize,

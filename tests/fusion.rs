@@ -24,6 +24,8 @@ fn scenario(others: Vec<VehicleSpec>) -> Scenario {
         ego_cruise: 8.0,
         others,
         pedestrians: vec![],
+        junction: None,
+        decision_interval: None,
     }
 }
 
@@ -34,6 +36,7 @@ fn car(approach: Approach, arrival: f64) -> VehicleSpec {
         arrival,
         cruise: 8.0,
         stop_runner: false,
+        length: None,
     }
 }
 

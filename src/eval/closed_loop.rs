@@ -139,7 +139,7 @@ impl ClosedLoop {
                 ego_approach: scenario.ego_approach,
                 ego_route: scenario.ego_route,
                 ego_vehicle: ego_vehicle(),
-                junction: Default::default(),
+                junction: scenario.junction.clone().unwrap_or_default(),
             },
         }
     }

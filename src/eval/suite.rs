@@ -380,7 +380,11 @@ pub fn run_suite(
     if scenarios.is_empty() {
         return Err(SuiteError::Empty("no scenarios to run"));
     }
-    let conflicts = Arc::new(ConflictTable::new(&config.sim.layout));
+    // The simulator's junction's paths, shared; a scenario with a junction of its own
+    // builds its table once, on the first thread that runs it.
+    let shared = Arc::new(ConflictTable::new(&config.sim.layout));
+    let tables: Vec<Mutex<Option<Arc<ConflictTable>>>> =
+        scenarios.iter().map(|_| Mutex::new(None)).collect();
     let cache = QmdpCache::default();
     let work: Vec<(usize, Column)> = (0..scenarios.len())
         .flat_map(|i| planners.iter().map(move |p| (i, *p)))
@@ -401,14 +405,20 @@ pub fn run_suite(
                         slot.get_or_insert_with(|| reference_run(&scenarios[s], &config.sim))
                             .clone()
                     };
-                    let r = run_scenario(
-                        &scenarios[s],
-                        kind,
-                        config,
-                        conflicts.clone(),
-                        &cache,
-                        &reference,
-                    );
+                    let conflicts = match scenarios[s].junction {
+                        None => shared.clone(),
+                        Some(_) => tables[s]
+                            .lock()
+                            .expect("no poisoning")
+                            .get_or_insert_with(|| {
+                                Arc::new(ConflictTable::new(
+                                    &scenarios[s].layout(&config.sim.layout),
+                                ))
+                            })
+                            .clone(),
+                    };
+                    let r =
+                        run_scenario(&scenarios[s], kind, config, conflicts, &cache, &reference);
                     results.lock().expect("no poisoning")[i] = Some(r);
                     progress();
                 }

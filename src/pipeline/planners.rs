@@ -116,9 +116,68 @@ pub struct QmdpCache {
 }
 
 /// What a QMDP solution depends on: the rule set, the ego's arm where the rows differ by
-/// arm (an asymmetric rule set, or any junction but the built-in one), the ego's route,
-/// and the junction's geometry where it is not the built-in one.
+/// arm (an asymmetric rule set, or a junction that does not look like the built-in one to
+/// the model), the ego's route, and what the model reads of the junction where that
+/// differs from the built-in one ([`model_view`]).
 type QmdpKey = (Control, Option<Approach>, Route, Option<String>);
+
+/// What the model reads of a junction: the side traffic keeps to, which arms there are,
+/// each arm's sign under the rule set, and which pairs of paths conflict (the model's
+/// dynamics and rewards see nothing else of the geometry: zones are distances to the line).
+fn model_view(model: &RowModel) -> String {
+    let layout = model.layout();
+    let control = model.context.control;
+    let mut view = format!("{:?}", layout.traffic());
+    for a in Approach::ALL {
+        view.push_str(&format!(
+            " {:?}:{}:{:?}",
+            a,
+            layout.has(a),
+            control.sign_at(layout, a)
+        ));
+    }
+    view.push(' ');
+    let t = model.conflicts();
+    for a in Approach::ALL {
+        for ra in Route::ALL {
+            for b in Approach::ALL {
+                for rb in Route::ALL {
+                    view.push(if t.conflict(a, ra, b, rb).is_some() {
+                        '1'
+                    } else {
+                        '0'
+                    });
+                }
+            }
+        }
+    }
+    view
+}
+
+/// The model view of the built-in junction under `control`, computed once per rule set.
+fn builtin_view(control: Control) -> &'static str {
+    static VIEWS: std::sync::OnceLock<Vec<(Control, String)>> = std::sync::OnceLock::new();
+    let views = VIEWS.get_or_init(|| {
+        Control::ALL
+            .iter()
+            .map(|&c| {
+                let model = RowModel::new(
+                    crate::pomdp::right_of_way::RowContext {
+                        control: c,
+                        ego_approach: Approach::South,
+                        ego_route: Route::Straight,
+                    },
+                    Default::default(),
+                );
+                (c, model_view(&model))
+            })
+            .collect()
+    });
+    views
+        .iter()
+        .find(|(c, _)| *c == control)
+        .map_or("", |(_, v)| v.as_str())
+}
 
 /// Solutions for junctions other than the built-in one kept at most; past it, one is
 /// dropped (and solved again if a session needs it), so that clients describing ever new
@@ -136,11 +195,9 @@ impl QmdpCache {
         config: &QmdpConfig,
     ) -> Result<Arc<Vec<ValueIteration>>, PlanError> {
         let c = &model.context;
-        let layout = model.layout();
-        let junction = (!layout.is_builtin()).then(|| {
-            let arms: Vec<_> = layout.arms().collect();
-            format!("{:?}{arms:?}", layout.traffic())
-        });
+        let junction = (!model.layout().is_builtin())
+            .then(|| model_view(model))
+            .filter(|view| view != builtin_view(c.control));
         let arm = (junction.is_some() || !c.control.is_symmetric()).then_some(c.ego_approach);
         let key = (c.control, arm, c.ego_route, junction);
         if let Some(v) = self.solved.lock().expect("no poisoning").get(&key) {

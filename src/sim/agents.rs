@@ -61,8 +61,48 @@ fn deadlocked(world: &World, i: usize) -> bool {
             .all(|&j| world.vehicles[j].approach.index() > world.vehicles[i].approach.index())
 }
 
-/// The acceleration another (non-ego) driver wants.
+/// The acceleration another (non-ego) driver wants: what the rules ask, and never closer
+/// to the vehicle ahead on its approach than the intelligent driver model allows.
 pub fn other_driver_accel(world: &World, i: usize) -> f64 {
+    let wanted = rule_accel(world, i);
+    match following_accel(world, i) {
+        Some(follow) => wanted.min(follow),
+        None => wanted,
+    }
+}
+
+/// Following distance at a standstill, metres, and time headway, seconds.
+const STANDSTILL_GAP: f64 = 2.0;
+const TIME_HEADWAY: f64 = 1.2;
+
+/// The intelligent driver model's acceleration behind the nearest vehicle ahead on the
+/// same approach (queued for the line, or through the junction on its heels), if any is
+/// within 60 m.
+fn following_accel(world: &World, i: usize) -> Option<f64> {
+    let v = &world.vehicles[i];
+    let k = &world.kinematics;
+    let leader = world
+        .vehicles
+        .iter()
+        .filter(|o| o.id != v.id && o.approach == v.approach && o.s > v.s && !o.cleared())
+        .min_by(|a, b| a.s.total_cmp(&b.s))?;
+    let gap = leader.s - leader.length - v.s;
+    if gap > 60.0 {
+        return None;
+    }
+    if gap <= 0.5 {
+        return Some(-world.max_brake());
+    }
+    let wanted_gap = STANDSTILL_GAP
+        + (v.v * TIME_HEADWAY
+            + v.v * (v.v - leader.v) / (2.0 * (k.accel * k.comfort_brake).sqrt()))
+        .max(0.0);
+    let free = 1.0 - (v.v / v.cruise.max(1.0)).powi(4);
+    Some(k.accel * (free - (wanted_gap / gap).powi(2)))
+}
+
+/// The acceleration the rules of the road ask of another driver.
+fn rule_accel(world: &World, i: usize) -> f64 {
     let v = &world.vehicles[i];
     let k = &world.kinematics;
     if v.stop_runner || committed(world, v) {

@@ -11,6 +11,7 @@ mod rules;
 pub mod scenario;
 pub mod sensors;
 mod simulation;
+pub mod varied;
 mod world;
 
 pub use agents::{DriverConfig, EgoDriver};

@@ -7,7 +7,7 @@
 //! (see [`GeneratorConfig`] and `docs/SCENARIOS.md`); a suite is `n` scenarios from one
 //! seed, the adversarial third first. The paper's suite is [`SuiteSeed::Paper60`].
 
-use crate::intersection::{Approach, Control, Route};
+use crate::intersection::{Approach, Control, JunctionSpec, Layout, Route};
 use crate::rng::{SimRng, child_rng, derive_seed};
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
@@ -27,6 +27,9 @@ pub struct VehicleSpec {
     pub cruise: f64,
     /// Whether it ignores the stop sign and right of way.
     pub stop_runner: bool,
+    /// Its body's length, metres (absent: a 4.5 m car).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub length: Option<f64>,
 }
 
 /// A pedestrian of a scenario.
@@ -69,9 +72,24 @@ pub struct Scenario {
     pub others: Vec<VehicleSpec>,
     /// The pedestrians.
     pub pedestrians: Vec<PedestrianSpec>,
+    /// The junction (absent: the simulator's, by default the built-in one).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub junction: Option<JunctionSpec>,
+    /// Seconds between decisions (absent: the simulator's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub decision_interval: Option<f64>,
 }
 
 impl Scenario {
+    /// The junction the scenario runs at: its own, or `default` (also where its own
+    /// does not validate, which the generator never draws).
+    pub fn layout(&self, default: &Layout) -> Layout {
+        self.junction
+            .as_ref()
+            .and_then(|j| Layout::new(j).ok())
+            .unwrap_or_else(|| default.clone())
+    }
+
     /// A one-line description, in the style of the paper's Table 2.
     pub fn describe(&self) -> String {
         let mut s = format!(
@@ -264,6 +282,7 @@ pub fn generate(config: &GeneratorConfig, seed: u64, index: usize, adversarial: 
                 arrival,
                 cruise: rng.random_range(7.0..11.0),
                 stop_runner: (runner && i == runner_index) || rng.random_bool(config.stop_runner),
+                length: None,
             }
         })
         .collect();
@@ -305,6 +324,8 @@ pub fn generate(config: &GeneratorConfig, seed: u64, index: usize, adversarial: 
         ego_cruise,
         others,
         pedestrians,
+        junction: None,
+        decision_interval: None,
     }
 }
 

@@ -55,7 +55,11 @@ pub struct Simulation {
 impl Simulation {
     /// The world at time 0: every vehicle placed on its approach so that at cruise speed
     /// it reaches its line at its scenario arrival time.
-    pub fn new(scenario: &Scenario, config: SimConfig) -> Self {
+    pub fn new(scenario: &Scenario, mut config: SimConfig) -> Self {
+        config.layout = scenario.layout(&config.layout);
+        if let Some(interval) = scenario.decision_interval.filter(|i| *i > 0.0) {
+            config.decision_interval = interval;
+        }
         let mut vehicles = vec![Vehicle {
             id: 0,
             approach: scenario.ego_approach,
@@ -87,7 +91,7 @@ impl Simulation {
                 cleared_at: None,
                 free_arrival: o.arrival,
                 accel: 0.0,
-                length: CAR_LENGTH,
+                length: o.length.unwrap_or(CAR_LENGTH),
             });
         }
         let pedestrians = scenario
@@ -206,5 +210,44 @@ mod tests {
             cleared += sim.world.vehicles[1..].iter().all(|v| v.cleared()) as usize;
         }
         assert_eq!(cleared, 200, "everyone else got through");
+    }
+
+    /// At the varied suite's junctions too, with queues and long vehicles, compliant
+    /// drivers left alone never collide and all get through.
+    #[test]
+    fn compliant_traffic_sorts_itself_out_at_varied_junctions() {
+        let cfg = GeneratorConfig {
+            stop_runner: 0.0,
+            ..GeneratorConfig::default()
+        };
+        for i in 0..200 {
+            let mut sc = crate::sim::varied::generate_varied(&cfg, 12, i, false);
+            sc.pedestrians.clear();
+            sc.ego_arrival = 40.0;
+            let mut sim = Simulation::new(&sc, SimConfig::default());
+            while sim.world.time < 40.0 {
+                sim.recommend(RowAction::Stop);
+                sim.run_interval();
+            }
+            let collided: Vec<_> = sim
+                .world
+                .collisions
+                .iter()
+                .filter(|e| !e.involves_ego())
+                .collect();
+            assert!(
+                collided.is_empty(),
+                "scenario {i}: {} {collided:?}",
+                sc.describe()
+            );
+            let stuck: Vec<usize> = (1..sim.world.vehicles.len())
+                .filter(|&k| !sim.world.vehicles[k].cleared())
+                .collect();
+            assert!(
+                stuck.is_empty(),
+                "scenario {i}: {} {stuck:?}",
+                sc.describe()
+            );
+        }
     }
 }

@@ -10,6 +10,7 @@
 use crate::intersection::{
     ARRIVAL_ZONE, Approach, ConflictTable, Control, Layout, Path, Route, STOPPED_SPEED,
 };
+use crate::sensors::ObjectClass;
 use serde::{Deserialize, Serialize};
 
 /// Centre distance below which two vehicles collide, metres.
@@ -96,6 +97,27 @@ impl Vehicle {
     /// Whether it is (nearly) stopped.
     pub fn stopped(&self) -> bool {
         self.v < STOPPED_SPEED
+    }
+
+    /// What it is, by its length: a car up to 5.5 m, a van or truck up to 9 m, a bus or
+    /// articulated truck beyond (the class sensors and stacks report).
+    pub fn class(&self) -> ObjectClass {
+        if self.length <= 5.5 {
+            ObjectClass::Car
+        } else if self.length <= 9.0 {
+            ObjectClass::Truck
+        } else {
+            ObjectClass::Bus
+        }
+    }
+
+    /// Width of its body, metres, by its class.
+    pub fn width(&self) -> f64 {
+        match self.class() {
+            ObjectClass::Car => CAR_WIDTH,
+            ObjectClass::Truck => 2.5,
+            _ => 2.55,
+        }
     }
 }
 

@@ -157,20 +157,7 @@ async fn the_service_decides_as_the_suite_does() {
     let mut compared = 0;
     for record in &run.records {
         let scenario = chosen.iter().find(|s| s.index == record.scenario).unwrap();
-        let expected: Vec<Step> = record
-            .steps
-            .iter()
-            .map(|s| {
-                (
-                    s.chosen_action,
-                    s.confidence.to_bits(),
-                    s.action_values
-                        .iter()
-                        .map(|v| v.map(f64::to_bits))
-                        .collect(),
-                )
-            })
-            .collect();
+        let expected = expected_steps(record);
         assert!(!expected.is_empty());
         let grpc = over_grpc(&server, scenario, planner_of(record), &config).await;
         assert_eq!(
@@ -204,20 +191,7 @@ async fn camera_and_lidar_frames_are_decided_as_the_suite_does() {
     let mut compared = 0;
     for record in &run.records {
         let scenario = chosen.iter().find(|s| s.index == record.scenario).unwrap();
-        let expected: Vec<Step> = record
-            .steps
-            .iter()
-            .map(|s| {
-                (
-                    s.chosen_action,
-                    s.confidence.to_bits(),
-                    s.action_values
-                        .iter()
-                        .map(|v| v.map(f64::to_bits))
-                        .collect(),
-                )
-            })
-            .collect();
+        let expected = expected_steps(record);
         // The frames really carry sensors, not an object list.
         let mut world = ClosedLoop::new(scenario, &config);
         assert!(world.next_decision());
@@ -238,5 +212,57 @@ async fn camera_and_lidar_frames_are_decided_as_the_suite_does() {
         compared += expected.len();
     }
     assert!(compared > 30, "{compared} decisions compared");
+    server.shutdown().await;
+}
+
+/// The steps a suite record chose, as the service's decisions are compared.
+fn expected_steps(record: &suite::ScenarioRecord) -> Vec<Step> {
+    record
+        .steps
+        .iter()
+        .map(|s| {
+            (
+                s.chosen_action,
+                s.confidence.to_bits(),
+                s.action_values
+                    .iter()
+                    .map(|v| v.map(f64::to_bits))
+                    .collect(),
+            )
+        })
+        .collect()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn varied_junctions_are_decided_as_the_suite_does() {
+    use rowguard::sim::varied::{family, varied_suite};
+    // One scenario of each family: a 3-arm and a 4-arm junction, each under right- and
+    // left-hand traffic, at their own frame rates; the junction travels in CreateSession.
+    let all = varied_suite(&GeneratorConfig::default(), SuiteSeed::Number(2026), 60);
+    let mut chosen: Vec<Scenario> = Vec::new();
+    for f in ["3-arm", "3-arm, left-hand", "4-arm", "4-arm, left-hand"] {
+        chosen.push(
+            all.iter()
+                .find(|s| family(s) == f)
+                .expect("every family")
+                .clone(),
+        );
+    }
+    let config = SuiteConfig {
+        perception_path: PerceptionPath::Objects,
+        ..SuiteConfig::default()
+    };
+    let planners = [PlannerKind::Fsm.into(), PlannerKind::Qmdp.into()];
+    let run = suite::run_suite("2026", chosen.clone(), &planners, &config, 2, &|| {}).unwrap();
+    let server = common::start(CoreConfig::default()).await;
+    for record in &run.records {
+        let scenario = chosen.iter().find(|s| s.index == record.scenario).unwrap();
+        let expected = expected_steps(record);
+        assert!(!expected.is_empty());
+        let grpc = over_grpc(&server, scenario, planner_of(record), &config).await;
+        assert_eq!(grpc, expected, "gRPC, {}", family(scenario));
+        let rest = over_rest(&server, scenario, planner_of(record), &config).await;
+        assert_eq!(rest, expected, "REST, {}", family(scenario));
+    }
     server.shutdown().await;
 }

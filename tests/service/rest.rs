@@ -113,7 +113,15 @@ async fn openapi_documents_every_route_and_health_answers() {
     ] {
         assert!(paths.contains_key(p), "{p} missing from {:?}", paths.keys());
     }
-    for schema in ["Frame", "DecisionOut", "CreateSession", "ErrorBody"] {
+    for schema in [
+        "Frame",
+        "DecisionOut",
+        "CreateSession",
+        "ErrorBody",
+        "JunctionSpec",
+        "ArmSpec",
+        "MapFrame",
+    ] {
         assert!(doc["components"]["schemas"][schema].is_object(), "{schema}");
     }
     assert_eq!(

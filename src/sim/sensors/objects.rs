@@ -21,7 +21,7 @@ use crate::rng::{SimRng, noisy_reading};
 use crate::sensors::{
     EgoState, Frame, ObjectClass, ObjectList, RoadSurface, TrackedObject, TurnSignal,
 };
-use crate::sim::{CAR_WIDTH, World};
+use crate::sim::World;
 use rand::RngExt;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
@@ -158,7 +158,7 @@ impl SyntheticObjectStack {
             let (sa, sc) = (c.along_sigma.powi(2), c.across_sigma.powi(2));
             list.objects.push(TrackedObject {
                 id: i as u64,
-                class: ObjectClass::Car,
+                class: v.class(),
                 x: x + a * tx - b * ty,
                 y: y + a * ty + b * tx,
                 vx,
@@ -172,7 +172,7 @@ impl SyntheticObjectStack {
                 ],
                 turn_signal,
                 length: Some(v.length),
-                width: Some(CAR_WIDTH),
+                width: Some(v.width()),
                 existence_probability: None,
             });
         }

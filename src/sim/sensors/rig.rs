@@ -30,7 +30,7 @@ use crate::sensors::{
     CameraBox, EgoState, Frame, LidarPoint, ObjectClass, PinholeCamera, RigConfig, RoadSurface,
     TurnSignal, VehiclePose, encode,
 };
-use crate::sim::{CAR_WIDTH, World};
+use crate::sim::World;
 use nalgebra::Vector3;
 use rand::RngExt;
 use rand_distr::Distribution;
@@ -111,13 +111,21 @@ pub fn scene(world: &World) -> Vec<SceneObject> {
         let ((x, y), (tx, ty)) = world.body_centre(i);
         out.push(SceneObject {
             id: i as u64,
-            class: ObjectClass::Car,
+            class: v.class(),
             x,
             y,
             vx: v.v * tx,
             vy: v.v * ty,
             yaw: ty.atan2(tx),
-            size: [v.length, CAR_WIDTH, 1.5],
+            size: [
+                v.length,
+                v.width(),
+                if v.class() == ObjectClass::Car {
+                    1.5
+                } else {
+                    3.2
+                },
+            ],
             route: Some(v.route),
             stop_runner: v.stop_runner,
         });
