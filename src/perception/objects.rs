@@ -225,7 +225,7 @@ impl ObjectPerception {
         model: &RowModel,
     ) -> [VehicleView; VEHICLE_SLOTS] {
         let mut best: [Option<(f64, VehicleView)>; VEHICLE_SLOTS] = [None; VEHICLE_SLOTS];
-        for o in list.objects.iter().filter(|o| o.class.is_vehicle()) {
+        for o in list.objects.iter().filter(|o| o.class.rides_the_lanes()) {
             if let Some((slot, progress, view)) = self.vehicle_view(o, t, model)
                 && best[slot].is_none_or(|(p, _)| progress > p)
             {
@@ -466,9 +466,24 @@ mod tests {
                 Some(LINE),
             ),
             ("car nosing in", ObjectClass::Car, 8.0, None, Some(IN_BOX)),
+            // A cyclist on the lane is a road user whom the right of way concerns.
             (
-                "a bicycle is no vehicle",
+                "a cyclist at the line",
                 ObjectClass::Bicycle,
+                8.9,
+                None,
+                Some(LINE),
+            ),
+            (
+                "a cyclist nosing in",
+                ObjectClass::Bicycle,
+                8.0,
+                None,
+                Some(IN_BOX),
+            ),
+            (
+                "a pedestrian is no vehicle",
+                ObjectClass::Pedestrian,
                 8.0,
                 None,
                 None,

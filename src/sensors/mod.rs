@@ -139,6 +139,13 @@ impl ObjectClass {
         )
     }
 
+    /// Whether perception takes it for a road user on the lanes, whom the right of way
+    /// concerns: a vehicle, and a cyclist riding there (on a crosswalk a cyclist counts as
+    /// crossing too, the cautious reading).
+    pub fn rides_the_lanes(self) -> bool {
+        self.is_vehicle() || self == ObjectClass::Bicycle
+    }
+
     /// Whether perception takes it for someone crossing on a crosswalk.
     pub fn crosses_on_foot(self) -> bool {
         matches!(

@@ -90,10 +90,32 @@ impl Scenario {
             .unwrap_or_else(|| default.clone())
     }
 
-    /// A one-line description, in the style of the paper's Table 2.
+    /// The family of its junction, for the results tables: `built-in`, or `3-arm` /
+    /// `4-arm`, with `, left-hand` under left-hand traffic.
+    pub fn family(&self) -> &'static str {
+        let Some(j) = &self.junction else {
+            return "built-in";
+        };
+        let arms = j.arms.as_ref().map_or(4, Vec::len);
+        let left = j.traffic == Some(crate::intersection::TrafficSide::Left);
+        match (arms, left) {
+            (3, false) => "3-arm",
+            (3, true) => "3-arm, left-hand",
+            (_, false) => "4-arm",
+            (_, true) => "4-arm, left-hand",
+        }
+    }
+
+    /// A one-line description, in the style of the paper's Table 2 (with the junction's
+    /// family first where the scenario has its own junction).
     pub fn describe(&self) -> String {
         let mut s = format!(
-            "{}{} ego from {:?} going {:?}, {} other vehicle(s)",
+            "{}{}{} ego from {:?} going {:?}, {} other vehicle(s)",
+            if self.junction.is_some() {
+                format!("[{}] ", self.family())
+            } else {
+                String::new()
+            },
             if self.adversarial {
                 "adversarial, "
             } else {

@@ -3,8 +3,9 @@
 //! arms, adjacent arms 60–120° apart, lanes 2.75–3.75 m wide, stop lines 5–12 m from the
 //! centre, a fifth of them under left-hand traffic), its rule set (each of the five as
 //! likely; a minor arm of a priority road has a yield sign instead of a stop sign in 30 %),
-//! its frame rate (2, 4, 5 or 10 Hz), the other vehicles' lengths (a quarter of them
-//! 6–12 m vans, trucks and buses) and queues behind them (up to three vehicles an
+//! its frame rate (2, 2.5, 5 or 10 Hz), the other vehicles' lengths (a quarter of them
+//! 6–12 m vans, trucks and buses; a tenth of the first on each approach cyclists) and
+//! queues behind them (up to three vehicles an
 //! approach, the ego's excepted). The drawing is its own random stream, so the base
 //! scenario (routes, arrivals, compliance, pedestrians) is the paper mix's for the same
 //! seed and index, moved off any arm the junction lacks.
@@ -16,22 +17,8 @@ use crate::intersection::{
 use crate::rng::{SimRng, child_rng};
 use rand::RngExt;
 
-/// The family of a drawn junction, for the results tables.
-pub fn family(scenario: &Scenario) -> &'static str {
-    let Some(j) = &scenario.junction else {
-        return "built-in";
-    };
-    let arms = j.arms.as_ref().map_or(4, Vec::len);
-    match (arms, j.traffic == Some(TrafficSide::Left)) {
-        (3, false) => "3-arm",
-        (3, true) => "3-arm, left-hand",
-        (_, false) => "4-arm",
-        (_, true) => "4-arm, left-hand",
-    }
-}
-
-/// Frame rates drawn, Hz: each divides the model's one-second step.
-const FRAME_RATES: [f64; 4] = [2.0, 4.0, 5.0, 10.0];
+/// Frame rates drawn, Hz: each a whole number of the simulator's 0.1 s steps apart.
+const FRAME_RATES: [f64; 4] = [2.0, 2.5, 5.0, 10.0];
 
 /// A junction drawn from `rng`.
 fn draw_junction(rng: &mut SimRng, control: Control) -> JunctionSpec {
@@ -171,6 +158,11 @@ pub fn generate_varied(
         taken.push(o.approach);
         o.route = valid_route(o.approach, o.route, &mut rng);
         o.length = Some(draw_length(&mut rng));
+        if rng.random_bool(0.1) {
+            // A cyclist on the road: 1.8 m, 4–6.5 m/s.
+            o.length = Some(1.8);
+            o.cruise = rng.random_range(4.0..6.5);
+        }
         // Up to two more queue behind it, each arriving 1.5–3 s after the one ahead.
         let queued = pick_queue(&mut rng);
         let mut ahead = o.clone();
@@ -227,7 +219,7 @@ mod tests {
                 let queue = s.others.iter().filter(|q| q.approach == o.approach).count();
                 assert!(queue <= 3);
                 let l = o.length.unwrap();
-                assert!((4.0..=12.0).contains(&l));
+                assert!((4.0..=12.0).contains(&l) || l == 1.8, "{l}");
             }
             for arm in layout.arms() {
                 assert!(arm.stop_line <= 12.0 + 4.0, "{}", arm.stop_line);
@@ -235,9 +227,13 @@ mod tests {
             assert!(s.control.check_signs(&layout).is_ok());
             let rate = 1.0 / s.decision_interval.unwrap();
             assert!(FRAME_RATES.iter().any(|r| (r - rate).abs() < 1e-9));
-            *families.entry(family(s)).or_insert(0) += 1;
+            *families.entry(s.family()).or_insert(0) += 1;
         }
         assert_eq!(families.len(), 4, "{families:?}");
+        assert!(
+            list.iter()
+                .any(|s| s.others.iter().any(|o| o.length == Some(1.8)))
+        );
         assert!(list.iter().any(|s| {
             s.others
                 .iter()

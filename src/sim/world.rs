@@ -99,10 +99,12 @@ impl Vehicle {
         self.v < STOPPED_SPEED
     }
 
-    /// What it is, by its length: a car up to 5.5 m, a van or truck up to 9 m, a bus or
-    /// articulated truck beyond (the class sensors and stacks report).
+    /// What it is, by its length: a bicycle up to 2.5 m, a car up to 5.5 m, a van or truck
+    /// up to 9 m, a bus or articulated truck beyond (the class sensors and stacks report).
     pub fn class(&self) -> ObjectClass {
-        if self.length <= 5.5 {
+        if self.length <= 2.5 {
+            ObjectClass::Bicycle
+        } else if self.length <= 5.5 {
             ObjectClass::Car
         } else if self.length <= 9.0 {
             ObjectClass::Truck
@@ -114,6 +116,7 @@ impl Vehicle {
     /// Width of its body, metres, by its class.
     pub fn width(&self) -> f64 {
         match self.class() {
+            ObjectClass::Bicycle => 0.6,
             ObjectClass::Car => CAR_WIDTH,
             ObjectClass::Truck => 2.5,
             _ => 2.55,

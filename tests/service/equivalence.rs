@@ -235,7 +235,7 @@ fn expected_steps(record: &suite::ScenarioRecord) -> Vec<Step> {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn varied_junctions_are_decided_as_the_suite_does() {
-    use rowguard::sim::varied::{family, varied_suite};
+    use rowguard::sim::varied::varied_suite;
     // One scenario of each family: a 3-arm and a 4-arm junction, each under right- and
     // left-hand traffic, at their own frame rates; the junction travels in CreateSession.
     let all = varied_suite(&GeneratorConfig::default(), SuiteSeed::Number(2026), 60);
@@ -243,7 +243,7 @@ async fn varied_junctions_are_decided_as_the_suite_does() {
     for f in ["3-arm", "3-arm, left-hand", "4-arm", "4-arm, left-hand"] {
         chosen.push(
             all.iter()
-                .find(|s| family(s) == f)
+                .find(|s| s.family() == f)
                 .expect("every family")
                 .clone(),
         );
@@ -260,9 +260,9 @@ async fn varied_junctions_are_decided_as_the_suite_does() {
         let expected = expected_steps(record);
         assert!(!expected.is_empty());
         let grpc = over_grpc(&server, scenario, planner_of(record), &config).await;
-        assert_eq!(grpc, expected, "gRPC, {}", family(scenario));
+        assert_eq!(grpc, expected, "gRPC, {}", scenario.family());
         let rest = over_rest(&server, scenario, planner_of(record), &config).await;
-        assert_eq!(rest, expected, "REST, {}", family(scenario));
+        assert_eq!(rest, expected, "REST, {}", scenario.family());
     }
     server.shutdown().await;
 }

@@ -120,10 +120,10 @@ pub fn scene(world: &World) -> Vec<SceneObject> {
             size: [
                 v.length,
                 v.width(),
-                if v.class() == ObjectClass::Car {
-                    1.5
-                } else {
-                    3.2
+                match v.class() {
+                    ObjectClass::Car => 1.5,
+                    ObjectClass::Bicycle => 1.7,
+                    _ => 3.2,
                 },
             ],
             route: Some(v.route),
