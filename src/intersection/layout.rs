@@ -346,9 +346,17 @@ pub struct Layout {
 
 impl Default for Layout {
     fn default() -> Self {
-        // The default description always validates.
-        Layout::new(&JunctionSpec::default()).unwrap_or_else(|e| unreachable!("{e}"))
+        builtin().clone()
     }
+}
+
+/// The built-in junction, validated once.
+fn builtin() -> &'static Layout {
+    static BUILTIN: std::sync::OnceLock<Layout> = std::sync::OnceLock::new();
+    // The default description always validates.
+    BUILTIN.get_or_init(|| {
+        Layout::new(&JunctionSpec::default()).unwrap_or_else(|e| unreachable!("{e}"))
+    })
 }
 
 /// The compass heading of a slot, degrees.
@@ -734,9 +742,8 @@ impl Layout {
 
     /// Whether this is the built-in junction (its description empty or equal to it).
     pub fn is_builtin(&self) -> bool {
-        let builtin = Layout::new(&JunctionSpec::default());
-        builtin.is_ok_and(|b| b.traffic == self.traffic && b.arms == self.arms)
-            && self.map_frame.is_none()
+        let b = builtin();
+        b.traffic == self.traffic && b.arms == self.arms && self.map_frame.is_none()
     }
 
     /// The side traffic keeps to.

@@ -353,9 +353,20 @@ pub fn generate(config: &GeneratorConfig, seed: u64, index: usize, adversarial: 
 
 /// A suite of `count` scenarios from `seed`: the adversarial ones (a rounded third) first.
 pub fn suite(config: &GeneratorConfig, seed: SuiteSeed, count: usize) -> Vec<Scenario> {
+    suite_of(generate, config, seed, count)
+}
+
+/// A suite of `count` scenarios drawn by `draw` (the paper's mix or another) from `seed`:
+/// the adversarial ones (a rounded third) first.
+pub fn suite_of(
+    draw: fn(&GeneratorConfig, u64, usize, bool) -> Scenario,
+    config: &GeneratorConfig,
+    seed: SuiteSeed,
+    count: usize,
+) -> Vec<Scenario> {
     let adversarial = (count as f64 * config.adversarial_fraction).round() as usize;
     (0..count)
-        .map(|i| generate(config, seed.value(), i, i < adversarial))
+        .map(|i| draw(config, seed.value(), i, i < adversarial))
         .collect()
 }
 

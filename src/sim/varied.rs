@@ -10,7 +10,7 @@
 //! scenario (routes, arrivals, compliance, pedestrians) is the paper mix's for the same
 //! seed and index, moved off any arm the junction lacks.
 
-use super::scenario::{GeneratorConfig, Scenario, SuiteSeed, VehicleSpec, generate};
+use super::scenario::{GeneratorConfig, Scenario, SuiteSeed, VehicleSpec, generate, suite_of};
 use crate::intersection::{
     Approach, ArmControl, ArmSpec, Control, JunctionSpec, Layout, Route, TrafficSide,
 };
@@ -191,10 +191,7 @@ pub fn generate_varied(
 
 /// A varied suite of `count` scenarios from `seed`, the adversarial third first.
 pub fn varied_suite(config: &GeneratorConfig, seed: SuiteSeed, count: usize) -> Vec<Scenario> {
-    let adversarial = (count as f64 * config.adversarial_fraction).round() as usize;
-    (0..count)
-        .map(|i| generate_varied(config, seed.value(), i, i < adversarial))
-        .collect()
+    suite_of(generate_varied, config, seed, count)
 }
 
 #[cfg(test)]

@@ -10,6 +10,15 @@ use rowguard::service::proto as pb;
 use serde_json::{Value, json};
 use std::f64::consts::{FRAC_PI_2, PI};
 
+/// Posts `create` as a new session over REST.
+async fn post_session(http: &reqwest::Client, base: &str, create: &Value) -> reqwest::Response {
+    http.post(format!("{base}/v1/sessions"))
+        .json(create)
+        .send()
+        .await
+        .unwrap()
+}
+
 /// The FSM's actions over REST for a session of `context` (merged over the common
 /// all-way-stop context), one per frame of `frames`.
 async fn actions(base: &str, context: Value, frames: &[Value]) -> Vec<String> {
@@ -18,12 +27,7 @@ async fn actions(base: &str, context: Value, frames: &[Value]) -> Vec<String> {
     for (k, v) in context.as_object().unwrap() {
         create["context"][k] = v.clone();
     }
-    let r = http
-        .post(format!("{base}/v1/sessions"))
-        .json(&create)
-        .send()
-        .await
-        .unwrap();
+    let r = post_session(&http, base, &create).await;
     assert_eq!(r.status(), 201, "{}", r.text().await.unwrap());
     let info: Value = r.json().await.unwrap();
     if let Some(junction) = context.get("junction") {
@@ -119,12 +123,7 @@ async fn a_t_junction_with_a_priority_road_over_rest() {
         let mut create = serde_json::to_value(common::create(PlannerKind::Fsm)).unwrap();
         create["context"] = context.clone();
         create["context"][field] = json!(value);
-        let r = http
-            .post(format!("{base}/v1/sessions"))
-            .json(&create)
-            .send()
-            .await
-            .unwrap();
+        let r = post_session(&http, &base, &create).await;
         assert_eq!(r.status(), 400);
         let text = r.text().await.unwrap();
         assert!(text.contains(needle), "{text}");
@@ -363,12 +362,7 @@ async fn a_junction_that_cannot_be_right_is_refused_naming_the_field() {
         let mut create = serde_json::to_value(common::create(PlannerKind::Fsm)).unwrap();
         create["context"]["control"] = json!("uncontrolled");
         create["context"]["junction"] = junction.clone();
-        let r = http
-            .post(format!("{base}/v1/sessions"))
-            .json(&create)
-            .send()
-            .await
-            .unwrap();
+        let r = post_session(&http, &base, &create).await;
         assert_eq!(r.status(), 400, "{junction}");
         let text = r.text().await.unwrap();
         assert!(text.contains(needle), "{junction}: {text}");
