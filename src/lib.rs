@@ -5,13 +5,13 @@
 //! on floors where each module imports only from the floors below it:
 //!
 //! ```text
-//! SensorFrame ─► fusion ─► tracking ─► perception ─► belief update ─► planner ─► Decision
+//! SensorFrame ─► fusion ─► tracking ─► perception ─► belief update ─► planner ─► safety ─► Decision
 //!
 //!   service ──────────┐                sim ──┐
 //!        (gRPC, REST) ▼                      ▼
 //!                 pipeline ◄──────────── eval (suite, validation, reports)
 //!                     ▼
-//!   fusion · perception · planners
+//!   fusion · perception · planners · safety
 //!                     ▼
 //!        sensors · pomdp · belief
 //!                     ▼
@@ -31,6 +31,8 @@
 //!   occlusion reasoning.
 //! * [`perception`]: tracked objects to the POMDP observation.
 //! * [`planners`]: FSM, QMDP, POMCP and DESPOT behind one [`Planner`] trait.
+//! * [`safety`]: the physical check under every planner: a GO is vetoed when a road user
+//!   can reach a conflict area of the ego's path while the ego occupies it.
 //! * [`pipeline`]: one session's fusion → perception → belief → planner → decision, with
 //!   the staleness guard and the conservative fallback, and the registry of planners a
 //!   session may run; the suite and the service both run it.
@@ -57,6 +59,7 @@ pub mod pipeline;
 pub mod planners;
 pub mod pomdp;
 pub mod rng;
+pub mod safety;
 pub mod sensors;
 pub mod service;
 pub mod sim;

@@ -447,10 +447,11 @@ struct SuiteArgs {
     /// or priority_east_west. The scenarios are otherwise the same.
     #[arg(long, value_name = "RULE_SET", value_parser = parse_rule_set)]
     rule_set: Option<Control>,
-    /// Which mix: `paper` (the paper's junction and scenario mix) or `varied` (each
+    /// Which mix: `paper` (the paper's junction and scenario mix), `varied` (each
     /// scenario at a junction of its own: 3 or 4 arms at 60–120°, lanes 2.75–3.75 m, stop
     /// lines 5–12 m, a fifth under left-hand traffic, every rule set, 2–10 Hz frames,
-    /// vehicles 4–12 m long; docs/SCENARIOS.md). `varied` ignores `--frame-rate`.
+    /// vehicles 4–12 m long) or `stress` (varied, with drivers and pedestrians who are not
+    /// the model; 1000 scenarios by default); docs/SCENARIOS.md. Both ignore `--frame-rate`.
     #[arg(long, value_enum, default_value_t = SuiteKind::Paper)]
     suite: SuiteKind,
     /// Worker threads (default: all cores).
@@ -459,6 +460,10 @@ struct SuiteArgs {
     /// Hide the progress bar.
     #[arg(long)]
     no_progress: bool,
+    /// Run without the safety check under the planners and the oracle (research only:
+    /// what the check changes; docs/SAFETY.md).
+    #[arg(long)]
+    no_safety: bool,
     /// Skip the figures.
     #[arg(long)]
     no_figures: bool,
@@ -472,6 +477,9 @@ enum SuiteKind {
     Paper,
     /// Junctions, rule sets, frame rates and vehicles drawn per scenario.
     Varied,
+    /// The varied suite with drivers and pedestrians who are not the model (1000
+    /// scenarios by default; docs/SCENARIOS.md).
+    Stress,
 }
 
 fn parse_rule_set(name: &str) -> Result<Control, String> {
@@ -499,9 +507,13 @@ fn run_suite(args: SuiteArgs) -> Result<ExitCode> {
     let mut planners = args.planners.clone();
     planners.sort();
     planners.dedup();
-    let count = args
-        .scenarios
-        .map_or(args.seed.default_count(), |n| n as usize);
+    let count = args.scenarios.map_or(
+        match args.suite {
+            SuiteKind::Stress => 1000,
+            _ => args.seed.default_count(),
+        },
+        |n| n as usize,
+    );
     let generator = GeneratorConfig {
         rule_set: args.rule_set,
         ..GeneratorConfig::default()
@@ -509,6 +521,7 @@ fn run_suite(args: SuiteArgs) -> Result<ExitCode> {
     let list = match args.suite {
         SuiteKind::Paper => scenarios::suite(&generator, args.seed, count),
         SuiteKind::Varied => rowguard::sim::varied::varied_suite(&generator, args.seed, count),
+        SuiteKind::Stress => rowguard::sim::stress::stress_suite(&generator, args.seed, count),
     };
     let mut config = SuiteConfig {
         perception_path: match args.perception {
@@ -525,8 +538,9 @@ fn run_suite(args: SuiteArgs) -> Result<ExitCode> {
     config.session.planners.despot.max_depth = args.despot_depth as usize;
     config.session.planners.despot.budget = Budget::simulations(args.despot_trials);
     config.session.filter.particles = args.particles as usize;
+    config.session.safety.enabled = !args.no_safety;
     config.sim.decision_interval = 1.0 / args.frame_rate as f64;
-    if args.suite == SuiteKind::Varied {
+    if args.suite != SuiteKind::Paper {
         // Long enough to tell a deadlock from a slow queue: the target is that whatever
         // the oracle clears within 40 s is cleared within 60 s.
         config.sim.time_cap = 60.0;

@@ -37,6 +37,7 @@ fn car(approach: Approach, arrival: f64) -> VehicleSpec {
         cruise: 8.0,
         stop_runner: false,
         length: None,
+        profile: Default::default(),
     }
 }
 

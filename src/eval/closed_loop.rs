@@ -9,12 +9,76 @@ use crate::intersection::{Approach, Intent};
 use crate::pipeline::{PlannerKind, StepResult};
 use crate::pomdp::right_of_way::{RowAction, RowModel, RowObservation};
 use crate::rng::{SimRng, child_rng};
+use crate::safety::{RoadUser, SafetyScene, SafetyVerdict};
 use crate::sensors::{EgoReference, EgoVehicle, Frame};
 use crate::service::{CreateSession, IntersectionContext, SessionSettings};
 use crate::sim::oracle::{self, Label};
 use crate::sim::scenario::Scenario;
 use crate::sim::sensors::{IdealPerception, SyntheticObjectStack, SyntheticSensorRig};
 use crate::sim::{CAR_LENGTH, CAR_WIDTH, Simulation, World};
+
+/// Track ids the truth scene gives pedestrians: this plus their index.
+pub const PEDESTRIAN_TRACK_BASE: u64 = 1_000_000;
+
+/// The safety check's view of `world` from its truth (see [`ClosedLoop::truth_scene`]).
+pub fn truth_scene(world: &World) -> SafetyScene {
+    let ((ex, ey), (dx, dy)) = world.body_centre(0);
+    let ego = &world.vehicles[0];
+    let mut users: Vec<RoadUser> = world
+        .vehicles
+        .iter()
+        .skip(1)
+        .filter(|v| !v.cleared() && v.s > -120.0)
+        .map(|v| {
+            let ((x, y), (ux, uy)) = world.body_centre(v.id);
+            let stop = world.must_stop(v.approach);
+            RoadUser {
+                id: v.id as u64,
+                class: v.class(),
+                position: (x, y),
+                velocity: (ux * v.v, uy * v.v),
+                heading: uy.atan2(ux),
+                length: v.length,
+                width: v.width(),
+                arrival: v.arrived_at.filter(|_| !stop || v.stopped_at_line),
+                may_not_comply: v.stop_runner,
+            }
+        })
+        .collect();
+    for (p, ped) in world.pedestrians.iter().enumerate() {
+        let arm = world.layout.arm(ped.road);
+        let walking = world.pedestrian_on_crosswalk(p);
+        let sign = if ped.from_right { -1.0 } else { 1.0 };
+        let v = if walking { ped.speed * sign } else { 0.0 };
+        users.push(RoadUser {
+            id: PEDESTRIAN_TRACK_BASE + p as u64,
+            class: crate::sensors::ObjectClass::Pedestrian,
+            position: world.pedestrian_position(p),
+            velocity: (arm.inbound_side.0 * v, arm.inbound_side.1 * v),
+            heading: 0.0,
+            length: 0.5,
+            width: 0.5,
+            arrival: None,
+            may_not_comply: false,
+        });
+    }
+    SafetyScene {
+        time: world.time,
+        ego: crate::sensors::EgoState {
+            x: ex,
+            y: ey,
+            speed: ego.v,
+            heading: dy.atan2(dx),
+        },
+        ego_arrival: ego
+            .arrived_at
+            .filter(|_| !world.must_stop(ego.approach) || ego.stopped_at_line),
+        users,
+        occluded: Vec::new(),
+        dropout: false,
+        suspects: Vec::new(),
+    }
+}
 
 /// The simulator's ego as a session describes it: a car whose position is its body centre.
 pub fn ego_vehicle() -> EgoVehicle {
@@ -45,6 +109,10 @@ pub struct DecisionRecord {
     pub belief_recovered: bool,
     /// Why the action is a fallback, if it is.
     pub fallback: Option<String>,
+    /// Why the safety check turned the planner's GO down, if it did.
+    pub safety_override: Option<String>,
+    /// The smallest time gap of a GO the safety check let through, seconds.
+    pub safety_gap_s: Option<f64>,
 }
 
 impl DecisionRecord {
@@ -59,6 +127,24 @@ impl DecisionRecord {
             simulations: 0,
             belief_recovered: false,
             fallback: None,
+            safety_override: None,
+            safety_gap_s: None,
+        }
+    }
+
+    /// The same record after the safety check's `verdict` on it: a veto replaces the
+    /// action, and the record says why.
+    pub fn checked(self, verdict: &SafetyVerdict) -> Self {
+        match &verdict.veto {
+            Some(veto) => DecisionRecord {
+                action: veto.action,
+                safety_override: Some(veto.to_string()),
+                ..self
+            },
+            None => DecisionRecord {
+                safety_gap_s: verdict.accepted_gap_s,
+                ..self
+            },
         }
     }
 
@@ -82,6 +168,8 @@ impl DecisionRecord {
             belief_update_s: result.update.seconds,
             belief_recovered: result.update.recovered,
             fallback: result.fallback.as_ref().map(|f| f.to_string()),
+            safety_override: result.safety.veto.as_ref().map(|v| v.to_string()),
+            safety_gap_s: result.safety.accepted_gap_s,
             ..acted
         }
     }
@@ -193,6 +281,12 @@ impl ClosedLoop {
         &self.sim.world
     }
 
+    /// What the safety check sees of the world now, from the simulator's truth: every
+    /// road user's body and velocity, arrival and compliance, nothing occluded.
+    pub fn truth_scene(&self) -> SafetyScene {
+        truth_scene(&self.sim.world)
+    }
+
     /// The oracle's label of this moment.
     pub fn label(&self) -> Option<&Label> {
         self.label.as_ref()
@@ -243,6 +337,8 @@ impl ClosedLoop {
             intents,
             belief_recovered: decision.belief_recovered,
             fallback: decision.fallback,
+            safety_override: decision.safety_override,
+            safety_gap_s: decision.safety_gap_s,
         });
         self.sim.recommend(decision.action);
         self.sim.run_interval();

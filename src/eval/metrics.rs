@@ -263,6 +263,8 @@ mod tests {
             ],
             belief_recovered: false,
             fallback: None,
+            safety_override: None,
+            safety_gap_s: None,
         }
     }
 

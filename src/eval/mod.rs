@@ -15,5 +15,5 @@ pub mod report;
 pub mod suite;
 pub mod validate;
 
-pub use closed_loop::{ClosedLoop, DecisionRecord};
+pub use closed_loop::{ClosedLoop, DecisionRecord, ego_vehicle, truth_scene};
 pub use metrics::{CALIBRATION_BINS, CalibrationBin, FLOW_TOLERANCE_S, PlannerMetrics};

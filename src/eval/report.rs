@@ -282,14 +282,14 @@ pub fn write_steps_csv(run: &SuiteRun, path: &Path) -> std::io::Result<()> {
     let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);
     writeln!(
         f,
-        "scenario,adversarial,planner,step,time_s,scored,true_action,chosen_action,confidence,latency_s,simulations,intents_correct,intents_total"
+        "scenario,adversarial,planner,step,time_s,scored,true_action,chosen_action,confidence,latency_s,simulations,intents_correct,intents_total,safety_override,safety_gap_s"
     )?;
     for r in &run.records {
         for s in &r.steps {
             let correct = s.intents.iter().filter(|(_, t, g)| Some(*t) == *g).count();
             writeln!(
                 f,
-                "{},{},{},{},{:.1},{},{},{},{:.4},{:.6},{},{},{}",
+                "{},{},{},{},{:.1},{},{},{},{:.4},{:.6},{},{},{},{},{}",
                 r.scenario,
                 r.adversarial,
                 r.planner.name(),
@@ -302,7 +302,12 @@ pub fn write_steps_csv(run: &SuiteRun, path: &Path) -> std::io::Result<()> {
                 s.latency_s,
                 s.simulations,
                 correct,
-                s.intents.len()
+                s.intents.len(),
+                // The reason, without the commas a CSV field cannot hold.
+                s.safety_override
+                    .as_deref()
+                    .map_or(String::new(), |r| r.replace(',', ";")),
+                s.safety_gap_s.map_or(String::new(), |g| format!("{g:.2}")),
             )?;
         }
     }

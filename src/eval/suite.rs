@@ -17,6 +17,7 @@ use crate::intersection::{Approach, ConflictTable, Intent};
 use crate::pipeline::{PipelineError, PlannerKind, QmdpCache, SessionDefaults, SessionPipeline};
 use crate::planners::Decision;
 use crate::pomdp::right_of_way::{RowAction, RowConfig, RowContext, RowModel};
+use crate::safety::SafetyCheck;
 use crate::sim::scenario::Scenario;
 use crate::sim::sensors::{IdealPerceptionConfig, SensorRigConfig, SyntheticStackConfig};
 use crate::sim::{SimConfig, Simulation, oracle};
@@ -190,6 +191,12 @@ pub struct StepRecord {
     pub belief_recovered: bool,
     /// Set when the planner failed and the safe fallback (YIELD) was used.
     pub fallback: Option<String>,
+    /// Set when the safety check turned the planner's GO down: why.
+    #[serde(default)]
+    pub safety_override: Option<String>,
+    /// The smallest time gap of a GO the safety check let through, seconds.
+    #[serde(default)]
+    pub safety_gap_s: Option<f64>,
 }
 
 /// One scenario under one planner.
@@ -296,7 +303,7 @@ pub fn run_scenario(
 ) -> Result<ScenarioRecord, SuiteError> {
     match column.planner() {
         Some(kind) => run_planner(scenario, kind, config, conflicts, cache, reference),
-        None => Ok(run_oracle(scenario, config, reference)),
+        None => Ok(run_oracle(scenario, config, conflicts, reference)),
     }
 }
 
@@ -305,8 +312,16 @@ pub fn run_scenario(
 fn run_oracle(
     scenario: &Scenario,
     config: &SuiteConfig,
+    conflicts: Arc<ConflictTable>,
     reference: &[Option<f64>],
 ) -> ScenarioRecord {
+    let mut check = SafetyCheck::new(
+        config.session.safety.clone(),
+        &conflicts,
+        scenario.control,
+        (scenario.ego_approach, scenario.ego_route),
+        ego_vehicle(),
+    );
     let mut world = ClosedLoop::new(scenario, config);
     while world.next_decision() {
         let (action, truth): (RowAction, Vec<(Approach, Intent)>) = match world.label() {
@@ -320,7 +335,8 @@ fn run_oracle(
             None => (RowAction::Go, Vec::new()),
         };
         let predicted = |a: Approach| truth.iter().find(|(b, _)| *b == a).map(|(_, i)| *i);
-        world.apply(DecisionRecord::acted(action), &predicted);
+        let verdict = check.check(&world.truth_scene(), action);
+        world.apply(DecisionRecord::acted(action).checked(&verdict), &predicted);
     }
     world.finish(Column::Oracle, reference)
 }
@@ -345,7 +361,16 @@ fn run_planner(
     let mut world = ClosedLoop::new(scenario, config);
     while world.next_decision() {
         let obs = match config.perception_path {
-            PerceptionPath::Ideal => world.ideal_observation(pipeline.model()),
+            PerceptionPath::Ideal => {
+                // The truth's bodies and arrivals; compliance is the belief's to judge.
+                let mut scene = world.truth_scene();
+                scene
+                    .users
+                    .iter_mut()
+                    .for_each(|u| u.may_not_comply = false);
+                pipeline.set_scene(scene);
+                world.ideal_observation(pipeline.model())
+            }
             PerceptionPath::Objects | PerceptionPath::Sensors => {
                 let frame = world.frame();
                 pipeline.perceive(&frame)

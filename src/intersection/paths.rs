@@ -232,6 +232,40 @@ impl Path {
         }
     }
 
+    /// Where `p` lies along the path: `(s, offset, tangent)`, the arc length of the
+    /// nearest point (negative before the stop line, where the path runs straight back up
+    /// its lane), the distance from it, and the path's unit direction there.
+    pub fn project(&self, p: (f64, f64)) -> (f64, f64, (f64, f64)) {
+        let d2 = |q: &(f64, f64)| (q.0 - p.0).powi(2) + (q.1 - p.1).powi(2);
+        let (i, _) = self
+            .points
+            .iter()
+            .enumerate()
+            .min_by(|a, b| d2(a.1).total_cmp(&d2(b.1)))
+            .expect("a path has points");
+        let n = self.points.len();
+        let (a, b) = if i + 1 < n {
+            (self.points[i], self.points[i + 1])
+        } else {
+            (self.points[n - 2], self.points[n - 1])
+        };
+        let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+        let len = dx.hypot(dy).max(1e-12);
+        let t = (dx / len, dy / len);
+        let base = if i + 1 < n { i } else { n - 2 };
+        // Along the segment from its start (which may run before the first point or past
+        // the last one: the path's straight extensions).
+        let u = (p.0 - a.0) * t.0 + (p.1 - a.1) * t.1;
+        let u = if (i == 0 && u < 0.0) || i + 1 >= n {
+            u
+        } else {
+            u.clamp(-STEP, STEP)
+        };
+        let s = base as f64 * STEP + u;
+        let q = (a.0 + t.0 * u, a.1 + t.1 * u);
+        (s, (q.0 - p.0).hypot(q.1 - p.1), t)
+    }
+
     /// The sample points, every [`STEP`] metres from the stop line (for drawing).
     pub fn points(&self) -> &[(f64, f64)] {
         &self.points

@@ -149,6 +149,17 @@ impl ObjectPerception {
             .unwrap_or(FAR)
     }
 
+    /// When the vehicle of track `id` arrived at its line, seconds, if it has (and the
+    /// stage has seen it).
+    pub fn arrival_of(&self, id: u64) -> Option<f64> {
+        self.tracks.get(&id).and_then(|t| t.arrival)
+    }
+
+    /// When the ego arrived at its line, seconds, if it has.
+    pub fn ego_arrival(&self) -> Option<f64> {
+        self.ego.arrival
+    }
+
     /// Vehicle tracks remembered.
     pub fn tracks(&self) -> usize {
         self.tracks.len()

@@ -20,6 +20,7 @@ use crate::perception::ObjectPerception;
 use crate::planners::{Decision, PlanError, Planner};
 use crate::pomdp::right_of_way::{RowAction, RowConfig, RowModel, RowObservation, RowState};
 use crate::rng::{SimRng, child_rng, derive_seed};
+use crate::safety::{SafetyCheck, SafetyLimits, SafetyScene, SafetyVerdict};
 use crate::sensors::{EgoVehicle, Frame};
 use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
@@ -118,6 +119,9 @@ pub struct StepResult {
     pub update: UpdateOutcome,
     /// Wall-clock time of planning, seconds.
     pub plan_s: f64,
+    /// What the safety check found: a veto of the planner's GO, or the time gap of the GO
+    /// it let through.
+    pub safety: SafetyVerdict,
 }
 
 /// What every session starts from, in the suite and in the service alike: the model's
@@ -142,6 +146,9 @@ pub struct SessionDefaults {
     /// The bounds of the plausibility checks.
     #[serde(default)]
     pub plausibility: PlausibilityLimits,
+    /// The safety check under every planner.
+    #[serde(default)]
+    pub safety: SafetyLimits,
 }
 
 fn default_staleness() -> f64 {
@@ -161,6 +168,7 @@ impl Default for SessionDefaults {
             deadline: Duration::from_millis(50),
             staleness_s: DEFAULT_STALENESS_S,
             plausibility: PlausibilityLimits::default(),
+            safety: SafetyLimits::default(),
         }
     }
 }
@@ -183,6 +191,9 @@ pub struct SessionPipeline {
     last_action: RowAction,
     staleness_s: f64,
     last_fresh_s: Option<f64>,
+    safety: SafetyCheck,
+    /// What the safety check sees of the frame being decided.
+    scene: Option<SafetyScene>,
 }
 
 impl SessionPipeline {
@@ -207,7 +218,16 @@ impl SessionPipeline {
             source,
         })?;
         let layout = model.layout();
+        let safety = SafetyCheck::new(
+            defaults.safety.clone(),
+            model.conflicts(),
+            model.context.control,
+            (model.context.ego_approach, model.context.ego_route),
+            EgoVehicle::default(),
+        );
         Ok(SessionPipeline {
+            safety,
+            scene: None,
             kind,
             plausibility: PlausibilityCheck::new(
                 layout,
@@ -245,7 +265,28 @@ impl SessionPipeline {
     /// positions give (the default: a 4.5 m car, positions at its centre).
     pub fn with_ego_vehicle(mut self, ego: EgoVehicle) -> Self {
         self.perception = self.perception.with_ego_vehicle(ego);
+        self.safety = SafetyCheck::new(
+            self.safety.limits().clone(),
+            self.model.conflicts(),
+            self.model.context.control,
+            (
+                self.model.context.ego_approach,
+                self.model.context.ego_route,
+            ),
+            ego,
+        );
         self
+    }
+
+    /// The safety check.
+    pub fn safety(&self) -> &SafetyCheck {
+        &self.safety
+    }
+
+    /// Hands the safety check the scene of the next step from elsewhere than a frame (the
+    /// suite's ideal perception path gives the simulator's truth).
+    pub fn set_scene(&mut self, scene: SafetyScene) {
+        self.scene = Some(scene);
     }
 
     /// The planner.
@@ -276,8 +317,17 @@ impl SessionPipeline {
     pub fn perceive(&mut self, frame: &Frame) -> RowObservation {
         self.implausible = self.plausibility.check(frame);
         let list = tracing::info_span!("fusion").in_scope(|| self.fusion.observe(frame));
-        self.perception
-            .observe_list(frame.timestamp_s, &frame.ego, list.as_ref(), &self.model)
+        let obs =
+            self.perception
+                .observe_list(frame.timestamp_s, &frame.ego, list.as_ref(), &self.model);
+        let perception = &self.perception;
+        self.scene = Some(SafetyScene::of_list(
+            frame.timestamp_s,
+            (frame.ego, perception.ego_arrival()),
+            list.as_ref(),
+            |id| perception.arrival_of(id),
+        ));
+        obs
     }
 
     /// The session's fusion and tracks.
@@ -380,11 +430,22 @@ impl SessionPipeline {
                 None => (None, Some(Fallback::Planner("no belief".into()))),
             }
         };
-        let plan_s = start.elapsed().as_secs_f64();
-        let action = match (&decision, &fallback) {
+        let mut decision = decision;
+        let mut action = match (&decision, &fallback) {
             (Some(d), None) => d.action,
             _ => fallback_action(obs.ego.zone),
         };
+        let safety = tracing::info_span!("safety").in_scope(|| self.check_safety(action));
+        if let Some(veto) = &safety.veto {
+            action = veto.action;
+            if let (Some(d), Some(belief)) = (decision.as_mut(), self.belief.as_ref()) {
+                d.action = action;
+                d.confidence = crate::planners::oracle_confidence(&self.model, belief, action)
+                    .unwrap_or(d.confidence);
+                d.confidence_basis = crate::planners::ConfidenceBasis::OracleMass;
+            }
+        }
+        let plan_s = start.elapsed().as_secs_f64();
         self.commit(action);
         Ok(StepResult {
             action,
@@ -392,7 +453,44 @@ impl SessionPipeline {
             fallback,
             update,
             plan_s,
+            safety,
         })
+    }
+
+    /// The safety check of `action` on the scene of the frame being decided, with the
+    /// approaches whose vehicle the belief cannot rule out as ignoring the right of way.
+    fn check_safety(&mut self, action: RowAction) -> SafetyVerdict {
+        let Some(mut scene) = self.scene.take() else {
+            return SafetyVerdict::default();
+        };
+        if let Some(belief) = &self.belief {
+            scene.suspects = self.suspect_approaches(belief.particles());
+        }
+        self.safety.check(&scene, action)
+    }
+
+    /// The approaches whose vehicle, where there is one, ignores the right of way with a
+    /// belief probability above the check's threshold.
+    fn suspect_approaches(
+        &self,
+        particles: &WeightedStates<RowState>,
+    ) -> Vec<crate::intersection::Approach> {
+        let threshold = self.safety.limits().runner_threshold;
+        (0..crate::pomdp::right_of_way::VEHICLE_SLOTS)
+            .filter(|&k| {
+                let (mut present, mut runner) = (0.0, 0.0);
+                for (s, w) in particles.states().iter().zip(particles.weights()) {
+                    if let Some(o) = &s.others[k] {
+                        present += w;
+                        if o.runner {
+                            runner += w;
+                        }
+                    }
+                }
+                present > 0.0 && runner / present > threshold
+            })
+            .map(|k| self.model.slot_approach(k))
+            .collect()
     }
 }
 

@@ -355,7 +355,7 @@ impl SearchClock {
 
 /// Belief mass of the states whose oracle action is `action`, if the model has a
 /// [`crate::pomdp::GroundTruth`] that defines one for every state in the support.
-pub(crate) fn oracle_confidence<M: Pomdp>(
+pub fn oracle_confidence<M: Pomdp>(
     model: &M,
     belief: &dyn Belief<M::State>,
     action: M::Action,

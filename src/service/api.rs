@@ -6,6 +6,7 @@ use crate::intersection::{Approach, Control, Intent, JunctionSpec, Route};
 use crate::pipeline::{PlannerKind, SessionPipeline, StepResult};
 use crate::planners::{IntentMarginal, intent_marginals};
 use crate::pomdp::right_of_way::{RowAction, RowModel, VEHICLE_SLOTS};
+use crate::safety::{SafetySettings, Threat, Veto};
 use crate::sensors::EgoVehicle;
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
@@ -60,6 +61,10 @@ pub struct SessionSettings {
     /// Time allowed per frame, milliseconds (default: the server's, 50).
     #[serde(default)]
     pub deadline_ms: Option<f64>,
+    /// The safety check's margins and limits for this session (default: the server's;
+    /// docs/SAFETY.md).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub safety: Option<SafetySettings>,
 }
 
 /// A request to open a session.
@@ -182,6 +187,49 @@ pub struct DecisionOut {
     pub timings: StageTimings,
     /// Simulations or trials the planner ran.
     pub simulations: u64,
+    /// Set when the safety check turned the planner's recommendation down.
+    #[serde(default)]
+    pub safety_override: bool,
+    /// What the check found, when it did.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub safety: Option<SafetyOverride>,
+}
+
+/// Why the safety check vetoed the planner: who can reach which conflict area of the ego's
+/// path, and how soon.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct SafetyOverride {
+    /// What the planner recommended: GO, or a YIELD that would take the ego into the box.
+    pub planner_action: RowAction,
+    /// The road user's track id (absent for the phantom of an occluded approach).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub track_id: Option<u64>,
+    /// `vehicle`, `pedestrian` or `occluded approach`.
+    pub road_user: String,
+    /// The occluded approach, for a phantom.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub approach: Option<Approach>,
+    /// The conflict area, in words (`east-straight path`, `north crosswalk`).
+    pub conflict_area: String,
+    /// Its earliest entry less the ego's exit from the area, seconds.
+    pub time_gap_s: f64,
+}
+
+impl SafetyOverride {
+    /// The answer's account of `veto`.
+    pub fn of(veto: &Veto) -> Self {
+        SafetyOverride {
+            planner_action: veto.vetoed,
+            track_id: veto.threat.track_id(),
+            road_user: veto.threat.kind().to_string(),
+            approach: match veto.threat {
+                Threat::Phantom { approach } => Some(approach),
+                _ => None,
+            },
+            conflict_area: veto.area.to_string(),
+            time_gap_s: veto.gap_s,
+        }
+    }
 }
 
 /// A planner and its defaults.
@@ -294,15 +342,20 @@ impl DecisionOut {
                     .iter()
                     .filter_map(|m| RoadUserIntent::of(pipeline.model(), m))
                     .collect(),
-                reason: format!(
-                    "{} recommends {} with confidence {:.2}",
-                    pipeline.kind().title(),
-                    d.action.label(),
-                    d.confidence
-                ),
+                reason: match &step.safety.veto {
+                    Some(veto) => format!("{}: {veto}", pipeline.kind().title()),
+                    None => format!(
+                        "{} recommends {} with confidence {:.2}",
+                        pipeline.kind().title(),
+                        d.action.label(),
+                        d.confidence
+                    ),
+                },
                 degraded: false,
                 timings,
                 simulations: d.stats.simulations,
+                safety_override: step.safety.veto.is_some(),
+                safety: step.safety.veto.as_ref().map(SafetyOverride::of),
             },
             (_, fallback) => DecisionOut::fallback(
                 index,
@@ -328,6 +381,8 @@ impl DecisionOut {
             degraded: true,
             timings,
             simulations: 0,
+            safety_override: false,
+            safety: None,
         }
     }
 }

@@ -13,6 +13,7 @@ use crate::intersection::{
 };
 use crate::pipeline::PlannerKind;
 use crate::pomdp::right_of_way::RowAction;
+use crate::safety::SafetySettings;
 use crate::sensors::{
     CameraBox, CameraFrame, EgoReference, EgoState, EgoVehicle, Frame, LidarBatch, ObjectClass,
     ObjectList, PointField, PointFieldType, RoadSurface, TrackedObject, TurnSignal,
@@ -296,6 +297,14 @@ fn settings_from(s: Option<pb::PlannerSettings>) -> SessionSettings {
         exploration: (s.exploration != 0.0).then_some(s.exploration),
         scenarios: nz(s.scenarios),
         deadline_ms: (s.deadline_ms != 0.0).then_some(s.deadline_ms),
+        safety: s.safety.map(|p| SafetySettings {
+            entry_margin_s: p.entry_margin_s,
+            exit_margin_s: p.exit_margin_s,
+            reaction_s: p.reaction_s,
+            ego_accel: p.ego_accel,
+            speed_limit: p.speed_limit,
+            runner_threshold: p.runner_threshold,
+        }),
     }
 }
 
@@ -308,6 +317,14 @@ fn settings_to(s: &SessionSettings) -> pb::PlannerSettings {
         exploration: s.exploration.unwrap_or(0.0),
         scenarios: s.scenarios.unwrap_or(0),
         deadline_ms: s.deadline_ms.unwrap_or(0.0),
+        safety: s.safety.map(|p| pb::SafetySettings {
+            entry_margin_s: p.entry_margin_s,
+            exit_margin_s: p.exit_margin_s,
+            reaction_s: p.reaction_s,
+            ego_accel: p.ego_accel,
+            speed_limit: p.speed_limit,
+            runner_threshold: p.runner_threshold,
+        }),
     }
 }
 
@@ -518,6 +535,15 @@ pub fn decision_to(d: &DecisionOut) -> pb::Decision {
             total_ms: d.timings.total_ms,
         }),
         simulations: d.simulations,
+        safety_override: d.safety_override,
+        safety: d.safety.as_ref().map(|s| pb::SafetyOverride {
+            planner_action: action_to(s.planner_action),
+            track_id: s.track_id,
+            road_user: s.road_user.clone(),
+            approach: s.approach.map_or(0, approach_to),
+            conflict_area: s.conflict_area.clone(),
+            time_gap_s: s.time_gap_s,
+        }),
     }
 }
 
@@ -924,5 +950,17 @@ pub fn decision_from(d: &pb::Decision) -> Option<DecisionOut> {
             total_ms: t.total_ms,
         },
         simulations: d.simulations,
+        safety_override: d.safety_override,
+        safety: match &d.safety {
+            Some(s) => Some(super::api::SafetyOverride {
+                planner_action: action_from(s.planner_action)?,
+                track_id: s.track_id,
+                road_user: s.road_user.clone(),
+                approach: approach(s.approach),
+                conflict_area: s.conflict_area.clone(),
+                time_gap_s: s.time_gap_s,
+            }),
+            None => None,
+        },
     })
 }

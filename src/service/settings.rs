@@ -99,6 +99,7 @@ pub(crate) fn defaults_for(
         exploration: (kind == PlannerKind::Pomcp).then_some(p.pomcp.exploration),
         scenarios: (kind == PlannerKind::Despot).then_some(p.despot.scenarios as u32),
         deadline_ms: Some(config.deadline_ms),
+        safety: None,
     }
 }
 
@@ -142,8 +143,15 @@ pub(crate) fn resolve(
             "settings.deadline_ms: {d} is not a finite number in (0, 60000]"
         )));
     }
+    if let Some(safety) = &given.safety {
+        safety
+            .apply(&base.safety)
+            .validate("settings.safety")
+            .map_err(|e| ServiceError::InvalidArgument(e.to_string()))?;
+    }
     let d = defaults_for(kind, config, base);
     Ok(SessionSettings {
+        safety: given.safety,
         seed: given.seed,
         particles: given.particles.or(d.particles),
         simulations: given.simulations.or(d.simulations),
@@ -179,6 +187,9 @@ pub(crate) fn session_defaults(
     }
     if let Some(n) = s.particles {
         session.filter.particles = n as usize;
+    }
+    if let Some(safety) = &s.safety {
+        session.safety = safety.apply(&base.safety);
     }
     session.staleness_s = config.staleness_s;
     session

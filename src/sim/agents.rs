@@ -2,8 +2,9 @@
 //! simulated ego driver who follows the latest recommendation after a reaction time.
 //! Pedestrians simply walk (see [`super::world::World::move_pedestrians`]).
 
+use super::drivers::Behaviour;
 use super::rules::{committed, may_proceed, must_yield_to};
-use super::world::{World, braking_to_stop_in};
+use super::world::{Vehicle, World, braking_to_stop_in};
 use crate::pomdp::right_of_way::RowAction;
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
@@ -32,10 +33,28 @@ fn toward(v: f64, target: f64, accel: f64, brake: f64) -> f64 {
 fn stop_at_line(world: &World, i: usize, speed: f64) -> f64 {
     let v = &world.vehicles[i];
     let k = &world.kinematics;
-    let gap = v.distance_to_line() - STOP_SHORT;
+    let gap = v.distance_to_line() - stop_point(v);
+    // A creeper that has made its stop rolls on to its line at a walking pace.
+    let speed = match v.profile.behaviour {
+        Behaviour::Creeper { .. } if v.stopped_at_line => speed.min(CREEP_SPEED),
+        _ => speed,
+    };
     match braking_to_stop_in(v.v, gap, k.comfort_brake) {
         Some(a) => a,
         None => toward(v.v, speed, k.accel, k.comfort_brake),
+    }
+}
+
+/// Speed a creeper rolls at, m/s.
+const CREEP_SPEED: f64 = 1.0;
+
+/// Where before its line (metres; negative: past it) a driver comes to rest: the paper's
+/// [`STOP_SHORT`], a late braker past the line, a creeper short of it until it has
+/// stopped once, then at the line.
+fn stop_point(v: &Vehicle) -> f64 {
+    match v.profile.behaviour {
+        Behaviour::Creeper { creep_m } if !v.stopped_at_line => STOP_SHORT + creep_m,
+        _ => v.profile.stop_short(STOP_SHORT),
     }
 }
 
@@ -71,9 +90,8 @@ pub fn other_driver_accel(world: &World, i: usize) -> f64 {
     }
 }
 
-/// Following distance at a standstill, metres, and time headway, seconds.
+/// Following distance at a standstill, metres (the time headway is the driver's own).
 const STANDSTILL_GAP: f64 = 2.0;
-const TIME_HEADWAY: f64 = 1.2;
 
 /// The intelligent driver model's acceleration behind the nearest vehicle ahead on the
 /// same approach (queued for the line, or through the junction on its heels), if any is
@@ -94,11 +112,28 @@ fn following_accel(world: &World, i: usize) -> Option<f64> {
         return Some(-world.max_brake());
     }
     let wanted_gap = STANDSTILL_GAP
-        + (v.v * TIME_HEADWAY
+        + (v.v * v.profile.headway_s
             + v.v * (v.v - leader.v) / (2.0 * (k.accel * k.comfort_brake).sqrt()))
         .max(0.0);
     let free = 1.0 - (v.v / v.cruise.max(1.0)).powi(4);
     Some(k.accel * (free - (wanted_gap / gap).powi(2)))
+}
+
+/// A driver below this speed moves off only after its reaction time, m/s.
+const STOPPED_SPEED_OF_START: f64 = 1.0;
+
+/// Whether the rules let another driver `i` go now (or its patience has run out): no one
+/// it must yield to, its stop made where it must stop.
+pub fn free_to_go(world: &World, i: usize) -> bool {
+    let v = &world.vehicles[i];
+    if let Behaviour::Impatient { patience_s } = v.profile.behaviour
+        && v.stopped_at_line
+        && v.arrived_at.is_some_and(|t| world.time - t > patience_s)
+    {
+        return true;
+    }
+    let must_stop = world.must_stop(v.approach) && !v.stopped_at_line;
+    (may_proceed(world, i) || deadlocked(world, i)) && !must_stop
 }
 
 /// The acceleration the rules of the road ask of another driver.
@@ -108,8 +143,11 @@ fn rule_accel(world: &World, i: usize) -> f64 {
     if v.stop_runner || committed(world, v) {
         return toward(v.v, v.cruise, k.accel, k.comfort_brake);
     }
-    let must_stop = world.must_stop(v.approach) && !v.stopped_at_line;
-    let go = (may_proceed(world, i) || deadlocked(world, i)) && !must_stop;
+    // Free to go, and past its reaction time since (a driver moving already needs none).
+    let reacted = v.v > STOPPED_SPEED_OF_START
+        || v.free_since
+            .is_some_and(|t| world.time - t + 1e-9 >= v.profile.reaction_s);
+    let go = free_to_go(world, i) && reacted;
     if go {
         // Through an unsigned arm drivers roll at the approach speed.
         let slow =

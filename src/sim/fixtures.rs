@@ -37,6 +37,8 @@ pub(crate) fn car(id: usize, approach: Approach, route: Route, s: f64, v: f64) -
         free_arrival: 0.0,
         accel: 0.0,
         length: CAR_LENGTH,
+        profile: Default::default(),
+        free_since: None,
     }
 }
 

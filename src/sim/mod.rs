@@ -4,6 +4,7 @@
 //! [`crate::intersection`].
 
 mod agents;
+pub mod drivers;
 #[cfg(test)]
 mod fixtures;
 pub mod oracle;
@@ -11,6 +12,7 @@ mod rules;
 pub mod scenario;
 pub mod sensors;
 mod simulation;
+pub mod stress;
 pub mod varied;
 mod world;
 

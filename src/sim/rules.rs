@@ -33,10 +33,11 @@ pub fn expected_arrival(v: &Vehicle, now: f64, must_stop: bool) -> f64 {
 
 /// Whether `v` is past its line or cannot stop before it with the hardest braking.
 pub fn committed(world: &World, v: &Vehicle) -> bool {
-    if v.s >= 0.0 {
+    // A late braker that came to rest past its line has not gone yet.
+    if v.s >= v.overshoot() + if v.overshoot() > 0.0 { 0.3 } else { 0.0 } {
         return true;
     }
-    let gap = (v.distance_to_line() - 0.3).max(0.01);
+    let gap = (v.distance_to_line() - v.profile.stop_short(0.3)).max(0.01);
     v.v * v.v / (2.0 * gap) > world.max_brake()
 }
 
@@ -71,7 +72,8 @@ pub fn must_yield_to(world: &World, i: usize, j: usize) -> bool {
     let mut clock = OrderClock {
         now: world.time,
         tie_window: TIE_WINDOW,
-        horizon: ORDER_HORIZON,
+        // The asking driver's critical gap: a vehicle expected later does not hold it.
+        horizon: a.profile.critical_gap_s,
         standoff: false,
         traffic: world.layout.traffic(),
     };

@@ -7,6 +7,7 @@
 //! (see [`GeneratorConfig`] and `docs/SCENARIOS.md`); a suite is `n` scenarios from one
 //! seed, the adversarial third first. The paper's suite is [`SuiteSeed::Paper60`].
 
+use super::drivers::DriverProfile;
 use crate::intersection::{Approach, Control, JunctionSpec, Layout, Route};
 use crate::rng::{SimRng, child_rng, derive_seed};
 use rand::RngExt;
@@ -30,6 +31,9 @@ pub struct VehicleSpec {
     /// Its body's length, metres (absent: a 4.5 m car).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub length: Option<f64>,
+    /// How its driver follows, accepts gaps and keeps the rules (absent: the paper's).
+    #[serde(default, skip_serializing_if = "DriverProfile::is_paper")]
+    pub profile: DriverProfile,
 }
 
 /// A pedestrian of a scenario.
@@ -305,6 +309,7 @@ pub fn generate(config: &GeneratorConfig, seed: u64, index: usize, adversarial: 
                 cruise: rng.random_range(7.0..11.0),
                 stop_runner: (runner && i == runner_index) || rng.random_bool(config.stop_runner),
                 length: None,
+                profile: Default::default(),
             }
         })
         .collect();

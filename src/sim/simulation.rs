@@ -1,7 +1,7 @@
 //! One scenario in closed loop: the world advanced in small time steps, the other agents
 //! acting on their own, the ego driver acting on the recommendations it is given.
 
-use super::agents::{DriverConfig, EgoDriver, other_driver_accel};
+use super::agents::{DriverConfig, EgoDriver, free_to_go, other_driver_accel};
 use super::scenario::Scenario;
 use super::world::{CAR_LENGTH, Kinematics, Pedestrian, Vehicle, World};
 use crate::intersection::{ConflictTable, Layout};
@@ -75,6 +75,8 @@ impl Simulation {
             free_arrival: scenario.ego_arrival,
             accel: 0.0,
             length: CAR_LENGTH,
+            profile: Default::default(),
+            free_since: None,
         }];
         for (k, o) in scenario.others.iter().enumerate() {
             vehicles.push(Vehicle {
@@ -92,6 +94,8 @@ impl Simulation {
                 free_arrival: o.arrival,
                 accel: 0.0,
                 length: o.length.unwrap_or(CAR_LENGTH),
+                profile: o.profile,
+                free_since: None,
             });
         }
         let pedestrians = scenario
@@ -135,6 +139,16 @@ impl Simulation {
         let dt = self.config.dt;
         let n = self.world.vehicles.len();
         let mut accels = Vec::with_capacity(n);
+        for i in 1..n {
+            let free = free_to_go(&self.world, i);
+            let now = self.world.time;
+            let v = &mut self.world.vehicles[i];
+            v.free_since = if free {
+                v.free_since.or(Some(now))
+            } else {
+                None
+            };
+        }
         accels.push(self.driver.accel(&self.world));
         for i in 1..n {
             accels.push(other_driver_accel(&self.world, i));

@@ -7,6 +7,7 @@
 //! (vehicle–pedestrian); a near miss is a pair that comes within twice that without
 //! colliding while at least one of them moves.
 
+use super::drivers::DriverProfile;
 use crate::intersection::{
     ARRIVAL_ZONE, Approach, ConflictTable, Control, Layout, Path, Route, STOPPED_SPEED,
 };
@@ -81,6 +82,10 @@ pub struct Vehicle {
     pub accel: f64,
     /// Length of its body, metres; `s` is its front.
     pub length: f64,
+    /// How its driver behaves (the ego's: the paper's).
+    pub profile: DriverProfile,
+    /// Since when the rules have let it go, seconds (for its reaction time).
+    pub free_since: Option<f64>,
 }
 
 impl Vehicle {
@@ -92,6 +97,12 @@ impl Vehicle {
     /// Whether it has cleared.
     pub fn cleared(&self) -> bool {
         self.cleared_at.is_some()
+    }
+
+    /// How far past its line it comes to rest when it stops, metres (a late braker's
+    /// overshoot; 0 for everyone else).
+    pub fn overshoot(&self) -> f64 {
+        (-self.profile.stop_short(0.0)).max(0.0)
     }
 
     /// Whether it is (nearly) stopped.
@@ -298,7 +309,7 @@ impl World {
         if v.arrived_at.is_none() && ((v.s > -ARRIVAL_ZONE && v.stopped()) || v.s >= 0.0) {
             v.arrived_at = Some(t + dt);
         }
-        if v.s > -ARRIVAL_ZONE && v.s <= 0.5 && v.stopped() {
+        if v.s > -ARRIVAL_ZONE && v.s <= 0.5 + v.overshoot() && v.stopped() {
             v.stopped_at_line = true;
         }
         if v.entered_at.is_none() && v.s >= 0.0 {

@@ -1,0 +1,598 @@
+//! The check and what it remembers between frames: how long each road user has stood
+//! still, and how far up each approach was last seen clear.
+
+use super::corridor::{CrosswalkArea, EgoCorridor};
+use super::kinematics::{GoProfile, time_to_cover};
+use super::scene::{RoadUser, SafetyScene};
+use super::{AreaName, SafetyLimits, Threat, Veto};
+use crate::intersection::{
+    Approach, Claim, ConflictTable, Control, IntersectionMap, Layout, Location, OrderClock, Path,
+    Route, STOPPED_SPEED, TIE_WINDOW,
+};
+use crate::pomdp::right_of_way::RowAction;
+use crate::sensors::EgoVehicle;
+use std::collections::{HashMap, HashSet, VecDeque};
+
+/// A road user's braking is judged over about this long, seconds.
+const SLOWING_WINDOW_S: f64 = 1.0;
+/// Braking harder than this (m/s²), or moving slower than [`CRAWL`], shows a driver
+/// preparing to stop.
+const SLOWING: f64 = -0.5;
+const CRAWL: f64 = 2.0;
+/// A road user a frame lacks is carried on at its velocity for this long, seconds.
+const COAST_S: f64 = 1.5;
+
+/// Speed above which a road user counts as moving, m/s.
+const MOVING: f64 = 1.0;
+/// A road user is placed on a path whose centre line is at most this far from its
+/// centre, metres, and that runs within 60° of its direction of travel.
+const ON_PATH: f64 = 2.0;
+const ALIGNED: f64 = 0.5;
+/// Speed above which a road user's velocity says which way it goes, m/s.
+const CLEAR_DIRECTION: f64 = 3.0;
+
+/// What the check found at one frame.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SafetyVerdict {
+    /// Set when the planner's GO is turned down.
+    pub veto: Option<Veto>,
+    /// For a GO the check let through: the smallest time gap of any road user it tested,
+    /// seconds (`None`: nobody was tested).
+    pub accepted_gap_s: Option<f64>,
+}
+
+/// The session's safety check.
+#[derive(Clone, Debug)]
+pub struct SafetyCheck {
+    limits: SafetyLimits,
+    corridor: EgoCorridor,
+    map: IntersectionMap,
+    control: Control,
+    approach: Approach,
+    route: Route,
+    ego_body: EgoVehicle,
+    /// Track id → since when it has stood still, seconds.
+    still_since: HashMap<u64, f64>,
+    /// Track id → its `(time, speed)` over the last [`SLOWING_WINDOW_S`] and a frame.
+    speeds: HashMap<u64, VecDeque<(f64, f64)>>,
+    /// Per approach, when it was last seen and how far from the line it was clear then.
+    seen: [Option<(f64, f64)>; 4],
+    /// Pedestrians (track ids) seen on the road at one of the ego's crosswalks.
+    crossed: HashSet<u64>,
+    /// Track id → when it was last seen, and as what.
+    recent: HashMap<u64, (f64, RoadUser)>,
+    /// The last scene's time.
+    last_time: Option<f64>,
+    /// Seconds between the last two scenes (at most a second): how soon the next
+    /// decision comes.
+    interval: f64,
+}
+
+/// One road user's (or phantom's) claim on one area.
+struct Reach {
+    threat: Threat,
+    area: AreaName,
+    gap_s: f64,
+}
+
+impl SafetyCheck {
+    /// The check for an ego of body `ego_body` on `route` from `approach`, at the junction
+    /// `table` describes, under `control`.
+    pub fn new(
+        limits: SafetyLimits,
+        table: &ConflictTable,
+        control: Control,
+        (approach, route): (Approach, Route),
+        ego_body: EgoVehicle,
+    ) -> Self {
+        SafetyCheck {
+            corridor: EgoCorridor::new(
+                table,
+                approach,
+                route,
+                ego_body.width,
+                limits.lateral_margin_m,
+            ),
+            map: IntersectionMap::new(table.layout()),
+            limits,
+            control,
+            approach,
+            route,
+            ego_body,
+            still_since: HashMap::new(),
+            speeds: HashMap::new(),
+            seen: [None; 4],
+            recent: HashMap::new(),
+            crossed: HashSet::new(),
+            last_time: None,
+            interval: 1.0,
+        }
+    }
+
+    /// The limits it runs with.
+    pub fn limits(&self) -> &SafetyLimits {
+        &self.limits
+    }
+
+    /// The ego's corridor.
+    pub fn corridor(&self) -> &EgoCorridor {
+        &self.corridor
+    }
+
+    fn layout(&self) -> &Layout {
+        self.map.layout()
+    }
+
+    /// Remembers `scene` and judges `action`: a GO (or a YIELD that takes the ego past its
+    /// line into the box) is vetoed when a tested road user can reach a conflict area
+    /// while the ego occupies it (see the module's doc). Every other action passes; the
+    /// memory is updated whatever the action.
+    pub fn check(&mut self, scene: &SafetyScene, action: RowAction) -> SafetyVerdict {
+        let users = self.remember(scene);
+        let (ego_s, profile) = self.ego_on_path(scene);
+        // YIELD holds the ego at its line; where the driver, acting after the reaction
+        // time, would already be past it, YIELD means clearing the box: a creep into it.
+        let speed = scene.ego.speed.max(0.0);
+        let past_line = ego_s >= 0.0
+            || (speed >= STOPPED_SPEED && ego_s + speed * self.limits.reaction_s >= -0.3);
+        let enters = action == RowAction::Go || (action == RowAction::Yield && past_line);
+        if !self.limits.enabled || !enters {
+            return SafetyVerdict::default();
+        }
+        // Past the first area ahead it can still stop before (the driver acting after the
+        // reaction time, braking hardest), the ego is committed: the way out is through.
+        let reachable = ego_s
+            + speed * self.limits.reaction_s
+            + speed * speed / (2.0 * self.limits.ego_max_brake);
+        let first = self.corridor.first_start_after(ego_s);
+        if !first.is_finite() || reachable >= first {
+            return SafetyVerdict::default();
+        }
+        // A GO the next decision can still take back, braking comfortably before the
+        // first area ahead, commits nothing yet.
+        let horizon = self.limits.reaction_s + self.interval;
+        let (ahead, speed) = profile.after(horizon);
+        let revisable = ego_s + ahead + speed * speed / (2.0 * self.limits.ego_brake) + 0.5 < first;
+        let mut reaches: Vec<Reach> = Vec::new();
+        for user in &users {
+            if user.class.rides_the_lanes() {
+                self.vehicle_reaches(scene, user, (ego_s, reachable), &profile, &mut reaches);
+            }
+            if user.class.crosses_on_foot() {
+                self.pedestrian_reaches(scene, user, (ego_s, reachable), &profile, &mut reaches);
+            }
+        }
+        for a in &scene.occluded {
+            self.phantom_reaches(scene, *a, (ego_s, reachable), &profile, &mut reaches);
+        }
+        let worst = reaches
+            .into_iter()
+            .min_by(|a, b| a.gap_s.total_cmp(&b.gap_s));
+        match worst {
+            _ if revisable => SafetyVerdict::default(),
+            Some(r) if r.gap_s < self.limits.exit_margin_s => {
+                // Past the line only STOP holds the ego.
+                let stop = matches!(r.threat, Threat::Pedestrian { .. }) || past_line;
+                SafetyVerdict {
+                    veto: Some(Veto {
+                        vetoed: action,
+                        action: if stop {
+                            RowAction::Stop
+                        } else {
+                            RowAction::Yield
+                        },
+                        threat: r.threat,
+                        area: r.area,
+                        gap_s: r.gap_s,
+                    }),
+                    accepted_gap_s: None,
+                }
+            }
+            Some(r) => SafetyVerdict {
+                veto: None,
+                accepted_gap_s: Some(r.gap_s),
+            },
+            None => SafetyVerdict::default(),
+        }
+    }
+
+    /// Updates the memory with `scene` and returns the road users to test: the scene's,
+    /// and those seen within the last [`COAST_S`] that it lacks (a missed detection, a
+    /// lost track, a dropout), carried on at their velocities.
+    fn remember(&mut self, scene: &SafetyScene) -> Vec<RoadUser> {
+        let t = scene.time;
+        if let Some(before) = self.last_time
+            && t > before
+        {
+            self.interval = (t - before).min(1.0);
+        }
+        self.last_time = Some(t);
+        self.recent.retain(|_, (seen, _)| t - *seen <= COAST_S);
+        let mut users = scene.users.clone();
+        for (id, (seen, u)) in &self.recent {
+            if scene.users.iter().all(|v| v.id != *id) {
+                let dt = (t - seen).max(0.0);
+                users.push(RoadUser {
+                    position: (
+                        u.position.0 + u.velocity.0 * dt,
+                        u.position.1 + u.velocity.1 * dt,
+                    ),
+                    ..*u
+                });
+            }
+        }
+        users.sort_by_key(|u| u.id);
+        if scene.dropout {
+            return users;
+        }
+        for u in &scene.users {
+            self.recent.insert(u.id, (t, *u));
+        }
+        let on_road: Vec<u64> = scene
+            .users
+            .iter()
+            .filter(|u| u.class.crosses_on_foot() && self.on_a_crossing(u.position))
+            .map(|u| u.id)
+            .collect();
+        self.crossed.extend(on_road);
+        self.crossed.retain(|id| self.recent.contains_key(id));
+        let mut still = HashMap::with_capacity(scene.users.len());
+        for u in &scene.users {
+            if u.speed() < STOPPED_SPEED {
+                let since = self.still_since.get(&u.id).copied().unwrap_or(t);
+                still.insert(u.id, since);
+            }
+        }
+        self.still_since = still;
+        let mut speeds = HashMap::with_capacity(scene.users.len());
+        for u in &scene.users {
+            let mut history = self.speeds.remove(&u.id).unwrap_or_default();
+            history.push_back((t, u.speed()));
+            while history.len() > 2 && history[1].0 <= t - SLOWING_WINDOW_S {
+                history.pop_front();
+            }
+            speeds.insert(u.id, history);
+        }
+        self.speeds = speeds;
+        for a in Approach::ALL {
+            if !self.layout().has(a) || scene.occluded.contains(&a) {
+                continue;
+            }
+            let nearest = scene
+                .users
+                .iter()
+                .filter_map(|u| match self.map.locate(u.position) {
+                    Location::Inbound { approach, s } if approach == a => {
+                        Some((-s - u.length / 2.0).max(0.0))
+                    }
+                    _ => None,
+                })
+                .fold(self.limits.visibility_m, f64::min);
+            self.seen[a.index()] = Some((t, nearest));
+        }
+        users
+    }
+
+    /// The ego's front on its path, and its GO profile.
+    fn ego_on_path(&self, scene: &SafetyScene) -> (f64, GoProfile) {
+        let (s, _, _) = self.corridor.path.project((scene.ego.x, scene.ego.y));
+        let front = s + self.ego_body.front_offset();
+        let top = if self.route == Route::Straight {
+            self.limits.ego_speed
+        } else {
+            self.limits.ego_turn_speed.min(self.limits.ego_speed)
+        };
+        let profile = GoProfile {
+            speed: scene.ego.speed.max(0.0),
+            accel: self.limits.ego_accel,
+            top_speed: top.max(scene.ego.speed),
+            reaction: self.limits.reaction_s,
+        };
+        (front, profile)
+    }
+
+    /// When the ego, front at `ego_s`, enters `[start, end]` of its path and when its
+    /// rear has left it.
+    fn ego_window(&self, ego_s: f64, span: (f64, f64), profile: &GoProfile) -> (f64, f64) {
+        (
+            profile.earliest(span.0 - ego_s),
+            profile.latest(span.1 + self.ego_body.length - ego_s),
+        )
+    }
+
+    /// Whether a vehicle from `approach` on `route`, arriving (or arrived) at its line at
+    /// `arrival`, goes before the ego under the rule set.
+    fn has_priority(
+        &self,
+        scene: &SafetyScene,
+        approach: Approach,
+        route: Route,
+        arrival: f64,
+    ) -> bool {
+        let now = scene.time;
+        let ego_arrival = self.ego_arrival(scene);
+        let clock = OrderClock {
+            now,
+            tie_window: TIE_WINDOW,
+            horizon: f64::MAX,
+            standoff: false,
+            traffic: self.layout().traffic(),
+        };
+        let ego = Claim {
+            approach: self.approach,
+            route: self.route,
+            committed: false,
+            arrival: ego_arrival,
+        };
+        let other = Claim {
+            approach,
+            route,
+            committed: false,
+            arrival,
+        };
+        self.control.yields(&ego, &other, &clock)
+    }
+
+    /// When the ego arrived at its line (from its odometry: at it and stopped, or past it,
+    /// now), or is expected to.
+    fn ego_arrival(&self, scene: &SafetyScene) -> f64 {
+        if let Some(t) = scene.ego_arrival {
+            return t;
+        }
+        let (front, _) = self.ego_on_path(scene);
+        self.expected_arrival(scene, self.approach, -front, scene.ego.speed)
+    }
+
+    /// Expected arrival of a road user `to_line` metres before its line at `speed`.
+    fn expected_arrival(
+        &self,
+        scene: &SafetyScene,
+        approach: Approach,
+        to_line: f64,
+        speed: f64,
+    ) -> f64 {
+        let stop = if self.control.must_stop_at(self.layout(), approach) {
+            1.0
+        } else {
+            0.0
+        };
+        scene.time + to_line.max(0.0) / speed.max(1.0) + stop
+    }
+
+    /// Seconds road user `id` has stood still at time `t` (0 if it moves).
+    fn still_for(&self, id: u64, t: f64) -> f64 {
+        self.still_since.get(&id).map_or(0.0, |since| t - since)
+    }
+
+    /// Whether `p` is on the road at one of the ego's crosswalks.
+    fn on_a_crossing(&self, p: (f64, f64)) -> bool {
+        self.corridor.crosswalks.iter().any(|cw| {
+            let arm = self.layout().arm(cw.road);
+            let Some((near, far)) = arm.crosswalk else {
+                return false;
+            };
+            let (along, across) = (arm.along(p), arm.across(p));
+            along >= near - 1.5
+                && along <= far + 1.5
+                && across > -arm.outbound_width()
+                && across < arm.inbound_width()
+        })
+    }
+
+    /// Whether road user `id` is seen preparing to stop: crawling, or braking over the
+    /// last window (one frame is not enough to tell).
+    fn slowing(&self, id: u64, speed: f64) -> bool {
+        if speed < CRAWL {
+            return true;
+        }
+        match self.speeds.get(&id) {
+            Some(h) if h.len() >= 2 => {
+                let (t0, v0) = h[0];
+                let (t1, v1) = h[h.len() - 1];
+                t1 - t0 >= 0.5 * SLOWING_WINDOW_S && (v1 - v0) / (t1 - t0) <= SLOWING
+            }
+            _ => false,
+        }
+    }
+
+    /// The paths of the other approaches `user` may be on, with its centre's arc length
+    /// there and its speed.
+    fn placements<'a>(&'a self, user: &RoadUser) -> Vec<(&'a Path, f64, f64)> {
+        let speed = user.speed();
+        // A slow road user's direction says little (a stack's heading, or a track's from a
+        // noisy velocity): it may set off along any path it stands on.
+        let dir =
+            (speed >= CLEAR_DIRECTION).then(|| (user.velocity.0 / speed, user.velocity.1 / speed));
+        self.corridor
+            .others
+            .iter()
+            .filter_map(|p| {
+                let (s, offset, t) = p.project(user.position);
+                let aligned = dir.is_none_or(|d| d.0 * t.0 + d.1 * t.1 >= ALIGNED);
+                // Its whole speed counts along the path: the cautious reading of a
+                // velocity whose direction is noisy.
+                (offset <= ON_PATH && aligned && s < p.end).then_some((p, s, speed))
+            })
+            .collect()
+    }
+
+    fn vehicle_reaches(
+        &self,
+        scene: &SafetyScene,
+        user: &RoadUser,
+        (ego_s, reachable): (f64, f64),
+        profile: &GoProfile,
+        out: &mut Vec<Reach>,
+    ) {
+        let l = &self.limits;
+        let waited = self
+            .still_since
+            .get(&user.id)
+            .is_some_and(|since| scene.time - since >= l.patience_s);
+        let ego_waits = scene.ego.speed < STOPPED_SPEED;
+        let slowing = self.slowing(user.id, user.speed());
+        for (path, s, v) in self.placements(user) {
+            let (front, rear) = (s + user.length / 2.0, s - user.length / 2.0);
+            let arrival = user
+                .arrival
+                .unwrap_or_else(|| self.expected_arrival(scene, path.from, -front, v));
+            let priority =
+                self.has_priority(scene, path.from, path.route, arrival) && !(waited && ego_waits);
+            let moving_off = front > -2.0 && v >= MOVING;
+            let suspect =
+                (user.may_not_comply || scene.suspects.contains(&path.from)) && v >= MOVING;
+            for area in
+                self.corridor.areas.iter().filter(|a| {
+                    a.approach == path.from && a.route == path.route && a.ego.0 > reachable
+                })
+            {
+                if rear > area.other.1 {
+                    continue;
+                }
+                let (enter, exit, tested) = if front >= area.other.0 {
+                    // In the area now: it leaves once its rear is past, if it keeps going.
+                    let exit = if v >= STOPPED_SPEED {
+                        (area.other.1 - rear) / v
+                    } else {
+                        f64::INFINITY
+                    };
+                    (0.0, exit, true)
+                } else {
+                    let d = area.other.0 - front;
+                    let can_stop = v * v / (2.0 * l.other_brake) < d;
+                    if !can_stop || priority || moving_off || suspect {
+                        let enter = time_to_cover(d, v, l.other_accel, l.speed_limit.max(v));
+                        (enter, f64::INFINITY, true)
+                    } else {
+                        // Without priority, and able to stop: until it is seen slowing, it
+                        // may be one who does not (it keeps its speed).
+                        (d / v.max(1e-6), f64::INFINITY, !slowing)
+                    }
+                };
+                if !tested {
+                    continue;
+                }
+                let (ego_in, ego_out) = self.ego_window(ego_s, area.ego, profile);
+                if exit < ego_in - l.entry_margin_s {
+                    continue;
+                }
+                out.push(Reach {
+                    threat: Threat::Vehicle { track_id: user.id },
+                    area: AreaName::Path {
+                        approach: area.approach,
+                        route: area.route,
+                    },
+                    gap_s: enter - ego_out,
+                });
+            }
+        }
+    }
+
+    fn pedestrian_reaches(
+        &self,
+        scene: &SafetyScene,
+        user: &RoadUser,
+        (ego_s, reachable): (f64, f64),
+        profile: &GoProfile,
+        out: &mut Vec<Reach>,
+    ) {
+        let l = &self.limits;
+        let ego_waits = scene.ego.speed < STOPPED_SPEED;
+        for cw in self
+            .corridor
+            .crosswalks
+            .iter()
+            .filter(|c| c.ego.0 > reachable)
+        {
+            let Some(reach) = self.pedestrian_on(cw, user, (scene.time, ego_waits)) else {
+                continue;
+            };
+            let (_, ego_out) = self.ego_window(ego_s, cw.ego, profile);
+            let (d, toward) = reach;
+            let enter = time_to_cover(
+                d,
+                toward,
+                l.pedestrian_accel,
+                l.pedestrian_speed.max(toward),
+            );
+            out.push(Reach {
+                threat: Threat::Pedestrian { track_id: user.id },
+                area: AreaName::Crosswalk { road: cw.road },
+                gap_s: enter - ego_out,
+            });
+        }
+    }
+
+    /// A pedestrian the check tests at crosswalk `cw`: on the road there, or off it and
+    /// walking towards the ego's lane. Their distance to the ego's body and their speed
+    /// towards it.
+    fn pedestrian_on(
+        &self,
+        cw: &CrosswalkArea,
+        user: &RoadUser,
+        (t, ego_waits): (f64, bool),
+    ) -> Option<(f64, f64)> {
+        let arm = self.layout().arm(cw.road);
+        let (near, far) = arm.crosswalk?;
+        let along = arm.along(user.position);
+        if along < near - 1.5 || along > far + 1.5 {
+            return None;
+        }
+        let across = arm.across(user.position);
+        let side = if cw.across >= across { 1.0 } else { -1.0 };
+        let v_across = user.velocity.0 * arm.inbound_side.0 + user.velocity.1 * arm.inbound_side.1;
+        let toward = v_across * side;
+        let on_road = across > -arm.outbound_width() && across < arm.inbound_width();
+        // Someone waiting at the kerb may step out: tested, until they have stood there
+        // [`SafetyLimits::patience_s`] while the ego waits (they are not crossing), or
+        // once they have crossed (they came off the road).
+        let waiting_to_cross = !self.crossed.contains(&user.id)
+            && !(self.still_for(user.id, t) >= self.limits.patience_s && ego_waits);
+        if !on_road && toward < 0.3 && !waiting_to_cross {
+            return None;
+        }
+        let clearance = self.ego_body.width / 2.0 + user.width / 2.0 + self.limits.lateral_margin_m;
+        Some(((cw.across - across).abs() - clearance, toward))
+    }
+
+    fn phantom_reaches(
+        &self,
+        scene: &SafetyScene,
+        approach: Approach,
+        (ego_s, reachable): (f64, f64),
+        profile: &GoProfile,
+        out: &mut Vec<Reach>,
+    ) {
+        if approach == self.approach || !self.layout().has(approach) {
+            return;
+        }
+        let l = &self.limits;
+        let v = l.speed_limit;
+        // The edge of what was last seen clear, closer by what a vehicle at the limit
+        // could have driven since; never seen: at the line.
+        let clear = self.seen[approach.index()]
+            .map_or(0.0, |(t, clear)| (clear - v * (scene.time - t)).max(0.0));
+        for area in self
+            .corridor
+            .areas
+            .iter()
+            .filter(|a| a.approach == approach && a.ego.0 > reachable)
+        {
+            let d = area.other.0 + clear;
+            let can_stop = v * v / (2.0 * l.other_brake) < d;
+            let arrival = self.expected_arrival(scene, approach, clear, v);
+            if can_stop && !self.has_priority(scene, approach, area.route, arrival) {
+                continue;
+            }
+            let (_, ego_out) = self.ego_window(ego_s, area.ego, profile);
+            out.push(Reach {
+                threat: Threat::Phantom { approach },
+                area: AreaName::Path {
+                    approach,
+                    route: area.route,
+                },
+                gap_s: d / v - ego_out,
+            });
+        }
+    }
+}
