@@ -575,7 +575,8 @@ fn run_suite(args: SuiteArgs) -> Result<ExitCode> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let summary = report::summarise(&run);
-    let table = report::table_document(&summary);
+    let table =
+        report::table_document(&summary) + &rowguard::eval::safety_report::safety_markdown(&run);
     let write = |name: &str, text: String| {
         let path = args.out.join(name);
         std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))

@@ -12,6 +12,7 @@ pub mod figures;
 pub mod fusion_report;
 mod metrics;
 pub mod report;
+pub mod safety_report;
 pub mod suite;
 pub mod validate;
 

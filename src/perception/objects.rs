@@ -102,6 +102,10 @@ pub struct ObjectPerception {
     ego_body: EgoVehicle,
 }
 
+/// Walking towards the road faster than this (m/s), a person in a crosswalk's kerb margin
+/// is crossing.
+const KERB_STEPPING_OFF: f64 = 0.5;
+
 /// Braking harder than this (m/s²) while approaching counts as decelerating.
 const BRAKING: f64 = -0.5;
 
@@ -317,16 +321,32 @@ impl ObjectPerception {
 
     /// The ego's entry and exit crosswalks: occupied by a pedestrian or cyclist in the
     /// band, occluded where the list could not see, else clear.
+    /// Whether someone inside a crosswalk's span is crossing: on the road, or in the kerb
+    /// margin walking towards it. One standing in the margin is waiting, or has crossed
+    /// (a person who stands there after crossing would hold the crosswalk occupied
+    /// forever); the safety check tests the waiting ones.
+    fn crossing(&self, o: &TrackedObject, road: Approach) -> bool {
+        let arm = self.map.layout().arm(road);
+        let across = arm.across((o.x, o.y));
+        if across > -arm.outbound_width() && across < arm.inbound_width() {
+            return true;
+        }
+        let towards = if across > 0.0 { -1.0 } else { 1.0 };
+        let v = o.vx * arm.inbound_side.0 + o.vy * arm.inbound_side.1;
+        v * towards >= KERB_STEPPING_OFF
+    }
+
     fn observe_crosswalks(&self, list: &ObjectList, model: &RowModel) -> [CrosswalkView; 2] {
         let roads = [
             model.context.ego_approach,
             model.context.ego_route.exit(model.context.ego_approach),
         ];
         roads.map(|road| {
-            let occupied = list
-                .objects
-                .iter()
-                .any(|o| o.class.crosses_on_foot() && self.map.on_crosswalk((o.x, o.y), road));
+            let occupied = list.objects.iter().any(|o| {
+                o.class.crosses_on_foot()
+                    && self.map.on_crosswalk((o.x, o.y), road)
+                    && self.crossing(o, road)
+            });
             if occupied {
                 CrosswalkView::Occupied
             } else if list.occluded_crosswalks.contains(&road) {

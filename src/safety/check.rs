@@ -19,6 +19,18 @@ const SLOWING_WINDOW_S: f64 = 1.0;
 /// preparing to stop.
 const SLOWING: f64 = -0.5;
 const CRAWL: f64 = 2.0;
+/// Walking towards the road faster than this, m/s, a pedestrian at the kerb is stepping
+/// off.
+const STEPPING_OFF: f64 = 0.8;
+
+/// Where someone stands at the kerb of one of the ego's crosswalks.
+#[derive(Clone, Copy, Debug)]
+struct KerbSpot {
+    at: (f64, f64),
+    since: f64,
+    seen: f64,
+}
+
 /// A road user a frame lacks is carried on at its velocity for this long, seconds.
 const COAST_S: f64 = 1.5;
 
@@ -59,6 +71,8 @@ pub struct SafetyCheck {
     seen: [Option<(f64, f64)>; 4],
     /// Pedestrians (track ids) seen on the road at one of the ego's crosswalks.
     crossed: HashSet<u64>,
+    /// Where pedestrians stand off the road at the ego's crosswalks, and since when.
+    kerb: Vec<KerbSpot>,
     /// Track id → when it was last seen, and as what.
     recent: HashMap<u64, (f64, RoadUser)>,
     /// The last scene's time.
@@ -104,6 +118,7 @@ impl SafetyCheck {
             seen: [None; 4],
             recent: HashMap::new(),
             crossed: HashSet::new(),
+            kerb: Vec::new(),
             last_time: None,
             interval: 1.0,
         }
@@ -236,6 +251,27 @@ impl SafetyCheck {
             .collect();
         self.crossed.extend(on_road);
         self.crossed.retain(|id| self.recent.contains_key(id));
+        self.kerb.retain(|k| t - k.seen <= COAST_S);
+        for u in scene.users.iter().filter(|u| u.class.crosses_on_foot()) {
+            if self.on_a_crossing(u.position) || !self.near_a_crossing(u.position) {
+                continue;
+            }
+            match self
+                .kerb
+                .iter_mut()
+                .find(|k| (k.at.0 - u.position.0).hypot(k.at.1 - u.position.1) < 1.0)
+            {
+                Some(k) => {
+                    k.at = u.position;
+                    k.seen = t;
+                }
+                None => self.kerb.push(KerbSpot {
+                    at: u.position,
+                    since: t,
+                    seen: t,
+                }),
+            }
+        }
         let mut still = HashMap::with_capacity(scene.users.len());
         for u in &scene.users {
             if u.speed() < STOPPED_SPEED {
@@ -359,13 +395,26 @@ impl SafetyCheck {
         scene.time + to_line.max(0.0) / speed.max(1.0) + stop
     }
 
-    /// Seconds road user `id` has stood still at time `t` (0 if it moves).
-    fn still_for(&self, id: u64, t: f64) -> f64 {
-        self.still_since.get(&id).map_or(0.0, |since| t - since)
+    /// Since when someone has stood at the kerb spot `p` (within a metre).
+    fn kerb_since(&self, p: (f64, f64)) -> Option<f64> {
+        self.kerb
+            .iter()
+            .filter(|k| (k.at.0 - p.0).hypot(k.at.1 - p.1) < 1.0)
+            .map(|k| k.since)
+            .reduce(f64::min)
     }
 
     /// Whether `p` is on the road at one of the ego's crosswalks.
     fn on_a_crossing(&self, p: (f64, f64)) -> bool {
+        self.at_a_crossing(p, 0.0)
+    }
+
+    /// Whether `p` is at one of the ego's crosswalks, on the road or within 3 m of it.
+    fn near_a_crossing(&self, p: (f64, f64)) -> bool {
+        self.at_a_crossing(p, 3.0)
+    }
+
+    fn at_a_crossing(&self, p: (f64, f64), kerb: f64) -> bool {
         self.corridor.crosswalks.iter().any(|cw| {
             let arm = self.layout().arm(cw.road);
             let Some((near, far)) = arm.crosswalk else {
@@ -374,8 +423,8 @@ impl SafetyCheck {
             let (along, across) = (arm.along(p), arm.across(p));
             along >= near - 1.5
                 && along <= far + 1.5
-                && across > -arm.outbound_width()
-                && across < arm.inbound_width()
+                && across > -arm.outbound_width() - kerb
+                && across < arm.inbound_width() + kerb
         })
     }
 
@@ -497,14 +546,13 @@ impl SafetyCheck {
         out: &mut Vec<Reach>,
     ) {
         let l = &self.limits;
-        let ego_waits = scene.ego.speed < STOPPED_SPEED;
         for cw in self
             .corridor
             .crosswalks
             .iter()
             .filter(|c| c.ego.0 > reachable)
         {
-            let Some(reach) = self.pedestrian_on(cw, user, (scene.time, ego_waits)) else {
+            let Some(reach) = self.pedestrian_on(cw, user, scene.time) else {
                 continue;
             };
             let (_, ego_out) = self.ego_window(ego_s, cw.ego, profile);
@@ -526,12 +574,7 @@ impl SafetyCheck {
     /// A pedestrian the check tests at crosswalk `cw`: on the road there, or off it and
     /// walking towards the ego's lane. Their distance to the ego's body and their speed
     /// towards it.
-    fn pedestrian_on(
-        &self,
-        cw: &CrosswalkArea,
-        user: &RoadUser,
-        (t, ego_waits): (f64, bool),
-    ) -> Option<(f64, f64)> {
+    fn pedestrian_on(&self, cw: &CrosswalkArea, user: &RoadUser, t: f64) -> Option<(f64, f64)> {
         let arm = self.layout().arm(cw.road);
         let (near, far) = arm.crosswalk?;
         let along = arm.along(user.position);
@@ -543,13 +586,19 @@ impl SafetyCheck {
         let v_across = user.velocity.0 * arm.inbound_side.0 + user.velocity.1 * arm.inbound_side.1;
         let toward = v_across * side;
         let on_road = across > -arm.outbound_width() && across < arm.inbound_width();
-        // Someone waiting at the kerb may step out: tested, until they have stood there
-        // [`SafetyLimits::patience_s`] while the ego waits (they are not crossing), or
-        // once they have crossed (they came off the road).
-        let waiting_to_cross = !self.crossed.contains(&user.id)
-            && !(self.still_for(user.id, t) >= self.limits.patience_s && ego_waits);
-        if !on_road && toward < 0.3 && !waiting_to_cross {
-            return None;
+        // Someone at the kerb may step out: tested while walking towards the road, or for
+        // the first [`SafetyLimits::patience_s`] they stand there (after that they are
+        // not crossing), unless they came off the road (they have crossed). Kept by where
+        // they stand, not by track id, which a tracker may change.
+        if !on_road {
+            let stepping_off = toward >= STEPPING_OFF;
+            let waiting = !self.crossed.contains(&user.id)
+                && self
+                    .kerb_since(user.position)
+                    .is_some_and(|since| t - since < self.limits.patience_s);
+            if !stepping_off && !waiting {
+                return None;
+            }
         }
         let clearance = self.ego_body.width / 2.0 + user.width / 2.0 + self.limits.lateral_margin_m;
         Some(((cw.across - across).abs() - clearance, toward))
