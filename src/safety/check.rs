@@ -154,13 +154,16 @@ impl SafetyCheck {
         if !self.limits.enabled || !enters {
             return SafetyVerdict::default();
         }
-        // Past the first area ahead it can still stop before (the driver acting after the
-        // reaction time, braking hardest), the ego is committed: the way out is through.
+        // Unable to stop before the first conflict area with traffic ahead (the driver
+        // acting after the reaction time, braking hardest), the ego is committed: the way
+        // out is through. Areas it can no longer stop before are not judged; a crosswalk
+        // it can still stop before is.
         let reachable = ego_s
             + speed * self.limits.reaction_s
             + speed * speed / (2.0 * self.limits.ego_max_brake);
         let first = self.corridor.first_start_after(ego_s);
-        if !first.is_finite() || reachable >= first {
+        let first_traffic = self.corridor.first_traffic_start_after(ego_s);
+        if !first.is_finite() || reachable >= first_traffic {
             return SafetyVerdict::default();
         }
         // A GO the next decision can still take back, braking comfortably before the

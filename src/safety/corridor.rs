@@ -87,6 +87,16 @@ impl EgoCorridor {
         self.first_start_after(f64::NEG_INFINITY)
     }
 
+    /// The nearest start of an area shared with traffic (not a crosswalk) on the ego's
+    /// path beyond arc length `s` (infinite if none is).
+    pub fn first_traffic_start_after(&self, s: f64) -> f64 {
+        self.areas
+            .iter()
+            .map(|a| a.ego.0)
+            .filter(|&start| start > s)
+            .fold(f64::INFINITY, f64::min)
+    }
+
     /// The nearest start of an area on the ego's path beyond arc length `s` (infinite if
     /// none is).
     pub fn first_start_after(&self, s: f64) -> f64 {

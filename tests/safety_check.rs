@@ -1,0 +1,416 @@
+//! The safety check on hand-built scenes (the table), and its property: no GO is
+//! let through while a tracked road user can reach a conflict area of the ego's path
+//! while the ego occupies it.
+
+use proptest::prelude::*;
+use rowguard::intersection::{Approach, ConflictTable, Control, Layout, Route};
+use rowguard::pomdp::right_of_way::RowAction;
+use rowguard::safety::{AreaName, RoadUser, SafetyCheck, SafetyLimits, SafetyScene, Threat};
+use rowguard::sensors::{EgoState, EgoVehicle, ObjectClass};
+
+fn table() -> ConflictTable {
+    ConflictTable::new(&Layout::default())
+}
+
+/// A check for an ego from the south going straight.
+fn check(table: &ConflictTable, control: Control) -> SafetyCheck {
+    SafetyCheck::new(
+        SafetyLimits::default(),
+        table,
+        control,
+        (Approach::South, Route::Straight),
+        EgoVehicle::default(),
+    )
+}
+
+/// The ego (a 4.5 m car, positions at its centre) with its front `front` metres past its
+/// line, at `speed`.
+fn ego(table: &ConflictTable, front: f64, speed: f64) -> EgoState {
+    let (x, y) = table
+        .path(Approach::South, Route::Straight)
+        .position(front - 2.25);
+    EgoState {
+        x,
+        y,
+        speed,
+        heading: std::f64::consts::FRAC_PI_2,
+    }
+}
+
+/// A road user whose body centre is at arc length `s` of the path from `approach` along
+/// `route`, moving along it at `speed`.
+fn on_path(
+    table: &ConflictTable,
+    id: u64,
+    (approach, route): (Approach, Route),
+    s: f64,
+    speed: f64,
+    (class, length): (ObjectClass, f64),
+) -> RoadUser {
+    let path = table.path(approach, route);
+    let (x, y) = path.position(s);
+    let (a, b) = (path.position(s - 0.25), path.position(s + 0.25));
+    let n = (b.0 - a.0).hypot(b.1 - a.1);
+    let t = ((b.0 - a.0) / n, (b.1 - a.1) / n);
+    RoadUser {
+        id,
+        class,
+        position: (x, y),
+        velocity: (t.0 * speed, t.1 * speed),
+        heading: t.1.atan2(t.0),
+        length,
+        width: 1.8,
+        arrival: None,
+        may_not_comply: false,
+    }
+}
+
+fn scene(time: f64, ego: EgoState, ego_arrival: Option<f64>, users: Vec<RoadUser>) -> SafetyScene {
+    SafetyScene {
+        time,
+        ego,
+        ego_arrival,
+        users,
+        occluded: Vec::new(),
+        dropout: false,
+        suspects: Vec::new(),
+    }
+}
+
+const CAR: (ObjectClass, f64) = (ObjectClass::Car, 4.5);
+
+#[test]
+fn a_car_from_the_right_at_7_m_s_10_m_out_vetoes_go() {
+    let t = table();
+    let mut c = check(&t, Control::Uncontrolled);
+    // The ego waits at its line, having arrived first; the car keeps 7 m/s, its front
+    // 10 m before its line: it can still stop, but it is not seen slowing.
+    let car = |time: f64| {
+        let s = -10.0 - 2.25 + 7.0 * time;
+        on_path(&t, 7, (Approach::East, Route::Straight), s, 7.0, CAR)
+    };
+    let v0 = c.check(
+        &scene(0.0, ego(&t, -0.3, 0.0), Some(-5.0), vec![car(-1.0)]),
+        RowAction::Go,
+    );
+    let v = c.check(
+        &scene(1.0, ego(&t, -0.3, 0.0), Some(-5.0), vec![car(0.0)]),
+        RowAction::Go,
+    );
+    for v in [v0, v] {
+        let veto = v.veto.expect("a veto");
+        assert_eq!(veto.threat, Threat::Vehicle { track_id: 7 });
+        assert_eq!(veto.action, RowAction::Yield, "held at the line");
+        assert!(matches!(
+            veto.area,
+            AreaName::Path {
+                approach: Approach::East,
+                ..
+            }
+        ));
+        assert!(veto.gap_s < 0.0, "{}", veto.gap_s);
+        assert!(veto.to_string().contains("vehicle 7"), "{veto}");
+    }
+    // A car seen braking to a stop for its line is not a threat to an ego who arrived
+    // first: GO passes.
+    let mut c = check(&t, Control::Uncontrolled);
+    let braking = |time: f64, v: f64| {
+        on_path(
+            &t,
+            8,
+            (Approach::East, Route::Straight),
+            -12.0 + 4.0 * time,
+            v,
+            CAR,
+        )
+    };
+    c.check(
+        &scene(0.0, ego(&t, -0.3, 0.0), Some(-5.0), vec![braking(0.0, 6.0)]),
+        RowAction::Go,
+    );
+    let v = c.check(
+        &scene(1.0, ego(&t, -0.3, 0.0), Some(-5.0), vec![braking(1.0, 3.0)]),
+        RowAction::Go,
+    );
+    assert!(v.veto.is_none(), "{:?}", v.veto);
+}
+
+#[test]
+fn a_stopped_car_that_starts_moving_vetoes_go() {
+    let t = table();
+    let mut c = check(&t, Control::AllWayStop);
+    // From the left, stopped at its line after the ego: no priority, not moving.
+    let mut car = on_path(&t, 3, (Approach::West, Route::Straight), -2.55, 0.0, CAR);
+    car.arrival = Some(2.0);
+    let v = c.check(
+        &scene(4.0, ego(&t, -0.3, 0.0), Some(1.0), vec![car]),
+        RowAction::Go,
+    );
+    assert!(v.veto.is_none(), "{:?}", v.veto);
+    // It moves off.
+    let moving = RoadUser {
+        velocity: (1.5, 0.0),
+        ..on_path(&t, 3, (Approach::West, Route::Straight), -2.0, 1.5, CAR)
+    };
+    let v = c.check(
+        &scene(5.0, ego(&t, -0.3, 0.0), Some(1.0), vec![moving]),
+        RowAction::Go,
+    );
+    assert_eq!(
+        v.veto.expect("a veto").threat,
+        Threat::Vehicle { track_id: 3 }
+    );
+}
+
+#[test]
+fn a_truck_whose_rear_still_occupies_the_box_vetoes_go() {
+    let t = table();
+    let mut c = check(&t, Control::Uncontrolled);
+    let path = t.path(Approach::East, Route::Straight);
+    let area = c
+        .corridor()
+        .areas
+        .iter()
+        .find(|a| a.approach == Approach::East && a.route == Route::Straight)
+        .copied()
+        .unwrap();
+    // A 12 m truck crawling west: its front is past the conflict area, its rear inside.
+    let front = area.other.1 + 3.0;
+    let truck = on_path(
+        &t,
+        11,
+        (Approach::East, Route::Straight),
+        front - 6.0,
+        0.8,
+        (ObjectClass::Truck, 12.0),
+    );
+    assert!(front - 12.0 < area.other.1 && front < path.end);
+    let v = c.check(
+        &scene(0.0, ego(&t, -0.3, 0.0), Some(-5.0), vec![truck]),
+        RowAction::Go,
+    );
+    let veto = v.veto.expect("the truck's rear is in the ego's way");
+    assert_eq!(veto.threat, Threat::Vehicle { track_id: 11 });
+    // Once its rear is past the area, GO passes.
+    let gone = on_path(
+        &t,
+        11,
+        (Approach::East, Route::Straight),
+        area.other.1 + 6.5,
+        0.8,
+        (ObjectClass::Truck, 12.0),
+    );
+    let v = c.check(
+        &scene(8.0, ego(&t, -0.3, 0.0), Some(-5.0), vec![gone]),
+        RowAction::Go,
+    );
+    assert!(v.veto.is_none(), "{:?}", v.veto);
+}
+
+/// A pedestrian at the ego's entry crosswalk (across the south road), `across` metres
+/// from the road's centre line, walking across at `speed` (positive: east).
+fn pedestrian(id: u64, across_east: f64, speed: f64) -> RoadUser {
+    let layout = Layout::default();
+    let arm = layout.arm(Approach::South);
+    let (near, far) = arm.crosswalk.unwrap();
+    // The south arm's inbound side is the east half of the road.
+    let east = arm.inbound_side;
+    let p = arm.point((near + far) / 2.0, across_east);
+    RoadUser {
+        id,
+        class: ObjectClass::Pedestrian,
+        position: p,
+        velocity: (east.0 * speed, east.1 * speed),
+        heading: 0.0,
+        length: 0.5,
+        width: 0.5,
+        arrival: None,
+        may_not_comply: false,
+    }
+}
+
+#[test]
+fn a_pedestrian_stepping_off_the_kerb_vetoes_go_with_stop() {
+    let t = table();
+    let mut c = check(&t, Control::Uncontrolled);
+    let kerb = -(Layout::default().arm(Approach::South).outbound_width() + 0.5);
+    // Stepping off the west kerb towards the ego's lane (the east half), at a walk.
+    let ped = pedestrian(21, kerb, 1.4);
+    let v = c.check(
+        &scene(0.0, ego(&t, -3.0, 0.0), None, vec![ped]),
+        RowAction::Go,
+    );
+    let veto = v.veto.expect("a veto");
+    assert_eq!(veto.threat, Threat::Pedestrian { track_id: 21 });
+    assert_eq!(veto.action, RowAction::Stop);
+    assert!(matches!(
+        veto.area,
+        AreaName::Crosswalk {
+            road: Approach::South
+        }
+    ));
+    // One standing at the kerb is waited for only so long: after the patience, GO passes.
+    let mut c = check(&t, Control::Uncontrolled);
+    let standing = pedestrian(22, kerb, 0.0);
+    let first = c.check(
+        &scene(0.0, ego(&t, -3.0, 0.0), None, vec![standing]),
+        RowAction::Go,
+    );
+    assert!(
+        first.veto.is_some(),
+        "waiting at the kerb: they may step out"
+    );
+    for time in [1.0, 2.0] {
+        let v = c.check(
+            &scene(time, ego(&t, -3.0, 0.0), None, vec![standing]),
+            RowAction::Go,
+        );
+        assert!(v.veto.is_some(), "still waited for at {time} s");
+    }
+    let later = c.check(
+        &scene(3.0, ego(&t, -3.0, 0.0), None, vec![standing]),
+        RowAction::Go,
+    );
+    assert!(later.veto.is_none(), "{:?}", later.veto);
+}
+
+#[test]
+fn an_occluded_priority_road_is_a_phantom_at_the_speed_limit() {
+    let t = table();
+    // The ego comes from the south, a minor arm of the east-west priority road.
+    let mut c = check(&t, Control::PriorityEastWest);
+    let mut s = scene(0.0, ego(&t, -0.3, 0.0), Some(-3.0), Vec::new());
+    s.occluded = vec![Approach::East];
+    let veto = c.check(&s, RowAction::Go).veto.expect("a veto");
+    assert_eq!(
+        veto.threat,
+        Threat::Phantom {
+            approach: Approach::East
+        }
+    );
+    assert!(
+        veto.to_string()
+            .contains("unseen vehicle on the east approach"),
+        "{veto}"
+    );
+    // Seen clear for its whole visible length a moment ago, it no longer blocks the
+    // crossing (a vehicle at the limit would need more than the ego's window).
+    let mut c = check(&t, Control::PriorityEastWest);
+    let clear = scene(0.0, ego(&t, -0.3, 0.0), Some(-3.0), Vec::new());
+    c.check(&clear, RowAction::Yield);
+    let mut s = scene(0.1, ego(&t, -0.3, 0.0), Some(-3.0), Vec::new());
+    s.occluded = vec![Approach::East];
+    let v = c.check(&s, RowAction::Go);
+    assert!(
+        !matches!(
+            v.veto.map(|v| v.threat),
+            Some(Threat::Phantom {
+                approach: Approach::East
+            })
+        ),
+        "{:?}",
+        v.veto
+    );
+}
+
+#[test]
+fn a_go_the_next_decision_can_take_back_passes_and_other_actions_are_not_judged() {
+    let t = table();
+    let mut c = check(&t, Control::Uncontrolled);
+    let car = on_path(&t, 5, (Approach::East, Route::Straight), -3.0, 0.5, CAR);
+    // Far back, slow: GO commits nothing yet.
+    let v = c.check(
+        &scene(0.0, ego(&t, -45.0, 5.0), None, vec![car]),
+        RowAction::Go,
+    );
+    assert!(v.veto.is_none());
+    // STOP, and a YIELD that holds the ego at its line, are never vetoed.
+    for action in [RowAction::Stop, RowAction::Yield] {
+        let v = c.check(&scene(1.0, ego(&t, -0.3, 0.0), None, vec![car]), action);
+        assert!(v.veto.is_none());
+    }
+    // A YIELD that would take a rolling ego past its line is judged like GO.
+    let fast = on_path(&t, 6, (Approach::East, Route::Straight), -6.0, 9.0, CAR);
+    let v = c.check(
+        &scene(2.0, ego(&t, -1.0, 3.0), None, vec![fast]),
+        RowAction::Yield,
+    );
+    let veto = v.veto.expect("a veto");
+    assert_eq!(
+        (veto.vetoed, veto.action),
+        (RowAction::Yield, RowAction::Stop)
+    );
+}
+
+/// When the ego, stopped with its front at `front`, is in `[start, end]` of its path on
+/// GO at 2 m/s² (the limits' default; the distances here stay below its 10 m/s top
+/// speed): its front there at once at the earliest, its rear past after the 0.5 s
+/// reaction time at the latest.
+fn ego_window(front: f64, (start, end): (f64, f64)) -> (f64, f64) {
+    (
+        (2.0 * (start - front) / 2.0).sqrt(),
+        0.5 + (2.0 * (end + 4.5 - front) / 2.0).sqrt(),
+    )
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(400))]
+
+    /// Whatever the rule set and the ego's arrival, a vehicle on a conflicting path that
+    /// is in the area, or cannot stop before it (braking at 4 m/s²), and that at its
+    /// speed is in it while the ego is (a stopped one stays), is never let through on GO.
+    #[test]
+    fn no_go_while_a_road_user_can_reach_the_area_in_the_window(
+        control in 0usize..5,
+        other in 0usize..9,
+        s in -40.0f64..12.0,
+        speed in 0.0f64..16.0,
+        arrived in proptest::option::of(-10.0f64..0.0),
+        heading_noise in -0.3f64..0.3,
+    ) {
+        let t = table();
+        let control = Control::ALL[control];
+        let mut c = check(&t, control);
+        let (approach, route) = {
+            let others: Vec<(Approach, Route)> = [Approach::East, Approach::North, Approach::West]
+                .into_iter()
+                .flat_map(|a| Route::ALL.into_iter().map(move |r| (a, r)))
+                .collect();
+            others[other]
+        };
+        let mut user = on_path(&t, 1, (approach, route), s, speed, CAR);
+        let (vx, vy) = user.velocity;
+        let (sin, cos) = heading_noise.sin_cos();
+        user.velocity = (vx * cos - vy * sin, vx * sin + vy * cos);
+        let ego_state = ego(&t, -0.3, 0.0);
+        let areas: Vec<_> = c
+            .corridor()
+            .areas
+            .iter()
+            .filter(|a| a.approach == approach && a.route == route)
+            .copied()
+            .collect();
+        let verdict = c.check(&scene(0.0, ego_state, arrived, vec![user]), RowAction::Go);
+        for area in areas {
+            let (front, rear) = (s + 2.25, s - 2.25);
+            if rear > area.other.1 {
+                continue;
+            }
+            let inside = front >= area.other.0;
+            let d = (area.other.0 - front).max(0.0);
+            let cannot_stop = inside || speed * speed / 8.0 >= d;
+            let (enters, leaves) = if speed > 0.5 {
+                (d / speed, (area.other.1 - rear) / speed)
+            } else {
+                (if inside { 0.0 } else { f64::INFINITY }, f64::INFINITY)
+            };
+            let (ego_in, ego_out) = ego_window(-0.3, area.ego);
+            if cannot_stop && enters < ego_out && leaves > ego_in {
+                prop_assert!(
+                    verdict.veto.is_some(),
+                    "{control:?}: {approach:?}-{route:?} at s {s:.1}, {speed:.1} m/s, area {area:?}"
+                );
+            }
+        }
+    }
+}
