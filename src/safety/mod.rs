@@ -325,3 +325,38 @@ impl std::fmt::Display for Veto {
         )
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_limits_are_checked_and_a_bad_one_is_named() {
+        assert!(SafetyLimits::default().validate("core.safety").is_ok());
+        let bad = SafetyLimits {
+            exit_margin_s: f64::NAN,
+            ..SafetyLimits::default()
+        };
+        let e = bad.validate("core.safety").unwrap_err();
+        assert_eq!(e.field, "core.safety.exit_margin_s");
+        assert!(e.to_string().contains("core.safety.exit_margin_s"), "{e}");
+        let patched = SafetySettings {
+            speed_limit: Some(1e6),
+            ..SafetySettings::default()
+        }
+        .apply(&SafetyLimits::default());
+        assert_eq!(
+            patched.validate("settings.safety").unwrap_err().field,
+            "settings.safety.speed_limit"
+        );
+    }
+
+    #[test]
+    fn the_limits_read_from_toml_with_defaults_and_no_unknown_keys() {
+        let l: SafetyLimits = toml::from_str("exit_margin_s = 2.0\npatience_s = 5.0").unwrap();
+        assert_eq!((l.exit_margin_s, l.patience_s), (2.0, 5.0));
+        assert_eq!(l.entry_margin_s, SafetyLimits::default().entry_margin_s);
+        let e = toml::from_str::<SafetyLimits>("exit_margin = 2.0").unwrap_err();
+        assert!(e.to_string().contains("exit_margin"), "{e}");
+    }
+}

@@ -6,6 +6,7 @@ use super::api::SessionSettings;
 use super::error::ServiceError;
 use crate::pipeline::{DEFAULT_STALENESS_S, PlannerKind, SessionDefaults};
 use crate::planners::Budget;
+use crate::safety::SafetyLimits;
 use crate::sensors::FrameLimits;
 use serde::{Deserialize, Serialize};
 
@@ -36,6 +37,9 @@ pub struct CoreConfig {
     /// Solve QMDP's components for every control and route at start (about 2 s of CPU
     /// each), reporting not ready until done, so that no session waits for them.
     pub warm_up: bool,
+    /// The safety check's margins and limits, for every session that sets none of its
+    /// own (`[core.safety]`; docs/SAFETY.md).
+    pub safety: SafetyLimits,
 }
 
 impl Default for CoreConfig {
@@ -51,6 +55,7 @@ impl Default for CoreConfig {
             frame_burst: 200,
             request_timeout_s: 30.0,
             warm_up: true,
+            safety: SafetyLimits::default(),
         }
     }
 }
@@ -63,6 +68,9 @@ impl CoreConfig {
                 "core.{field}: {v} is not {want}"
             )))
         };
+        self.safety
+            .validate("core.safety")
+            .map_err(|e| ServiceError::InvalidArgument(e.to_string()))?;
         if !(self.frame_rate_hz.is_finite() && self.frame_rate_hz >= 0.0) {
             return bad("frame_rate_hz", self.frame_rate_hz, "a finite number >= 0");
         }
@@ -145,7 +153,7 @@ pub(crate) fn resolve(
     }
     if let Some(safety) = &given.safety {
         safety
-            .apply(&base.safety)
+            .apply(&config.safety)
             .validate("settings.safety")
             .map_err(|e| ServiceError::InvalidArgument(e.to_string()))?;
     }
@@ -188,9 +196,9 @@ pub(crate) fn session_defaults(
     if let Some(n) = s.particles {
         session.filter.particles = n as usize;
     }
-    if let Some(safety) = &s.safety {
-        session.safety = safety.apply(&base.safety);
-    }
+    session.safety = s
+        .safety
+        .map_or_else(|| config.safety.clone(), |p| p.apply(&config.safety));
     session.staleness_s = config.staleness_s;
     session
 }

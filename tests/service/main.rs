@@ -12,6 +12,7 @@ mod limits;
 mod plausibility;
 mod rest;
 mod rules;
+mod safety;
 mod shutdown;
 mod tls;
 mod tracing;
