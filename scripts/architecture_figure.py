@@ -5,7 +5,7 @@ floors = [
     ("evaluation", ["eval: suite, validate, fusion_report, report, figures"]),
     ("service | simulator", ["service: core, grpc, rest, settings, auth, tls", "sim: world, drivers, oracle, scenarios, sensors"]),
     ("session", ["pipeline: SessionPipeline, planner registry, SessionDefaults"]),
-    ("stages", ["fusion", "perception", "planners"]),
+    ("stages", ["fusion", "perception", "planners", "safety"]),
     ("models", ["sensors (frames)", "pomdp (+ knowledge)", "belief"]),
     ("vocabulary", ["intersection: approaches, layout, paths, map, zones, rules, intents"]),
 ]

@@ -15,9 +15,11 @@ const MAY_IMPORT: &[(&str, &[&str])] = &[
     ("fusion", &["sensors", "intersection", "rng"]),
     ("perception", &["sensors", "pomdp", "intersection"]),
     ("planners", &["pomdp", "belief", "intersection", "rng"]),
+    ("safety", &["sensors", "pomdp", "intersection"]),
     (
         "pipeline",
         &[
+            "safety",
             "fusion",
             "perception",
             "planners",
@@ -32,6 +34,7 @@ const MAY_IMPORT: &[(&str, &[&str])] = &[
         "service",
         &[
             "pipeline",
+            "safety",
             "fusion",
             "perception",
             "planners",
@@ -52,6 +55,7 @@ const MAY_IMPORT: &[(&str, &[&str])] = &[
             "service",
             "sim",
             "pipeline",
+            "safety",
             "fusion",
             "perception",
             "planners",

@@ -49,7 +49,8 @@ pub struct SafetyVerdict {
     /// Set when the planner's GO is turned down.
     pub veto: Option<Veto>,
     /// For a GO the check let through: the smallest time gap of any road user it tested,
-    /// seconds (`None`: nobody was tested).
+    /// seconds (`None`: nobody was tested). A GO the next decision can still take back
+    /// passes whatever the gap; it is reported too.
     pub accepted_gap_s: Option<f64>,
 }
 
@@ -187,7 +188,11 @@ impl SafetyCheck {
             .into_iter()
             .min_by(|a, b| a.gap_s.total_cmp(&b.gap_s));
         match worst {
-            _ if revisable => SafetyVerdict::default(),
+            // Nothing is vetoed yet; the gap is what it would be.
+            Some(r) if revisable => SafetyVerdict {
+                veto: None,
+                accepted_gap_s: Some(r.gap_s),
+            },
             Some(r) if r.gap_s < self.limits.exit_margin_s => {
                 // Past the line only STOP holds the ego.
                 let stop = matches!(r.threat, Threat::Pedestrian { .. }) || past_line;
