@@ -222,8 +222,9 @@ async fn a_map_frame_gives_the_same_decisions_as_the_junction_frame() {
     server.shutdown().await;
 }
 
-/// The FSM's actions over gRPC for an ego stopped at the south line under left-hand
-/// right-before-left (so left before right), with a car coming from `from`.
+/// The FSM's recommendations over gRPC for an ego stopped at the south line under
+/// left-hand right-before-left (so left before right), with a car coming from `from` (the
+/// planner's own where the safety check overrode it: the car is not seen slowing).
 async fn left_hand_actions(
     server: &rowguard::service::RunningServer,
     from: Approach,
@@ -261,7 +262,14 @@ async fn left_hand_actions(
             car["vy"].as_f64().unwrap(),
         );
         let d = common::decide(&mut c, &id, f).await.unwrap();
-        out.push(pb::Action::try_from(d.action).unwrap());
+        let action = match &d.safety {
+            Some(s) => {
+                assert!(d.safety_override && d.action != pb::Action::Go as i32);
+                s.planner_action
+            }
+            None => d.action,
+        };
+        out.push(pb::Action::try_from(action).unwrap());
     }
     out
 }

@@ -9,8 +9,10 @@ use rowguard::service::proto as pb;
 use serde_json::{Value, json};
 use std::f64::consts::{FRAC_PI_2, PI};
 
-/// The FSM's actions, over REST, for an ego stopped at the south line with a car from the
-/// east (on its right) 20 m from its own line at 0 s, coming at 5 m/s; one frame a second.
+/// The FSM's recommendations, over REST, for an ego stopped at the south line with a car
+/// from the east (on its right) 20 m from its own line at 0 s, coming at 5 m/s; one frame a
+/// second. Where the safety check overrode a GO (the car keeps its speed: it is not seen
+/// yielding), the planner's recommendation is the one its answer names.
 async fn actions_over_rest(base: &str, control: &str) -> Vec<String> {
     let http = reqwest::Client::new();
     let mut create = serde_json::to_value(common::create(PlannerKind::Fsm)).unwrap();
@@ -44,7 +46,14 @@ async fn actions_over_rest(base: &str, control: &str) -> Vec<String> {
             .json()
             .await
             .unwrap();
-        actions.push(d["action"].as_str().expect("an action").to_string());
+        let planner = if d["safety_override"] == json!(true) {
+            assert_eq!(d["safety"]["track_id"], 4, "{d}");
+            assert_ne!(d["action"], "GO");
+            &d["safety"]["planner_action"]
+        } else {
+            &d["action"]
+        };
+        actions.push(planner.as_str().expect("an action").to_string());
     }
     actions
 }
