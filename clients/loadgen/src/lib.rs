@@ -460,6 +460,9 @@ async fn run_session(
             simulations: d.simulations,
             belief_recovered: false,
             fallback: d.degraded.then(|| d.reason.clone()),
+            safety_override: d.safety_override.then(|| d.reason.clone()),
+            // The service reports the check's veto, not the gaps it accepted.
+            safety_gap_s: None,
         };
         world.apply(record, &predicted(&d));
     }
