@@ -28,7 +28,7 @@ fn reachable(frame: &Frame, corridor: &EgoCorridor) -> bool {
     }
     let (ego_s, _, _) = corridor.path.project((frame.ego.x, frame.ego.y));
     let front_e = ego_s + 2.25;
-    if front_e > 0.0 || front_e < -1.0 {
+    if !(-1.0..=0.0).contains(&front_e) {
         return false;
     }
     list.objects
