@@ -49,8 +49,8 @@ pub struct SafetyVerdict {
     /// Set when the planner's GO is turned down.
     pub veto: Option<Veto>,
     /// For a GO the check let through: the smallest time gap of any road user it tested,
-    /// seconds (`None`: nobody was tested). A GO the next decision can still take back
-    /// passes whatever the gap; it is reported too.
+    /// seconds (`None`: nobody was tested, or the GO commits nothing yet: the next
+    /// decision can still take it back).
     pub accepted_gap_s: Option<f64>,
 }
 
@@ -188,11 +188,8 @@ impl SafetyCheck {
             .into_iter()
             .min_by(|a, b| a.gap_s.total_cmp(&b.gap_s));
         match worst {
-            // Nothing is vetoed yet; the gap is what it would be.
-            Some(r) if revisable => SafetyVerdict {
-                veto: None,
-                accepted_gap_s: Some(r.gap_s),
-            },
+            // Nothing is committed yet: no veto, and no gap accepted.
+            _ if revisable => SafetyVerdict::default(),
             Some(r) if r.gap_s < self.limits.exit_margin_s => {
                 // Past the line only STOP holds the ego.
                 let stop = matches!(r.threat, Threat::Pedestrian { .. }) || past_line;
