@@ -164,10 +164,28 @@ def test_tls_and_the_token_over_rest(secure_server):
     assert (e.value.status, e.value.code) == (401, "unauthenticated")
 
 
+def planner_action_grpc(decision):
+    """The planner's recommendation of a protobuf decision: the one the safety check
+    overrode, where it did."""
+    if decision.safety_override:
+        assert decision.action != pb.ACTION_GO and decision.safety.track_id == 4
+        return pb.Action.Name(decision.safety.planner_action).removeprefix("ACTION_")
+    return action_name(decision)
+
+
+def planner_action_rest(decision):
+    """The same of a REST decision."""
+    if decision.get("safety_override"):
+        assert decision["action"] != "GO" and decision["safety"]["track_id"] == 4
+        return decision["safety"]["planner_action"]
+    return decision["action"]
+
+
 def test_every_rule_set_over_both_transports(server):
     """Each rule set names the same context over gRPC and REST; the FSM on the same frames
-    goes under first come, first served and yields to the car on its right under right
-    before left (it arrives later)."""
+    recommends GO under first come, first served and yields to the car on its right under
+    right before left (it arrives later). The car keeps its speed, so the safety check may
+    hold a GO (the answer then names the car): the planner's recommendation is compared."""
     request, _ = read_recording(RECORDING)
     frames = [{"timestamp_s": float(t),
                "ego": {"x": 1.75, "y": -10.25, "speed": 0.0, "heading": 1.5707963},
@@ -182,10 +200,10 @@ def test_every_rule_set_over_both_transports(server):
                  context=dict(request["context"], control=control, ego_approach="south"))
         session = grpc_client.create_session(r)
         assert session.context.control == getattr(pb, "CONTROL_" + control.upper())
-        by_grpc = [action_name(grpc_client.decide(session.session_id, f)) for f in frames]
+        by_grpc = [planner_action_grpc(grpc_client.decide(session.session_id, f)) for f in frames]
         info = rest.create_session(r)
         assert info["context"]["control"] == control
-        by_rest = [rest.decide(info["session_id"], f)["action"] for f in frames]
+        by_rest = [planner_action_rest(rest.decide(info["session_id"], f)) for f in frames]
         assert by_grpc == by_rest, control
         actions[control] = by_grpc[-1]
     grpc_client.close()
