@@ -114,3 +114,41 @@ pub fn safety_markdown(run: &SuiteRun) -> String {
     }
     out
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::intersection::{Approach, Route};
+    use crate::pomdp::right_of_way::RowAction;
+    use crate::safety::{AreaName, Threat, Veto};
+
+    /// The report reads a veto's cause from its reason: each kind of threat lands in its
+    /// own column.
+    #[test]
+    fn each_kind_of_veto_is_counted_as_its_cause() {
+        let threats = [
+            Threat::Vehicle { track_id: 3 },
+            Threat::Pedestrian { track_id: 4 },
+            Threat::Phantom {
+                approach: Approach::East,
+            },
+        ];
+        for (k, threat) in threats.into_iter().enumerate() {
+            let why = Veto {
+                vetoed: RowAction::Go,
+                action: RowAction::Yield,
+                threat,
+                area: AreaName::Path {
+                    approach: Approach::East,
+                    route: Route::Straight,
+                },
+                gap_s: -1.0,
+            }
+            .to_string();
+            let found: Vec<usize> = (0..3)
+                .filter(|&i| why.contains(&format!("vetoed, {}", CAUSES[i])))
+                .collect();
+            assert_eq!(found, vec![k], "{why}");
+        }
+    }
+}

@@ -39,7 +39,8 @@ pub enum Control {
 }
 
 /// A value by the name it has on the wire (`priority_north_south`), for messages.
-trait WireName {
+pub trait WireName {
+    /// Its name on the wire (empty if it does not serialise to a string).
     fn wire_name(&self) -> String;
 }
 

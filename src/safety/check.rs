@@ -83,6 +83,15 @@ pub struct SafetyCheck {
     interval: f64,
 }
 
+/// The ego at one check: its front's arc length, how far it would get stopping now, its
+/// GO profile and its arrival at its line.
+struct EgoNow {
+    s: f64,
+    reachable: f64,
+    profile: GoProfile,
+    arrival: f64,
+}
+
 /// One road user's (or phantom's) claim on one area.
 struct Reach {
     threat: Threat,
@@ -162,8 +171,8 @@ impl SafetyCheck {
         let reachable = ego_s
             + speed * self.limits.reaction_s
             + speed * speed / (2.0 * self.limits.ego_max_brake);
-        let first = self.corridor.first_start_after(ego_s);
-        let first_traffic = self.corridor.first_traffic_start_after(ego_s);
+        let first = self.corridor.first_start_after(ego_s, true);
+        let first_traffic = self.corridor.first_start_after(ego_s, false);
         if !first.is_finite() || reachable >= first_traffic {
             return SafetyVerdict::default();
         }
@@ -172,17 +181,26 @@ impl SafetyCheck {
         let horizon = self.limits.reaction_s + self.interval;
         let (ahead, speed) = profile.after(horizon);
         let revisable = ego_s + ahead + speed * speed / (2.0 * self.limits.ego_brake) + 0.5 < first;
+        let ego = EgoNow {
+            s: ego_s,
+            reachable,
+            profile,
+            // When it arrived at its line (perception's memory), or is expected to.
+            arrival: scene.ego_arrival.unwrap_or_else(|| {
+                self.expected_arrival(scene, self.approach, -ego_s, scene.ego.speed)
+            }),
+        };
         let mut reaches: Vec<Reach> = Vec::new();
         for user in &users {
             if user.class.rides_the_lanes() {
-                self.vehicle_reaches(scene, user, (ego_s, reachable), &profile, &mut reaches);
+                self.vehicle_reaches(scene, user, &ego, &mut reaches);
             }
             if user.class.crosses_on_foot() {
-                self.pedestrian_reaches(scene, user, (ego_s, reachable), &profile, &mut reaches);
+                self.pedestrian_reaches(scene, user, &ego, &mut reaches);
             }
         }
         for a in &scene.occluded {
-            self.phantom_reaches(scene, *a, (ego_s, reachable), &profile, &mut reaches);
+            self.phantom_reaches(scene, *a, &ego, &mut reaches);
         }
         let worst = reaches
             .into_iter()
@@ -334,24 +352,23 @@ impl SafetyCheck {
 
     /// When the ego, front at `ego_s`, enters `[start, end]` of its path and when its
     /// rear has left it.
-    fn ego_window(&self, ego_s: f64, span: (f64, f64), profile: &GoProfile) -> (f64, f64) {
+    fn ego_window(&self, ego: &EgoNow, span: (f64, f64)) -> (f64, f64) {
         (
-            profile.earliest(span.0 - ego_s),
-            profile.latest(span.1 + self.ego_body.length - ego_s),
+            ego.profile.earliest(span.0 - ego.s),
+            ego.profile.latest(span.1 + self.ego_body.length - ego.s),
         )
     }
 
     /// Whether a vehicle from `approach` on `route`, arriving (or arrived) at its line at
-    /// `arrival`, goes before the ego under the rule set.
+    /// `arrival`, goes before the ego (arriving at `ego_arrival`) under the rule set at
+    /// time `now`.
     fn has_priority(
         &self,
-        scene: &SafetyScene,
-        approach: Approach,
-        route: Route,
+        now: f64,
+        ego_arrival: f64,
+        (approach, route): (Approach, Route),
         arrival: f64,
     ) -> bool {
-        let now = scene.time;
-        let ego_arrival = self.ego_arrival(scene);
         let clock = OrderClock {
             now,
             tie_window: TIE_WINDOW,
@@ -372,16 +389,6 @@ impl SafetyCheck {
             arrival,
         };
         self.control.yields(&ego, &other, &clock)
-    }
-
-    /// When the ego arrived at its line (from its odometry: at it and stopped, or past it,
-    /// now), or is expected to.
-    fn ego_arrival(&self, scene: &SafetyScene) -> f64 {
-        if let Some(t) = scene.ego_arrival {
-            return t;
-        }
-        let (front, _) = self.ego_on_path(scene);
-        self.expected_arrival(scene, self.approach, -front, scene.ego.speed)
     }
 
     /// Expected arrival of a road user `to_line` metres before its line at `speed`.
@@ -474,8 +481,7 @@ impl SafetyCheck {
         &self,
         scene: &SafetyScene,
         user: &RoadUser,
-        (ego_s, reachable): (f64, f64),
-        profile: &GoProfile,
+        ego: &EgoNow,
         out: &mut Vec<Reach>,
     ) {
         let l = &self.limits;
@@ -491,15 +497,14 @@ impl SafetyCheck {
                 .arrival
                 .unwrap_or_else(|| self.expected_arrival(scene, path.from, -front, v));
             let priority =
-                self.has_priority(scene, path.from, path.route, arrival) && !(waited && ego_waits);
+                self.has_priority(scene.time, ego.arrival, (path.from, path.route), arrival)
+                    && !(waited && ego_waits);
             let moving_off = front > -2.0 && v >= MOVING;
             let suspect =
                 (user.may_not_comply || scene.suspects.contains(&path.from)) && v >= MOVING;
-            for area in
-                self.corridor.areas.iter().filter(|a| {
-                    a.approach == path.from && a.route == path.route && a.ego.0 > reachable
-                })
-            {
+            for area in self.corridor.areas.iter().filter(|a| {
+                a.approach == path.from && a.route == path.route && a.ego.0 > ego.reachable
+            }) {
                 if rear > area.other.1 {
                     continue;
                 }
@@ -526,7 +531,7 @@ impl SafetyCheck {
                 if !tested {
                     continue;
                 }
-                let (ego_in, ego_out) = self.ego_window(ego_s, area.ego, profile);
+                let (ego_in, ego_out) = self.ego_window(ego, area.ego);
                 if exit < ego_in - l.entry_margin_s {
                     continue;
                 }
@@ -546,8 +551,7 @@ impl SafetyCheck {
         &self,
         scene: &SafetyScene,
         user: &RoadUser,
-        (ego_s, reachable): (f64, f64),
-        profile: &GoProfile,
+        ego: &EgoNow,
         out: &mut Vec<Reach>,
     ) {
         let l = &self.limits;
@@ -555,12 +559,12 @@ impl SafetyCheck {
             .corridor
             .crosswalks
             .iter()
-            .filter(|c| c.ego.0 > reachable)
+            .filter(|c| c.ego.0 > ego.reachable)
         {
             let Some(reach) = self.pedestrian_on(cw, user, scene.time) else {
                 continue;
             };
-            let (_, ego_out) = self.ego_window(ego_s, cw.ego, profile);
+            let (_, ego_out) = self.ego_window(ego, cw.ego);
             let (d, toward) = reach;
             let enter = time_to_cover(
                 d,
@@ -613,8 +617,7 @@ impl SafetyCheck {
         &self,
         scene: &SafetyScene,
         approach: Approach,
-        (ego_s, reachable): (f64, f64),
-        profile: &GoProfile,
+        ego: &EgoNow,
         out: &mut Vec<Reach>,
     ) {
         if approach == self.approach || !self.layout().has(approach) {
@@ -630,15 +633,17 @@ impl SafetyCheck {
             .corridor
             .areas
             .iter()
-            .filter(|a| a.approach == approach && a.ego.0 > reachable)
+            .filter(|a| a.approach == approach && a.ego.0 > ego.reachable)
         {
             let d = area.other.0 + clear;
             let can_stop = v * v / (2.0 * l.other_brake) < d;
             let arrival = self.expected_arrival(scene, approach, clear, v);
-            if can_stop && !self.has_priority(scene, approach, area.route, arrival) {
+            if can_stop
+                && !self.has_priority(scene.time, ego.arrival, (approach, area.route), arrival)
+            {
                 continue;
             }
-            let (_, ego_out) = self.ego_window(ego_s, area.ego, profile);
+            let (_, ego_out) = self.ego_window(ego, area.ego);
             out.push(Reach {
                 threat: Threat::Phantom { approach },
                 area: AreaName::Path {

@@ -82,28 +82,14 @@ impl EgoCorridor {
         }
     }
 
-    /// The nearest start of any area on the ego's path (where it must be able to stop).
-    pub fn first_start(&self) -> f64 {
-        self.first_start_after(f64::NEG_INFINITY)
-    }
-
-    /// The nearest start of an area shared with traffic (not a crosswalk) on the ego's
-    /// path beyond arc length `s` (infinite if none is).
-    pub fn first_traffic_start_after(&self, s: f64) -> f64 {
+    /// The nearest start of an area on the ego's path beyond arc length `s`: of any area,
+    /// or (`crosswalks` false) of one shared with traffic. Infinite if none is.
+    pub fn first_start_after(&self, s: f64, crosswalks: bool) -> f64 {
+        let walks = self.crosswalks.iter().filter(|_| crosswalks);
         self.areas
             .iter()
             .map(|a| a.ego.0)
-            .filter(|&start| start > s)
-            .fold(f64::INFINITY, f64::min)
-    }
-
-    /// The nearest start of an area on the ego's path beyond arc length `s` (infinite if
-    /// none is).
-    pub fn first_start_after(&self, s: f64) -> f64 {
-        self.areas
-            .iter()
-            .map(|a| a.ego.0)
-            .chain(self.crosswalks.iter().map(|c| c.ego.0))
+            .chain(walks.map(|c| c.ego.0))
             .filter(|&start| start > s)
             .fold(f64::INFINITY, f64::min)
     }
@@ -182,6 +168,7 @@ mod tests {
         // Entry and exit crosswalks, the entry first along the path.
         assert_eq!(c.crosswalks.len(), 2);
         assert!(c.crosswalks[0].entry && c.crosswalks[0].ego.1 < c.crosswalks[1].ego.0);
-        assert!(c.first_start() <= c.crosswalks[0].ego.0);
+        assert!(c.first_start_after(f64::NEG_INFINITY, true) <= c.crosswalks[0].ego.0);
+        assert!(c.first_start_after(f64::NEG_INFINITY, false) > c.crosswalks[0].ego.0);
     }
 }

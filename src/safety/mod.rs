@@ -30,7 +30,7 @@ pub use corridor::{ConflictArea, CrosswalkArea, EgoCorridor};
 pub use kinematics::{GoProfile, time_to_cover};
 pub use scene::{RoadUser, SafetyScene};
 
-use crate::intersection::{Approach, Route};
+use crate::intersection::{Approach, Route, WireName};
 use crate::pomdp::right_of_way::RowAction;
 use serde::{Deserialize, Serialize};
 
@@ -261,28 +261,11 @@ pub enum AreaName {
 
 impl std::fmt::Display for AreaName {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let name = |v: &dyn erased::WireName| v.wire();
         match self {
             AreaName::Path { approach, route } => {
-                write!(f, "{}-{} path", name(approach), name(route))
+                write!(f, "{}-{} path", approach.wire_name(), route.wire_name())
             }
-            AreaName::Crosswalk { road } => write!(f, "{} crosswalk", name(road)),
-        }
-    }
-}
-
-mod erased {
-    /// A value by its name on the wire.
-    pub trait WireName {
-        fn wire(&self) -> String;
-    }
-
-    impl<T: serde::Serialize> WireName for T {
-        fn wire(&self) -> String {
-            serde_json::to_value(self)
-                .ok()
-                .and_then(|v| v.as_str().map(str::to_string))
-                .unwrap_or_default()
+            AreaName::Crosswalk { road } => write!(f, "{} crosswalk", road.wire_name()),
         }
     }
 }
@@ -309,10 +292,7 @@ impl std::fmt::Display for Veto {
             Threat::Vehicle { track_id } => format!("vehicle {track_id}"),
             Threat::Pedestrian { track_id } => format!("pedestrian {track_id}"),
             Threat::Phantom { approach } => {
-                format!("an unseen vehicle on the {} approach", {
-                    use erased::WireName;
-                    approach.wire()
-                })
+                format!("an unseen vehicle on the {} approach", approach.wire_name())
             }
         };
         write!(
