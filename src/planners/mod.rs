@@ -67,6 +67,46 @@ pub trait Planner<M: Pomdp> {
 
     /// Forgets the episode so far (tree, history); keeps settings and the seed stream.
     fn reset(&mut self) {}
+
+    /// Makes the next searches stop early when `interrupt` is raised (after at least one
+    /// simulation, so that an answer exists). Default: the planner ignores it (the FSM
+    /// does not search).
+    fn set_interrupt(&mut self, _interrupt: Interrupt) {}
+}
+
+/// A request from outside a search to stop it: raised by whoever stops waiting for the
+/// answer, or due at a wall-clock instant. Searches check it between simulations, so that
+/// none runs on after its answer is no longer wanted.
+#[derive(Clone, Debug, Default)]
+pub struct Interrupt {
+    flag: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    at: Option<Instant>,
+}
+
+impl Interrupt {
+    /// An interrupt that only [`Interrupt::raise`] raises.
+    pub fn new() -> Self {
+        Interrupt::default()
+    }
+
+    /// An interrupt that is also raised once `deadline` has passed.
+    pub fn at(deadline: Instant) -> Self {
+        Interrupt {
+            at: Some(deadline),
+            ..Interrupt::default()
+        }
+    }
+
+    /// Asks every search that holds this interrupt to stop.
+    pub fn raise(&self) {
+        self.flag.store(true, std::sync::atomic::Ordering::Relaxed);
+    }
+
+    /// Whether the searches must stop: raised, or past the deadline.
+    pub fn is_raised(&self) -> bool {
+        self.flag.load(std::sync::atomic::Ordering::Relaxed)
+            || self.at.is_some_and(|t| Instant::now() >= t)
+    }
 }
 
 /// How long a planner may search: a simulation count, a wall-clock deadline, or both
@@ -132,6 +172,8 @@ pub enum StopReason {
     Deadline,
     /// The search finished early: DESPOT's bounds met, or QMDP evaluated the whole belief.
     Converged,
+    /// The caller raised its [`Interrupt`] (it no longer waits for the answer).
+    Interrupted,
 }
 
 /// What a search did.
@@ -308,6 +350,7 @@ pub(crate) struct SearchClock {
     start: Instant,
     budget: Budget,
     done: u64,
+    interrupt: Option<Interrupt>,
 }
 
 impl SearchClock {
@@ -318,6 +361,15 @@ impl SearchClock {
             start: Instant::now(),
             budget,
             done: 0,
+            interrupt: None,
+        }
+    }
+
+    /// The clock of a search that also stops when `interrupt` is raised.
+    pub(crate) fn interruptible(budget: Budget, interrupt: &Interrupt) -> Self {
+        SearchClock {
+            interrupt: Some(interrupt.clone()),
+            ..SearchClock::start(budget)
         }
     }
 
@@ -343,11 +395,20 @@ impl SearchClock {
         {
             return Some(StopReason::SimulationBudget);
         }
+        let check_time = self.done.is_multiple_of(Self::TIME_CHECK_EVERY);
         if let Some(d) = self.budget.deadline
-            && self.done.is_multiple_of(Self::TIME_CHECK_EVERY)
+            && check_time
             && self.start.elapsed() >= d
         {
             return Some(StopReason::Deadline);
+        }
+        // Checked after every simulation: one of a deep search over many scenarios can
+        // take milliseconds.
+        if let Some(interrupt) = &self.interrupt
+            && self.done > 0
+            && interrupt.is_raised()
+        {
+            return Some(StopReason::Interrupted);
         }
         None
     }
@@ -402,6 +463,28 @@ mod tests {
         assert!(Budget::simulations(0).check().is_err());
         assert!(Budget::deadline(Duration::ZERO).check().is_err());
         assert!(Budget::new(10, Duration::from_millis(5)).check().is_ok());
+    }
+
+    #[test]
+    fn clock_stops_when_interrupted_after_one_simulation() {
+        let interrupt = Interrupt::new();
+        let mut c = SearchClock::interruptible(Budget::simulations(1000), &interrupt);
+        interrupt.raise();
+        // Raised before the first simulation: one runs, so that an answer exists.
+        assert_eq!(c.exhausted(), None);
+        c.tick();
+        assert_eq!(c.exhausted(), Some(StopReason::Interrupted));
+        // Due at an instant already past.
+        let past = Interrupt::at(Instant::now());
+        let mut c = SearchClock::interruptible(Budget::simulations(1000), &past);
+        c.tick();
+        assert_eq!(c.exhausted(), Some(StopReason::Interrupted));
+        // Never raised: the budget ends the search.
+        let mut c = SearchClock::interruptible(Budget::simulations(2), &Interrupt::new());
+        c.tick();
+        assert_eq!(c.exhausted(), None);
+        c.tick();
+        assert_eq!(c.exhausted(), Some(StopReason::SimulationBudget));
     }
 
     #[test]

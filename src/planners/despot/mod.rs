@@ -17,8 +17,8 @@ mod tree;
 pub use bounds::MdpUpperBound;
 
 use super::{
-    ActionValue, Budget, ConfidenceBasis, Decision, PlanError, Planner, SearchClock, SearchStats,
-    StopReason, argmax,
+    ActionValue, Budget, ConfidenceBasis, Decision, Interrupt, PlanError, Planner, SearchClock,
+    SearchStats, StopReason, argmax,
 };
 use crate::belief::Belief;
 use crate::pomdp::{DefaultPolicy, Pomdp, UpperBound};
@@ -101,6 +101,8 @@ pub struct DespotPlanner<L, U> {
     lower: L,
     upper: U,
     rng: SimRng,
+    /// Raised from outside: the search stops after the simulation it is in.
+    interrupt: Interrupt,
 }
 
 impl<L, U> DespotPlanner<L, U> {
@@ -109,6 +111,7 @@ impl<L, U> DespotPlanner<L, U> {
         config.check()?;
         Ok(DespotPlanner {
             rng: rng_from_seed(config.seed),
+            interrupt: Interrupt::default(),
             config,
             lower,
             upper,
@@ -320,7 +323,7 @@ where
         if !live {
             return Err(PlanError::TerminalBelief);
         }
-        let mut clock = SearchClock::start(self.config.budget);
+        let mut clock = SearchClock::interruptible(self.config.budget, &self.interrupt);
         let k = self.config.scenarios;
         let scenarios: Vec<(u32, M::State)> = (0..k as u32)
             .map(|i| (i, belief.sample(&mut self.rng)))
@@ -390,6 +393,10 @@ where
             visit_share,
             stats,
         ))
+    }
+
+    fn set_interrupt(&mut self, interrupt: Interrupt) {
+        self.interrupt = interrupt;
     }
 }
 

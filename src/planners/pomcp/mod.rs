@@ -12,8 +12,8 @@
 mod tree;
 
 use super::{
-    ActionValue, Budget, ConfidenceBasis, Decision, PlanError, Planner, SearchClock, SearchStats,
-    argmax,
+    ActionValue, Budget, ConfidenceBasis, Decision, Interrupt, PlanError, Planner, SearchClock,
+    SearchStats, argmax,
 };
 use crate::belief::Belief;
 use crate::pomdp::{ActionPreference, Pomdp, RolloutPolicy, UniformRollout};
@@ -90,6 +90,8 @@ pub struct PomcpPlanner<M: Pomdp, P: RolloutPolicy<M> = UniformRollout> {
     tree: Tree<M::State, M::Observation>,
     knowledge: Option<P::Knowledge>,
     rng: SimRng,
+    /// Raised from outside: the search stops after the simulation it is in.
+    interrupt: Interrupt,
 }
 
 impl<M: Pomdp> PomcpPlanner<M, UniformRollout> {
@@ -109,6 +111,7 @@ impl<M: Pomdp, P: RolloutPolicy<M>> PomcpPlanner<M, P> {
         }
         Ok(PomcpPlanner {
             rng: rng_from_seed(config.seed),
+            interrupt: Interrupt::default(),
             tree: Tree::new(n),
             knowledge: None,
             policy,
@@ -300,7 +303,7 @@ impl<M: Pomdp, P: RolloutPolicy<M>> Planner<M> for PomcpPlanner<M, P> {
             .knowledge
             .get_or_insert_with(|| self.policy.initial_knowledge(model))
             .clone();
-        let mut clock = SearchClock::start(self.config.budget);
+        let mut clock = SearchClock::interruptible(self.config.budget, &self.interrupt);
         let mut search = Search {
             model,
             policy: &self.policy,
@@ -384,6 +387,10 @@ impl<M: Pomdp, P: RolloutPolicy<M>> Planner<M> for PomcpPlanner<M, P> {
     fn reset(&mut self) {
         self.tree.clear();
         self.knowledge = None;
+    }
+
+    fn set_interrupt(&mut self, interrupt: Interrupt) {
+        self.interrupt = interrupt;
     }
 }
 
