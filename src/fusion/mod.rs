@@ -105,6 +105,8 @@ pub struct SensorFusion {
     fuser: FrustumFuser,
     tracker: MultiObjectTracker,
     occlusion: OcclusionReasoner,
+    /// Lidar points of the last frame dropped as non-finite or out of range.
+    dropped_points: usize,
 }
 
 impl SensorFusion {
@@ -114,6 +116,7 @@ impl SensorFusion {
             fuser: FrustumFuser::new(config.frustum),
             tracker: MultiObjectTracker::new(config.tracker),
             occlusion: OcclusionReasoner::new(layout),
+            dropped_points: 0,
         }
     }
 
@@ -203,6 +206,7 @@ impl SensorFusion {
     pub fn observe(&mut self, frame: &Frame) -> Option<ObjectList> {
         let t = frame.timestamp_s;
         if !frame.has_raw_sensors() {
+            self.dropped_points = 0;
             self.tracker.coast(t);
             return frame.objects.clone().map(|mut list| {
                 if frame.road_surface != RoadSurface::Unknown {
@@ -215,10 +219,17 @@ impl SensorFusion {
         self.track(frame, fused)
     }
 
+    /// Lidar points of the last frame observed that were dropped as non-finite (NaN, ±∞)
+    /// or out of range.
+    pub fn last_dropped_points(&self) -> usize {
+        self.dropped_points
+    }
+
     /// [`SensorFusion::observe`] of a frame with raw sensors whose detections are already
     /// known (`fused` is [`SensorFusion::detect`] of `frame`).
     pub fn track(&mut self, frame: &Frame, fused: FusedFrame) -> Option<ObjectList> {
         let t = frame.timestamp_s;
+        self.dropped_points = fused.dropped_points;
         self.tracker.step(t, &fused.detections);
         let mut list = ObjectList {
             objects: self.tracked_objects(),

@@ -31,7 +31,16 @@ struct TrackMemory {
     speeds: VecDeque<(f64, f64)>,
     /// When it arrived at its line, seconds.
     arrival: Option<f64>,
+    /// When it was last listed, seconds.
+    last_seen: f64,
 }
+
+/// A track not listed for this long is forgotten, seconds (its arrival time with it).
+const TRACK_MEMORY_S: f64 = 30.0;
+
+/// Most tracks a session remembers: past it the longest unseen go first, so that a
+/// stream of new ids cannot grow the memory without bound.
+pub const MAX_TRACKS: usize = 1024;
 
 /// Braking is judged over about this long, seconds, whatever the frame rate: a speed
 /// change over 0.1 s is mostly noise at 10 Hz.
@@ -247,6 +256,7 @@ impl ObjectPerception {
                 best[slot] = Some((progress, view));
             }
         }
+        self.forget_tracks(t);
         let mut vehicles = [VehicleView::Absent; VEHICLE_SLOTS];
         for (k, v) in vehicles.iter_mut().enumerate() {
             *v = match best[k] {
@@ -260,6 +270,24 @@ impl ObjectPerception {
             };
         }
         vehicles
+    }
+
+    /// Drops the tracks unseen for [`TRACK_MEMORY_S`], then, past [`MAX_TRACKS`], the
+    /// longest unseen (ties by id, so that the choice does not depend on hashing).
+    fn forget_tracks(&mut self, t: f64) {
+        self.tracks.retain(|_, m| t - m.last_seen <= TRACK_MEMORY_S);
+        if self.tracks.len() <= MAX_TRACKS {
+            return;
+        }
+        let mut seen: Vec<(f64, u64)> = self
+            .tracks
+            .iter()
+            .map(|(&id, m)| (m.last_seen, id))
+            .collect();
+        seen.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        for (_, id) in &seen[..seen.len() - MAX_TRACKS] {
+            self.tracks.remove(id);
+        }
     }
 
     /// One vehicle's slot, how far along it is, and its view; its track's memory (approach,
@@ -288,7 +316,9 @@ impl ObjectPerception {
             approach,
             speeds: VecDeque::new(),
             arrival: None,
+            last_seen: t,
         });
+        memory.last_seen = t;
         let accel = memory.accel(t, speed);
         let moving = memory.smoothed_speed(t) >= STOPPED_SPEED;
         if memory.arrival.is_none() && arrived(location, moving) {
@@ -450,6 +480,41 @@ mod tests {
 
     fn view(o: TrackedObject) -> VehicleView {
         view_after(&[o])
+    }
+
+    #[test]
+    fn a_stream_of_new_ids_does_not_grow_the_track_memory() {
+        let mut p = ObjectPerception::new(&Layout::default(), 1.0);
+        let ego = EgoState {
+            x: 1.75,
+            y: -30.0,
+            speed: 5.0,
+            heading: std::f64::consts::FRAC_PI_2,
+        };
+        let m = model();
+        // 256 new ids a frame at 20 Hz, as an attacker within the rate limit might send.
+        for frame in 0..200u64 {
+            let objects = (0..256)
+                .map(|k| TrackedObject {
+                    id: frame * 256 + k,
+                    ..from_east(ObjectClass::Car, 20.0 + k as f64 * 0.1, None)
+                })
+                .collect();
+            let list = ObjectList {
+                objects,
+                ..ObjectList::default()
+            };
+            p.observe_list(frame as f64 * 0.05, &ego, Some(&list), &m);
+            assert!(p.tracks() <= MAX_TRACKS, "{} tracks", p.tracks());
+        }
+        assert_eq!(p.tracks(), MAX_TRACKS);
+        // The latest frame's tracks are the ones kept.
+        assert!(p.tracks.contains_key(&(199 * 256 + 255)));
+        assert!(!p.tracks.contains_key(&0));
+        // Unseen for longer than the memory, every track is forgotten.
+        let empty = ObjectList::default();
+        p.observe_list(10.0 + TRACK_MEMORY_S + 1.0, &ego, Some(&empty), &m);
+        assert_eq!(p.tracks(), 0);
     }
 
     fn zone(v: VehicleView) -> Option<i8> {

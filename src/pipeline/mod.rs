@@ -17,7 +17,7 @@ use crate::belief::{BeliefError, ParticleFilter, ParticleFilterConfig, WeightedS
 use crate::fusion::{SensorFusion, SensorFusionConfig};
 use crate::intersection::zones::LINE;
 use crate::perception::ObjectPerception;
-use crate::planners::{Decision, PlanError, Planner};
+use crate::planners::{Decision, Interrupt, PlanError, Planner};
 use crate::pomdp::right_of_way::{RowAction, RowConfig, RowModel, RowObservation, RowState};
 use crate::rng::{SimRng, child_rng, derive_seed};
 use crate::safety::{SafetyCheck, SafetyLimits, SafetyScene, SafetyVerdict};
@@ -402,6 +402,17 @@ impl SessionPipeline {
     pub fn plan(&mut self) -> Option<Result<Decision<RowAction>, PlanError>> {
         let belief = self.belief.as_ref()?;
         Some(self.planner.plan(&self.model, belief))
+    }
+
+    /// Lidar points of the last perceived frame dropped as non-finite or out of range.
+    pub fn dropped_points(&self) -> usize {
+        self.fusion.last_dropped_points()
+    }
+
+    /// Makes the planner's next searches stop when `interrupt` is raised (the service
+    /// raises it when it stops waiting for the answer).
+    pub fn set_interrupt(&mut self, interrupt: Interrupt) {
+        self.planner.set_interrupt(interrupt);
     }
 
     /// Records the action the driver was told, which the next update conditions on.
