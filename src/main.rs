@@ -277,6 +277,10 @@ struct ServeArgs {
     /// line). `ROWGUARD_AUTH_TOKEN` gives the token itself.
     #[arg(long, env = "ROWGUARD_AUTH_TOKEN_FILE", value_name = "PATH")]
     auth_token_file: Option<PathBuf>,
+    /// File of named clients, one `name:token` per line (`name:token admin` for the one
+    /// that may list every session): each session belongs to the client that opened it.
+    #[arg(long, env = "ROWGUARD_CLIENTS_FILE", value_name = "PATH")]
+    clients_file: Option<PathBuf>,
     /// PEM certificate chain: serve gRPC and REST over TLS (with `--tls-key`).
     #[arg(
         long,
@@ -358,6 +362,13 @@ fn serve_config(args: ServeArgs) -> Result<ServeConfig> {
         )
     })? {
         c.auth_token = Some(token);
+    }
+    if let Some(path) = &args.clients_file {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("reading the clients file {}", path.display()))?;
+        let clients = rowguard::service::parse_clients(&text)
+            .with_context(|| format!("the clients file {}", path.display()))?;
+        c.clients.extend(clients);
     }
     positive("idle_timeout_s", c.core.idle_timeout_s)?;
     positive("deadline_ms", c.core.deadline_ms)?;

@@ -10,7 +10,7 @@ use rowguard::pipeline::{DEFAULT_STALENESS_S, PlannerKind};
 use rowguard::pomdp::right_of_way::RowAction;
 use rowguard::sensors::{EgoState, Frame, ObjectClass, ObjectList, TrackedObject};
 use rowguard::service::{
-    CoreConfig, CreateSession, DecisionService, IntersectionContext, SessionSettings,
+    Caller, CoreConfig, CreateSession, DecisionService, IntersectionContext, SessionSettings,
 };
 use std::sync::OnceLock;
 
@@ -26,6 +26,7 @@ fn core() -> &'static (tokio::runtime::Runtime, DecisionService) {
         let core = DecisionService::new(CoreConfig {
             warm_up: false,
             frame_rate_hz: 0.0,
+            client_frame_rate_hz: 0.0,
             ..CoreConfig::default()
         })
         .unwrap();
@@ -112,7 +113,8 @@ proptest! {
         steps in prop::collection::vec((0.05..3.0f64, -40.0..6.0f64, 0.0..14.0f64, data()), 1..24),
     ) {
         let (runtime, core) = core();
-        let session = runtime.block_on(core.create_session(CreateSession {
+        let caller = Caller::anonymous();
+        let session = runtime.block_on(core.create_session(&caller, CreateSession {
             planner: kind,
             settings: SessionSettings {
                 seed,
@@ -120,7 +122,7 @@ proptest! {
                 particles: Some(particles),
                 // A deadline few planners meet: most answers are the deadline fallback
                 // (an answer ready when the timer fires is still taken).
-                deadline_ms: Some(if tight_deadline { 0.001 } else { 10_000.0 }),
+                deadline_ms: Some(if tight_deadline { 0.001 } else { 1_000.0 }),
                 ..SessionSettings::default()
             },
             context: IntersectionContext {
@@ -135,7 +137,7 @@ proptest! {
         let (mut t, mut fresh) = (0.0, None::<f64>);
         for (dt, y, speed, data) in &steps {
             t += dt;
-            let d = runtime.block_on(core.decide(&id, frame(t, *y, *speed, data))).unwrap();
+            let d = runtime.block_on(core.decide(&caller, &id, frame(t, *y, *speed, data))).unwrap();
             if !matches!(data, Data::Dropout) {
                 fresh = Some(t);
             }
@@ -151,7 +153,7 @@ proptest! {
                 prop_assert!(d.degraded, "a missed deadline not flagged: {}", d.reason);
             }
             // After a missed deadline the frame's job may not have run yet.
-            let Some(belief) = core.get_session(&id).unwrap().belief else {
+            let Some(belief) = core.get_session(&caller, &id).unwrap().belief else {
                 prop_assert!(tight_deadline, "no belief after a decided frame");
                 continue;
             };
@@ -167,6 +169,6 @@ proptest! {
                 prop_assert!(total < 1e-9 || (total - 1.0).abs() < 1e-6, "{:?}", u);
             }
         }
-        core.close_session(&id).unwrap();
+        core.close_session(&caller, &id).unwrap();
     }
 }

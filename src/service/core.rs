@@ -1,17 +1,21 @@
-//! The transport-free core: sessions, their frames in order, planning on a compute pool,
-//! the deadline and its fallback, limits and expiry. The gRPC and REST layers call only
-//! this.
+//! The transport-free core: sessions and the clients they belong to, their frames in
+//! order, planning on the fair planning pool, the deadline (queueing included) and its
+//! fallback, retries answered from the last decision, limits and expiry. The gRPC and
+//! REST layers call only this.
 
 use super::api::{
     BeliefSummary, ClosedSession, CreateSession, DecisionOut, PlannerInfo, SessionInfo,
     SessionSettings, StageTimings,
 };
+use super::clients::Caller;
 use super::error::ServiceError;
 use super::limits::FrameRateLimit;
-use super::metrics::{DecisionLabels, PlannerLabels, ServiceMetrics};
+use super::metrics::{ClientLabels, DecisionLabels, PlannerLabels, ServiceMetrics};
+use super::scheduler::FairScheduler;
 use super::settings::{self, CoreConfig};
 use crate::intersection::{Approach, ConflictTable, Control, Layout, MapFrame, Route};
 use crate::pipeline::{Fallback, PlannerKind, QmdpCache, SessionDefaults, SessionPipeline};
+use crate::planners::Interrupt;
 use crate::pomdp::right_of_way::{RowAction, RowContext, RowModel};
 use crate::sensors::Frame;
 use rand::RngExt;
@@ -27,6 +31,34 @@ struct SessionState {
     pipeline: SessionPipeline,
     frames: u64,
     last_timestamp: Option<f64>,
+    /// What the last frame was answered: a retry of it (the same frame again) gets it
+    /// again.
+    last_answer: Option<Result<DecisionOut, ServiceError>>,
+    /// The last frame's [`fingerprint`].
+    last_fingerprint: u64,
+}
+
+/// A hash of everything a frame carries, to tell a retry (the same frame again) from a
+/// different frame that reuses the last timestamp.
+fn fingerprint(frame: &Frame) -> u64 {
+    use std::hash::{Hash, Hasher};
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    frame.timestamp_s.to_bits().hash(&mut h);
+    // Debug prints every number exactly (shortest round-trip form).
+    format!(
+        "{:?}{:?}{:?}{:?}",
+        frame.ego, frame.objects, frame.cameras, frame.road_surface
+    )
+    .hash(&mut h);
+    for b in &frame.lidar {
+        format!(
+            "{:?}{:?}{}{}",
+            b.sensor_id, b.fields, b.point_step, b.point_count
+        )
+        .hash(&mut h);
+        b.data.hash(&mut h);
+    }
+    h.finish()
 }
 
 impl SessionState {
@@ -44,6 +76,7 @@ impl SessionState {
         let result = self.pipeline.step(&obs, frame.timestamp_s);
         self.frames += 1;
         self.last_timestamp = Some(frame.timestamp_s);
+        self.last_fingerprint = fingerprint(frame);
         let step = result.map_err(|e| ServiceError::Internal(format!("belief: {e}")))?;
         let timings = StageTimings {
             validate_ms,
@@ -59,17 +92,53 @@ impl SessionState {
             timings,
         ))
     }
+
+    /// What readers of the session see until the next frame is decided.
+    fn snapshot(&self) -> Snapshot {
+        Snapshot {
+            frames: self.frames,
+            last_timestamp: self.last_timestamp,
+            belief: BeliefSummary::of(&self.pipeline),
+        }
+    }
+}
+
+/// A session as readers see it (describe, list, close), published after each decision so
+/// that reading never waits for a search.
+#[derive(Clone)]
+struct Snapshot {
+    frames: u64,
+    last_timestamp: Option<f64>,
+    belief: Option<BeliefSummary>,
+}
+
+/// A frame let in: a new one with its index and conservative answer, or a retry of the
+/// last one, answered as it was.
+enum Admission {
+    New { index: u64, fallback: RowAction },
+    Retry(Box<Result<DecisionOut, ServiceError>>),
+}
+
+/// What a frame's planning job tells its caller.
+enum JobOutcome {
+    /// Decided in time.
+    Decided(Box<DecisionOut>),
+    /// The deadline passed first: the caller answers (and the job committed) the fallback.
+    Missed,
 }
 
 /// One open session.
 struct Session {
     id: String,
+    /// The client that opened it: the only one that can see it.
+    owner: Caller,
     planner: PlannerKind,
     settings: SessionSettings,
     context: super::api::IntersectionContext,
     /// The map frame the session's positions are in, if not the junction frame.
     map_frame: Option<MapFrame>,
     state: Arc<Mutex<SessionState>>,
+    snapshot: Arc<Mutex<Snapshot>>,
     /// Frames queue here, so that one session's frames run in arrival order.
     turn: Arc<tokio::sync::Mutex<()>>,
     last_active: Mutex<Instant>,
@@ -89,23 +158,111 @@ impl Session {
             .elapsed()
     }
 
-    fn state(&self) -> std::sync::MutexGuard<'_, SessionState> {
-        self.state.lock().unwrap_or_else(|e| e.into_inner())
+    fn snapshot(&self) -> Snapshot {
+        self.snapshot
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .clone()
     }
 
-    /// The index `frame` will have and its conservative answer, if its timestamp comes
-    /// after the last frame's (the caller holds the session's turn).
-    fn admit(&self, frame: &Frame) -> Result<(u64, RowAction), ServiceError> {
-        let state = self.state();
-        if let Some(last) = state.last_timestamp
-            && frame.timestamp_s <= last
-        {
-            return Err(ServiceError::InvalidArgument(format!(
-                "frame.timestamp_s: {} is not after the previous frame's {last}",
-                frame.timestamp_s
-            )));
+    /// Lets `frame` in if its timestamp comes after the last frame's, or answers a retry
+    /// of the last frame (the same timestamp) as it was answered. The caller holds the
+    /// session's turn, so no job holds the state.
+    fn admit(&self, frame: &Frame) -> Result<Admission, ServiceError> {
+        let state = self.state.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(last) = state.last_timestamp {
+            if frame.timestamp_s == last
+                && let Some(answer) = &state.last_answer
+                && fingerprint(frame) == state.last_fingerprint
+            {
+                return Ok(Admission::Retry(Box::new(answer.clone())));
+            }
+            if frame.timestamp_s == last {
+                return Err(ServiceError::InvalidArgument(format!(
+                    "frame.timestamp_s: {last} is the previous frame's, with other content (a \
+                     retry repeats the frame exactly)"
+                )));
+            }
+            if frame.timestamp_s < last {
+                return Err(ServiceError::InvalidArgument(format!(
+                    "frame.timestamp_s: {} is not after the previous frame's {last}",
+                    frame.timestamp_s
+                )));
+            }
         }
-        Ok((state.frames, state.pipeline.fallback_for(frame)))
+        Ok(Admission::New {
+            index: state.frames,
+            fallback: state.pipeline.fallback_for(frame),
+        })
+    }
+}
+
+/// The answer to frame `index` when the planner missed a deadline of `deadline` (the
+/// same whether the caller or the job builds it, so that a retry gets what was told).
+fn fallback_answer(
+    index: u64,
+    fallback: RowAction,
+    deadline: Duration,
+    validate_ms: f64,
+) -> DecisionOut {
+    let reason = Fallback::DeadlineMissed {
+        deadline_ms: ms(deadline.as_secs_f64()),
+    };
+    let timings = StageTimings {
+        validate_ms,
+        ..StageTimings::default()
+    };
+    DecisionOut::fallback(index, fallback, reason.to_string(), timings)
+}
+
+/// What one frame's planning job needs.
+struct FrameJob {
+    frame: Frame,
+    index: u64,
+    fallback: RowAction,
+    validate_ms: f64,
+    deadline: Duration,
+    interrupt: Interrupt,
+    /// Counts the lidar points fusion dropped (non-finite or out of range).
+    dropped_points: prometheus_client::metrics::counter::Counter,
+}
+
+impl FrameJob {
+    /// Decides the frame on `state`, answers `tx`, and leaves the session as its caller
+    /// told the driver: the decision if the caller took it in time, else the fallback,
+    /// which the next belief update then conditions on. Either is kept for a retry.
+    fn run(
+        self,
+        state: &mut SessionState,
+        snapshot: &Mutex<Snapshot>,
+        tx: oneshot::Sender<Result<JobOutcome, ServiceError>>,
+    ) {
+        state.pipeline.set_interrupt(self.interrupt.clone());
+        let decided = state.decide(&self.frame, self.index, self.validate_ms);
+        self.dropped_points
+            .inc_by(state.pipeline.dropped_points() as u64);
+        // Readers see the frame before its caller has the answer.
+        *snapshot.lock().unwrap_or_else(|e| e.into_inner()) = state.snapshot();
+        // Past the deadline the caller answers the fallback, whatever the search did.
+        let missed = self.interrupt.is_raised();
+        let outcome = match &decided {
+            _ if missed => Ok(JobOutcome::Missed),
+            Ok(d) => Ok(JobOutcome::Decided(Box::new(d.clone()))),
+            Err(e) => Err(e.clone()),
+        };
+        let taken = tx.send(outcome).is_ok();
+        let told_fallback = missed || (!taken && decided.is_ok());
+        state.last_answer = Some(if told_fallback {
+            state.pipeline.commit(self.fallback);
+            Ok(fallback_answer(
+                self.index,
+                self.fallback,
+                self.deadline,
+                self.validate_ms,
+            ))
+        } else {
+            decided
+        });
     }
 }
 
@@ -117,8 +274,10 @@ pub struct DecisionService {
     defaults: SessionDefaults,
     conflicts: Arc<ConflictTable>,
     cache: Arc<QmdpCache>,
-    pool: rayon::ThreadPool,
+    pool: FairScheduler,
     sessions: Mutex<HashMap<String, Arc<Session>>>,
+    /// Each client's frame rate over all its sessions.
+    client_rates: Mutex<HashMap<Arc<str>, FrameRateLimit>>,
     metrics: ServiceMetrics,
     accepting: AtomicBool,
     /// Warm-up jobs still running.
@@ -130,19 +289,28 @@ fn ms(seconds: f64) -> f64 {
 }
 
 impl DecisionService {
-    /// A core with `config`.
+    /// A core with `config`, for one client.
     pub fn new(config: CoreConfig) -> Result<Self, ServiceError> {
+        Self::for_clients(config, 1)
+    }
+
+    /// A core with `config` for `clients` named clients: with two or more, no client may
+    /// hold every planning thread (`core.client_threads`).
+    pub fn for_clients(config: CoreConfig, clients: usize) -> Result<Self, ServiceError> {
         config.check()?;
         let threads = if config.compute_threads == 0 {
             std::thread::available_parallelism().map_or(2, |n| n.get())
         } else {
             config.compute_threads
         };
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .thread_name(|i| format!("rowguard-plan-{i}"))
-            .build()
+        let share = match config.client_threads {
+            0 if clients >= 2 && threads >= 2 => threads - 1,
+            0 => threads,
+            n => n,
+        };
+        let pool = FairScheduler::new(threads, share)
             .map_err(|e| ServiceError::Internal(format!("planning pool: {e}")))?;
+        let warm_up_client: Arc<str> = "rowguard-warm-up".into();
         let defaults = SessionDefaults::default();
         let conflicts = Arc::new(ConflictTable::new(&Layout::default()));
         let cache = Arc::new(QmdpCache::default());
@@ -168,7 +336,7 @@ impl DecisionService {
                 let (cache, warming) = (cache.clone(), warming.clone());
                 let qmdp = defaults.planners.qmdp.clone();
                 warming.fetch_add(1, Ordering::SeqCst);
-                pool.spawn(move || {
+                pool.submit(&warm_up_client, move || {
                     if let Err(e) = cache.get(&model, &qmdp) {
                         tracing::error!(error = %e, "QMDP warm-up failed");
                     }
@@ -184,6 +352,7 @@ impl DecisionService {
             cache,
             pool,
             sessions: Mutex::new(HashMap::new()),
+            client_rates: Mutex::new(HashMap::new()),
             metrics: ServiceMetrics::default(),
             accepting: AtomicBool::new(true),
         })
@@ -223,11 +392,39 @@ impl DecisionService {
         Err(e)
     }
 
-    fn session(&self, id: &str) -> Result<Arc<Session>, ServiceError> {
+    /// Session `id`, if `caller` opened it: another client's session is not found, so
+    /// that an id tells a stranger nothing.
+    fn session(&self, caller: &Caller, id: &str) -> Result<Arc<Session>, ServiceError> {
         match self.sessions().get(id) {
-            Some(s) => Ok(s.clone()),
-            None => self.fail(ServiceError::NotFound(id.to_string())),
+            Some(s) if s.owner.client == caller.client => Ok(s.clone()),
+            _ => self.fail(ServiceError::NotFound(id.to_string())),
         }
+    }
+
+    /// Refuses a session `caller` may not open beside `sessions`: over the service's limit
+    /// or the client's own.
+    fn room_in(
+        &self,
+        sessions: &HashMap<String, Arc<Session>>,
+        caller: &Caller,
+    ) -> Result<(), ServiceError> {
+        if sessions.len() >= self.config.max_sessions {
+            return self.fail(ServiceError::ResourceExhausted(format!(
+                "session limit of {} reached",
+                self.config.max_sessions
+            )));
+        }
+        let own = sessions
+            .values()
+            .filter(|s| s.owner.client == caller.client)
+            .count();
+        if own >= self.config.client_max_sessions {
+            return self.fail(ServiceError::ResourceExhausted(format!(
+                "client {:?} has its limit of {} sessions open",
+                caller.client, self.config.client_max_sessions
+            )));
+        }
+        Ok(())
     }
 
     /// The planners offered, with their defaults.
@@ -253,9 +450,10 @@ impl DecisionService {
     /// planning pool, not on the caller's thread.
     pub async fn create_session(
         &self,
+        caller: &Caller,
         request: CreateSession,
     ) -> Result<SessionInfo, ServiceError> {
-        self.bounded(self.open_session(request)).await
+        self.bounded(self.open_session(caller, request)).await
     }
 
     /// Runs `request` within the request timeout. A request cut off is dropped where it
@@ -271,16 +469,15 @@ impl DecisionService {
         }
     }
 
-    async fn open_session(&self, request: CreateSession) -> Result<SessionInfo, ServiceError> {
+    async fn open_session(
+        &self,
+        caller: &Caller,
+        request: CreateSession,
+    ) -> Result<SessionInfo, ServiceError> {
         if !self.is_accepting() {
             return self.fail(ServiceError::Unavailable);
         }
-        if self.sessions().len() >= self.config.max_sessions {
-            return self.fail(ServiceError::ResourceExhausted(format!(
-                "session limit of {} reached",
-                self.config.max_sessions
-            )));
-        }
+        self.room_in(&self.sessions(), caller)?;
         let settings = match settings::resolve(
             request.planner,
             request.settings,
@@ -309,7 +506,7 @@ impl DecisionService {
         let cache = self.cache.clone();
         let (kind, seed) = (request.planner, settings.seed);
         let (tx, rx) = oneshot::channel();
-        self.pool.spawn(move || {
+        self.pool.submit(&caller.client, move || {
             // The built-in junction's paths are shared; another junction's are built here,
             // on the pool (a few milliseconds).
             let conflicts = if layout.is_builtin() {
@@ -329,17 +526,22 @@ impl DecisionService {
             Err(_) => return self.fail(ServiceError::Internal("the build job was lost".into())),
         };
         let id = format!("{:032x}", rand::rng().random::<u128>());
+        let state = SessionState {
+            pipeline,
+            frames: 0,
+            last_timestamp: None,
+            last_answer: None,
+            last_fingerprint: 0,
+        };
         let session = Arc::new(Session {
             id: id.clone(),
+            owner: caller.clone(),
             planner: request.planner,
             settings,
             context: c,
             map_frame,
-            state: Arc::new(Mutex::new(SessionState {
-                pipeline,
-                frames: 0,
-                last_timestamp: None,
-            })),
+            snapshot: Arc::new(Mutex::new(state.snapshot())),
+            state: Arc::new(Mutex::new(state)),
             turn: Arc::new(tokio::sync::Mutex::new(())),
             last_active: Mutex::new(Instant::now()),
             deadline: Duration::from_secs_f64(
@@ -351,66 +553,69 @@ impl DecisionService {
             )),
         });
         {
+            // The limits again, with the insertion: a burst of creations must not pass
+            // them together.
             let mut sessions = self.sessions();
-            if sessions.len() >= self.config.max_sessions {
-                drop(sessions);
-                return self.fail(ServiceError::ResourceExhausted(format!(
-                    "session limit of {} reached",
-                    self.config.max_sessions
-                )));
-            }
+            self.room_in(&sessions, caller)?;
             sessions.insert(id.clone(), session.clone());
             self.metrics.sessions.set(sessions.len() as i64);
         }
         self.metrics.sessions_created.inc();
-        tracing::info!(session_id = %id, planner = request.planner.name(), "session created");
+        tracing::info!(session_id = %id, client = %caller.client, planner = request.planner.name(), "session created");
         Ok(self.describe(&session))
     }
 
+    /// The session as its last published snapshot shows it: never waits for a search.
     fn describe(&self, s: &Session) -> SessionInfo {
-        let state = s.state();
+        let snapshot = s.snapshot();
         SessionInfo {
             session_id: s.id.clone(),
             planner: s.planner,
             settings: s.settings,
             context: s.context.clone(),
-            frames: state.frames,
-            last_timestamp_s: state.last_timestamp,
+            frames: snapshot.frames,
+            last_timestamp_s: snapshot.last_timestamp,
             idle_s: s.idle().as_secs_f64(),
-            belief: BeliefSummary::of(&state.pipeline),
+            belief: snapshot.belief,
         }
     }
 
-    /// Describes a session.
-    pub fn get_session(&self, id: &str) -> Result<SessionInfo, ServiceError> {
-        let s = self.session(id)?;
+    /// Describes a session of `caller`'s.
+    pub fn get_session(&self, caller: &Caller, id: &str) -> Result<SessionInfo, ServiceError> {
+        let s = self.session(caller, id)?;
         Ok(self.describe(&s))
     }
 
-    /// Lists the open sessions.
-    pub fn list_sessions(&self) -> Vec<SessionInfo> {
-        let sessions: Vec<Arc<Session>> = self.sessions().values().cloned().collect();
+    /// Lists `caller`'s open sessions (every client's, for an admin).
+    pub fn list_sessions(&self, caller: &Caller) -> Vec<SessionInfo> {
+        let sessions: Vec<Arc<Session>> = self
+            .sessions()
+            .values()
+            .filter(|s| caller.admin || s.owner.client == caller.client)
+            .cloned()
+            .collect();
         let mut out: Vec<SessionInfo> = sessions.iter().map(|s| self.describe(s)).collect();
         out.sort_by(|a, b| a.session_id.cmp(&b.session_id));
         out
     }
 
-    /// Closes a session.
-    pub fn close_session(&self, id: &str) -> Result<ClosedSession, ServiceError> {
+    /// Closes a session of `caller`'s (a frame in flight finishes; its answer is still
+    /// delivered).
+    pub fn close_session(&self, caller: &Caller, id: &str) -> Result<ClosedSession, ServiceError> {
         let removed = {
             let mut sessions = self.sessions();
-            let r = sessions.remove(id);
+            let r = match sessions.get(id) {
+                Some(s) if s.owner.client == caller.client => sessions.remove(id),
+                _ => None,
+            };
             self.metrics.sessions.set(sessions.len() as i64);
             r
         };
         match removed {
-            Some(s) => {
-                let frames = s.state().frames;
-                Ok(ClosedSession {
-                    session_id: id.to_string(),
-                    frames,
-                })
-            }
+            Some(s) => Ok(ClosedSession {
+                session_id: id.to_string(),
+                frames: s.snapshot().frames,
+            }),
             None => self.fail(ServiceError::NotFound(id.to_string())),
         }
     }
@@ -428,18 +633,67 @@ impl DecisionService {
         expired
     }
 
-    /// Decides on one frame of session `id`. Frames of one session are decided in the
-    /// order they arrive; a frame that is rejected leaves the session as it was.
-    pub async fn decide(&self, id: &str, frame: Frame) -> Result<DecisionOut, ServiceError> {
-        self.bounded(self.decide_now(id, frame)).await
+    /// Decides on one frame of `caller`'s session `id`. Frames of one session are decided
+    /// in the order they arrive; a frame that is rejected leaves the session as it was; a
+    /// retry of the last frame (its timestamp again) gets the answer that frame got.
+    pub async fn decide(
+        &self,
+        caller: &Caller,
+        id: &str,
+        frame: Frame,
+    ) -> Result<DecisionOut, ServiceError> {
+        self.bounded(self.decide_now(caller, id, frame)).await
     }
 
-    async fn decide_now(&self, id: &str, frame: Frame) -> Result<DecisionOut, ServiceError> {
+    /// Takes a token from the session's bucket and the client's.
+    fn rate_limit(&self, session: &Session) -> Result<(), ServiceError> {
+        let now = Instant::now();
+        let config = &self.config;
+        let own = session
+            .rate
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .take(now);
+        if let Err(retry_after_s) = own {
+            return self.fail(ServiceError::RateLimited {
+                rate_hz: config.frame_rate_hz,
+                burst: config.frame_burst,
+                retry_after_s,
+            });
+        }
+        let client = self
+            .client_rates
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .entry(session.owner.client.clone())
+            .or_insert_with(|| {
+                FrameRateLimit::new(config.client_frame_rate_hz, config.client_frame_burst)
+            })
+            .take(now);
+        if let Err(retry_after_s) = client {
+            return self.fail(ServiceError::RateLimited {
+                rate_hz: config.client_frame_rate_hz,
+                burst: config.client_frame_burst,
+                retry_after_s,
+            });
+        }
+        Ok(())
+    }
+
+    async fn decide_now(
+        &self,
+        caller: &Caller,
+        id: &str,
+        frame: Frame,
+    ) -> Result<DecisionOut, ServiceError> {
         let start = Instant::now();
         if !self.is_accepting() {
             return self.fail(ServiceError::Unavailable);
         }
-        let session = self.session(id)?;
+        let session = self.session(caller, id)?;
+        // Waiting for the session's turn and for a planning thread counts against the
+        // deadline: the driver waits for both.
+        let due = start + session.deadline;
         let mut frame = frame;
         if let Some(map) = &session.map_frame {
             frame.into_junction_frame(map);
@@ -448,57 +702,75 @@ impl DecisionService {
             return self.fail(e.into());
         }
         let validate_ms = ms(start.elapsed().as_secs_f64());
-        let allowed = session
-            .rate
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .take(Instant::now());
-        if let Err(retry_after_s) = allowed {
-            return self.fail(ServiceError::RateLimited {
-                rate_hz: self.config.frame_rate_hz,
-                burst: self.config.frame_burst,
-                retry_after_s,
-            });
-        }
+        self.rate_limit(&session)?;
         session.touch();
         let turn = session.turn.clone().lock_owned().await;
         let (index, fallback) = match session.admit(&frame) {
-            Ok(admitted) => admitted,
+            Ok(Admission::New { index, fallback }) => (index, fallback),
+            Ok(Admission::Retry(answer)) => {
+                self.metrics.frames_retried.inc();
+                return (*answer).or_else(|e| self.fail(e));
+            }
             Err(e) => return self.fail(e),
         };
         let span = tracing::info_span!(
             "frame",
             session_id = %session.id,
+            client = %session.owner.client,
             planner = session.planner.name(),
             frame_index = tracing::field::Empty,
             action = tracing::field::Empty,
             degraded = tracing::field::Empty,
         );
-        let (tx, mut rx) = oneshot::channel::<Result<DecisionOut, ServiceError>>();
-        let (state, job_span) = (session.state.clone(), span.clone());
-        self.pool.spawn(move || {
+        let (tx, mut rx) = oneshot::channel::<Result<JobOutcome, ServiceError>>();
+        let timestamp = frame.timestamp_s;
+        let interrupt = Interrupt::at(due);
+        let job = FrameJob {
+            frame,
+            index,
+            fallback,
+            validate_ms,
+            deadline: session.deadline,
+            interrupt: interrupt.clone(),
+            dropped_points: self.metrics.lidar_points_dropped.clone(),
+        };
+        let (state, snapshot, job_span) = (
+            session.state.clone(),
+            session.snapshot.clone(),
+            span.clone(),
+        );
+        self.pool.submit(&session.owner.client, move || {
             let _turn = turn;
             let _enter = job_span.enter();
             let mut state = state.lock().unwrap_or_else(|e| e.into_inner());
-            if let Err(Ok(_late)) = tx.send(state.decide(&frame, index, validate_ms)) {
-                // The caller gave up at the deadline and told the driver the fallback:
-                // the next belief update must condition on that, not on this.
-                state.pipeline.commit(fallback);
-            }
+            job.run(&mut state, &snapshot, tx);
         });
-        let outcome = match tokio::time::timeout(session.deadline, &mut rx)
+        let outcome = match tokio::time::timeout_at(due.into(), &mut rx)
             .instrument(span.clone())
             .await
         {
             Ok(Ok(r)) => r,
             Ok(Err(_)) => Err(ServiceError::Internal("the planning job was lost".into())),
             Err(_) => {
+                // Stop the search now: its answer is no longer wanted.
+                interrupt.raise();
                 rx.close();
-                rx.try_recv()
-                    .unwrap_or_else(|_| Ok(self.missed(&session, index, fallback, validate_ms)))
+                rx.try_recv().unwrap_or(Ok(JobOutcome::Missed))
             }
         };
         session.touch();
+        let outcome = outcome.map(|o| match o {
+            JobOutcome::Decided(d) => *d,
+            JobOutcome::Missed => {
+                // Readers count the frame as answered now; its belief follows when the
+                // job is done.
+                let mut shown = session.snapshot.lock().unwrap_or_else(|e| e.into_inner());
+                shown.frames = shown.frames.max(index + 1);
+                shown.last_timestamp = Some(timestamp);
+                drop(shown);
+                self.missed(&session, index, fallback, validate_ms)
+            }
+        });
         match outcome {
             Ok(d) => Ok(self.delivered(&session, d, start, &span)),
             Err(e) => self.fail(e),
@@ -519,14 +791,7 @@ impl DecisionService {
                 planner: session.planner.name().to_string(),
             })
             .inc();
-        let reason = Fallback::DeadlineMissed {
-            deadline_ms: ms(session.deadline.as_secs_f64()),
-        };
-        let timings = StageTimings {
-            validate_ms,
-            ..StageTimings::default()
-        };
-        DecisionOut::fallback(index, fallback, reason.to_string(), timings)
+        fallback_answer(index, fallback, session.deadline, validate_ms)
     }
 
     /// Stamps the total time on a decision and counts it in the metrics and the frame's
@@ -549,6 +814,12 @@ impl DecisionService {
         ] {
             self.metrics.stage(stage, v / 1e3);
         }
+        self.metrics
+            .client_frames
+            .get_or_create(&ClientLabels {
+                client: session.owner.client.to_string(),
+            })
+            .inc();
         self.metrics
             .decisions
             .get_or_create(&DecisionLabels {

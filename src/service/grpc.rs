@@ -5,6 +5,7 @@ use super::api::{
     ActionValueOut, BeliefSummary, CreateSession, DecisionOut, IntersectionContext, PlannerInfo,
     RoadUserIntent, SessionInfo, SessionSettings,
 };
+use super::clients::Caller;
 use super::core::DecisionService;
 use super::error::ServiceError;
 use super::proto as pb;
@@ -584,7 +585,16 @@ pub struct GrpcService {
     core: Arc<DecisionService>,
     shutdown: watch::Receiver<bool>,
     stream_buffer: usize,
-    max_message_bytes: usize,
+}
+
+/// The client a request comes from, as the authenticator found it (the anonymous client
+/// where no authenticator runs, as in a service embedded without one).
+fn caller_of<T>(request: &Request<T>) -> Caller {
+    request
+        .extensions()
+        .get::<Caller>()
+        .cloned()
+        .unwrap_or_else(Caller::anonymous)
 }
 
 /// The frame of a request, translated; a missing or untranslatable frame is counted as
@@ -596,32 +606,14 @@ fn request_frame(core: &DecisionService, frame: Option<pb::Frame>) -> Result<Fra
         .inspect_err(|_| core.metrics().error("invalid_argument"))
 }
 
-/// Rejects a message larger than `max` bytes with RESOURCE_EXHAUSTED. (tonic's own
-/// decoding limit, set higher as a hard cap, answers OUT_OF_RANGE.)
-fn check_size(core: &DecisionService, m: &impl prost::Message, max: usize) -> Result<(), Status> {
-    let n = m.encoded_len();
-    if n > max {
-        core.metrics().error("resource_exhausted");
-        return Err(Status::resource_exhausted(format!(
-            "message of {n} bytes exceeds the limit of {max} bytes"
-        )));
-    }
-    Ok(())
-}
-
 impl GrpcService {
     /// A gRPC layer over `core`; when `shutdown` turns true, open `Drive` streams finish the
     /// frame in flight and then close cleanly.
-    pub fn new(
-        core: Arc<DecisionService>,
-        shutdown: watch::Receiver<bool>,
-        max_message_bytes: usize,
-    ) -> Self {
+    pub fn new(core: Arc<DecisionService>, shutdown: watch::Receiver<bool>) -> Self {
         GrpcService {
             core,
             shutdown,
             stream_buffer: 16,
-            max_message_bytes,
         }
     }
 }
@@ -634,6 +626,7 @@ impl pb::decision_service_server::DecisionService for GrpcService {
         &self,
         request: Request<pb::CreateSessionRequest>,
     ) -> Result<Response<pb::CreateSessionResponse>, Status> {
+        let caller = caller_of(&request);
         let r = request.into_inner();
         let create = CreateSession {
             planner: planner_from(r.planner, "planner")?,
@@ -642,7 +635,7 @@ impl pb::decision_service_server::DecisionService for GrpcService {
         };
         let info = self
             .core
-            .create_session(create)
+            .create_session(&caller, create)
             .await
             .map_err(|e| status_of(&e))?;
         Ok(Response::new(pb::CreateSessionResponse {
@@ -654,9 +647,10 @@ impl pb::decision_service_server::DecisionService for GrpcService {
         &self,
         request: Request<pb::GetSessionRequest>,
     ) -> Result<Response<pb::GetSessionResponse>, Status> {
+        let caller = caller_of(&request);
         let info = self
             .core
-            .get_session(&request.into_inner().session_id)
+            .get_session(&caller, &request.into_inner().session_id)
             .map_err(|e| status_of(&e))?;
         Ok(Response::new(pb::GetSessionResponse {
             session: Some(session_to(&info)),
@@ -667,9 +661,10 @@ impl pb::decision_service_server::DecisionService for GrpcService {
         &self,
         request: Request<pb::CloseSessionRequest>,
     ) -> Result<Response<pb::CloseSessionResponse>, Status> {
+        let caller = caller_of(&request);
         let closed = self
             .core
-            .close_session(&request.into_inner().session_id)
+            .close_session(&caller, &request.into_inner().session_id)
             .map_err(|e| status_of(&e))?;
         Ok(Response::new(pb::CloseSessionResponse {
             frames: closed.frames,
@@ -678,10 +673,16 @@ impl pb::decision_service_server::DecisionService for GrpcService {
 
     async fn list_sessions(
         &self,
-        _request: Request<pb::ListSessionsRequest>,
+        request: Request<pb::ListSessionsRequest>,
     ) -> Result<Response<pb::ListSessionsResponse>, Status> {
+        let caller = caller_of(&request);
         Ok(Response::new(pb::ListSessionsResponse {
-            sessions: self.core.list_sessions().iter().map(session_to).collect(),
+            sessions: self
+                .core
+                .list_sessions(&caller)
+                .iter()
+                .map(session_to)
+                .collect(),
         }))
     }
 
@@ -691,11 +692,11 @@ impl pb::decision_service_server::DecisionService for GrpcService {
         &self,
         request: Request<Streaming<pb::DriveRequest>>,
     ) -> Result<Response<Self::DriveStream>, Status> {
+        let caller = caller_of(&request);
         let mut inbound = request.into_inner();
         let (tx, rx) = mpsc::channel(self.stream_buffer);
         let core = self.core.clone();
         let mut shutdown = self.shutdown.clone();
-        let max = self.max_message_bytes;
         tokio::spawn(async move {
             let mut session: Option<String> = None;
             loop {
@@ -709,14 +710,10 @@ impl pb::decision_service_server::DecisionService for GrpcService {
                     Ok(None) => break,
                     Err(status) => {
                         // The client went away or sent garbage; the session stays.
-                        let _ = tx.send(Err(status)).await;
+                        let _ = tx.send(Err(super::codec::caller_status(status))).await;
                         break;
                     }
                 };
-                if let Err(status) = check_size(&core, &message, max) {
-                    let _ = tx.send(Err(status)).await;
-                    break;
-                }
                 let id = match (&session, message.session_id.as_str()) {
                     (None, "") => {
                         let _ = tx
@@ -747,7 +744,7 @@ impl pb::decision_service_server::DecisionService for GrpcService {
                     }
                 };
                 let reply = core
-                    .decide(&id, frame)
+                    .decide(&caller, &id, frame)
                     .await
                     .map(|d| pb::DriveResponse {
                         decision: Some(decision_to(&d)),
@@ -767,12 +764,12 @@ impl pb::decision_service_server::DecisionService for GrpcService {
         &self,
         request: Request<pb::DecideRequest>,
     ) -> Result<Response<pb::DecideResponse>, Status> {
+        let caller = caller_of(&request);
         let r = request.into_inner();
-        check_size(&self.core, &r, self.max_message_bytes)?;
         let frame = request_frame(&self.core, r.frame)?;
         let d = self
             .core
-            .decide(&r.session_id, frame)
+            .decide(&caller, &r.session_id, frame)
             .await
             .map_err(|e| status_of(&e))?;
         Ok(Response::new(pb::DecideResponse {

@@ -33,6 +33,20 @@ pub struct ErrorLabels {
     pub code: String,
 }
 
+/// Labels of the per-client counters: the client's configured name (a bounded set).
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct ClientLabels {
+    /// The client.
+    pub client: String,
+}
+
+/// Labels of the connection counters.
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct TransportLabels {
+    /// grpc or rest.
+    pub transport: String,
+}
+
 /// Labels of the deadline-miss counter.
 #[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
 pub struct PlannerLabels {
@@ -62,6 +76,16 @@ pub struct ServiceMetrics {
     pub deadline_misses: Family<PlannerLabels, Counter>,
     /// Requests rejected, by code.
     pub errors: Family<ErrorLabels, Counter>,
+    /// Frames answered, by client.
+    pub client_frames: Family<ClientLabels, Counter>,
+    /// Retries of a session's last frame, answered as it was.
+    pub frames_retried: Counter,
+    /// Lidar points dropped as non-finite (NaN, ±∞) or out of range.
+    pub lidar_points_dropped: Counter,
+    /// Open connections, by transport.
+    pub connections: Family<TransportLabels, Gauge>,
+    /// Connections refused or closed at the connection limit, by transport.
+    pub connections_refused: Family<TransportLabels, Counter>,
 }
 
 impl Default for ServiceMetrics {
@@ -77,6 +101,36 @@ impl Default for ServiceMetrics {
         let sessions_expired = Counter::default();
         let deadline_misses = Family::<PlannerLabels, Counter>::default();
         let errors = Family::<ErrorLabels, Counter>::default();
+        let client_frames = Family::<ClientLabels, Counter>::default();
+        let frames_retried = Counter::default();
+        let lidar_points_dropped = Counter::default();
+        registry.register(
+            "lidar_points_dropped",
+            "Lidar points dropped as non-finite (NaN, infinite) or out of range",
+            lidar_points_dropped.clone(),
+        );
+        let connections = Family::<TransportLabels, Gauge>::default();
+        let connections_refused = Family::<TransportLabels, Counter>::default();
+        registry.register(
+            "client_frames",
+            "Frames answered, by client",
+            client_frames.clone(),
+        );
+        registry.register(
+            "frames_retried",
+            "Retries of a session's last frame, answered as it was",
+            frames_retried.clone(),
+        );
+        registry.register(
+            "connections",
+            "Open connections, by transport",
+            connections.clone(),
+        );
+        registry.register(
+            "connections_refused",
+            "Connections refused, or closed unused, at the connection limit",
+            connections_refused.clone(),
+        );
         registry.register(
             "decisions",
             "Decisions by planner, action and whether they were a fallback",
@@ -113,6 +167,11 @@ impl Default for ServiceMetrics {
             sessions_expired,
             deadline_misses,
             errors,
+            client_frames,
+            frames_retried,
+            lidar_points_dropped,
+            connections,
+            connections_refused,
         }
     }
 }

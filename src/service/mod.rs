@@ -3,13 +3,16 @@
 //! types and errors; [`start`] runs both with health, metrics, tracing and graceful
 //! shutdown. The core's request and response types are in `api.rs`, its errors in
 //! `error.rs`, its settings and their limits in `settings.rs`. Around them: `auth.rs`
-//! (bearer tokens), `tls.rs` (rustls on both ports), `limits.rs` (the per-session frame
+//! (bearer tokens), `clients.rs` (named clients: whose a session is), `scheduler.rs` (the
+//! planning threads, shared fairly between clients), `tls.rs` (rustls on both ports), `limits.rs` (the per-session frame
 //! rate), `codec.rs` (prost, with malformed messages answered as the caller's error),
 //! `metrics.rs` (Prometheus) and `telemetry.rs` (logs and OTLP traces).
 
 mod api;
 mod auth;
+mod clients;
 mod codec;
+mod connections;
 mod core;
 mod error;
 pub mod grpc;
@@ -17,6 +20,7 @@ mod limits;
 mod metrics;
 pub mod proto;
 mod rest;
+mod scheduler;
 mod server;
 mod settings;
 mod telemetry;
@@ -27,6 +31,8 @@ pub use api::{
     PlannerInfo, RoadUserIntent, SessionInfo, SessionSettings, StageTimings,
 };
 pub use auth::token_from;
+pub use clients::{ANONYMOUS, Caller, ClientToken, ClientsError, parse_clients};
+pub use connections::ConnectionLimits;
 pub use core::DecisionService;
 pub use error::ServiceError;
 pub use metrics::ServiceMetrics;

@@ -6,11 +6,12 @@ use super::api::{
     PlannerInfo, RoadUserIntent, SessionInfo, SessionSettings, StageTimings,
 };
 use super::auth::{BearerAuth, require_bearer};
+use super::clients::Caller;
 use super::core::DecisionService;
 use super::error::ServiceError;
 use crate::sensors::Frame;
 use axum::extract::rejection::JsonRejection;
-use axum::extract::{DefaultBodyLimit, Path, State};
+use axum::extract::{DefaultBodyLimit, Extension, Path, State};
 use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
@@ -58,10 +59,13 @@ impl From<ServiceError> for RestError {
             ServiceError::Unavailable => StatusCode::SERVICE_UNAVAILABLE,
             ServiceError::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
         };
+        // Every 429 says when to try again: the rate limit knows; a session limit frees
+        // as sessions close or expire, so a second.
         let retry_after_s = match e {
             ServiceError::RateLimited { retry_after_s, .. } => {
                 Some(retry_after_s.ceil().clamp(1.0, 3600.0) as u64)
             }
+            ServiceError::ResourceExhausted(_) => Some(1),
             _ => None,
         };
         RestError {
@@ -130,19 +134,23 @@ async fn list_planners(State(core): Core) -> Json<Vec<PlannerInfo>> {
     (status = 429, body = ErrorBody, description = "session limit reached")))]
 async fn create_session(
     State(core): Core,
+    Extension(caller): Extension<Caller>,
     body: Result<Json<CreateSession>, JsonRejection>,
 ) -> Result<(StatusCode, Json<SessionInfo>), RestError> {
     let Json(request) = body.map_err(|r| Rejected(&core, r))?;
     Ok((
         StatusCode::CREATED,
-        Json(core.create_session(request).await?),
+        Json(core.create_session(&caller, request).await?),
     ))
 }
 
 /// Lists the open sessions.
 #[utoipa::path(get, path = "/v1/sessions", responses((status = 200, body = Vec<SessionInfo>)))]
-async fn list_sessions(State(core): Core) -> Json<Vec<SessionInfo>> {
-    Json(core.list_sessions())
+async fn list_sessions(
+    State(core): Core,
+    Extension(caller): Extension<Caller>,
+) -> Json<Vec<SessionInfo>> {
+    Json(core.list_sessions(&caller))
 }
 
 /// Describes a session, with a summary of its belief.
@@ -150,9 +158,10 @@ async fn list_sessions(State(core): Core) -> Json<Vec<SessionInfo>> {
     responses((status = 200, body = SessionInfo), (status = 404, body = ErrorBody)))]
 async fn get_session(
     State(core): Core,
+    Extension(caller): Extension<Caller>,
     Path(id): Path<String>,
 ) -> Result<Json<SessionInfo>, RestError> {
-    Ok(Json(core.get_session(&id)?))
+    Ok(Json(core.get_session(&caller, &id)?))
 }
 
 /// Closes a session.
@@ -160,9 +169,10 @@ async fn get_session(
     responses((status = 200, body = ClosedSession), (status = 404, body = ErrorBody)))]
 async fn close_session(
     State(core): Core,
+    Extension(caller): Extension<Caller>,
     Path(id): Path<String>,
 ) -> Result<Json<ClosedSession>, RestError> {
-    Ok(Json(core.close_session(&id)?))
+    Ok(Json(core.close_session(&caller, &id)?))
 }
 
 /// Decides on one frame of a session.
@@ -176,11 +186,12 @@ async fn close_session(
     (status = 504, body = ErrorBody, description = "request timeout")))]
 async fn post_frame(
     State(core): Core,
+    Extension(caller): Extension<Caller>,
     Path(id): Path<String>,
     body: Result<Json<Frame>, JsonRejection>,
 ) -> Result<Json<DecisionOut>, RestError> {
     let Json(frame) = body.map_err(|r| Rejected(&core, r))?;
-    Ok(Json(core.decide(&id, frame).await?))
+    Ok(Json(core.decide(&caller, &id, frame).await?))
 }
 
 /// Liveness: the process answers.
@@ -254,9 +265,14 @@ async fn openapi() -> Json<utoipa::openapi::OpenApi> {
     Json(ApiDoc::openapi())
 }
 
-/// The router, with request bodies bounded to `max_body` bytes and every route but the
-/// health checks behind `auth`.
-pub fn router(core: Arc<DecisionService>, max_body: usize, auth: BearerAuth) -> Router {
+/// The router, with request bodies bounded to `max_body` bytes and due within
+/// `body_timeout`, and every route but the health checks behind `auth`.
+pub fn router(
+    core: Arc<DecisionService>,
+    max_body: usize,
+    auth: BearerAuth,
+    body_timeout: std::time::Duration,
+) -> Router {
     let open = Router::new()
         .route("/healthz", get(healthz))
         .route("/readyz", get(readyz));
@@ -273,5 +289,8 @@ pub fn router(core: Arc<DecisionService>, max_body: usize, auth: BearerAuth) -> 
         .layer(axum::middleware::from_fn_with_state(auth, require_bearer))
         .merge(open)
         .layer(DefaultBodyLimit::max(max_body))
+        .layer(tower::util::MapRequestLayer::new(move |req| {
+            super::connections::budget_rest_request(req, body_timeout)
+        }))
         .with_state(core)
 }

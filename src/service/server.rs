@@ -2,6 +2,8 @@
 //! limits, idle expiry, and graceful shutdown.
 
 use super::auth::BearerAuth;
+use super::clients::ClientToken;
+use super::connections::{ConnectionGate, ConnectionLimits};
 use super::core::DecisionService;
 use super::error::ServiceError;
 use super::grpc::GrpcService;
@@ -17,7 +19,6 @@ use std::time::Duration;
 use tokio::net::TcpListener;
 use tokio::sync::watch;
 use tokio::task::JoinHandle;
-use tokio_stream::wrappers::TcpListenerStream;
 use tonic::codec::CompressionEncoding;
 use tonic::service::interceptor::InterceptedService;
 use tonic_health::ServingStatus;
@@ -49,12 +50,17 @@ pub struct ServeConfig {
     pub max_message_bytes: usize,
     /// How long shutdown waits for in-flight work, seconds.
     pub drain_timeout_s: f64,
+    /// Bounds on each port's connections (`[connections]`).
+    pub connections: ConnectionLimits,
     /// The core's limits and deadlines.
     pub core: CoreConfig,
     /// The bearer token every call but health checks must carry (none: no
     /// authentication). Best set from a file or the environment, not a config file.
     #[serde(skip_serializing)]
     pub auth_token: Option<String>,
+    /// Named clients, each with its own token (`[[clients]]`, or `--clients-file`): a
+    /// session belongs to the client that opened it, and no other client sees it.
+    pub clients: Vec<ClientToken>,
     /// Serve both transports over TLS with this certificate and key (none: plaintext).
     pub tls: Option<TlsSettings>,
 }
@@ -67,8 +73,10 @@ impl Default for ServeConfig {
             log_format: LogFormat::Text,
             max_message_bytes: 8 * 1024 * 1024,
             drain_timeout_s: 10.0,
+            connections: ConnectionLimits::default(),
             core: CoreConfig::default(),
             auth_token: None,
+            clients: Vec::new(),
             tls: None,
         }
     }
@@ -133,24 +141,141 @@ async fn set_health(health: &HealthReporter, serving: bool) {
     health.set_service_status("", status).await;
 }
 
-/// Serves `app` on `listener` (plain TCP or TLS) until `stopped` resolves.
-fn serve_rest<L>(
-    listener: L,
+/// Serves `app` on `listener` (plain TCP, or TLS with `tls`) until `stop` turns true,
+/// each connection through `gate`, then drains the open ones (the caller bounds how
+/// long). HTTP/1 request headers, and the wait for the next request on a kept-alive
+/// connection, are bounded by the header timeout; HTTP/2 by the stream limit.
+fn serve_rest(
+    listener: TcpListener,
+    tls: Option<tokio_rustls::TlsAcceptor>,
     app: axum::Router,
-    stopped: impl Future<Output = ()> + Send + 'static,
-) -> JoinHandle<()>
-where
-    L: axum::serve::Listener,
-    L::Addr: std::fmt::Debug,
-{
+    gate: Arc<ConnectionGate>,
+    limits: &ConnectionLimits,
+    mut stop: watch::Receiver<bool>,
+) -> JoinHandle<()> {
+    use hyper_util::rt::{TokioExecutor, TokioIo, TokioTimer};
+    let mut builder = hyper_util::server::conn::auto::Builder::new(TokioExecutor::new());
+    builder
+        .http1()
+        .timer(TokioTimer::new())
+        .header_read_timeout(limits.header_timeout());
+    builder
+        .http2()
+        .timer(TokioTimer::new())
+        .max_concurrent_streams(limits.max_concurrent_streams)
+        .keep_alive_interval(Some(Duration::from_secs(20)))
+        .keep_alive_timeout(Duration::from_secs(10));
     tokio::spawn(async move {
-        let result = axum::serve(listener, app)
-            .with_graceful_shutdown(stopped)
-            .await;
-        if let Err(e) = result {
-            tracing::error!(error = %e, "REST server failed");
+        let graceful = hyper_util::server::graceful::GracefulShutdown::new();
+        loop {
+            let (tcp, _peer) = tokio::select! {
+                accepted = listener.accept() => match accepted {
+                    Ok(c) => c,
+                    Err(e) => {
+                        // Out of descriptors and the like: wait, as axum's own loop does.
+                        tracing::warn!(error = %e, "accept failed");
+                        tokio::time::sleep(Duration::from_millis(50)).await;
+                        continue;
+                    }
+                },
+                () = stopped(&mut stop) => break,
+            };
+            let _ = tcp.set_nodelay(true);
+            let Some(io) = gate.admit(tcp) else {
+                continue;
+            };
+            let connection = io.connection();
+            let service =
+                hyper_util::service::TowerToHyperService::new(tower::ServiceExt::map_request(
+                    app.clone(),
+                    move |mut req: axum::http::Request<hyper::body::Incoming>| {
+                        req.extensions_mut().insert(connection.clone());
+                        req
+                    },
+                ));
+            match &tls {
+                None => {
+                    let served = builder
+                        .serve_connection_with_upgrades(TokioIo::new(io), service)
+                        .into_owned();
+                    let served = graceful.watch(served);
+                    tokio::spawn(async move {
+                        let _ = served.await;
+                    });
+                }
+                Some(acceptor) => {
+                    let (acceptor, builder) = (acceptor.clone(), builder.clone());
+                    let watcher = graceful.watcher();
+                    tokio::spawn(async move {
+                        let handshake = acceptor.accept(io);
+                        let Ok(Ok(stream)) =
+                            tokio::time::timeout(super::tls::HANDSHAKE_TIMEOUT, handshake).await
+                        else {
+                            return;
+                        };
+                        let served = builder
+                            .serve_connection_with_upgrades(TokioIo::new(stream), service)
+                            .into_owned();
+                        let _ = watcher.watch(served).await;
+                    });
+                }
+            }
         }
+        drop(listener);
+        graceful.shutdown().await;
     })
+}
+
+/// Resolves when the server stops (without holding the watch's lock across an await).
+async fn stopped(stop: &mut watch::Receiver<bool>) {
+    let _ = stop.wait_for(|s| *s).await;
+}
+
+/// The descriptors the process may open, raised to the hard limit first (as Go and nginx
+/// do); `None` where the limit cannot be read.
+fn descriptor_limit() -> Option<u64> {
+    // SAFETY: getrlimit and setrlimit only read and write the struct passed.
+    unsafe {
+        let mut limit = libc::rlimit {
+            rlim_cur: 0,
+            rlim_max: 0,
+        };
+        if libc::getrlimit(libc::RLIMIT_NOFILE, &mut limit) != 0 {
+            return None;
+        }
+        if limit.rlim_cur < limit.rlim_max {
+            let raised = libc::rlimit {
+                rlim_cur: limit.rlim_max,
+                ..limit
+            };
+            if libc::setrlimit(libc::RLIMIT_NOFILE, &raised) == 0 {
+                limit = raised;
+            }
+        }
+        #[allow(clippy::unnecessary_cast)] // rlim_t is not u64 everywhere
+        Some(limit.rlim_cur as u64)
+    }
+}
+
+/// Connections each port may hold: the configured limit, lowered so that both ports at
+/// their limit leave descriptors for files, sockets to the collector and the like.
+fn connections_per_port(limits: &ConnectionLimits) -> usize {
+    const RESERVED: u64 = 256;
+    match descriptor_limit() {
+        Some(fds) => {
+            let fit = (fds.saturating_sub(RESERVED) / 2).max(1) as usize;
+            if fit < limits.max_connections {
+                tracing::warn!(
+                    configured = limits.max_connections,
+                    used = fit,
+                    descriptors = fds,
+                    "connections.max_connections lowered to fit the descriptor limit"
+                );
+            }
+            fit.min(limits.max_connections)
+        }
+        None => limits.max_connections,
+    }
 }
 
 /// A running server.
@@ -179,7 +304,17 @@ async fn bind(addr: &str) -> Result<TcpListener, ServerError> {
 /// Binds both addresses and starts serving.
 pub async fn start(config: ServeConfig) -> Result<RunningServer, ServerError> {
     let identity = config.tls.as_ref().map(ServerIdentity::load).transpose()?;
-    let core = Arc::new(DecisionService::new(config.core.clone())?);
+    config
+        .connections
+        .check()
+        .map_err(|e| ServerError::Core(ServiceError::InvalidArgument(e)))?;
+    let per_port = connections_per_port(&config.connections);
+    let auth = BearerAuth::for_clients(config.auth_token.as_deref(), &config.clients)?;
+    let clients = config.clients.len() + usize::from(config.auth_token.is_some());
+    let core = Arc::new(DecisionService::for_clients(
+        config.core.clone(),
+        clients.max(1),
+    )?);
     let grpc_listener = bind(&config.grpc_addr).await?;
     let http_listener = bind(&config.http_addr).await?;
     let local = |l: &TcpListener, addr: &str| {
@@ -197,28 +332,35 @@ pub async fn start(config: ServeConfig) -> Result<RunningServer, ServerError> {
     let warm = core.is_warm();
     set_health(&health, warm).await;
     let warm_task = (!warm).then(|| report_warm(core.clone(), health.clone(), stop.clone()));
-    let auth = BearerAuth::new(config.auth_token.as_deref())?;
     if auth.enabled() {
-        tracing::info!("bearer-token authentication on");
+        tracing::info!(clients, "bearer-token authentication on");
     }
+    let grpc_gate = ConnectionGate::new("grpc", &config.connections, per_port, core.metrics());
     let grpc = serve_grpc(
         &config,
         core.clone(),
         identity.as_ref(),
         auth.clone(),
         health_service,
-        grpc_listener,
+        (grpc_listener, grpc_gate),
         stop.clone(),
     )?;
-    let app = rest::router(core.clone(), config.max_message_bytes, auth);
-    let mut http_stop = stop.clone();
-    let stopped = async move {
-        let _ = http_stop.wait_for(|s| *s).await;
-    };
-    let http = match &identity {
-        None => serve_rest(http_listener, app, stopped),
-        Some(identity) => serve_rest(identity.rest_listener(http_listener)?, app, stopped),
-    };
+    let app = rest::router(
+        core.clone(),
+        config.max_message_bytes,
+        auth,
+        config.connections.body_timeout(),
+    );
+    let tls = identity.as_ref().map(|i| i.rest_acceptor()).transpose()?;
+    let rest_gate = ConnectionGate::new("rest", &config.connections, per_port, core.metrics());
+    let http = serve_rest(
+        http_listener,
+        tls,
+        app,
+        rest_gate,
+        &config.connections,
+        stop.clone(),
+    );
     let period = Duration::from_secs_f64((config.core.idle_timeout_s / 4.0).clamp(0.05, 30.0));
     let expiry = expire_idle_sessions(core.clone(), period, stop);
     tracing::info!(%grpc_addr, %http_addr, "rowguard serving");
@@ -263,7 +405,7 @@ fn serve_grpc(
     identity: Option<&ServerIdentity>,
     auth: BearerAuth,
     health_service: HealthServer<impl Health>,
-    listener: TcpListener,
+    (listener, gate): (TcpListener, Arc<ConnectionGate>),
     mut stop: watch::Receiver<bool>,
 ) -> Result<tokio::task::JoinHandle<()>, ServerError> {
     let reflection_builder = || {
@@ -278,25 +420,24 @@ fn serve_grpc(
     let reflection_alpha = reflection_builder()
         .build_v1alpha()
         .map_err(|e| ServerError::Reflection(e.to_string()))?;
-    let hard_cap = config
-        .max_message_bytes
-        .saturating_mul(2)
-        .saturating_add(1 << 20);
-    let decisions = DecisionServiceServer::new(GrpcService::new(
-        core,
-        stop.clone(),
-        config.max_message_bytes,
-    ))
-    .max_decoding_message_size(hard_cap)
-    .max_encoding_message_size(config.max_message_bytes)
-    .accept_compressed(CompressionEncoding::Gzip)
-    .send_compressed(CompressionEncoding::Gzip);
+    // tonic checks the length a message declares before reading it: unknown fields
+    // count, and nothing over the limit is buffered.
+    let decisions = DecisionServiceServer::new(GrpcService::new(core, stop.clone()))
+        .max_decoding_message_size(config.max_message_bytes)
+        .max_encoding_message_size(config.max_message_bytes)
+        .accept_compressed(CompressionEncoding::Gzip)
+        .send_compressed(CompressionEncoding::Gzip);
     let decisions = InterceptedService::new(decisions, auth.clone());
     let reflection = InterceptedService::new(reflection, auth.clone());
     let reflection_alpha = InterceptedService::new(reflection_alpha, auth);
+    let limits = &config.connections;
     let mut builder = tonic::transport::Server::builder()
         .http2_keepalive_interval(Some(Duration::from_secs(20)))
         .http2_keepalive_timeout(Some(Duration::from_secs(10)))
+        .max_concurrent_streams(limits.max_concurrent_streams)
+        // A unary call, its body included, within the request timeout and the body's;
+        // a stream's response starts at once, so this does not end streams.
+        .timeout(Duration::from_secs_f64(config.core.request_timeout_s) + limits.body_timeout())
         .tcp_nodelay(true);
     if let Some(identity) = identity {
         builder = builder
@@ -304,13 +445,21 @@ fn serve_grpc(
             .map_err(|e| TlsError::Config(e.to_string()))?;
         tracing::info!("TLS on");
     }
+    let incoming = guarded_incoming(listener, gate, stop.clone());
+    let mut builder = builder
+        .layer(tower::util::MapRequestLayer::new(
+            super::connections::budget_grpc_request,
+        ))
+        .layer(tower::util::MapResponseLayer::new(
+            super::codec::caller_response::<tonic::body::Body>,
+        ));
     Ok(tokio::spawn(async move {
         let result = builder
             .add_service(health_service)
             .add_service(reflection)
             .add_service(reflection_alpha)
             .add_service(decisions)
-            .serve_with_incoming_shutdown(TcpListenerStream::new(listener), async move {
+            .serve_with_incoming_shutdown(incoming, async move {
                 let _ = stop.wait_for(|s| *s).await;
             })
             .await;
@@ -318,6 +467,39 @@ fn serve_grpc(
             tracing::error!(error = %e, "gRPC server failed");
         }
     }))
+}
+
+/// The gRPC port's connections, each let in through `gate`, until the server stops.
+fn guarded_incoming(
+    listener: TcpListener,
+    gate: Arc<ConnectionGate>,
+    mut stop: watch::Receiver<bool>,
+) -> impl tokio_stream::Stream<
+    Item = std::io::Result<super::connections::GuardedIo<tokio::net::TcpStream>>,
+> {
+    let (tx, rx) = tokio::sync::mpsc::channel(64);
+    tokio::spawn(async move {
+        loop {
+            let tcp = tokio::select! {
+                accepted = listener.accept() => match accepted {
+                    Ok((tcp, _)) => tcp,
+                    Err(e) => {
+                        tracing::warn!(error = %e, "accept failed");
+                        tokio::time::sleep(Duration::from_millis(50)).await;
+                        continue;
+                    }
+                },
+                () = stopped(&mut stop) => break,
+            };
+            let _ = tcp.set_nodelay(true);
+            if let Some(io) = gate.admit(tcp)
+                && tx.send(Ok(io)).await.is_err()
+            {
+                break;
+            }
+        }
+    });
+    tokio_stream::wrappers::ReceiverStream::new(rx)
 }
 
 /// Closes idle sessions every `period` until the server stops.

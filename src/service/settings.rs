@@ -31,6 +31,15 @@ pub struct CoreConfig {
     pub frame_rate_hz: f64,
     /// Frames a session may send at once above the rate before the limit applies.
     pub frame_burst: u32,
+    /// Most sessions one client may have open.
+    pub client_max_sessions: usize,
+    /// Most frames a second one client may send over all its sessions (0: no limit).
+    pub client_frame_rate_hz: f64,
+    /// Frames a client may send at once above its rate.
+    pub client_frame_burst: u32,
+    /// Most planning threads one client's work may hold at once (0: all but one when
+    /// there are two or more clients and threads, else all).
+    pub client_threads: usize,
     /// Longest a request may take inside the service (opening a session, deciding on a
     /// frame, queueing included), seconds; past it the request fails and changes nothing.
     pub request_timeout_s: f64,
@@ -53,6 +62,10 @@ impl Default for CoreConfig {
             frame_limits: FrameLimits::default(),
             frame_rate_hz: 200.0,
             frame_burst: 200,
+            client_max_sessions: 1024,
+            client_frame_rate_hz: 10_000.0,
+            client_frame_burst: 10_000,
+            client_threads: 0,
             request_timeout_s: 30.0,
             warm_up: true,
             safety: SafetyLimits::default(),
@@ -71,8 +84,13 @@ impl CoreConfig {
         self.safety
             .validate("core.safety")
             .map_err(|e| ServiceError::InvalidArgument(e.to_string()))?;
-        if !(self.frame_rate_hz.is_finite() && self.frame_rate_hz >= 0.0) {
-            return bad("frame_rate_hz", self.frame_rate_hz, "a finite number >= 0");
+        for (field, v) in [
+            ("frame_rate_hz", self.frame_rate_hz),
+            ("client_frame_rate_hz", self.client_frame_rate_hz),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(field, v, "a finite number >= 0");
+            }
         }
         for (field, v) in [
             ("request_timeout_s", self.request_timeout_s),
@@ -111,6 +129,19 @@ pub(crate) fn defaults_for(
     }
 }
 
+/// Most particles a session's belief may have.
+pub const MAX_PARTICLES: u32 = 20_000;
+/// Most simulations (POMCP) or trials (DESPOT) a decision may ask for.
+pub const MAX_SIMULATIONS: u32 = 100_000;
+/// Deepest search a session may ask for.
+pub const MAX_DEPTH: u32 = 100;
+/// Most DESPOT scenarios: their root bounds are computed before the first trial and cannot
+/// be interrupted.
+pub const MAX_SCENARIOS: u32 = 1_000;
+/// Longest deadline a session may ask for, milliseconds: a recommendation later than a
+/// second is no use to a driver, and a thread is held that long.
+pub const MAX_DEADLINE_MS: f64 = 1_000.0;
+
 fn check_range<T: PartialOrd + std::fmt::Display + Copy>(
     field: &str,
     value: Option<T>,
@@ -133,10 +164,15 @@ pub(crate) fn resolve(
     config: &CoreConfig,
     base: &SessionDefaults,
 ) -> Result<SessionSettings, ServiceError> {
-    check_range("particles", given.particles, 1, 20_000)?;
-    check_range("simulations", given.simulations, 1, 100_000)?;
-    check_range("max_depth", given.max_depth, 1, 100)?;
-    check_range("scenarios", given.scenarios, 1, 10_000)?;
+    // Measured (docs/PERFORMANCE.md, "The worst allowed settings"): with every bound at
+    // once a frame is answered at its deadline and the next is not held up. The search
+    // stops at the deadline; what cannot be stopped is the belief update (about 10 ms at
+    // 20 000 particles) and DESPOT's scenarios and their root bounds (under the 50 ms
+    // deadline at 1 000 scenarios of depth 100; about 90 ms at 2 000, 1 s at 10 000).
+    check_range("particles", given.particles, 1, MAX_PARTICLES)?;
+    check_range("simulations", given.simulations, 1, MAX_SIMULATIONS)?;
+    check_range("max_depth", given.max_depth, 1, MAX_DEPTH)?;
+    check_range("scenarios", given.scenarios, 1, MAX_SCENARIOS)?;
     if let Some(e) = given.exploration
         && !(e.is_finite() && (0.0..=1e6).contains(&e))
     {
@@ -145,10 +181,10 @@ pub(crate) fn resolve(
         )));
     }
     if let Some(d) = given.deadline_ms
-        && !(d.is_finite() && d > 0.0 && d <= 60_000.0)
+        && !(d.is_finite() && d > 0.0 && d <= MAX_DEADLINE_MS)
     {
         return Err(ServiceError::InvalidArgument(format!(
-            "settings.deadline_ms: {d} is not a finite number in (0, 60000]"
+            "settings.deadline_ms: {d} is not a finite number in (0, {MAX_DEADLINE_MS}]"
         )));
     }
     if let Some(safety) = &given.safety {

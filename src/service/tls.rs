@@ -1,21 +1,15 @@
 //! TLS for both transports (rustls, ring): the certificate and key files, the gRPC
-//! server's configuration, and a listener that hands the REST server only connections
-//! whose handshake finished, each handshake in its own task so that a slow one holds up
-//! nobody.
+//! server's configuration, and the REST port's acceptor (each handshake runs in its
+//! connection's own task, so that a slow one holds up nobody).
 
-use axum::serve::Listener;
 use rustls::ServerConfig;
 use rustls_pki_types::pem::PemObject;
 use rustls_pki_types::{CertificateDer, PrivateKeyDer};
 use serde::{Deserialize, Serialize};
-use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Duration;
-use tokio::net::{TcpListener, TcpStream};
-use tokio::sync::mpsc;
 use tokio_rustls::TlsAcceptor;
-use tokio_rustls::server::TlsStream;
 
 /// Where the server's certificate chain and private key are (PEM files).
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -116,9 +110,9 @@ impl ServerIdentity {
             .timeout(HANDSHAKE_TIMEOUT)
     }
 
-    /// A REST listener on `listener` that speaks TLS with this identity.
-    pub fn rest_listener(&self, listener: TcpListener) -> Result<TlsListener, TlsError> {
-        TlsListener::new(listener, TlsAcceptor::from(Arc::new(self.rustls_config()?)))
+    /// The REST port's TLS acceptor with this identity (HTTP/2 and HTTP/1.1 by ALPN).
+    pub fn rest_acceptor(&self) -> Result<TlsAcceptor, TlsError> {
+        Ok(TlsAcceptor::from(Arc::new(self.rustls_config()?)))
     }
 }
 
@@ -137,79 +131,4 @@ pub fn install_crypto_provider() {
 }
 
 /// How long a client has to finish the handshake.
-const HANDSHAKE_TIMEOUT: Duration = Duration::from_secs(10);
-
-/// Connections waiting to be served once their handshake is done.
-const READY_BACKLOG: usize = 128;
-
-/// A TCP listener whose connections are served only after a TLS handshake.
-pub struct TlsListener {
-    ready: mpsc::Receiver<(TlsStream<TcpStream>, SocketAddr)>,
-    local: SocketAddr,
-    /// The task that accepts and hands off; aborted with the listener.
-    accepting: tokio::task::JoinHandle<()>,
-}
-
-impl TlsListener {
-    fn new(listener: TcpListener, acceptor: TlsAcceptor) -> Result<Self, TlsError> {
-        let local = listener
-            .local_addr()
-            .map_err(|e| TlsError::Config(e.to_string()))?;
-        let (tx, ready) = mpsc::channel(READY_BACKLOG);
-        let accepting = tokio::spawn(async move {
-            loop {
-                let (tcp, peer) = match listener.accept().await {
-                    Ok(c) => c,
-                    Err(e) => {
-                        // Out of descriptors and the like: wait, as axum's own listener does.
-                        tracing::warn!(error = %e, "accept failed");
-                        tokio::time::sleep(Duration::from_millis(50)).await;
-                        continue;
-                    }
-                };
-                if tx.is_closed() {
-                    break;
-                }
-                let _ = tcp.set_nodelay(true);
-                let (acceptor, tx) = (acceptor.clone(), tx.clone());
-                tokio::spawn(async move {
-                    match tokio::time::timeout(HANDSHAKE_TIMEOUT, acceptor.accept(tcp)).await {
-                        Ok(Ok(tls)) => {
-                            let _ = tx.send((tls, peer)).await;
-                        }
-                        Ok(Err(e)) => tracing::debug!(%peer, error = %e, "TLS handshake failed"),
-                        Err(_) => tracing::debug!(%peer, "TLS handshake timed out"),
-                    }
-                });
-            }
-        });
-        Ok(TlsListener {
-            ready,
-            local,
-            accepting,
-        })
-    }
-}
-
-impl Drop for TlsListener {
-    fn drop(&mut self) {
-        self.accepting.abort();
-    }
-}
-
-impl Listener for TlsListener {
-    type Io = TlsStream<TcpStream>;
-    type Addr = SocketAddr;
-
-    async fn accept(&mut self) -> (Self::Io, Self::Addr) {
-        match self.ready.recv().await {
-            Some(c) => c,
-            // The accepting task only ends when the listener is dropped.
-            None => std::future::pending().await,
-        }
-    }
-
-    fn local_addr(&self) -> std::io::Result<Self::Addr> {
-        Ok(self.local)
-    }
-}
+pub const HANDSHAKE_TIMEOUT: Duration = Duration::from_secs(10);

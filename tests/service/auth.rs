@@ -46,7 +46,10 @@ async fn grpc_needs_the_token_and_health_does_not() {
         assert_eq!(err.code(), Code::Unauthenticated);
     }
     assert!(
-        server.core.list_sessions().is_empty(),
+        server
+            .core
+            .list_sessions(&rowguard::service::Caller::named("default", true))
+            .is_empty(),
         "nothing was created"
     );
     let planners = client
@@ -118,7 +121,12 @@ async fn rest_needs_the_token_and_health_does_not() {
         .await
         .unwrap();
     assert_eq!(response.status(), 401);
-    assert!(server.core.list_sessions().is_empty());
+    assert!(
+        server
+            .core
+            .list_sessions(&rowguard::service::Caller::named("default", true))
+            .is_empty()
+    );
     let response = http
         .post(format!("{base}/v1/sessions"))
         .bearer_auth(TOKEN)

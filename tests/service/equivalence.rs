@@ -24,7 +24,7 @@ fn planner_of(record: &suite::ScenarioRecord) -> PlannerKind {
 fn request(scenario: &Scenario, planner: PlannerKind) -> rowguard::service::CreateSession {
     let mut r = ClosedLoop::session_request(scenario, planner);
     // A generous deadline: a loaded CI machine must not turn a decision into a fallback.
-    r.settings.deadline_ms = Some(60_000.0);
+    r.settings.deadline_ms = Some(1_000.0);
     r
 }
 

@@ -216,7 +216,16 @@ fn bad_grpc_frames() -> Vec<(&'static str, pb::Frame, Code, &'static str)> {
             Code::InvalidArgument,
             "timestamp_s",
         ),
-        ("repeated", frame(1.0), Code::InvalidArgument, "timestamp_s"),
+        (
+            "repeated with other content",
+            {
+                let mut f = frame(1.0);
+                f.ego.as_mut().unwrap().speed += 1.0;
+                f
+            },
+            Code::InvalidArgument,
+            "timestamp_s",
+        ),
         (
             "oversized",
             big,
@@ -488,8 +497,9 @@ fn bad_json_frames() -> Vec<(&'static str, Value, u16, &'static str, &'static st
             "timestamp_s",
         ),
         (
-            "repeated",
-            good(1.0),
+            "repeated with other content",
+            json!({"timestamp_s": 1.0, "ego": {"x": 1.75, "y": -30.0, "speed": 5.0},
+                   "objects": {"objects": []}}),
             400,
             "invalid_argument",
             "timestamp_s",

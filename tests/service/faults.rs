@@ -88,6 +88,7 @@ async fn a_consumer_that_stops_reading_stops_the_stream_not_the_server() {
     const FRAMES: u64 = 6000;
     let server = common::start(CoreConfig {
         frame_rate_hz: 0.0,
+        client_frame_rate_hz: 0.0,
         ..CoreConfig::default()
     })
     .await;

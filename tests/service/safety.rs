@@ -137,7 +137,7 @@ async fn overrides_are_the_suites_through_both_transports() {
         let scenario = chosen.iter().find(|s| s.index == record.scenario).unwrap();
         let kind = record.planner.planner().unwrap();
         let mut request = ClosedLoop::session_request(scenario, kind);
-        request.settings.deadline_ms = Some(60_000.0);
+        request.settings.deadline_ms = Some(1_000.0);
         // In-process: the suite's record.
         let expected: Vec<(RowAction, bool)> = record
             .steps

@@ -25,9 +25,9 @@ async fn sigterm_drains_the_stream_and_exits_cleanly() {
         .create_session(pb::CreateSessionRequest {
             planner: pb::Planner::Pomcp as i32,
             settings: Some(pb::PlannerSettings {
-                simulations: 100_000,
+                simulations: 1_000,
                 max_depth: 20,
-                deadline_ms: 30_000.0,
+                deadline_ms: 1_000.0,
                 ..Default::default()
             }),
             context: Some(pb::IntersectionContext {

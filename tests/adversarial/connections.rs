@@ -1,0 +1,188 @@
+//! Connections that never finish a request: a flood of half-open ones cannot lock real
+//! clients or health out (the oldest half-open one is closed for each newcomer at the
+//! limit), a header or body sent too slowly is cut off, and one connection cannot buffer
+//! more than its share of request bodies.
+
+use super::common;
+use rowguard::pipeline::PlannerKind;
+use rowguard::service::proto as pb;
+use rowguard::service::{ConnectionLimits, ServeConfig};
+use std::time::{Duration, Instant};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::net::TcpStream;
+
+fn limited(limits: ConnectionLimits) -> ServeConfig {
+    ServeConfig {
+        connections: limits,
+        ..ServeConfig::default()
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn half_open_connections_do_not_lock_clients_out() {
+    let _one = super::ONE_AT_A_TIME.lock().await;
+    let server = common::start_with(limited(ConnectionLimits {
+        max_connections: 64,
+        ..ConnectionLimits::default()
+    }))
+    .await;
+    // Ten times the limit on each port, sending nothing (REST: half a header).
+    let mut held = Vec::new();
+    for _ in 0..640 {
+        let mut rest = TcpStream::connect(server.http_addr).await.unwrap();
+        let _ = rest
+            .write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\n")
+            .await;
+        held.push(rest);
+        held.push(TcpStream::connect(server.grpc_addr).await.unwrap());
+    }
+    // A new client on each transport is served, and health answers.
+    let http = reqwest::Client::new();
+    let base = common::rest(&server);
+    let t0 = Instant::now();
+    let health = http.get(format!("{base}/healthz")).send().await.unwrap();
+    assert_eq!(health.status(), 200);
+    eprintln!("health with the ports full: {:?}", t0.elapsed());
+    common::open_rest(&http, &base, PlannerKind::Fsm).await;
+    let mut c = common::grpc(&server).await;
+    let id = common::open(&mut c, PlannerKind::Fsm).await;
+    common::decide(&mut c, &id, common::frame(1.0))
+        .await
+        .unwrap();
+    let metrics = server.core.metrics().render();
+    for transport in ["grpc", "rest"] {
+        let refused = metrics
+            .lines()
+            .find(|l| {
+                l.starts_with(&format!(
+                    "rowguard_connections_refused_total{{transport=\"{transport}\"}}"
+                ))
+            })
+            .and_then(|l| l.rsplit(' ').next())
+            .and_then(|v| v.parse::<f64>().ok())
+            .unwrap_or(0.0);
+        assert!(
+            refused >= 500.0,
+            "{transport}: {refused} refused\n{metrics}"
+        );
+        let open = metrics
+            .lines()
+            .find(|l| {
+                l.starts_with(&format!(
+                    "rowguard_connections{{transport=\"{transport}\"}}"
+                ))
+            })
+            .and_then(|l| l.rsplit(' ').next())
+            .and_then(|v| v.parse::<f64>().ok())
+            .unwrap_or(f64::MAX);
+        assert!(open <= 64.0, "{transport}: {open} open");
+    }
+    drop(held);
+    server.shutdown().await;
+}
+
+/// Reads until the server closes `s` or `within` passes; whether it closed.
+async fn closed_within(s: &mut TcpStream, within: Duration) -> bool {
+    let mut buf = [0u8; 4096];
+    let end = Instant::now() + within;
+    loop {
+        match tokio::time::timeout_at(end.into(), s.read(&mut buf)).await {
+            Ok(Ok(0)) | Ok(Err(_)) => return true,
+            Ok(Ok(_)) => continue,
+            Err(_) => return false,
+        }
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn slow_headers_and_bodies_are_cut_off() {
+    let _one = super::ONE_AT_A_TIME.lock().await;
+    let server = common::start_with(limited(ConnectionLimits {
+        header_timeout_s: 0.5,
+        body_timeout_s: 0.5,
+        ..ConnectionLimits::default()
+    }))
+    .await;
+    // Half a header, then nothing.
+    let mut slow = TcpStream::connect(server.http_addr).await.unwrap();
+    slow.write_all(b"POST /v1/sessions HTTP/1.1\r\nHost: x\r\n")
+        .await
+        .unwrap();
+    assert!(
+        closed_within(&mut slow, Duration::from_secs(5)).await,
+        "REST header"
+    );
+    // A gRPC connection that never sends a request.
+    let mut idle = TcpStream::connect(server.grpc_addr).await.unwrap();
+    assert!(
+        closed_within(&mut idle, Duration::from_secs(5)).await,
+        "gRPC preface"
+    );
+    // A whole header, then a tenth of the body it announces.
+    let mut body = TcpStream::connect(server.http_addr).await.unwrap();
+    body.write_all(
+        b"POST /v1/sessions HTTP/1.1\r\nHost: x\r\ncontent-type: application/json\r\ncontent-length: 1000\r\n\r\n{\"planner\":",
+    )
+    .await
+    .unwrap();
+    let mut answer = Vec::new();
+    let _ = tokio::time::timeout(Duration::from_secs(5), body.read_to_end(&mut answer)).await;
+    let answer = String::from_utf8_lossy(&answer);
+    assert!(answer.starts_with("HTTP/1.1 4"), "{answer}");
+    assert!(answer.contains("body_timeout_s"), "{answer}");
+    // A kept-alive connection idle after its answer is closed too.
+    let mut kept = TcpStream::connect(server.http_addr).await.unwrap();
+    kept.write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n")
+        .await
+        .unwrap();
+    assert!(
+        closed_within(&mut kept, Duration::from_secs(5)).await,
+        "keep-alive"
+    );
+    server.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn one_connection_buffers_at_most_its_limit() {
+    let _one = super::ONE_AT_A_TIME.lock().await;
+    let server = common::start_with(ServeConfig {
+        max_message_bytes: 1 << 20,
+        connections: ConnectionLimits {
+            max_buffered_bytes: 64 * 1024,
+            ..ConnectionLimits::default()
+        },
+        ..ServeConfig::default()
+    })
+    .await;
+    let mut c = common::grpc(&server).await;
+    let id = common::open(&mut c, PlannerKind::Fsm).await;
+    let mut big = common::frame(1.0);
+    big.lidar = vec![pb::LidarBatch {
+        sensor_id: "top".into(),
+        fields: ["x", "y", "z"]
+            .iter()
+            .enumerate()
+            .map(|(k, n)| pb::PointField {
+                name: n.to_string(),
+                offset: 4 * k as u32,
+                datatype: pb::PointFieldType::Float32 as i32,
+            })
+            .collect(),
+        point_step: 12,
+        point_count: 20_000,
+        data: vec![0u8; 240_000],
+    }];
+    let e = common::decide(&mut c, &id, big).await.unwrap_err();
+    assert_eq!(e.code(), tonic::Code::ResourceExhausted, "{e:?}");
+    assert!(
+        e.message().contains("max_buffered_bytes"),
+        "{}",
+        e.message()
+    );
+    // Within the limit, the connection carries on.
+    let d = common::decide(&mut c, &id, common::frame(1.0))
+        .await
+        .unwrap();
+    assert_eq!(d.frame_index, 0);
+    server.shutdown().await;
+}
