@@ -362,6 +362,7 @@ pub async fn start(config: ServeConfig) -> Result<RunningServer, ServerError> {
         stop.clone(),
     );
     let period = Duration::from_secs_f64((config.core.idle_timeout_s / 4.0).clamp(0.05, 30.0));
+    let trim = trim_heap(stop.clone());
     let expiry = expire_idle_sessions(core.clone(), period, stop);
     tracing::info!(%grpc_addr, %http_addr, "rowguard serving");
     Ok(RunningServer {
@@ -370,7 +371,10 @@ pub async fn start(config: ServeConfig) -> Result<RunningServer, ServerError> {
         core,
         shutdown,
         health,
-        tasks: [grpc, http, expiry].into_iter().chain(warm_task).collect(),
+        tasks: [grpc, http, expiry, trim]
+            .into_iter()
+            .chain(warm_task)
+            .collect(),
         drain: Duration::from_secs_f64(config.drain_timeout_s.clamp(0.0, 3600.0)),
     })
 }
@@ -501,6 +505,38 @@ fn guarded_incoming(
     });
     tokio_stream::wrappers::ReceiverStream::new(rx)
 }
+
+/// How often freed heap memory is handed back to the system.
+const TRIM_PERIOD: Duration = Duration::from_secs(10);
+
+/// Hands the heap's free pages back to the system every [`TRIM_PERIOD`] until the server
+/// stops: glibc's allocator keeps what a burst of connections or heavy sessions freed
+/// (measured: RSS stayed 2.1x its idle figure after the attacks of scripts/attack.py),
+/// and a trim costs milliseconds on a blocking thread. Elsewhere it does nothing.
+fn trim_heap(mut stop: watch::Receiver<bool>) -> tokio::task::JoinHandle<()> {
+    tokio::spawn(async move {
+        let mut tick = tokio::time::interval(TRIM_PERIOD);
+        loop {
+            tokio::select! {
+                _ = tick.tick() => {
+                    let _ = tokio::task::spawn_blocking(release_free_memory).await;
+                }
+                () = stopped(&mut stop) => break,
+            }
+        }
+    })
+}
+
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+fn release_free_memory() {
+    // SAFETY: malloc_trim only walks the allocator's own free lists.
+    unsafe {
+        libc::malloc_trim(0);
+    }
+}
+
+#[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+fn release_free_memory() {}
 
 /// Closes idle sessions every `period` until the server stops.
 fn expire_idle_sessions(

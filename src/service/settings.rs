@@ -137,7 +137,7 @@ pub const MAX_SIMULATIONS: u32 = 100_000;
 pub const MAX_DEPTH: u32 = 100;
 /// Most DESPOT scenarios: their root bounds are computed before the first trial and cannot
 /// be interrupted.
-pub const MAX_SCENARIOS: u32 = 1_000;
+pub const MAX_SCENARIOS: u32 = 500;
 /// Longest deadline a session may ask for, milliseconds: a recommendation later than a
 /// second is no use to a driver, and a thread is held that long.
 pub const MAX_DEADLINE_MS: f64 = 1_000.0;
@@ -168,7 +168,8 @@ pub(crate) fn resolve(
     // once a frame is answered at its deadline and the next is not held up. The search
     // stops at the deadline; what cannot be stopped is the belief update (about 10 ms at
     // 20 000 particles) and DESPOT's scenarios and their root bounds (under the 50 ms
-    // deadline at 1 000 scenarios of depth 100; about 90 ms at 2 000, 1 s at 10 000).
+    // deadline at 500 scenarios of depth 100, mostly at 1 000; about 90 ms at 2 000, 1 s at
+    // 10 000).
     check_range("particles", given.particles, 1, MAX_PARTICLES)?;
     check_range("simulations", given.simulations, 1, MAX_SIMULATIONS)?;
     check_range("max_depth", given.max_depth, 1, MAX_DEPTH)?;

@@ -22,13 +22,14 @@ fn limited(limits: ConnectionLimits) -> ServeConfig {
 async fn half_open_connections_do_not_lock_clients_out() {
     let _one = super::ONE_AT_A_TIME.lock().await;
     let server = common::start_with(limited(ConnectionLimits {
-        max_connections: 64,
+        max_connections: 30,
         ..ConnectionLimits::default()
     }))
     .await;
-    // Ten times the limit on each port, sending nothing (REST: half a header).
+    // Ten times the limit on each port, sending nothing (REST: half a header). (The test
+    // process holds both ends: 600 of its own descriptors and at most 60 of the server's.)
     let mut held = Vec::new();
-    for _ in 0..640 {
+    for _ in 0..300 {
         let mut rest = TcpStream::connect(server.http_addr).await.unwrap();
         let _ = rest
             .write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\n")
@@ -75,7 +76,7 @@ async fn half_open_connections_do_not_lock_clients_out() {
             .and_then(|l| l.rsplit(' ').next())
             .and_then(|v| v.parse::<f64>().ok())
             .unwrap_or(f64::MAX);
-        assert!(open <= 64.0, "{transport}: {open} open");
+        assert!(open <= 30.0, "{transport}: {open} open");
     }
     drop(held);
     server.shutdown().await;
