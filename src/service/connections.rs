@@ -35,6 +35,9 @@ pub struct ConnectionLimits {
     /// How long a client may take to send a request body (REST), or a whole unary call
     /// beyond the request timeout (gRPC), seconds.
     pub body_timeout_s: f64,
+    /// How long a connection may stay open with no request in progress (no request body
+    /// being read, no `Drive` stream open), seconds; past it the server closes it.
+    pub idle_timeout_s: f64,
     /// Most HTTP/2 streams open at once on one connection.
     pub max_concurrent_streams: u32,
     /// Most bytes of request bodies one connection may have read and not yet decoded; a
@@ -48,6 +51,7 @@ impl Default for ConnectionLimits {
             max_connections: 1024,
             header_timeout_s: 10.0,
             body_timeout_s: 30.0,
+            idle_timeout_s: 120.0,
             max_concurrent_streams: 128,
             max_buffered_bytes: 32 << 20,
         }
@@ -60,6 +64,7 @@ impl ConnectionLimits {
         for (field, v) in [
             ("header_timeout_s", self.header_timeout_s),
             ("body_timeout_s", self.body_timeout_s),
+            ("idle_timeout_s", self.idle_timeout_s),
         ] {
             if !(v.is_finite() && v > 0.0 && v <= 3600.0) {
                 return Err(format!(
@@ -104,6 +109,30 @@ struct ConnectionState {
     /// Request-body bytes read and not yet released.
     buffered: AtomicUsize,
     max_buffered: usize,
+    /// Request bodies being read (a `Drive` stream's lasts as long as the stream).
+    active: AtomicUsize,
+    /// When the last request body ended, as time since `opened`, milliseconds.
+    idle_since_ms: AtomicU64,
+    opened: std::time::Instant,
+}
+
+impl ConnectionState {
+    fn request_started(&self) {
+        self.active.fetch_add(1, Ordering::Relaxed);
+    }
+
+    fn request_ended(&self) {
+        self.idle_since_ms
+            .store(self.opened.elapsed().as_millis() as u64, Ordering::Relaxed);
+        self.active.fetch_sub(1, Ordering::Relaxed);
+    }
+
+    /// When the connection is due to close for idleness, if no request is in progress.
+    fn idle_deadline(&self, idle: Duration) -> Option<std::time::Instant> {
+        (self.active.load(Ordering::Relaxed) == 0).then(|| {
+            self.opened + Duration::from_millis(self.idle_since_ms.load(Ordering::Relaxed)) + idle
+        })
+    }
 }
 
 /// One open connection, as requests carry it in their extensions.
@@ -123,6 +152,7 @@ pub struct ConnectionGate {
     limit: usize,
     max_buffered: usize,
     header_timeout: Duration,
+    idle_timeout: Duration,
     open: Mutex<Vec<Arc<ConnectionState>>>,
     next_id: AtomicU64,
     gauge: Gauge,
@@ -145,6 +175,7 @@ impl ConnectionGate {
             limit: limit.max(1),
             max_buffered: limits.max_buffered_bytes,
             header_timeout: limits.header_timeout(),
+            idle_timeout: Duration::from_secs_f64(limits.idle_timeout_s),
             open: Mutex::new(Vec::new()),
             next_id: AtomicU64::new(0),
             gauge: metrics.connections.get_or_create(&label).clone(),
@@ -172,6 +203,9 @@ impl ConnectionGate {
             wake: Notify::new(),
             buffered: AtomicUsize::new(0),
             max_buffered: self.max_buffered,
+            active: AtomicUsize::new(0),
+            idle_since_ms: AtomicU64::new(0),
+            opened: std::time::Instant::now(),
         });
         open.push(state.clone());
         self.gauge.set(open.len() as i64);
@@ -183,6 +217,8 @@ impl ConnectionGate {
             gate: self.clone(),
             evicted: Box::pin(async move { wait.wake.notified().await }),
             first_request_by: Some(Box::pin(tokio::time::sleep(self.header_timeout))),
+            idle_timeout: self.idle_timeout,
+            idle_check: Box::pin(tokio::time::sleep(self.idle_timeout)),
         })
     }
 
@@ -201,6 +237,9 @@ pub struct GuardedIo<T> {
     gate: Arc<ConnectionGate>,
     evicted: Pin<Box<dyn Future<Output = ()> + Send>>,
     first_request_by: Option<Pin<Box<tokio::time::Sleep>>>,
+    idle_timeout: Duration,
+    /// Wakes the connection when it may have been idle for the idle timeout.
+    idle_check: Pin<Box<tokio::time::Sleep>>,
 }
 
 impl<T> GuardedIo<T> {
@@ -227,6 +266,24 @@ impl<T> GuardedIo<T> {
                 std::io::ErrorKind::TimedOut,
                 "no request within the header timeout",
             ));
+        }
+        // Idle: no request in progress since the idle timeout. Until then, wake up when it
+        // would be due (or, while requests run, a timeout later to look again).
+        while self.idle_check.as_mut().poll(cx).is_ready() {
+            let now = std::time::Instant::now();
+            match self.connection.0.idle_deadline(self.idle_timeout) {
+                Some(due) if due <= now => {
+                    return Some(std::io::Error::new(
+                        std::io::ErrorKind::TimedOut,
+                        "idle for longer than the idle timeout",
+                    ));
+                }
+                Some(due) => self.idle_check.as_mut().reset(due.into()),
+                None => self
+                    .idle_check
+                    .as_mut()
+                    .reset((now + self.idle_timeout).into()),
+            }
         }
         None
     }
@@ -301,6 +358,7 @@ pub struct BudgetedBody<B> {
 impl<B> BudgetedBody<B> {
     /// `inner`, charged to `connection`, to arrive within `timeout` if given.
     pub fn new(inner: B, connection: Connection, timeout: Option<Duration>) -> Self {
+        connection.0.request_started();
         BudgetedBody {
             inner,
             connection,
@@ -346,10 +404,9 @@ pub fn budget_rest_request(
 
 impl<B> Drop for BudgetedBody<B> {
     fn drop(&mut self) {
-        self.connection
-            .0
-            .buffered
-            .fetch_sub(self.charged, Ordering::Relaxed);
+        let state = &self.connection.0;
+        state.buffered.fetch_sub(self.charged, Ordering::Relaxed);
+        state.request_ended();
     }
 }
 

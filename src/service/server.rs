@@ -309,6 +309,12 @@ pub async fn start(config: ServeConfig) -> Result<RunningServer, ServerError> {
         .check()
         .map_err(|e| ServerError::Core(ServiceError::InvalidArgument(e)))?;
     let per_port = connections_per_port(&config.connections);
+    // A request whose body has been read may still run for the request timeout: no
+    // connection counts as idle before that.
+    let mut limits = config.connections.clone();
+    limits.idle_timeout_s = limits
+        .idle_timeout_s
+        .max(config.core.request_timeout_s + limits.body_timeout_s);
     let auth = BearerAuth::for_clients(config.auth_token.as_deref(), &config.clients)?;
     let clients = config.clients.len() + usize::from(config.auth_token.is_some());
     let core = Arc::new(DecisionService::for_clients(
@@ -335,7 +341,7 @@ pub async fn start(config: ServeConfig) -> Result<RunningServer, ServerError> {
     if auth.enabled() {
         tracing::info!(clients, "bearer-token authentication on");
     }
-    let grpc_gate = ConnectionGate::new("grpc", &config.connections, per_port, core.metrics());
+    let grpc_gate = ConnectionGate::new("grpc", &limits, per_port, core.metrics());
     let grpc = serve_grpc(
         &config,
         core.clone(),
@@ -352,7 +358,7 @@ pub async fn start(config: ServeConfig) -> Result<RunningServer, ServerError> {
         config.connections.body_timeout(),
     );
     let tls = identity.as_ref().map(|i| i.rest_acceptor()).transpose()?;
-    let rest_gate = ConnectionGate::new("rest", &config.connections, per_port, core.metrics());
+    let rest_gate = ConnectionGate::new("rest", &limits, per_port, core.metrics());
     let http = serve_rest(
         http_listener,
         tls,

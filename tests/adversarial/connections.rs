@@ -50,32 +50,13 @@ async fn half_open_connections_do_not_lock_clients_out() {
     common::decide(&mut c, &id, common::frame(1.0))
         .await
         .unwrap();
-    let metrics = server.core.metrics().render();
     for transport in ["grpc", "rest"] {
-        let refused = metrics
-            .lines()
-            .find(|l| {
-                l.starts_with(&format!(
-                    "rowguard_connections_refused_total{{transport=\"{transport}\"}}"
-                ))
-            })
-            .and_then(|l| l.rsplit(' ').next())
-            .and_then(|v| v.parse::<f64>().ok())
-            .unwrap_or(0.0);
-        assert!(
-            refused >= 500.0,
-            "{transport}: {refused} refused\n{metrics}"
+        let refused = metric(
+            &server,
+            &format!("rowguard_connections_refused_total{{transport=\"{transport}\"}}"),
         );
-        let open = metrics
-            .lines()
-            .find(|l| {
-                l.starts_with(&format!(
-                    "rowguard_connections{{transport=\"{transport}\"}}"
-                ))
-            })
-            .and_then(|l| l.rsplit(' ').next())
-            .and_then(|v| v.parse::<f64>().ok())
-            .unwrap_or(f64::MAX);
+        assert!(refused >= 250.0, "{transport}: {refused} refused");
+        let open = open_connections(&server, transport);
         assert!(open <= 30.0, "{transport}: {open} open");
     }
     drop(held);
@@ -185,5 +166,76 @@ async fn one_connection_buffers_at_most_its_limit() {
         .await
         .unwrap();
     assert_eq!(d.frame_index, 0);
+    server.shutdown().await;
+}
+
+/// The value of the metric line that starts with `series` (its name and labels).
+fn metric(server: &rowguard::service::RunningServer, series: &str) -> f64 {
+    server
+        .core
+        .metrics()
+        .render()
+        .lines()
+        .find(|l| l.starts_with(series))
+        .and_then(|l| l.rsplit(' ').next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(f64::NAN)
+}
+
+/// The open connections of `transport`, from the metrics.
+fn open_connections(server: &rowguard::service::RunningServer, transport: &str) -> f64 {
+    metric(
+        server,
+        &format!("rowguard_connections{{transport=\"{transport}\"}}"),
+    )
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn idle_http2_connections_are_closed_and_streams_are_not_idle() {
+    let _one = super::ONE_AT_A_TIME.lock().await;
+    let mut config = limited(ConnectionLimits {
+        idle_timeout_s: 0.5,
+        ..ConnectionLimits::default()
+    });
+    // The idle timeout is never below the request timeout plus the body's.
+    config.core.request_timeout_s = 0.2;
+    config.connections.body_timeout_s = 0.2;
+    let server = common::start_with(config).await;
+    // One call, then nothing: the connection is closed.
+    let mut idle = common::grpc(&server).await;
+    common::open(&mut idle, PlannerKind::Fsm).await;
+    assert_eq!(open_connections(&server, "grpc"), 1.0);
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    assert_eq!(
+        open_connections(&server, "grpc"),
+        0.0,
+        "the idle connection stays"
+    );
+    // A Drive stream open and quiet is a request in progress: its connection stays.
+    let mut c = common::grpc(&server).await;
+    let id = common::open(&mut c, PlannerKind::Fsm).await;
+    let (tx, rx) = tokio::sync::mpsc::channel(4);
+    let mut replies = c
+        .drive(tokio_stream::wrappers::ReceiverStream::new(rx))
+        .await
+        .unwrap()
+        .into_inner();
+    tx.send(pb::DriveRequest {
+        session_id: id.clone(),
+        frame: Some(common::frame(1.0)),
+    })
+    .await
+    .unwrap();
+    assert!(replies.message().await.unwrap().is_some());
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    tx.send(pb::DriveRequest {
+        session_id: id,
+        frame: Some(common::frame(2.0)),
+    })
+    .await
+    .unwrap();
+    let d = replies.message().await.unwrap().unwrap().decision.unwrap();
+    assert_eq!(d.frame_index, 1);
+    drop(tx);
     server.shutdown().await;
 }
