@@ -41,8 +41,11 @@ pub struct ConnectionLimits {
     /// Most HTTP/2 streams open at once on one connection.
     pub max_concurrent_streams: u32,
     /// Most bytes of request bodies one connection may have read and not yet decoded; a
-    /// body that would pass it fails with RESOURCE_EXHAUSTED / 413.
+    /// body that would pass it fails with RESOURCE_EXHAUSTED.
     pub max_buffered_bytes: usize,
+    /// Most bytes of request bodies all connections of both ports together may have read
+    /// and not yet decoded.
+    pub max_buffered_bytes_total: usize,
 }
 
 impl Default for ConnectionLimits {
@@ -54,6 +57,7 @@ impl Default for ConnectionLimits {
             idle_timeout_s: 120.0,
             max_concurrent_streams: 128,
             max_buffered_bytes: 32 << 20,
+            max_buffered_bytes_total: 256 << 20,
         }
     }
 }
@@ -77,11 +81,13 @@ impl ConnectionLimits {
                 "connections.max_connections and max_concurrent_streams must be at least 1".into(),
             );
         }
-        if self.max_buffered_bytes < 1024 {
-            return Err(format!(
-                "connections.max_buffered_bytes: {} is below 1024",
-                self.max_buffered_bytes
-            ));
+        for (field, v) in [
+            ("max_buffered_bytes", self.max_buffered_bytes),
+            ("max_buffered_bytes_total", self.max_buffered_bytes_total),
+        ] {
+            if v < 1024 {
+                return Err(format!("connections.{field}: {v} is below 1024"));
+            }
         }
         Ok(())
     }
@@ -109,6 +115,8 @@ struct ConnectionState {
     /// Request-body bytes read and not yet released.
     buffered: AtomicUsize,
     max_buffered: usize,
+    /// What every connection of the server has buffered together.
+    all: Arc<BufferBudget>,
     /// Request bodies being read (a `Drive` stream's lasts as long as the stream).
     active: AtomicUsize,
     /// When the last request body ended, as time since `opened`, milliseconds.
@@ -147,10 +155,38 @@ impl Connection {
     }
 }
 
+/// Request-body bytes buffered over every connection of the server, and their limit.
+#[derive(Debug)]
+pub struct BufferBudget {
+    used: AtomicUsize,
+    limit: usize,
+}
+
+impl BufferBudget {
+    /// A budget of `limits.max_buffered_bytes_total`, shared by both ports' gates.
+    pub fn new(limits: &ConnectionLimits) -> Arc<Self> {
+        Arc::new(BufferBudget {
+            used: AtomicUsize::new(0),
+            limit: limits.max_buffered_bytes_total,
+        })
+    }
+
+    /// Takes `n` bytes if they fit under `limit`.
+    fn take(used: &AtomicUsize, limit: usize, n: usize) -> bool {
+        let before = used.fetch_add(n, Ordering::Relaxed);
+        if before + n > limit {
+            used.fetch_sub(n, Ordering::Relaxed);
+            return false;
+        }
+        true
+    }
+}
+
 /// The connections of one port: admits, evicts and counts them.
 pub struct ConnectionGate {
     limit: usize,
     max_buffered: usize,
+    all: Arc<BufferBudget>,
     header_timeout: Duration,
     idle_timeout: Duration,
     open: Mutex<Vec<Arc<ConnectionState>>>,
@@ -161,11 +197,12 @@ pub struct ConnectionGate {
 
 impl ConnectionGate {
     /// The gate of a port of `transport` (`grpc`, `rest`) under `limits`, at most `limit`
-    /// connections.
+    /// connections, their buffers drawing on `all` too.
     pub fn new(
         transport: &str,
         limits: &ConnectionLimits,
         limit: usize,
+        all: Arc<BufferBudget>,
         metrics: &ServiceMetrics,
     ) -> Arc<Self> {
         let label = TransportLabels {
@@ -174,6 +211,7 @@ impl ConnectionGate {
         Arc::new(ConnectionGate {
             limit: limit.max(1),
             max_buffered: limits.max_buffered_bytes,
+            all,
             header_timeout: limits.header_timeout(),
             idle_timeout: Duration::from_secs_f64(limits.idle_timeout_s),
             open: Mutex::new(Vec::new()),
@@ -203,6 +241,7 @@ impl ConnectionGate {
             wake: Notify::new(),
             buffered: AtomicUsize::new(0),
             max_buffered: self.max_buffered,
+            all: self.all.clone(),
             active: AtomicUsize::new(0),
             idle_since_ms: AtomicU64::new(0),
             opened: std::time::Instant::now(),
@@ -406,6 +445,7 @@ impl<B> Drop for BudgetedBody<B> {
     fn drop(&mut self) {
         let state = &self.connection.0;
         state.buffered.fetch_sub(self.charged, Ordering::Relaxed);
+        state.all.used.fetch_sub(self.charged, Ordering::Relaxed);
         state.request_ended();
     }
 }
@@ -440,14 +480,23 @@ where
         if let Some(data) = frame.data_ref() {
             let n = data.len();
             let state = &self.connection.0;
-            let before = state.buffered.fetch_add(n, Ordering::Relaxed);
-            if before + n > state.max_buffered {
+            let refused = if !BufferBudget::take(&state.buffered, state.max_buffered, n) {
+                Some(("this connection", state.max_buffered, "max_buffered_bytes"))
+            } else if !BufferBudget::take(&state.all.used, state.all.limit, n) {
                 state.buffered.fetch_sub(n, Ordering::Relaxed);
+                Some((
+                    "all connections",
+                    state.all.limit,
+                    "max_buffered_bytes_total",
+                ))
+            } else {
+                None
+            };
+            if let Some((whose, limit, setting)) = refused {
                 // A status, so that tonic answers it as it is.
                 let status = tonic::Status::resource_exhausted(format!(
-                    "request bodies buffered on this connection would exceed its limit of {} \
-                     bytes (connections.max_buffered_bytes)",
-                    state.max_buffered
+                    "request bodies buffered on {whose} would exceed the limit of {limit} \
+                     bytes (connections.{setting})"
                 ));
                 return Poll::Ready(Some(Err(Box::new(status))));
             }
@@ -470,10 +519,12 @@ mod tests {
     use super::*;
 
     fn gate(limit: usize) -> Arc<ConnectionGate> {
+        let limits = ConnectionLimits::default();
         ConnectionGate::new(
             "test",
-            &ConnectionLimits::default(),
+            &limits,
             limit,
+            BufferBudget::new(&limits),
             &ServiceMetrics::default(),
         )
     }

@@ -3,7 +3,7 @@
 
 use super::auth::BearerAuth;
 use super::clients::ClientToken;
-use super::connections::{ConnectionGate, ConnectionLimits};
+use super::connections::{BufferBudget, ConnectionGate, ConnectionLimits};
 use super::core::DecisionService;
 use super::error::ServiceError;
 use super::grpc::GrpcService;
@@ -341,7 +341,8 @@ pub async fn start(config: ServeConfig) -> Result<RunningServer, ServerError> {
     if auth.enabled() {
         tracing::info!(clients, "bearer-token authentication on");
     }
-    let grpc_gate = ConnectionGate::new("grpc", &limits, per_port, core.metrics());
+    let buffers = BufferBudget::new(&limits);
+    let grpc_gate = ConnectionGate::new("grpc", &limits, per_port, buffers.clone(), core.metrics());
     let grpc = serve_grpc(
         &config,
         core.clone(),
@@ -358,7 +359,7 @@ pub async fn start(config: ServeConfig) -> Result<RunningServer, ServerError> {
         config.connections.body_timeout(),
     );
     let tls = identity.as_ref().map(|i| i.rest_acceptor()).transpose()?;
-    let rest_gate = ConnectionGate::new("rest", &limits, per_port, core.metrics());
+    let rest_gate = ConnectionGate::new("rest", &limits, per_port, buffers.clone(), core.metrics());
     let http = serve_rest(
         http_listener,
         tls,

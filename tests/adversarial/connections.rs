@@ -138,22 +138,7 @@ async fn one_connection_buffers_at_most_its_limit() {
     .await;
     let mut c = common::grpc(&server).await;
     let id = common::open(&mut c, PlannerKind::Fsm).await;
-    let mut big = common::frame(1.0);
-    big.lidar = vec![pb::LidarBatch {
-        sensor_id: "top".into(),
-        fields: ["x", "y", "z"]
-            .iter()
-            .enumerate()
-            .map(|(k, n)| pb::PointField {
-                name: n.to_string(),
-                offset: 4 * k as u32,
-                datatype: pb::PointFieldType::Float32 as i32,
-            })
-            .collect(),
-        point_step: 12,
-        point_count: 20_000,
-        data: vec![0u8; 240_000],
-    }];
+    let big = lidar_frame(20_000);
     let e = common::decide(&mut c, &id, big).await.unwrap_err();
     assert_eq!(e.code(), tonic::Code::ResourceExhausted, "{e:?}");
     assert!(
@@ -237,5 +222,53 @@ async fn idle_http2_connections_are_closed_and_streams_are_not_idle() {
     let d = replies.message().await.unwrap().unwrap().decision.unwrap();
     assert_eq!(d.frame_index, 1);
     drop(tx);
+    server.shutdown().await;
+}
+
+/// A frame carrying `points` lidar points (12 bytes each), all at the origin.
+fn lidar_frame(points: u32) -> pb::Frame {
+    let mut f = common::frame(1.0);
+    f.lidar = vec![pb::LidarBatch {
+        sensor_id: "top".into(),
+        fields: ["x", "y", "z"]
+            .iter()
+            .enumerate()
+            .map(|(k, n)| pb::PointField {
+                name: n.to_string(),
+                offset: 4 * k as u32,
+                datatype: pb::PointFieldType::Float32 as i32,
+            })
+            .collect(),
+        point_step: 12,
+        point_count: points,
+        data: vec![0u8; 12 * points as usize],
+    }];
+    f
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn all_connections_together_buffer_at_most_their_limit() {
+    let _one = super::ONE_AT_A_TIME.lock().await;
+    let server = common::start_with(ServeConfig {
+        max_message_bytes: 1 << 20,
+        connections: ConnectionLimits {
+            max_buffered_bytes: 1 << 20,
+            max_buffered_bytes_total: 512 * 1024,
+            ..ConnectionLimits::default()
+        },
+        ..ServeConfig::default()
+    })
+    .await;
+    let mut c = common::grpc(&server).await;
+    let id = common::open(&mut c, PlannerKind::Fsm).await;
+    let e = common::decide(&mut c, &id, lidar_frame(60_000))
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), tonic::Code::ResourceExhausted, "{e:?}");
+    assert!(
+        e.message().contains("connections.max_buffered_bytes_total"),
+        "{}",
+        e.message()
+    );
     server.shutdown().await;
 }

@@ -12,6 +12,7 @@ mod common;
 mod clients;
 mod connections;
 mod cpu;
+mod memory;
 mod messages;
 mod retries;
 
