@@ -58,7 +58,7 @@ async fn the_load_client_scores_as_the_suite_does() {
             rate: None,
             repeat: 1,
             duration: None,
-            deadline_ms: Some(60_000.0),
+            deadline_ms: Some(1_000.0),
             progress: false,
             auth_token: None,
             tls_ca: None,

@@ -37,7 +37,7 @@ async fn the_load_client_speaks_tls_and_sends_the_token() {
         rate: None,
         repeat: 1,
         duration: None,
-        deadline_ms: Some(60_000.0),
+        deadline_ms: Some(1_000.0),
         progress: false,
         auth_token: token.map(str::to_string),
         tls_ca: Some(ca.clone()),
