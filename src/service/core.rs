@@ -506,7 +506,12 @@ impl DecisionService {
         let cache = self.cache.clone();
         let (kind, seed) = (request.planner, settings.seed);
         let (tx, rx) = oneshot::channel();
-        self.pool.submit(&caller.client, move || {
+        // Building a session can take a second (QMDP solves a new context): builds queue
+        // apart from the client's frames and never hold every thread, so that its open
+        // sessions keep meeting their deadlines meanwhile.
+        let builds: Arc<str> = format!("{}/session-builds", caller.client).into();
+        let share = self.pool.threads().saturating_sub(1).max(1);
+        self.pool.submit_within(&builds, share, move || {
             // The built-in junction's paths are shared; another junction's are built here,
             // on the pool (a few milliseconds).
             let conflicts = if layout.is_builtin() {

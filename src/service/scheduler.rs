@@ -9,10 +9,11 @@ use std::thread::JoinHandle;
 type Job = Box<dyn FnOnce() + Send + 'static>;
 
 /// Work queued and running for one client.
-#[derive(Default)]
 struct ClientQueue {
     jobs: VecDeque<Job>,
     running: usize,
+    /// Most of its jobs running at once.
+    share: usize,
 }
 
 #[derive(Default)]
@@ -26,12 +27,12 @@ struct Queues {
 
 impl Queues {
     /// The next job a thread may take: from the first client in the ring with work and
-    /// below `share` running jobs; that client goes to the back of the ring.
-    fn next(&mut self, share: usize) -> Option<(Arc<str>, Job)> {
+    /// below its share of running jobs; that client goes to the back of the ring.
+    fn next(&mut self) -> Option<(Arc<str>, Job)> {
         let at = self.ring.iter().position(|c| {
             self.clients
                 .get(c)
-                .is_some_and(|q| !q.jobs.is_empty() && q.running < share)
+                .is_some_and(|q| !q.jobs.is_empty() && q.running < q.share)
         })?;
         let client = self.ring.remove(at)?;
         let queue = self.clients.get_mut(&client)?;
@@ -103,11 +104,27 @@ impl FairScheduler {
 
     /// Queues `job` behind `client`'s earlier jobs.
     pub fn submit(&self, client: &Arc<str>, job: impl FnOnce() + Send + 'static) {
+        self.submit_within(client, self.shared.share, job);
+    }
+
+    /// Queues `job` behind `client`'s earlier jobs, `client` running at most `share` at
+    /// once (and never more than the pool's share).
+    pub fn submit_within(
+        &self,
+        client: &Arc<str>,
+        share: usize,
+        job: impl FnOnce() + Send + 'static,
+    ) {
+        let share = share.clamp(1, self.shared.share);
         let mut q = self.shared.lock();
         if q.stopping {
             return;
         }
-        let queue = q.clients.entry(client.clone()).or_default();
+        let queue = q.clients.entry(client.clone()).or_insert(ClientQueue {
+            jobs: VecDeque::new(),
+            running: 0,
+            share,
+        });
         let was_idle = queue.jobs.is_empty() && queue.running == 0;
         queue.jobs.push_back(Box::new(job));
         if was_idle {
@@ -122,6 +139,11 @@ impl FairScheduler {
     #[cfg(test)]
     fn queued(&self) -> usize {
         self.shared.lock().queued
+    }
+
+    /// Threads in the pool.
+    pub fn threads(&self) -> usize {
+        self.threads.len()
     }
 }
 
@@ -155,7 +177,7 @@ fn work(shared: &Shared) {
         if q.stopping {
             return;
         }
-        let Some((client, job)) = q.next(shared.share) else {
+        let Some((client, job)) = q.next() else {
             q = shared.wake.wait(q).unwrap_or_else(|e| e.into_inner());
             continue;
         };
@@ -225,6 +247,28 @@ mod tests {
         finished.recv_timeout(Duration::from_secs(5)).unwrap();
         // a was first in the ring (its holding job), b joined behind it; they alternate.
         assert_eq!(*order.lock().unwrap(), ["a0", "b0", "a1", "b1", "a2", "b2"]);
+    }
+
+    #[test]
+    fn a_queue_with_a_smaller_share_leaves_a_thread_free() {
+        let pool = FairScheduler::new(2, 2).unwrap();
+        let builds: Arc<str> = "c/builds".into();
+        let frames: Arc<str> = "c".into();
+        let (release, gate) = mpsc::channel::<()>();
+        let gate = Arc::new(Mutex::new(gate));
+        for _ in 0..4 {
+            let gate = gate.clone();
+            pool.submit_within(&builds, 1, move || {
+                let _ = gate.lock().unwrap().recv_timeout(Duration::from_secs(10));
+            });
+        }
+        let (done, answered) = mpsc::channel();
+        pool.submit(&frames, move || done.send(()).unwrap());
+        assert!(answered.recv_timeout(Duration::from_secs(5)).is_ok());
+        assert_eq!(pool.queued(), 3);
+        for _ in 0..4 {
+            release.send(()).unwrap();
+        }
     }
 
     #[test]

@@ -42,8 +42,13 @@ async fn the_load_client_scores_as_the_suite_does() {
         core: CoreConfig::default(),
         ..ServeConfig::default()
     };
-    serve.core.warm_up = false;
+    // Warmed up, as a deployed server is before it reports ready: the comparison is of
+    // decisions, and a cold server's first QMDP sessions wait seconds for their solve.
+    serve.core.warm_up = true;
     let server = service::start(serve).await.unwrap();
+    while !server.core.is_warm() {
+        tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+    }
     for (transport, target) in [
         (Transport::Grpc, format!("http://{}", server.grpc_addr)),
         (Transport::Rest, format!("http://{}", server.http_addr)),
