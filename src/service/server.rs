@@ -151,7 +151,7 @@ fn serve_rest(
     app: axum::Router,
     gate: Arc<ConnectionGate>,
     limits: &ConnectionLimits,
-    mut stop: watch::Receiver<bool>,
+    stop: watch::Receiver<bool>,
 ) -> JoinHandle<()> {
     use hyper_util::rt::{TokioExecutor, TokioIo, TokioTimer};
     let mut builder = hyper_util::server::conn::auto::Builder::new(TokioExecutor::new());
@@ -165,25 +165,10 @@ fn serve_rest(
         .max_concurrent_streams(limits.max_concurrent_streams)
         .keep_alive_interval(Some(Duration::from_secs(20)))
         .keep_alive_timeout(Duration::from_secs(10));
+    let mut incoming = guarded_incoming(listener, gate, stop);
     tokio::spawn(async move {
         let graceful = hyper_util::server::graceful::GracefulShutdown::new();
-        loop {
-            let (tcp, _peer) = tokio::select! {
-                accepted = listener.accept() => match accepted {
-                    Ok(c) => c,
-                    Err(e) => {
-                        // Out of descriptors and the like: wait, as axum's own loop does.
-                        tracing::warn!(error = %e, "accept failed");
-                        tokio::time::sleep(Duration::from_millis(50)).await;
-                        continue;
-                    }
-                },
-                () = stopped(&mut stop) => break,
-            };
-            let _ = tcp.set_nodelay(true);
-            let Some(io) = gate.admit(tcp) else {
-                continue;
-            };
+        while let Some(Ok(io)) = tokio_stream::StreamExt::next(&mut incoming).await {
             let connection = io.connection();
             let service =
                 hyper_util::service::TowerToHyperService::new(tower::ServiceExt::map_request(
@@ -221,7 +206,6 @@ fn serve_rest(
                 }
             }
         }
-        drop(listener);
         graceful.shutdown().await;
     })
 }
@@ -480,7 +464,8 @@ fn serve_grpc(
     }))
 }
 
-/// The gRPC port's connections, each let in through `gate`, until the server stops.
+/// A port's connections, each let in through `gate`, until the server stops (the one
+/// accept loop of both ports).
 fn guarded_incoming(
     listener: TcpListener,
     gate: Arc<ConnectionGate>,

@@ -2,6 +2,7 @@
 //! attempt is NOT_FOUND / 404 (ids leak nothing), and an operator token lists them all.
 
 use super::common;
+use super::signed;
 use rowguard::pipeline::PlannerKind;
 use rowguard::service::grpc::create_session_to;
 use rowguard::service::proto as pb;
@@ -13,15 +14,6 @@ use tonic::transport::Channel;
 const OWNER: &str = "owner-token-aaaaaaaaaaaa";
 const STRANGER: &str = "stranger-token-bbbbbbbbb";
 const OPERATOR: &str = "operator-token-ccccccccc";
-
-fn signed<T>(message: T, token: &str) -> tonic::Request<T> {
-    let mut r = tonic::Request::new(message);
-    r.metadata_mut().insert(
-        "authorization",
-        format!("Bearer {token}").parse().expect("ascii"),
-    );
-    r
-}
 
 async fn grpc_session(c: &mut DecisionServiceClient<Channel>, token: &str) -> String {
     c.create_session(signed(
@@ -52,19 +44,8 @@ async fn no_client_reaches_another_clients_session() {
     let grpc_id = grpc_session(&mut c, OWNER).await;
     let http = reqwest::Client::new();
     let base = common::rest(&server);
-    let rest_id: String = http
-        .post(format!("{base}/v1/sessions"))
-        .bearer_auth(OWNER)
-        .json(&common::create(PlannerKind::Fsm))
-        .send()
-        .await
-        .unwrap()
-        .json::<serde_json::Value>()
-        .await
-        .unwrap()["session_id"]
-        .as_str()
-        .unwrap()
-        .to_string();
+    let rest_id =
+        common::open_rest_as(&http, &base, Some(OWNER), &common::create(PlannerKind::Fsm)).await;
     let mut successes = 0;
     for id in [&grpc_id, &rest_id] {
         for token in [STRANGER, OPERATOR] {

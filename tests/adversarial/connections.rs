@@ -228,21 +228,7 @@ async fn idle_http2_connections_are_closed_and_streams_are_not_idle() {
 /// A frame carrying `points` lidar points (12 bytes each), all at the origin.
 fn lidar_frame(points: u32) -> pb::Frame {
     let mut f = common::frame(1.0);
-    f.lidar = vec![pb::LidarBatch {
-        sensor_id: "top".into(),
-        fields: ["x", "y", "z"]
-            .iter()
-            .enumerate()
-            .map(|(k, n)| pb::PointField {
-                name: n.to_string(),
-                offset: 4 * k as u32,
-                datatype: pb::PointFieldType::Float32 as i32,
-            })
-            .collect(),
-        point_step: 12,
-        point_count: points,
-        data: vec![0u8; 12 * points as usize],
-    }];
+    f.lidar = vec![common::lidar_batch(points, vec![0u8; 12 * points as usize])];
     f
 }
 

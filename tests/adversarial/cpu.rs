@@ -3,6 +3,7 @@
 //! deadline it meets alone, and health and session reads answer at once meanwhile.
 
 use super::common;
+use super::signed;
 use rowguard::pipeline::PlannerKind;
 use rowguard::service::grpc::create_session_to;
 use rowguard::service::proto as pb;
@@ -13,15 +14,6 @@ use tonic::transport::Channel;
 
 const ATTACKER: &str = "attacker-token-aaaaaaaaa";
 const VICTIM: &str = "victim-token-bbbbbbbbbbbb";
-
-fn signed<T>(message: T, token: &str) -> tonic::Request<T> {
-    let mut r = tonic::Request::new(message);
-    r.metadata_mut().insert(
-        "authorization",
-        format!("Bearer {token}").parse().expect("ascii"),
-    );
-    r
-}
 
 async fn open(
     c: &mut DecisionServiceClient<Channel>,

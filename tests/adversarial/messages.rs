@@ -6,8 +6,8 @@
 use super::common;
 use prost::Message;
 use rowguard::pipeline::PlannerKind;
+use rowguard::service::ServeConfig;
 use rowguard::service::proto as pb;
-use rowguard::service::{ServeConfig, SessionSettings};
 
 /// A raw gRPC call to `Decide` with `body` as its HTTP/2 DATA (the 5-byte prefix
 /// included): the grpc-status and grpc-message of the answer.
@@ -91,8 +91,6 @@ async fn non_finite_lidar_points_are_dropped_and_counted() {
     let _one = super::ONE_AT_A_TIME.lock().await;
     let server = common::start(Default::default()).await;
     let mut c = common::grpc(&server).await;
-    let mut create = common::create(PlannerKind::Fsm);
-    create.settings = SessionSettings::default();
     let id = common::open(&mut c, PlannerKind::Fsm).await;
     let mut data = Vec::new();
     for p in [
@@ -107,21 +105,7 @@ async fn non_finite_lidar_points_are_dropped_and_counted() {
     }
     let mut f = common::frame(1.0);
     f.objects = None;
-    f.lidar = vec![pb::LidarBatch {
-        sensor_id: "top".into(),
-        fields: ["x", "y", "z"]
-            .iter()
-            .enumerate()
-            .map(|(k, n)| pb::PointField {
-                name: n.to_string(),
-                offset: 4 * k as u32,
-                datatype: pb::PointFieldType::Float32 as i32,
-            })
-            .collect(),
-        point_step: 12,
-        point_count: 4,
-        data,
-    }];
+    f.lidar = vec![common::lidar_batch(4, data)];
     let d = common::decide(&mut c, &id, f)
         .await
         .expect("the frame is taken");

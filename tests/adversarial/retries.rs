@@ -72,18 +72,7 @@ async fn a_frame_retried_after_a_timeout_gets_its_answer() {
     // REST: the client gives up on its own; its retry is answered too.
     let http = reqwest::Client::new();
     let base = common::rest(&server);
-    let rid: String = http
-        .post(format!("{base}/v1/sessions"))
-        .json(&slow_session())
-        .send()
-        .await
-        .unwrap()
-        .json::<serde_json::Value>()
-        .await
-        .unwrap()["session_id"]
-        .as_str()
-        .unwrap()
-        .to_string();
+    let rid = common::open_rest_as(&http, &base, None, &slow_session()).await;
     let frame = serde_json::json!({"timestamp_s": 1.0,
         "ego": {"x": 1.75, "y": -28.0, "speed": 4.0}, "objects": {"objects": []}});
     let url = format!("{base}/v1/sessions/{rid}/frames");

@@ -153,19 +153,45 @@ pub async fn get_json(http: &reqwest::Client, url: String) -> serde_json::Value 
 
 /// Opens a session over REST at `base` and returns its id.
 pub async fn open_rest(http: &reqwest::Client, base: &str, planner: PlannerKind) -> String {
-    let info: serde_json::Value = http
-        .post(format!("{base}/v1/sessions"))
-        .json(&create(planner))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    open_rest_as(http, base, None, &create(planner)).await
+}
+
+/// Opens the session `request` describes over REST at `base`, with `token` if given, and
+/// returns its id.
+pub async fn open_rest_as(
+    http: &reqwest::Client,
+    base: &str,
+    token: Option<&str>,
+    request: &CreateSession,
+) -> String {
+    let mut post = http.post(format!("{base}/v1/sessions")).json(request);
+    if let Some(t) = token {
+        post = post.bearer_auth(t);
+    }
+    let info: serde_json::Value = post.send().await.unwrap().json().await.unwrap();
     info["session_id"]
         .as_str()
         .expect("a session id")
         .to_string()
+}
+
+/// A lidar batch of `points` points of x, y, z (12 bytes each) carrying `data`.
+pub fn lidar_batch(points: u32, data: Vec<u8>) -> pb::LidarBatch {
+    pb::LidarBatch {
+        sensor_id: "top".into(),
+        fields: ["x", "y", "z"]
+            .iter()
+            .enumerate()
+            .map(|(k, n)| pb::PointField {
+                name: n.to_string(),
+                offset: 4 * k as u32,
+                datatype: pb::PointFieldType::Float32 as i32,
+            })
+            .collect(),
+        point_step: 12,
+        point_count: points,
+        data,
+    }
 }
 
 /// A `rowguard serve` process started by a test.

@@ -10,21 +10,7 @@ use serde_json::{Value, json};
 use tonic::Code;
 
 fn lidar(points: u32, bytes: usize) -> pb::LidarBatch {
-    pb::LidarBatch {
-        sensor_id: "top".into(),
-        fields: ["x", "y", "z"]
-            .iter()
-            .enumerate()
-            .map(|(k, n)| pb::PointField {
-                name: n.to_string(),
-                offset: 4 * k as u32,
-                datatype: pb::PointFieldType::Float32 as i32,
-            })
-            .collect(),
-        point_step: 12,
-        point_count: points,
-        data: vec![0u8; bytes],
-    }
+    common::lidar_batch(points, vec![0u8; bytes])
 }
 
 /// A camera of `width` pixels with one box from `x_min` to `x_max`.
