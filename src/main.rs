@@ -384,8 +384,8 @@ fn run_serve(args: ServeArgs) -> Result<ExitCode> {
         .context("starting the Tokio runtime")?;
     runtime.block_on(async move {
         let telemetry = service::init_telemetry(config.log_format)?;
-        if telemetry.exporting() {
-            tracing::info!("exporting traces over OTLP");
+        if !telemetry.sinks().is_empty() {
+            tracing::info!(sinks = ?telemetry.sinks(), "exporting traces");
         }
         let server = service::start(config).await?;
         service::termination().await;

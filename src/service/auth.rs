@@ -87,6 +87,17 @@ impl BearerAuth {
         })
     }
 
+    /// The names of the clients that can call: the configured ones, or `anonymous`.
+    pub fn client_names(&self) -> Vec<String> {
+        if self.tokens.is_empty() {
+            return vec![super::clients::ANONYMOUS.to_string()];
+        }
+        self.tokens
+            .iter()
+            .map(|(_, c)| c.client.to_string())
+            .collect()
+    }
+
     /// Whether a token is required.
     pub fn enabled(&self) -> bool {
         !self.tokens.is_empty()
@@ -122,7 +133,10 @@ impl tonic::service::Interceptor for BearerAuth {
                 req.extensions_mut().insert(caller);
                 Ok(req)
             }
-            None => Err(tonic::Status::unauthenticated(REFUSAL)),
+            None => {
+                tracing::debug!(transport = "grpc", "request refused: {REFUSAL}");
+                Err(tonic::Status::unauthenticated(REFUSAL))
+            }
         }
     }
 }
@@ -143,6 +157,7 @@ pub async fn require_bearer(
         req.extensions_mut().insert(caller);
         return next.run(req).await;
     }
+    tracing::debug!(transport = "rest", "request refused: {REFUSAL}");
     let body = serde_json::json!({"error": {"code": "unauthenticated", "message": REFUSAL}});
     let mut response = (StatusCode::UNAUTHORIZED, axum::Json(body)).into_response();
     response

@@ -13,6 +13,7 @@ use super::limits::FrameRateLimit;
 use super::metrics::{ClientLabels, DecisionLabels, PlannerLabels, ServiceMetrics};
 use super::scheduler::FairScheduler;
 use super::settings::{self, CoreConfig};
+use super::telemetry::trace_id;
 use crate::intersection::{Approach, ConflictTable, Control, Layout, MapFrame, Route};
 use crate::pipeline::{Fallback, PlannerKind, QmdpCache, SessionDefaults, SessionPipeline};
 use crate::planners::Interrupt;
@@ -453,7 +454,33 @@ impl DecisionService {
         caller: &Caller,
         request: CreateSession,
     ) -> Result<SessionInfo, ServiceError> {
-        self.bounded(self.open_session(caller, request)).await
+        let span = tracing::info_span!("create_session", client = %caller.client);
+        let planner = request.planner.name();
+        let result = self
+            .bounded(self.open_session(caller, request))
+            .instrument(span.clone())
+            .await;
+        let trace_id = trace_id(&span);
+        match &result {
+            Ok(s) => tracing::info!(
+                parent: &span,
+                session_id = %s.session_id,
+                client = %caller.client,
+                planner,
+                %trace_id,
+                "session opened"
+            ),
+            Err(e) => tracing::debug!(
+                parent: &span,
+                client = %caller.client,
+                planner,
+                %trace_id,
+                code = e.code(),
+                error = %e,
+                "session refused"
+            ),
+        }
+        result
     }
 
     /// Runs `request` within the request timeout. A request cut off is dropped where it
@@ -566,7 +593,6 @@ impl DecisionService {
             self.metrics.sessions.set(sessions.len() as i64);
         }
         self.metrics.sessions_created.inc();
-        tracing::info!(session_id = %id, client = %caller.client, planner = request.planner.name(), "session created");
         Ok(self.describe(&session))
     }
 
@@ -617,11 +643,18 @@ impl DecisionService {
             r
         };
         match removed {
-            Some(s) => Ok(ClosedSession {
-                session_id: id.to_string(),
-                frames: s.snapshot().frames,
-            }),
-            None => self.fail(ServiceError::NotFound(id.to_string())),
+            Some(s) => {
+                let frames = s.snapshot().frames;
+                tracing::info!(session_id = %id, client = %caller.client, frames, "session closed");
+                Ok(ClosedSession {
+                    session_id: id.to_string(),
+                    frames,
+                })
+            }
+            None => {
+                tracing::debug!(session_id = %id, client = %caller.client, "close refused: no such session");
+                self.fail(ServiceError::NotFound(id.to_string()))
+            }
         }
     }
 
@@ -631,7 +664,13 @@ impl DecisionService {
         let mut sessions = self.sessions();
         let before = sessions.len();
         // A session with a frame in flight holds its turn: it is not idle.
-        sessions.retain(|_, s| s.idle() <= limit || s.turn.try_lock().is_err());
+        sessions.retain(|id, s| {
+            let keep = s.idle() <= limit || s.turn.try_lock().is_err();
+            if !keep {
+                tracing::info!(session_id = %id, client = %s.owner.client, "session closed: idle");
+            }
+            keep
+        });
         let expired = before - sessions.len();
         self.metrics.sessions.set(sessions.len() as i64);
         self.metrics.sessions_expired.inc_by(expired as u64);
@@ -647,7 +686,43 @@ impl DecisionService {
         id: &str,
         frame: Frame,
     ) -> Result<DecisionOut, ServiceError> {
-        self.bounded(self.decide_now(caller, id, frame)).await
+        let span = tracing::info_span!(
+            "frame",
+            session_id = %id,
+            client = %caller.client,
+            planner = tracing::field::Empty,
+            frame_index = tracing::field::Empty,
+            action = tracing::field::Empty,
+            degraded = tracing::field::Empty,
+        );
+        let result = self
+            .bounded(self.decide_now(caller, id, frame, &span))
+            .instrument(span.clone())
+            .await;
+        let trace_id = trace_id(&span);
+        match &result {
+            Ok(d) => tracing::debug!(
+                parent: &span,
+                session_id = %id,
+                %trace_id,
+                frame_index = d.frame_index,
+                action = d.action.label(),
+                confidence = d.confidence,
+                degraded = d.degraded,
+                safety_override = d.safety_override,
+                total_ms = d.timings.total_ms,
+                "decision"
+            ),
+            Err(e) => tracing::debug!(
+                parent: &span,
+                session_id = %id,
+                %trace_id,
+                code = e.code(),
+                error = %e,
+                "frame rejected"
+            ),
+        }
+        result
     }
 
     /// Takes a token from the session's bucket and the client's.
@@ -690,6 +765,7 @@ impl DecisionService {
         caller: &Caller,
         id: &str,
         frame: Frame,
+        span: &tracing::Span,
     ) -> Result<DecisionOut, ServiceError> {
         let start = Instant::now();
         if !self.is_accepting() {
@@ -718,15 +794,7 @@ impl DecisionService {
             }
             Err(e) => return self.fail(e),
         };
-        let span = tracing::info_span!(
-            "frame",
-            session_id = %session.id,
-            client = %session.owner.client,
-            planner = session.planner.name(),
-            frame_index = tracing::field::Empty,
-            action = tracing::field::Empty,
-            degraded = tracing::field::Empty,
-        );
+        span.record("planner", session.planner.name());
         let (tx, mut rx) = oneshot::channel::<Result<JobOutcome, ServiceError>>();
         let timestamp = frame.timestamp_s;
         let interrupt = Interrupt::at(due);
@@ -750,10 +818,7 @@ impl DecisionService {
             let mut state = state.lock().unwrap_or_else(|e| e.into_inner());
             job.run(&mut state, &snapshot, tx);
         });
-        let outcome = match tokio::time::timeout_at(due.into(), &mut rx)
-            .instrument(span.clone())
-            .await
-        {
+        let outcome = match tokio::time::timeout_at(due.into(), &mut rx).await {
             Ok(Ok(r)) => r,
             Ok(Err(_)) => Err(ServiceError::Internal("the planning job was lost".into())),
             Err(_) => {
@@ -777,7 +842,7 @@ impl DecisionService {
             }
         });
         match outcome {
-            Ok(d) => Ok(self.delivered(&session, d, start, &span)),
+            Ok(d) => Ok(self.delivered(&session, d, start, span)),
             Err(e) => self.fail(e),
         }
     }

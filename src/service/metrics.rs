@@ -1,12 +1,34 @@
 //! The service's Prometheus metrics, one registry per service (no process globals, so
-//! several servers can share a process, as the tests do).
+//! several servers can share a process, as the tests do). Every documented family is
+//! present from the start: its label sets that can be known in advance are created at
+//! zero, so a dashboard or an alert sees `0`, never "no data".
 
 use prometheus_client::encoding::EncodeLabelSet;
 use prometheus_client::metrics::counter::Counter;
 use prometheus_client::metrics::family::Family;
 use prometheus_client::metrics::gauge::Gauge;
 use prometheus_client::metrics::histogram::{Histogram, exponential_buckets};
+use prometheus_client::metrics::info::Info;
 use prometheus_client::registry::Registry;
+
+use crate::pipeline::PlannerKind;
+
+/// The stable error codes of `rowguard_errors_total{code}` (a refused bearer token is
+/// counted by `rowguard_requests_total{code="unauthenticated"}` / `4xx` instead).
+pub const ERROR_CODES: [&str; 6] = [
+    "invalid_argument",
+    "not_found",
+    "resource_exhausted",
+    "deadline_exceeded",
+    "unavailable",
+    "internal",
+];
+
+/// The pipeline stages timed per frame (`rowguard_stage_seconds{stage}`).
+pub const STAGES: [&str; 5] = ["validate", "perception", "belief", "plan", "total"];
+
+/// The transports, as the connection and request metrics label them.
+pub const TRANSPORTS: [&str; 2] = ["grpc", "rest"];
 
 /// Labels of the decision counter.
 #[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
@@ -54,6 +76,28 @@ pub struct PlannerLabels {
     pub planner: String,
 }
 
+/// Labels of the per-RPC and per-route request metrics.
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct RequestLabels {
+    /// grpc or rest.
+    pub transport: String,
+    /// The gRPC method (`DecisionService/Decide`) or the REST route (`POST /v1/sessions`);
+    /// anything else is `other`, so that a caller cannot grow the label set.
+    pub method: String,
+    /// The outcome: the gRPC status (`ok`, `not_found`, ...) or the HTTP status class
+    /// (`2xx`, `4xx`, `5xx`).
+    pub code: String,
+}
+
+/// Labels of the request latency histogram.
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct MethodLabels {
+    /// grpc or rest.
+    pub transport: String,
+    /// As in [`RequestLabels::method`].
+    pub method: String,
+}
+
 fn stage_histogram() -> Histogram {
     // 10 µs to about 5 s.
     Histogram::new(exponential_buckets(1e-5, 2.0, 20))
@@ -86,11 +130,102 @@ pub struct ServiceMetrics {
     pub connections: Family<TransportLabels, Gauge>,
     /// Connections refused or closed at the connection limit, by transport.
     pub connections_refused: Family<TransportLabels, Counter>,
+    /// Requests answered, by transport, method or route, and outcome.
+    pub requests: Family<RequestLabels, Counter>,
+    /// Seconds from a request's arrival to its response's headers, by method or route.
+    pub request_seconds: Family<MethodLabels, Histogram, fn() -> Histogram>,
+}
+
+/// The standard `process_*` metrics (CPU seconds, memory, file descriptors, threads,
+/// start time), read at each scrape by `metrics-process`.
+#[derive(Debug)]
+struct ProcessMetrics;
+
+impl prometheus_client::collector::Collector for ProcessMetrics {
+    fn encode(
+        &self,
+        mut encoder: prometheus_client::encoding::DescriptorEncoder,
+    ) -> Result<(), std::fmt::Error> {
+        use prometheus_client::encoding::EncodeMetric;
+        use prometheus_client::metrics::counter::ConstCounter;
+        use prometheus_client::metrics::gauge::ConstGauge;
+        let m = metrics_process::collector::collect();
+        if let Some(v) = m.cpu_seconds_total {
+            let c = ConstCounter::new(v);
+            c.encode(encoder.encode_descriptor(
+                "process_cpu_seconds",
+                "Total user and system CPU time spent in seconds",
+                None,
+                c.metric_type(),
+            )?)?;
+        }
+        let gauges = [
+            (
+                "process_open_fds",
+                "Number of open file descriptors",
+                m.open_fds,
+            ),
+            (
+                "process_max_fds",
+                "Maximum number of open file descriptors",
+                m.max_fds,
+            ),
+            (
+                "process_virtual_memory_bytes",
+                "Virtual memory size in bytes",
+                m.virtual_memory_bytes,
+            ),
+            (
+                "process_resident_memory_bytes",
+                "Resident memory size in bytes",
+                m.resident_memory_bytes,
+            ),
+            (
+                "process_start_time_seconds",
+                "Start time of the process since the Unix epoch in seconds",
+                m.start_time_seconds,
+            ),
+            (
+                "process_threads",
+                "Number of OS threads in the process",
+                m.threads,
+            ),
+        ];
+        for (name, help, value) in gauges {
+            if let Some(v) = value {
+                let g = ConstGauge::new(v as f64);
+                g.encode(encoder.encode_descriptor(name, help, None, g.metric_type())?)?;
+            }
+        }
+        Ok(())
+    }
 }
 
 impl Default for ServiceMetrics {
     fn default() -> Self {
-        let mut registry = Registry::with_prefix("rowguard");
+        let mut root = Registry::default();
+        root.register_collector(Box::new(ProcessMetrics));
+        let registry = root.sub_registry_with_prefix("rowguard");
+        registry.register(
+            "build",
+            "The running build: its version, one series at 1",
+            Info::new(vec![("version", env!("CARGO_PKG_VERSION"))]),
+        );
+        let requests = Family::<RequestLabels, Counter>::default();
+        let request_seconds =
+            Family::<MethodLabels, Histogram, fn() -> Histogram>::new_with_constructor(
+                stage_histogram,
+            );
+        registry.register(
+            "requests",
+            "Requests answered, by transport, gRPC method or REST route, and outcome",
+            requests.clone(),
+        );
+        registry.register(
+            "request_seconds",
+            "Seconds from a request's arrival to its response headers, by method or route",
+            request_seconds.clone(),
+        );
         let decisions = Family::<DecisionLabels, Counter>::default();
         let stage_seconds =
             Family::<StageLabels, Histogram, fn() -> Histogram>::new_with_constructor(
@@ -158,8 +293,8 @@ impl Default for ServiceMetrics {
             deadline_misses.clone(),
         );
         registry.register("errors", "Requests rejected, by code", errors.clone());
-        ServiceMetrics {
-            registry,
+        let metrics = ServiceMetrics {
+            registry: root,
             decisions,
             stage_seconds,
             sessions,
@@ -172,11 +307,93 @@ impl Default for ServiceMetrics {
             lidar_points_dropped,
             connections,
             connections_refused,
-        }
+            requests,
+            request_seconds,
+        };
+        metrics.create_known_series();
+        metrics
     }
 }
 
 impl ServiceMetrics {
+    /// Creates at zero every series whose labels are known before the first event.
+    fn create_known_series(&self) {
+        for planner in PlannerKind::ALL.map(PlannerKind::name) {
+            for action in ["STOP", "YIELD", "GO"] {
+                for degraded in ["false", "true"] {
+                    let _ = self.decisions.get_or_create(&DecisionLabels {
+                        planner: planner.into(),
+                        action: action.into(),
+                        degraded: degraded.into(),
+                    });
+                }
+            }
+            let _ = self.deadline_misses.get_or_create(&PlannerLabels {
+                planner: planner.into(),
+            });
+        }
+        for stage in STAGES {
+            let _ = self.stage_seconds.get_or_create(&StageLabels {
+                stage: stage.into(),
+            });
+        }
+        for code in ERROR_CODES {
+            let _ = self
+                .errors
+                .get_or_create(&ErrorLabels { code: code.into() });
+        }
+        for transport in TRANSPORTS {
+            let labels = TransportLabels {
+                transport: transport.into(),
+            };
+            let _ = self.connections.get_or_create(&labels);
+            let _ = self.connections_refused.get_or_create(&labels);
+        }
+    }
+
+    /// Creates at zero the frame counter of each configured client.
+    pub fn create_client_series<'a>(&self, clients: impl IntoIterator<Item = &'a str>) {
+        for client in clients {
+            let _ = self.client_frames.get_or_create(&ClientLabels {
+                client: client.into(),
+            });
+        }
+    }
+
+    /// Creates at zero the request series of each method or route a transport serves,
+    /// with the outcome `ok_code` (`ok` for gRPC, `2xx` for REST).
+    pub fn create_request_series(&self, transport: &str, methods: &[&str], ok_code: &str) {
+        for method in methods {
+            let method = method.to_string();
+            let _ = self.request_seconds.get_or_create(&MethodLabels {
+                transport: transport.into(),
+                method: method.clone(),
+            });
+            let _ = self.requests.get_or_create(&RequestLabels {
+                transport: transport.into(),
+                method,
+                code: ok_code.into(),
+            });
+        }
+    }
+
+    /// Counts one answered request and its latency.
+    pub fn request(&self, transport: &str, method: &str, code: &str, seconds: f64) {
+        self.requests
+            .get_or_create(&RequestLabels {
+                transport: transport.into(),
+                method: method.into(),
+                code: code.into(),
+            })
+            .inc();
+        self.request_seconds
+            .get_or_create(&MethodLabels {
+                transport: transport.into(),
+                method: method.into(),
+            })
+            .observe(seconds);
+    }
+
     /// Records `seconds` for `stage`.
     pub fn stage(&self, stage: &str, seconds: f64) {
         self.stage_seconds

@@ -19,6 +19,7 @@ pub mod grpc;
 mod limits;
 mod metrics;
 pub mod proto;
+mod request_metrics;
 mod rest;
 mod scheduler;
 mod server;

@@ -9,6 +9,7 @@ use super::auth::{BearerAuth, require_bearer};
 use super::clients::Caller;
 use super::core::DecisionService;
 use super::error::ServiceError;
+use super::request_metrics::{RequestMetricsLayer, Transport};
 use crate::sensors::Frame;
 use axum::extract::rejection::JsonRejection;
 use axum::extract::{DefaultBodyLimit, Extension, Path, State};
@@ -106,6 +107,7 @@ impl From<Rejected<'_>> for RestError {
             "invalid_argument"
         };
         core.metrics().error(code);
+        tracing::debug!(code, error = %r.body_text(), "request refused");
         RestError {
             status: if status == StatusCode::PAYLOAD_TOO_LARGE {
                 status
@@ -292,5 +294,6 @@ pub fn router(
         .layer(tower::util::MapRequestLayer::new(move |req| {
             super::connections::budget_rest_request(req, body_timeout)
         }))
+        .layer(RequestMetricsLayer::new(core.clone(), Transport::Rest))
         .with_state(core)
 }

@@ -8,6 +8,7 @@ use super::core::DecisionService;
 use super::error::ServiceError;
 use super::grpc::GrpcService;
 use super::proto::decision_service_server::DecisionServiceServer;
+use super::request_metrics::{RequestMetricsLayer, Transport};
 use super::rest;
 use super::settings::CoreConfig;
 use super::tls::{ServerIdentity, TlsError, TlsSettings};
@@ -305,6 +306,8 @@ pub async fn start(config: ServeConfig) -> Result<RunningServer, ServerError> {
         config.core.clone(),
         clients.max(1),
     )?);
+    core.metrics()
+        .create_client_series(auth.client_names().iter().map(String::as_str));
     let grpc_listener = bind(&config.grpc_addr).await?;
     let http_listener = bind(&config.http_addr).await?;
     let local = |l: &TcpListener, addr: &str| {
@@ -417,7 +420,7 @@ fn serve_grpc(
         .map_err(|e| ServerError::Reflection(e.to_string()))?;
     // tonic checks the length a message declares before reading it: unknown fields
     // count, and nothing over the limit is buffered.
-    let decisions = DecisionServiceServer::new(GrpcService::new(core, stop.clone()))
+    let decisions = DecisionServiceServer::new(GrpcService::new(core.clone(), stop.clone()))
         .max_decoding_message_size(config.max_message_bytes)
         .max_encoding_message_size(config.max_message_bytes)
         .accept_compressed(CompressionEncoding::Gzip)
@@ -442,6 +445,7 @@ fn serve_grpc(
     }
     let incoming = guarded_incoming(listener, gate, stop.clone());
     let mut builder = builder
+        .layer(RequestMetricsLayer::new(core.clone(), Transport::Grpc))
         .layer(tower::util::MapRequestLayer::new(
             super::connections::budget_grpc_request,
         ))

@@ -204,6 +204,8 @@ pub struct Spawned {
     pub http: String,
     /// The rest of its log, collected until it exits.
     pub log: std::thread::JoinHandle<Vec<String>>,
+    /// Its stdout, collected until it exits (with [`spawn_binary_capturing`]; else empty).
+    pub stdout: std::thread::JoinHandle<String>,
 }
 
 /// The `serve` arguments of most tests: free loopback ports, no warm-up.
@@ -219,6 +221,15 @@ pub const FREE_PORTS: [&str; 6] = [
 /// Starts the real binary as `rowguard serve ARGS` with `env` added (and no OTLP unless
 /// `env` sets it), and reads the bound addresses from its log, text or JSON.
 pub fn spawn_binary(args: &[&str], env: &[(&str, &str)]) -> Spawned {
+    spawn(args, env, false)
+}
+
+/// As [`spawn_binary`], collecting what the binary prints to stdout.
+pub fn spawn_binary_capturing(args: &[&str], env: &[(&str, &str)]) -> Spawned {
+    spawn(args, env, true)
+}
+
+fn spawn(args: &[&str], env: &[(&str, &str)], capture_stdout: bool) -> Spawned {
     rowguard::service::install_crypto_provider();
     use std::io::{BufRead, BufReader};
     use std::process::{Command, Stdio};
@@ -228,11 +239,24 @@ pub fn spawn_binary(args: &[&str], env: &[(&str, &str)]) -> Spawned {
         .args(args)
         .env_remove("OTEL_EXPORTER_OTLP_ENDPOINT")
         .stderr(Stdio::piped())
-        .stdout(Stdio::null());
+        .stdout(if capture_stdout {
+            Stdio::piped()
+        } else {
+            Stdio::null()
+        });
     for (k, v) in env {
         command.env(k, v);
     }
     let mut child = command.spawn().expect("the binary starts");
+    let out = child.stdout.take();
+    let stdout = std::thread::spawn(move || {
+        let mut text = String::new();
+        if let Some(mut out) = out {
+            use std::io::Read;
+            let _ = out.read_to_string(&mut text);
+        }
+        text
+    });
     let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
     let mut log = Vec::new();
     let mut addresses = None;
@@ -262,6 +286,7 @@ pub fn spawn_binary(args: &[&str], env: &[(&str, &str)]) -> Spawned {
         grpc: grpc.expect("the gRPC address is logged"),
         http: http.expect("the REST address is logged"),
         log,
+        stdout,
     }
 }
 

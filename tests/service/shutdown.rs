@@ -16,6 +16,7 @@ async fn sigterm_drains_the_stream_and_exits_cleanly() {
         grpc,
         http,
         log,
+        ..
     } = spawn_binary(&FREE_PORTS, &[]);
     let mut c = DecisionServiceClient::connect(format!("http://{grpc}"))
         .await
@@ -111,6 +112,7 @@ fn configuration_comes_from_file_environment_and_flags() {
         grpc,
         http,
         log,
+        ..
     } = spawn_binary(
         &["--config", path, "--grpc-addr", "127.0.0.1:0"],
         &[("ROWGUARD_HTTP_ADDR", "127.0.0.1:0")],

@@ -1,0 +1,251 @@
+//! Per-RPC and per-route request counters and latency histograms
+//! (`rowguard_requests_total`, `rowguard_request_seconds`): one tower layer, put around
+//! the whole gRPC server and the whole REST router, so no handler counts for itself.
+//!
+//! The method label is bounded: a gRPC path or a REST route the service does not serve is
+//! `other`. The latency runs from the request's arrival to its response's headers; for a
+//! `Drive` stream that is its opening, and its frames are timed by
+//! `rowguard_stage_seconds`. A gRPC status sent in trailers (a stream's end, or an OK
+//! unary answer) is not seen here: an answer whose headers carry no status is `ok`.
+
+use std::future::Future;
+use std::pin::Pin;
+use std::sync::Arc;
+use std::task::{Context, Poll};
+use std::time::Instant;
+
+use axum::extract::MatchedPath;
+use axum::http::{Request, Response};
+
+use super::core::DecisionService;
+
+/// The gRPC methods the server serves, by path (without the leading `/`).
+pub const GRPC_METHODS: [&str; 12] = [
+    "rowguard.v1.DecisionService/CreateSession",
+    "rowguard.v1.DecisionService/GetSession",
+    "rowguard.v1.DecisionService/CloseSession",
+    "rowguard.v1.DecisionService/ListSessions",
+    "rowguard.v1.DecisionService/Drive",
+    "rowguard.v1.DecisionService/Decide",
+    "rowguard.v1.DecisionService/ListPlanners",
+    "grpc.health.v1.Health/Check",
+    "grpc.health.v1.Health/Watch",
+    "grpc.health.v1.Health/List",
+    "grpc.reflection.v1.ServerReflection/ServerReflectionInfo",
+    "grpc.reflection.v1alpha.ServerReflection/ServerReflectionInfo",
+];
+
+/// The REST routes the server serves, as `METHOD /route`.
+pub const REST_ROUTES: [&str; 10] = [
+    "GET /v1/planners",
+    "POST /v1/sessions",
+    "GET /v1/sessions",
+    "GET /v1/sessions/{session_id}",
+    "DELETE /v1/sessions/{session_id}",
+    "POST /v1/sessions/{session_id}/frames",
+    "GET /metrics",
+    "GET /openapi.json",
+    "GET /healthz",
+    "GET /readyz",
+];
+
+/// Which transport a [`RequestMetricsLayer`] counts, which says how its requests are
+/// named and how their outcome is read.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Transport {
+    /// gRPC: the method from the path, the outcome from `grpc-status`.
+    Grpc,
+    /// REST: the route axum matched, the outcome as the HTTP status class.
+    Rest,
+}
+
+impl Transport {
+    fn name(self) -> &'static str {
+        match self {
+            Transport::Grpc => "grpc",
+            Transport::Rest => "rest",
+        }
+    }
+
+    fn known(self) -> &'static [&'static str] {
+        match self {
+            Transport::Grpc => &GRPC_METHODS,
+            Transport::Rest => &REST_ROUTES,
+        }
+    }
+
+    /// The request's method label: a known method or route, else `other`.
+    fn method<B>(self, req: &Request<B>) -> &'static str {
+        let name = match self {
+            Transport::Grpc => req.uri().path().trim_start_matches('/').to_string(),
+            Transport::Rest => match req.extensions().get::<MatchedPath>() {
+                Some(route) => format!("{} {}", req.method(), route.as_str()),
+                None => return "other",
+            },
+        };
+        self.known()
+            .iter()
+            .find(|m| **m == name)
+            .copied()
+            .unwrap_or("other")
+    }
+
+    /// The response's outcome label.
+    fn outcome<B>(self, response: &Response<B>) -> &'static str {
+        match self {
+            Transport::Grpc => match response.headers().get("grpc-status") {
+                None => "ok",
+                Some(v) => {
+                    grpc_code_name(v.to_str().ok().and_then(|s| s.parse().ok()).unwrap_or(2))
+                }
+            },
+            Transport::Rest => match response.status().as_u16() {
+                100..=199 => "1xx",
+                200..=299 => "2xx",
+                300..=399 => "3xx",
+                400..=499 => "4xx",
+                _ => "5xx",
+            },
+        }
+    }
+}
+
+/// The lower-case name of a gRPC status code, as the metrics carry it.
+fn grpc_code_name(code: i32) -> &'static str {
+    use tonic::Code;
+    match Code::from_i32(code) {
+        Code::Ok => "ok",
+        Code::Cancelled => "cancelled",
+        Code::Unknown => "unknown",
+        Code::InvalidArgument => "invalid_argument",
+        Code::DeadlineExceeded => "deadline_exceeded",
+        Code::NotFound => "not_found",
+        Code::AlreadyExists => "already_exists",
+        Code::PermissionDenied => "permission_denied",
+        Code::ResourceExhausted => "resource_exhausted",
+        Code::FailedPrecondition => "failed_precondition",
+        Code::Aborted => "aborted",
+        Code::OutOfRange => "out_of_range",
+        Code::Unimplemented => "unimplemented",
+        Code::Internal => "internal",
+        Code::Unavailable => "unavailable",
+        Code::DataLoss => "data_loss",
+        Code::Unauthenticated => "unauthenticated",
+    }
+}
+
+/// A tower layer counting each request of one transport in the service's metrics.
+#[derive(Clone)]
+pub struct RequestMetricsLayer {
+    core: Arc<DecisionService>,
+    transport: Transport,
+}
+
+impl RequestMetricsLayer {
+    /// Counts `transport`'s requests in `core`'s metrics; its known methods start at zero.
+    pub fn new(core: Arc<DecisionService>, transport: Transport) -> Self {
+        let ok = match transport {
+            Transport::Grpc => "ok",
+            Transport::Rest => "2xx",
+        };
+        core.metrics()
+            .create_request_series(transport.name(), transport.known(), ok);
+        RequestMetricsLayer { core, transport }
+    }
+}
+
+impl<S> tower::Layer<S> for RequestMetricsLayer {
+    type Service = RequestMetricsService<S>;
+
+    fn layer(&self, inner: S) -> Self::Service {
+        RequestMetricsService {
+            inner,
+            layer: self.clone(),
+        }
+    }
+}
+
+/// The service [`RequestMetricsLayer`] wraps around a transport.
+#[derive(Clone)]
+pub struct RequestMetricsService<S> {
+    inner: S,
+    layer: RequestMetricsLayer,
+}
+
+impl<S, B, RB> tower::Service<Request<B>> for RequestMetricsService<S>
+where
+    S: tower::Service<Request<B>, Response = Response<RB>>,
+    S::Future: Send + 'static,
+{
+    type Response = S::Response;
+    type Error = S::Error;
+    type Future = Pin<Box<dyn Future<Output = Result<S::Response, S::Error>> + Send>>;
+
+    fn poll_ready(&mut self, cx: &mut Context<'_>) -> Poll<Result<(), Self::Error>> {
+        self.inner.poll_ready(cx)
+    }
+
+    fn call(&mut self, req: Request<B>) -> Self::Future {
+        let transport = self.layer.transport;
+        let method = transport.method(&req);
+        let core = self.layer.core.clone();
+        let start = Instant::now();
+        let answer = self.inner.call(req);
+        Box::pin(async move {
+            let result = answer.await;
+            let outcome = match &result {
+                Ok(response) => transport.outcome(response),
+                Err(_) => "error",
+            };
+            core.metrics().request(
+                transport.name(),
+                method,
+                outcome,
+                start.elapsed().as_secs_f64(),
+            );
+            result
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unknown_paths_and_routes_are_other() {
+        let grpc = Request::builder()
+            .uri("/rowguard.v1.DecisionService/Decide")
+            .body(())
+            .unwrap();
+        assert_eq!(
+            Transport::Grpc.method(&grpc),
+            "rowguard.v1.DecisionService/Decide"
+        );
+        let made_up = Request::builder()
+            .uri("/rowguard.v1.DecisionService/Anything-an-attacker-likes")
+            .body(())
+            .unwrap();
+        assert_eq!(Transport::Grpc.method(&made_up), "other");
+        // No route matched (the fallback): other, whatever the path.
+        let rest = Request::builder().uri("/v1/nowhere").body(()).unwrap();
+        assert_eq!(Transport::Rest.method(&rest), "other");
+    }
+
+    #[test]
+    fn grpc_outcomes_come_from_the_status_header() {
+        let with = |status: Option<&str>| {
+            let mut r = Response::builder();
+            if let Some(s) = status {
+                r = r.header("grpc-status", s);
+            }
+            Transport::Grpc.outcome(&r.body(()).unwrap())
+        };
+        assert_eq!(with(None), "ok");
+        assert_eq!(with(Some("5")), "not_found");
+        assert_eq!(with(Some("16")), "unauthenticated");
+        assert_eq!(with(Some("garbage")), "unknown");
+        let rest = Response::builder().status(429).body(()).unwrap();
+        assert_eq!(Transport::Rest.outcome(&rest), "4xx");
+    }
+}
