@@ -9,6 +9,7 @@ mod faults;
 mod grpc;
 mod junctions;
 mod limits;
+mod observability;
 mod plausibility;
 mod rest;
 mod rules;

@@ -1,0 +1,9 @@
+# The compose stack's Prometheus, as Grafana's default data source.
+apiVersion: 1
+datasources:
+  - name: Prometheus
+    type: prometheus
+    uid: prometheus
+    access: proxy
+    url: http://prometheus:9090
+    isDefault: true
