@@ -105,6 +105,10 @@ enum Command {
         /// The planner the recorded session asks for.
         #[arg(long, default_value = "qmdp")]
         planner: PlannerKind,
+        /// What the frames carry: `objects` (an upstream stack's object list) or `sensors`
+        /// (camera boxes and lidar batches, for the service to fuse).
+        #[arg(long, default_value = "objects", value_parser = ["objects", "sensors"])]
+        perception: String,
         /// Output file.
         #[arg(long, value_name = "PATH")]
         out: PathBuf,
@@ -201,6 +205,7 @@ fn run_record(
     seed: SuiteSeed,
     index: usize,
     planner: PlannerKind,
+    perception: &str,
     out: &std::path::Path,
 ) -> Result<ExitCode> {
     use rowguard::eval::ClosedLoop;
@@ -208,7 +213,7 @@ fn run_record(
     let list = scenarios::suite(&GeneratorConfig::default(), seed, count);
     let scenario = &list[index];
     let config = SuiteConfig {
-        perception_path: PerceptionPath::Objects,
+        perception_path: perception.parse().map_err(anyhow::Error::msg)?,
         ..SuiteConfig::default()
     };
     let mut lines = vec![serde_json::to_string(&ClosedLoop::session_request(
@@ -639,8 +644,9 @@ fn run() -> Result<ExitCode> {
             seed,
             scenario,
             planner,
+            perception,
             out,
-        } => run_record(seed, scenario as usize, planner, &out),
+        } => run_record(seed, scenario as usize, planner, &perception, &out),
         Command::Validate {
             quick,
             json,

@@ -14,11 +14,11 @@ HERE = pathlib.Path(__file__).resolve().parent
 
 def run(base, recording):
     request, frames = read_recording(recording)
-    client = RestClient(base)
-    session = client.create_session(request)
-    decisions = [client.decide(session["session_id"], f) for f in frames]
-    client.close_session(session["session_id"])
-    return session["session_id"], decisions
+    with RestClient(base) as client:
+        session = client.create_session(request)
+        decisions = [client.decide(session.session_id, f) for f in frames]
+        client.close_session(session.session_id)
+    return session.session_id, decisions
 
 
 def main():
@@ -29,8 +29,8 @@ def main():
     session_id, decisions = run(args.base, args.recording)
     print(f"session {session_id}")
     for d in decisions:
-        flag = " (degraded)" if d["degraded"] else ""
-        print(f"frame {d['frame_index']:3d}: {d['action']:5s} confidence {d['confidence']:.2f}{flag}  {d['reason']}")
+        flag = " (degraded)" if d.degraded else ""
+        print(f"frame {d.frame_index:3d}: {d.action:5s} confidence {d.confidence:.2f}{flag}  {d.reason}")
 
 
 if __name__ == "__main__":

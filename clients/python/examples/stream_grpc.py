@@ -7,21 +7,18 @@ the decisions.
 import argparse
 import pathlib
 
-from rowguard_client import GrpcClient, action_name, read_recording
+from rowguard_client import GrpcClient, read_recording
 
 HERE = pathlib.Path(__file__).resolve().parent
 
 
 def run(target, recording):
     request, frames = read_recording(recording)
-    client = GrpcClient(target)
-    try:
+    with GrpcClient(target) as client:
         session = client.create_session(request)
         decisions = list(client.drive(session.session_id, frames))
         client.close_session(session.session_id)
-        return session.session_id, decisions
-    finally:
-        client.close()
+    return session.session_id, decisions
 
 
 def main():
@@ -33,7 +30,7 @@ def main():
     print(f"session {session_id}")
     for d in decisions:
         flag = " (degraded)" if d.degraded else ""
-        print(f"frame {d.frame_index:3d}: {action_name(d):5s} confidence {d.confidence:.2f}{flag}  {d.reason}")
+        print(f"frame {d.frame_index:3d}: {d.action:5s} confidence {d.confidence:.2f}{flag}  {d.reason}")
 
 
 if __name__ == "__main__":
