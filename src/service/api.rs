@@ -35,12 +35,46 @@ fn is_builtin(j: &JunctionSpec) -> bool {
     *j == JunctionSpec::default()
 }
 
+/// A `u64` written to JSON as a string and read from a string or a number.
+mod u64_in_json {
+    use serde::de::{self, Visitor};
+    use serde::{Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(v: &u64, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(v)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<u64, D::Error> {
+        struct Digits;
+        impl Visitor<'_> for Digits {
+            type Value = u64;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("an integer from 0 to 18446744073709551615, as a string or a number")
+            }
+            fn visit_u64<E: de::Error>(self, v: u64) -> Result<u64, E> {
+                Ok(v)
+            }
+            fn visit_str<E: de::Error>(self, v: &str) -> Result<u64, E> {
+                if v.is_empty() || !v.bytes().all(|b| b.is_ascii_digit()) {
+                    return Err(E::invalid_value(de::Unexpected::Str(v), &self));
+                }
+                v.parse()
+                    .map_err(|_| E::invalid_value(de::Unexpected::Str(v), &self))
+            }
+        }
+        d.deserialize_any(Digits)
+    }
+}
+
 /// Planner settings of a session; a field left out takes the default (the paper's).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SessionSettings {
-    /// Seed of every random stream of the session (default 0).
-    #[serde(default)]
+    /// Seed of every random stream of the session (default 0). In JSON a string of
+    /// digits, as proto3's JSON mapping writes 64-bit integers (a JavaScript number holds
+    /// 53 bits); a number is read as well.
+    #[serde(default, with = "u64_in_json")]
+    #[schema(value_type = String, pattern = "^[0-9]{1,20}$", example = "10834399201619998531")]
     pub seed: u64,
     /// Belief particles (default 500, at most 20 000).
     #[serde(default)]
@@ -55,7 +89,7 @@ pub struct SessionSettings {
     /// POMCP's UCB1 exploration constant (default 8).
     #[serde(default)]
     pub exploration: Option<f64>,
-    /// DESPOT's scenario count K (default 32, at most 10 000).
+    /// DESPOT's scenario count K (default 32, at most 500).
     #[serde(default)]
     pub scenarios: Option<u32>,
     /// Time allowed per frame, milliseconds (default: the server's, 50).

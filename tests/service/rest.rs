@@ -265,3 +265,63 @@ async fn a_missed_deadline_gives_a_flagged_conservative_fallback() {
     );
     server.shutdown().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn seeds_are_strings_in_json_and_read_from_either() {
+    let server = common::start(CoreConfig::default()).await;
+    let base = common::rest(&server);
+    let http = reqwest::Client::new();
+    let mut request = serde_json::to_value(common::create(PlannerKind::Fsm)).unwrap();
+    // The recorded seed of paper60's scenario 0: above 2^53, so a JavaScript number
+    // would round it.
+    let big = "10834399201619998531";
+    assert_eq!(
+        request["settings"]["seed"],
+        json!("0"),
+        "written as a string"
+    );
+    for seed in [json!(big), json!(10834399201619998531u64)] {
+        request["settings"]["seed"] = seed;
+        let info: Value = http
+            .post(format!("{base}/v1/sessions"))
+            .json(&request)
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
+        assert_eq!(info["settings"]["seed"], json!(big), "{info}");
+    }
+    for bad in [
+        json!("-1"),
+        json!("1e3"),
+        json!(""),
+        json!(-1),
+        json!(1.5),
+        json!("18446744073709551616"),
+    ] {
+        request["settings"]["seed"] = bad.clone();
+        let answer = http
+            .post(format!("{base}/v1/sessions"))
+            .json(&request)
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(answer.status(), 400, "{bad}");
+        let body: Value = answer.json().await.unwrap();
+        assert!(
+            body["error"]["message"]
+                .as_str()
+                .unwrap()
+                .contains("settings.seed"),
+            "{body}"
+        );
+    }
+    let openapi = common::get_json(&http, format!("{base}/openapi.json")).await;
+    let seed = &openapi["components"]["schemas"]["SessionSettings"]["properties"]["seed"];
+    assert_eq!(seed["type"], "string", "{seed}");
+    let planners = common::get_json(&http, format!("{base}/v1/planners")).await;
+    assert_eq!(planners[0]["defaults"]["seed"], json!("0"));
+    server.shutdown().await;
+}
