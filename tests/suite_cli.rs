@@ -69,6 +69,7 @@ fn writes_every_output_with_the_promised_names() {
         "radar.svg",
         "processing_time.svg",
         "heatmap.svg",
+        "decision_timeline.svg",
         "trajectories.svg",
         "reliability.svg",
     ] {

@@ -4,15 +4,21 @@
 //!   metrics where lower is better the scale is flipped, so outward is always better);
 //! * `processing_time`: mean decision time against real-time fraction, with the deadline;
 //! * `heatmap`: per-scenario action accuracy, adversarial rows first, a dashed divider;
-//! * `trajectories`: each planner's actions on one adversarial scenario against the oracle;
+//! * `decision_timeline`: each planner's actions on one adversarial scenario against the
+//!   oracle's;
+//! * `trajectories`: the same scenario from above, replayed with one planner's decisions
+//!   (QMDP's where it ran): every road user's path coloured by time, and the ego's position
+//!   at each decision in the colour of its action;
 //! * `reliability`: the reliability diagram of each planner's confidence.
 //!
 //! PNG text needs a TrueType font: DejaVu Sans is looked up in the usual places (or taken
 //! from `ROWGUARD_FONT`); without one the PNGs are skipped and the SVGs still written.
 
+use super::closed_loop::{ClosedLoop, DecisionRecord};
 use super::metrics::{PlannerMetrics, scenario_accuracy};
 use super::report::{SuiteReport, planners_in, records_of};
 use super::suite::{Column, SuiteRun};
+use crate::intersection::Layout;
 use crate::pomdp::right_of_way::RowAction;
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -94,17 +100,34 @@ fn action_color(a: RowAction) -> RGBColor {
 
 type DrawResult<DB> = Result<(), DrawingAreaErrorKind<<DB as DrawingBackend>::ErrorType>>;
 
-/// The radar chart's axes: name, value, and whether higher is better.
-fn radar_axes(m: &PlannerMetrics) -> Vec<(&'static str, f64, bool)> {
+/// A radar axis: name, value, whether higher is better, and how a value reads.
+type RadarAxis = (&'static str, f64, bool, fn(f64) -> String);
+
+/// The radar chart's axes.
+fn radar_axes(m: &PlannerMetrics) -> Vec<RadarAxis> {
+    fn percent(v: f64) -> String {
+        format!("{:.0} %", 100.0 * v)
+    }
+    fn seconds(v: f64) -> String {
+        format!("{v:.1} s")
+    }
+    fn plain(v: f64) -> String {
+        format!("{v:.2}")
+    }
     vec![
-        ("Action acc.", m.action_accuracy, true),
-        ("Intent acc.", m.intent_accuracy.unwrap_or(0.0), true),
-        ("Collision-free", m.collision_free_rate, true),
-        ("Flow eff.", m.flow_efficiency, true),
-        ("Time to comp.", m.time_to_completion_s, false),
-        ("Process. time", m.processing_time_s, false),
-        ("Throughput", m.throughput, true),
-        ("Real-time frac.", m.real_time_fraction, true),
+        ("Action acc.", m.action_accuracy, true, percent),
+        (
+            "Intent acc.",
+            m.intent_accuracy.unwrap_or(0.0),
+            true,
+            percent,
+        ),
+        ("Collision-free", m.collision_free_rate, true, percent),
+        ("Flow eff.", m.flow_efficiency, true, plain),
+        ("Time to comp.", m.time_to_completion_s, false, seconds),
+        ("Process. time", m.processing_time_s, false, duration_label),
+        ("Throughput", m.throughput, true, plain),
+        ("Real-time frac.", m.real_time_fraction, true, percent),
     ]
 }
 
@@ -115,32 +138,57 @@ fn radar<DB: DrawingBackend>(
 ) -> DrawResult<DB> {
     root.fill(&WHITE)?;
     let root = root.titled("Normalised metrics (outward is better)", ("sans-serif", 22))?;
+    root.draw_text(
+        "Each axis runs from the worst planner on it (centre) to the best (outer ring); the range is under its name.",
+        &("sans-serif", 13).into_text_style(&root),
+        (20, 4),
+    )?;
     let mut chart = ChartBuilder::on(&root)
         .margin(40)
         .build_cartesian_2d(-1.45f64..1.45, -1.25f64..1.25)?;
-    let axes: Vec<Vec<(&str, f64, bool)>> = planners
+    let axes: Vec<Vec<RadarAxis>> = planners
         .iter()
         .map(|p| radar_axes(&report.planners[p.name()].all))
         .collect();
     let n = axes.first().map_or(0, |a| a.len());
     let angle =
         |i: usize| std::f64::consts::FRAC_PI_2 - i as f64 * std::f64::consts::TAU / n as f64;
-    for ring in [0.25, 0.5, 0.75, 1.0] {
+    // Rings at a quarter, half, three quarters and all of each axis's range (the polygons
+    // start at 0.08 so that the worst planner still shows).
+    for share in [0.25, 0.5, 0.75, 1.0] {
+        let ring = 0.08 + 0.92 * share;
         let pts: Vec<(f64, f64)> = (0..=n)
             .map(|i| (ring * angle(i % n).cos(), ring * angle(i % n).sin()))
             .collect();
         chart.draw_series(LineSeries::new(pts, RGBColor(210, 210, 210)))?;
+        chart.draw_series(std::iter::once(Text::new(
+            format!("{share:.2}"),
+            (0.02, ring + 0.02),
+            ("sans-serif", 11)
+                .into_font()
+                .color(&RGBColor(120, 120, 120)),
+        )))?;
     }
-    for (i, (name, _, _)) in axes[0].iter().enumerate() {
+    for (i, (name, _, higher_better, show)) in axes[0].iter().enumerate() {
         let (x, y) = (angle(i).cos(), angle(i).sin());
         chart.draw_series(LineSeries::new(
             vec![(0.0, 0.0), (x, y)],
             RGBColor(190, 190, 190),
         ))?;
+        let values: Vec<f64> = axes.iter().map(|a| a[i].1).collect();
+        let (lo, hi) = values
+            .iter()
+            .fold((f64::MAX, f64::MIN), |(l, h), v| (l.min(*v), h.max(*v)));
+        let (worst, best) = if *higher_better { (lo, hi) } else { (hi, lo) };
         chart.draw_series(std::iter::once(Text::new(
             name.to_string(),
-            (1.12 * x - 0.18, 1.12 * y + 0.04),
+            (1.12 * x - 0.18, 1.12 * y + 0.06),
             ("sans-serif", 15),
+        )))?;
+        chart.draw_series(std::iter::once(Text::new(
+            format!("{} → {}", show(worst), show(best)),
+            (1.12 * x - 0.18, 1.12 * y - 0.02),
+            ("sans-serif", 12).into_font().color(&RGBColor(90, 90, 90)),
         )))?;
     }
     for (pi, p) in planners.iter().enumerate() {
@@ -189,16 +237,30 @@ fn processing<DB: DrawingBackend>(
 ) -> DrawResult<DB> {
     root.fill(&WHITE)?;
     let deadline = run.config.session.deadline.as_secs_f64();
+    // A log axis: the planners' times span three orders of magnitude.
+    let fastest = planners
+        .iter()
+        .flat_map(|p| records_of(run, *p))
+        .flat_map(|r| r.steps.iter().map(|s| s.latency_s))
+        .filter(|l| *l > 0.0)
+        .fold(deadline, f64::min);
+    let lowest = 10f64
+        .powf((fastest / 2.0).log10().floor())
+        .min(deadline / 10.0);
     let mut chart = ChartBuilder::on(root)
-        .caption("Processing time vs real-time fraction", ("sans-serif", 22))
+        .caption(
+            "Processing time vs real-time fraction (log time axis)",
+            ("sans-serif", 22),
+        )
         .margin(20)
         .x_label_area_size(45)
         .y_label_area_size(55)
-        .build_cartesian_2d(0.0f64..deadline * 1.3, 0.0f64..1.05)?;
+        .build_cartesian_2d((lowest..deadline * 3.0).log_scale(), 0.0f64..1.05)?;
     chart
         .configure_mesh()
-        .x_desc("mean decision time (s)")
+        .x_desc("mean decision time per frame (bar: ± one standard deviation)")
         .y_desc("fraction within the deadline")
+        .x_label_formatter(&|v| duration_label(*v))
         .label_style(("sans-serif", 14))
         .draw()?;
     chart.draw_series(DashedLineSeries::new(
@@ -207,19 +269,24 @@ fn processing<DB: DrawingBackend>(
         4,
         BLACK.stroke_width(1),
     ))?;
+    chart.draw_series(std::iter::once(Text::new(
+        format!("deadline {}", duration_label(deadline)),
+        (deadline * 1.05, 0.08),
+        ("sans-serif", 13),
+    )))?;
     for p in planners {
         let m = &report.planners[p.name()].all;
         let lat: Vec<f64> = records_of(run, *p)
             .iter()
             .flat_map(|r| r.steps.iter().map(|s| s.latency_s))
             .collect();
-        let mean = m.processing_time_s;
+        let mean = m.processing_time_s.max(lowest);
         let sd =
             (lat.iter().map(|l| (l - mean).powi(2)).sum::<f64>() / lat.len().max(1) as f64).sqrt();
         let c = color(*p);
         chart.draw_series(std::iter::once(PathElement::new(
             vec![
-                ((mean - sd).max(0.0), m.real_time_fraction),
+                ((mean - sd).max(lowest), m.real_time_fraction),
                 (mean + sd, m.real_time_fraction),
             ],
             c.stroke_width(2),
@@ -230,17 +297,44 @@ fn processing<DB: DrawingBackend>(
                 7,
                 c.stroke_width(3),
             )))?
-            .label(p.title())
+            .label(format!("{} ({})", p.title(), duration_label(mean)))
             .legend(move |(x, y)| Cross::new((x + 8, y), 5, c.stroke_width(2)));
     }
     chart
         .configure_series_labels()
-        .position(SeriesLabelPosition::LowerRight)
+        .position(SeriesLabelPosition::LowerLeft)
         .border_style(BLACK)
         .background_style(WHITE)
         .label_font(("sans-serif", 15))
         .draw()?;
     root.present()
+}
+
+/// A duration in seconds as µs, ms or s.
+fn duration_label(s: f64) -> String {
+    if s < 1e-3 {
+        format!("{:.0} µs", s * 1e6)
+    } else if s < 0.01 {
+        format!("{:.1} ms", s * 1e3)
+    } else if s < 1.0 {
+        format!("{:.0} ms", s * 1e3)
+    } else {
+        format!("{s:.1} s")
+    }
+}
+
+/// The heatmap's colour of an accuracy: red (0 %) through yellow (50 %) to green (100 %).
+fn accuracy_shade(acc: f64) -> RGBColor {
+    let acc = acc.clamp(0.0, 1.0);
+    if acc < 0.5 {
+        RGBColor(215, (60.0 + 330.0 * acc) as u8, 40)
+    } else {
+        RGBColor(
+            (215.0 - 350.0 * (acc - 0.5)) as u8,
+            (225.0 - 60.0 * (acc - 0.5)) as u8,
+            40,
+        )
+    }
 }
 
 fn heatmap<DB: DrawingBackend>(
@@ -251,7 +345,9 @@ fn heatmap<DB: DrawingBackend>(
     root.fill(&WHITE)?;
     let n = run.scenarios.len();
     let adversarial = run.scenarios.iter().filter(|s| s.adversarial).count();
-    let mut chart = ChartBuilder::on(root)
+    let (width, _) = root.dim_in_pixel();
+    let (main, bar) = root.split_horizontally(width.saturating_sub(110));
+    let mut chart = ChartBuilder::on(&main)
         .caption(
             "Action accuracy per scenario (adversarial above the line)",
             ("sans-serif", 20),
@@ -271,9 +367,9 @@ fn heatmap<DB: DrawingBackend>(
         .draw()?;
     for (pi, p) in planners.iter().enumerate() {
         let (x, y) = chart.backend_coord(&(pi as f64 + 0.5, 0.0));
-        root.draw_text(
+        main.draw_text(
             p.title(),
-            &("sans-serif", 14).into_text_style(root),
+            &("sans-serif", 14).into_text_style(&main),
             (x - 22, y + 8),
         )?;
     }
@@ -281,22 +377,12 @@ fn heatmap<DB: DrawingBackend>(
         for r in records_of(run, *p) {
             let acc = scenario_accuracy(r).unwrap_or(0.0);
             let row = (n - 1 - r.scenario) as f64;
-            // From red (0 %) through yellow (50 %) to green (100 %).
-            let shade = if acc < 0.5 {
-                RGBColor(215, (60.0 + 330.0 * acc) as u8, 40)
-            } else {
-                RGBColor(
-                    (215.0 - 350.0 * (acc - 0.5)) as u8,
-                    (225.0 - 60.0 * (acc - 0.5)) as u8,
-                    40,
-                )
-            };
             chart.draw_series(std::iter::once(Rectangle::new(
                 [
                     (pi as f64 + 0.03, row + 0.05),
                     (pi as f64 + 0.97, row + 0.95),
                 ],
-                shade.filled(),
+                accuracy_shade(acc).filled(),
             )))?;
         }
     }
@@ -307,11 +393,35 @@ fn heatmap<DB: DrawingBackend>(
         5,
         BLACK.stroke_width(2),
     ))?;
+    // The colour bar: accuracy from 0 % (bottom) to 100 % (top).
+    let mut scale = ChartBuilder::on(&bar)
+        .margin_top(60)
+        .margin_bottom(50)
+        .margin_left(10)
+        .margin_right(40)
+        .y_label_area_size(0)
+        .right_y_label_area_size(45)
+        .caption("accuracy", ("sans-serif", 14))
+        .build_cartesian_2d(0f64..1.0, 0f64..100.0)?;
+    scale
+        .configure_mesh()
+        .disable_mesh()
+        .disable_x_axis()
+        .y_labels(6)
+        .y_label_formatter(&|v| format!("{v:.0} %"))
+        .label_style(("sans-serif", 13))
+        .draw()?;
+    scale.draw_series((0..100).map(|i| {
+        Rectangle::new(
+            [(0.0, i as f64), (1.0, i as f64 + 1.0)],
+            accuracy_shade((i as f64 + 0.5) / 100.0).filled(),
+        )
+    }))?;
     root.present()
 }
 
-/// The adversarial scenario the trajectory figure shows: the one where the planners'
-/// accuracies differ most (ties to the first).
+/// The adversarial scenario the decision timeline and the trajectory figure show: the one
+/// where the planners' accuracies differ most (ties to the first).
 pub fn trajectory_scenario(run: &SuiteRun) -> Option<usize> {
     run.scenarios
         .iter()
@@ -334,7 +444,7 @@ pub fn trajectory_scenario(run: &SuiteRun) -> Option<usize> {
         .map(|(i, _)| i)
 }
 
-fn trajectories<DB: DrawingBackend>(
+fn decision_timeline<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     run: &SuiteRun,
     planners: &[Column],
@@ -345,7 +455,9 @@ fn trajectories<DB: DrawingBackend>(
     let rows = planners.len() + 1;
     let mut chart = ChartBuilder::on(root)
         .caption(
-            format!("Decisions on adversarial scenario {scenario} (bottom row: ground truth)"),
+            format!(
+                "Decision timeline of adversarial scenario {scenario} (bottom row: ground truth)"
+            ),
             ("sans-serif", 20),
         )
         .margin(15)
@@ -415,15 +527,17 @@ fn reliability<DB: DrawingBackend>(
     planners: &[Column],
 ) -> DrawResult<DB> {
     root.fill(&WHITE)?;
-    let mut chart = ChartBuilder::on(root)
+    let (_, height) = root.dim_in_pixel();
+    let (upper, lower) = root.split_vertically(height * 7 / 10);
+    let mut chart = ChartBuilder::on(&upper)
         .caption("Reliability diagram", ("sans-serif", 22))
         .margin(20)
-        .x_label_area_size(45)
+        .margin_bottom(5)
+        .x_label_area_size(30)
         .y_label_area_size(55)
         .build_cartesian_2d(0f64..1.0, 0f64..1.0)?;
     chart
         .configure_mesh()
-        .x_desc("confidence")
         .y_desc("accuracy")
         .label_style(("sans-serif", 14))
         .draw()?;
@@ -455,6 +569,282 @@ fn reliability<DB: DrawingBackend>(
         .background_style(WHITE)
         .label_font(("sans-serif", 15))
         .draw()?;
+    // How many decisions each bin holds, per planner (log scale): a point of the diagram
+    // over a handful of decisions says little.
+    let most = planners
+        .iter()
+        .flat_map(|p| {
+            report.planners[p.name()]
+                .all
+                .reliability
+                .iter()
+                .map(|b| b.count)
+        })
+        .max()
+        .unwrap_or(1)
+        .max(1);
+    let mut counts = ChartBuilder::on(&lower)
+        .margin(20)
+        .margin_top(0)
+        .x_label_area_size(40)
+        .y_label_area_size(55)
+        .build_cartesian_2d(0f64..1.0, (0.8f64..most as f64 * 1.5).log_scale())?;
+    counts
+        .configure_mesh()
+        .x_desc("confidence")
+        .y_desc("decisions in bin")
+        .y_labels(4)
+        .y_label_formatter(&|v| format!("{v:.0}"))
+        .label_style(("sans-serif", 13))
+        .draw()?;
+    let k = planners.len().max(1) as f64;
+    for (pi, p) in planners.iter().enumerate() {
+        let c = color(*p);
+        counts.draw_series(
+            report.planners[p.name()]
+                .all
+                .reliability
+                .iter()
+                .filter(|b| b.count > 0)
+                .map(|b| {
+                    let w = (b.upper - b.lower) / k;
+                    let x = b.lower + pi as f64 * w;
+                    Rectangle::new(
+                        [(x + 0.1 * w, 0.8), (x + 0.9 * w, b.count as f64)],
+                        c.mix(0.8).filled(),
+                    )
+                }),
+        )?;
+    }
+    root.present()
+}
+
+/// A road user's name and its (time, position) at each decision.
+pub type Track = (String, Vec<(f64, (f64, f64))>);
+
+/// One scenario of a run replayed with the actions one planner took in it, read off the
+/// simulator at each decision: what the trajectory figure draws.
+pub struct Replay {
+    /// The scenario.
+    pub scenario: usize,
+    /// Whose decisions drove the ego.
+    pub planner: Column,
+    /// The junction.
+    pub layout: Layout,
+    /// Each road user (the ego first): its name and its (time, position) at each decision
+    /// it was on the map.
+    pub tracks: Vec<Track>,
+    /// The ego's position at each decision, with the action it was told.
+    pub decisions: Vec<((f64, f64), RowAction)>,
+    /// Whether the replay met every recorded decision at its recorded time.
+    pub faithful: bool,
+}
+
+impl Replay {
+    /// `scenario` of `run` replayed with `planner`'s recorded actions (None if the run has
+    /// no such record).
+    pub fn of(run: &SuiteRun, scenario: usize, planner: Column) -> Option<Replay> {
+        let record = run
+            .records
+            .iter()
+            .find(|r| r.scenario == scenario && r.planner == planner)?;
+        let s = run.scenarios.iter().find(|s| s.index == scenario)?;
+        let mut world = ClosedLoop::new(s, &run.config);
+        let layout = world.world().layout.clone();
+        let mut tracks: Vec<Track> = Vec::new();
+        let mut decisions = Vec::new();
+        let mut faithful = true;
+        for step in &record.steps {
+            if !world.next_decision() || (world.world().time - step.time_s).abs() > 1e-6 {
+                faithful = false;
+                break;
+            }
+            let w = world.world();
+            for (i, v) in w.vehicles.iter().enumerate() {
+                let name = if i == 0 {
+                    "ego".to_string()
+                } else {
+                    format!("{:?} {i}", v.class()).to_lowercase()
+                };
+                push_point(&mut tracks, name, w.time, w.vehicle_position(i));
+            }
+            for p in 0..w.pedestrians.len() {
+                if w.pedestrians[p].walked > 0.0 || w.pedestrian_on_crosswalk(p) {
+                    push_point(
+                        &mut tracks,
+                        format!("pedestrian {p}"),
+                        w.time,
+                        w.pedestrian_position(p),
+                    );
+                }
+            }
+            decisions.push((w.vehicle_position(0), step.chosen_action));
+            world.apply(DecisionRecord::acted(step.chosen_action), &|_| None);
+        }
+        Some(Replay {
+            scenario,
+            planner,
+            layout,
+            tracks,
+            decisions,
+            faithful,
+        })
+    }
+}
+
+fn push_point(tracks: &mut Vec<Track>, name: String, t: f64, at: (f64, f64)) {
+    match tracks.iter_mut().find(|(n, _)| *n == name) {
+        Some((_, points)) => points.push((t, at)),
+        None => tracks.push((name, vec![(t, at)])),
+    }
+}
+
+fn trajectories<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    replay: &Replay,
+) -> DrawResult<DB> {
+    use plotters::style::colors::colormaps::{ColorMap, ViridisRGB};
+    root.fill(&WHITE)?;
+    let (width, _) = root.dim_in_pixel();
+    let (main, bar) = root.split_horizontally(width.saturating_sub(110));
+    let half = 32.0;
+    let mut chart = ChartBuilder::on(&main)
+        .caption(
+            format!(
+                "Adversarial scenario {}: paths from above ({} decisions)",
+                replay.scenario,
+                replay.planner.title()
+            ),
+            ("sans-serif", 20),
+        )
+        .margin(15)
+        .x_label_area_size(35)
+        .y_label_area_size(45)
+        .build_cartesian_2d(-half..half, -half..half)?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc("x (m)")
+        .y_desc("y (m)")
+        .label_style(("sans-serif", 13))
+        .draw()?;
+    let road = RGBColor(228, 228, 228);
+    for arm in replay.layout.arms() {
+        let (lo, hi) = (-arm.outbound_width(), arm.inbound_width());
+        let far = half * 1.5;
+        chart.draw_series(std::iter::once(Polygon::new(
+            vec![
+                arm.point(arm.box_edge, lo),
+                arm.point(far, lo),
+                arm.point(far, hi),
+                arm.point(arm.box_edge, hi),
+            ],
+            road.filled(),
+        )))?;
+    }
+    chart.draw_series(std::iter::once(Polygon::new(
+        replay.layout.box_polygon().to_vec(),
+        RGBColor(214, 214, 214).filled(),
+    )))?;
+    for arm in replay.layout.arms() {
+        if let Some((near, far)) = arm.crosswalk {
+            let (lo, hi) = arm.crossing_span();
+            let mut outline = vec![
+                arm.point(near, lo),
+                arm.point(far, lo),
+                arm.point(far, hi),
+                arm.point(near, hi),
+            ];
+            outline.push(outline[0]);
+            chart.draw_series(std::iter::once(PathElement::new(
+                outline,
+                RGBColor(100, 170, 100).stroke_width(1),
+            )))?;
+        }
+        chart.draw_series(std::iter::once(PathElement::new(
+            vec![
+                arm.point(arm.stop_line, 0.0),
+                arm.point(arm.stop_line, arm.inbound_width()),
+            ],
+            RGBColor(200, 50, 50).stroke_width(3),
+        )))?;
+    }
+    let end = replay
+        .tracks
+        .iter()
+        .flat_map(|(_, p)| p.iter().map(|(t, _)| *t))
+        .fold(0.0f64, f64::max)
+        .max(1e-9);
+    let shade = |t: f64| ViridisRGB.get_color((t / end) as f32);
+    for (name, points) in &replay.tracks {
+        for pair in points.windows(2) {
+            let c = shade(pair[0].0);
+            chart.draw_series(std::iter::once(PathElement::new(
+                vec![pair[0].1, pair[1].1],
+                c.stroke_width(if name == "ego" { 3 } else { 2 }),
+            )))?;
+        }
+        chart.draw_series(
+            points
+                .iter()
+                .map(|(t, p)| Circle::new(*p, 2, shade(*t).filled())),
+        )?;
+        if let Some((_, first)) = points.first() {
+            // The name beside where the road user entered, pulled in from the edge.
+            let at = (
+                first.0.clamp(-half + 1.0, half - 7.0),
+                first.1.clamp(-half + 2.0, half - 1.0) + 1.0,
+            );
+            chart.draw_series(std::iter::once(Text::new(
+                name.clone(),
+                at,
+                ("sans-serif", 13),
+            )))?;
+        }
+    }
+    // The decision points: the ego where it was told each action.
+    for (at, action) in &replay.decisions {
+        chart.draw_series(std::iter::once(Rectangle::new(
+            [(at.0 - 0.45, at.1 - 0.45), (at.0 + 0.45, at.1 + 0.45)],
+            action_color(*action).filled(),
+        )))?;
+    }
+    for (k, action) in [RowAction::Stop, RowAction::Yield, RowAction::Go]
+        .into_iter()
+        .enumerate()
+    {
+        let y = half - 2.0 - 2.2 * k as f64;
+        chart.draw_series(std::iter::once(Rectangle::new(
+            [(-half + 1.0, y - 0.6), (-half + 2.2, y + 0.6)],
+            action_color(action).filled(),
+        )))?;
+        chart.draw_series(std::iter::once(Text::new(
+            format!("ego told {}", action.label()),
+            (-half + 3.0, y + 0.7),
+            ("sans-serif", 13),
+        )))?;
+    }
+    let mut scale = ChartBuilder::on(&bar)
+        .margin_top(60)
+        .margin_bottom(50)
+        .margin_left(10)
+        .margin_right(40)
+        .y_label_area_size(0)
+        .right_y_label_area_size(35)
+        .caption("time (s)", ("sans-serif", 14))
+        .build_cartesian_2d(0f64..1.0, 0f64..end)?;
+    scale
+        .configure_mesh()
+        .disable_mesh()
+        .disable_x_axis()
+        .y_labels(6)
+        .y_label_formatter(&|v| format!("{v:.0}"))
+        .label_style(("sans-serif", 13))
+        .draw()?;
+    scale.draw_series((0..100).map(|i| {
+        let (a, b) = (end * i as f64 / 100.0, end * (i + 1) as f64 / 100.0);
+        Rectangle::new([(0.0, a), (1.0, b)], shade(a).filled())
+    }))?;
     root.present()
 }
 
@@ -502,12 +892,61 @@ pub fn write_all(run: &SuiteRun, report: &SuiteReport, dir: &Path) -> Result<Wri
         &root, run, &planners
     ));
     if let Some(scenario) = trajectory_scenario(run) {
-        both!(written, dir, "trajectories", (1100, 420), |root| {
-            trajectories(&root, run, &planners, scenario)
+        both!(written, dir, "decision_timeline", (1100, 420), |root| {
+            decision_timeline(&root, run, &planners, scenario)
         });
+        let driver = planners
+            .iter()
+            .copied()
+            .find(|p| p.name() == "qmdp")
+            .or_else(|| planners.first().copied());
+        if let Some(replayed) = driver.and_then(|p| Replay::of(run, scenario, p)) {
+            both!(written, dir, "trajectories", (900, 900), |root| {
+                trajectories(&root, &replayed)
+            });
+        }
     }
     both!(written, dir, "reliability", (760, 700), |root| reliability(
         &root, report, &planners
     ));
     Ok(written)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::eval::suite::{PerceptionPath, SuiteConfig, run_suite};
+    use crate::pipeline::PlannerKind;
+    use crate::sim::scenario::{GeneratorConfig, SuiteSeed, suite};
+
+    #[test]
+    fn the_trajectory_replay_meets_every_recorded_decision() {
+        let scenarios = suite(&GeneratorConfig::default(), SuiteSeed::Paper60, 60)
+            .into_iter()
+            .filter(|s| s.adversarial)
+            .take(2)
+            .collect();
+        let config = SuiteConfig {
+            perception_path: PerceptionPath::Ideal,
+            ..SuiteConfig::default()
+        };
+        let column = Column::Planner(PlannerKind::Fsm);
+        let run = run_suite("paper60", scenarios, &[column], &config, 1, &|| {}).unwrap();
+        for record in &run.records {
+            let replay = Replay::of(&run, record.scenario, column).unwrap();
+            assert!(replay.faithful, "scenario {}", record.scenario);
+            assert_eq!(replay.decisions.len(), record.steps.len());
+            let ego = &replay.tracks[0];
+            assert_eq!(ego.0, "ego");
+            assert_eq!(ego.1.len(), record.steps.len());
+            // Positions are at the recorded decision times, and the ego moves.
+            for (point, step) in ego.1.iter().zip(&record.steps) {
+                assert!((point.0 - step.time_s).abs() < 1e-9);
+            }
+            let (first, last) = (ego.1[0].1, ego.1.last().unwrap().1);
+            assert!((first.0 - last.0).hypot(first.1 - last.1) > 5.0);
+            assert!(replay.tracks.len() >= 2, "the other road users are drawn");
+        }
+        assert!(Replay::of(&run, 999, column).is_none());
+    }
 }
