@@ -393,31 +393,42 @@ fn heatmap<DB: DrawingBackend>(
         5,
         BLACK.stroke_width(2),
     ))?;
-    // The colour bar: accuracy from 0 % (bottom) to 100 % (top).
-    let mut scale = ChartBuilder::on(&bar)
+    colour_bar(&bar, "accuracy", 100.0, &|v| format!("{v:.0} %"), &|v| {
+        accuracy_shade(v / 100.0)
+    })?;
+    root.present()
+}
+
+/// A vertical colour bar on `area` from 0 (bottom) to `top`, titled `caption`.
+fn colour_bar<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    caption: &str,
+    top: f64,
+    label: &dyn Fn(&f64) -> String,
+    shade: &dyn Fn(f64) -> RGBColor,
+) -> DrawResult<DB> {
+    let mut scale = ChartBuilder::on(area)
         .margin_top(60)
         .margin_bottom(50)
         .margin_left(10)
         .margin_right(40)
         .y_label_area_size(0)
         .right_y_label_area_size(45)
-        .caption("accuracy", ("sans-serif", 14))
-        .build_cartesian_2d(0f64..1.0, 0f64..100.0)?;
+        .caption(caption, ("sans-serif", 14))
+        .build_cartesian_2d(0f64..1.0, 0f64..top)?;
     scale
         .configure_mesh()
         .disable_mesh()
         .disable_x_axis()
         .y_labels(6)
-        .y_label_formatter(&|v| format!("{v:.0} %"))
+        .y_label_formatter(label)
         .label_style(("sans-serif", 13))
         .draw()?;
     scale.draw_series((0..100).map(|i| {
-        Rectangle::new(
-            [(0.0, i as f64), (1.0, i as f64 + 1.0)],
-            accuracy_shade((i as f64 + 0.5) / 100.0).filled(),
-        )
+        let (a, b) = (top * i as f64 / 100.0, top * (i + 1) as f64 / 100.0);
+        Rectangle::new([(0.0, a), (1.0, b)], shade((a + b) / 2.0).filled())
     }))?;
-    root.present()
+    Ok(())
 }
 
 /// The adversarial scenario the decision timeline and the trajectory figure show: the one
@@ -699,6 +710,61 @@ fn push_point(tracks: &mut Vec<Track>, name: String, t: f64, at: (f64, f64)) {
     }
 }
 
+/// The junction's roads, box, crosswalks and stop lines on `chart`, roads drawn out to
+/// past `half` metres.
+fn draw_junction<DB: DrawingBackend>(
+    chart: &mut ChartContext<
+        '_,
+        DB,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
+    layout: &Layout,
+    half: f64,
+) -> DrawResult<DB> {
+    let road = RGBColor(228, 228, 228);
+    for arm in layout.arms() {
+        let (lo, hi) = (-arm.outbound_width(), arm.inbound_width());
+        let far = half * 1.5;
+        chart.draw_series(std::iter::once(Polygon::new(
+            vec![
+                arm.point(arm.box_edge, lo),
+                arm.point(far, lo),
+                arm.point(far, hi),
+                arm.point(arm.box_edge, hi),
+            ],
+            road.filled(),
+        )))?;
+    }
+    chart.draw_series(std::iter::once(Polygon::new(
+        layout.box_polygon().to_vec(),
+        RGBColor(214, 214, 214).filled(),
+    )))?;
+    for arm in layout.arms() {
+        if let Some((near, far)) = arm.crosswalk {
+            let (lo, hi) = arm.crossing_span();
+            let mut outline = vec![
+                arm.point(near, lo),
+                arm.point(far, lo),
+                arm.point(far, hi),
+                arm.point(near, hi),
+            ];
+            outline.push(outline[0]);
+            chart.draw_series(std::iter::once(PathElement::new(
+                outline,
+                RGBColor(100, 170, 100).stroke_width(1),
+            )))?;
+        }
+        chart.draw_series(std::iter::once(PathElement::new(
+            vec![
+                arm.point(arm.stop_line, 0.0),
+                arm.point(arm.stop_line, arm.inbound_width()),
+            ],
+            RGBColor(200, 50, 50).stroke_width(3),
+        )))?;
+    }
+    Ok(())
+}
+
 fn trajectories<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     replay: &Replay,
@@ -728,47 +794,7 @@ fn trajectories<DB: DrawingBackend>(
         .y_desc("y (m)")
         .label_style(("sans-serif", 13))
         .draw()?;
-    let road = RGBColor(228, 228, 228);
-    for arm in replay.layout.arms() {
-        let (lo, hi) = (-arm.outbound_width(), arm.inbound_width());
-        let far = half * 1.5;
-        chart.draw_series(std::iter::once(Polygon::new(
-            vec![
-                arm.point(arm.box_edge, lo),
-                arm.point(far, lo),
-                arm.point(far, hi),
-                arm.point(arm.box_edge, hi),
-            ],
-            road.filled(),
-        )))?;
-    }
-    chart.draw_series(std::iter::once(Polygon::new(
-        replay.layout.box_polygon().to_vec(),
-        RGBColor(214, 214, 214).filled(),
-    )))?;
-    for arm in replay.layout.arms() {
-        if let Some((near, far)) = arm.crosswalk {
-            let (lo, hi) = arm.crossing_span();
-            let mut outline = vec![
-                arm.point(near, lo),
-                arm.point(far, lo),
-                arm.point(far, hi),
-                arm.point(near, hi),
-            ];
-            outline.push(outline[0]);
-            chart.draw_series(std::iter::once(PathElement::new(
-                outline,
-                RGBColor(100, 170, 100).stroke_width(1),
-            )))?;
-        }
-        chart.draw_series(std::iter::once(PathElement::new(
-            vec![
-                arm.point(arm.stop_line, 0.0),
-                arm.point(arm.stop_line, arm.inbound_width()),
-            ],
-            RGBColor(200, 50, 50).stroke_width(3),
-        )))?;
-    }
+    draw_junction(&mut chart, &replay.layout, half)?;
     let end = replay
         .tracks
         .iter()
@@ -824,27 +850,7 @@ fn trajectories<DB: DrawingBackend>(
             ("sans-serif", 13),
         )))?;
     }
-    let mut scale = ChartBuilder::on(&bar)
-        .margin_top(60)
-        .margin_bottom(50)
-        .margin_left(10)
-        .margin_right(40)
-        .y_label_area_size(0)
-        .right_y_label_area_size(35)
-        .caption("time (s)", ("sans-serif", 14))
-        .build_cartesian_2d(0f64..1.0, 0f64..end)?;
-    scale
-        .configure_mesh()
-        .disable_mesh()
-        .disable_x_axis()
-        .y_labels(6)
-        .y_label_formatter(&|v| format!("{v:.0}"))
-        .label_style(("sans-serif", 13))
-        .draw()?;
-    scale.draw_series((0..100).map(|i| {
-        let (a, b) = (end * i as f64 / 100.0, end * (i + 1) as f64 / 100.0);
-        Rectangle::new([(0.0, a), (1.0, b)], shade(a).filled())
-    }))?;
+    colour_bar(&bar, "time (s)", end, &|v| format!("{v:.0}"), &shade)?;
     root.present()
 }
 
