@@ -234,3 +234,23 @@ def test_a_described_junction_over_both_transports(server: tuple[str, str]) -> N
 
 def test_the_protobuf_messages_are_there() -> None:
     assert pb.Frame(timestamp_s=1.0).timestamp_s == 1.0
+
+
+def test_a_rate_limit_is_resource_exhausted_with_its_delay() -> None:
+    from conftest import serve, stop
+    from rowguard_client import ResourceExhausted
+    proc, (grpc_addr, http_addr) = serve("--frame-rate-hz", "0.5", "--frame-burst", "1")
+    try:
+        request, frames = read_recording(RECORDING)
+        with GrpcClient(grpc_addr) as g, RestClient("http://" + http_addr) as r:
+            for client in (g, r):
+                session = client.create_session(request)
+                client.decide(session.session_id, frames[0])
+                with pytest.raises(ResourceExhausted) as e:
+                    client.decide(session.session_id, frames[1])
+                assert e.value.code == "resource_exhausted" and "rate" in e.value.message
+            # REST says when to come back (Retry-After), in seconds.
+            assert e.value.http_status == 429
+            assert e.value.retry_after_s is not None and 0 < e.value.retry_after_s <= 2
+    finally:
+        stop(proc)

@@ -18,6 +18,14 @@ from .types import ClosedSession, Decision, Frame, PlannerInfo, Session, Session
 __all__ = ["RestClient"]
 
 
+def _seconds(retry_after: str | None) -> float | None:
+    """A `Retry-After` header's delay in seconds (None for an HTTP date or garbage)."""
+    try:
+        return None if retry_after is None else float(retry_after)
+    except ValueError:
+        return None
+
+
 class RestClient:
     """A REST client. For an `https://` base, `cafile` names the PEM file of the CA to
     trust (default: the system's); with `token` it sends `Authorization: Bearer TOKEN`;
@@ -56,9 +64,8 @@ class RestClient:
                 err = json.load(e).get("error", {})
             except (ValueError, AttributeError):
                 err = {}
-            retry = e.headers.get("retry-after")
             raise from_rest(e.code, err.get("code"), err.get("message"),
-                            float(retry) if retry else None) from None
+                            _seconds(e.headers.get("retry-after"))) from None
         except (socket.timeout, TimeoutError):
             raise DeadlineExceeded(f"no answer within {limit} s") from None
         except urllib.error.URLError as e:
