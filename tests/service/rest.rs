@@ -141,10 +141,18 @@ async fn openapi_documents_every_route_and_health_answers() {
     server.shutdown().await;
 }
 
+/// The sum of the series named `name` that carry every one of `labels` (None: there is no
+/// such series). Families start with every known label set at zero, so a first match
+/// would often be one of those.
 fn sample(text: &str, name: &str, labels: &[&str]) -> Option<f64> {
-    text.lines()
-        .filter(|l| l.starts_with(name) && labels.iter().all(|x| l.contains(x)))
-        .find_map(|l| l.rsplit(' ').next()?.parse().ok())
+    let values: Vec<f64> = text
+        .lines()
+        .filter(|l| {
+            l.split(['{', ' ']).next() == Some(name.trim()) && labels.iter().all(|x| l.contains(x))
+        })
+        .filter_map(|l| l.rsplit(' ').next()?.parse().ok())
+        .collect();
+    (!values.is_empty()).then(|| values.iter().sum())
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -183,12 +191,11 @@ async fn metrics_count_decisions_stages_sessions_and_errors() {
         .text()
         .await
         .unwrap();
-    let decisions: f64 = text
-        .lines()
-        .filter(|l| l.starts_with("rowguard_decisions_total{") && l.contains("planner=\"fsm\""))
-        .filter_map(|l| l.rsplit(' ').next()?.parse::<f64>().ok())
-        .sum();
-    assert_eq!(decisions, 5.0, "{text}");
+    assert_eq!(
+        sample(&text, "rowguard_decisions_total", &["planner=\"fsm\""]),
+        Some(5.0),
+        "{text}"
+    );
     for stage in ["validate", "perception", "belief", "plan", "total"] {
         let count = sample(
             &text,
