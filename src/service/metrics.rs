@@ -132,7 +132,7 @@ pub struct ServiceMetrics {
     pub connections_refused: Family<TransportLabels, Counter>,
     /// Requests answered, by transport, method or route, and outcome.
     pub requests: Family<RequestLabels, Counter>,
-    /// Seconds from a request's arrival to its response's headers, by method or route.
+    /// Seconds from a request's arrival to the end of its response, by method or route.
     pub request_seconds: Family<MethodLabels, Histogram, fn() -> Histogram>,
 }
 
@@ -218,12 +218,12 @@ impl Default for ServiceMetrics {
             );
         registry.register(
             "requests",
-            "Requests answered, by transport, gRPC method or REST route, and outcome",
+            "Requests, counted when their response ends, by transport, gRPC method or REST route, and outcome",
             requests.clone(),
         );
         registry.register(
             "request_seconds",
-            "Seconds from a request's arrival to its response headers, by method or route",
+            "Seconds from a request's arrival to the end of its response, by method or route",
             request_seconds.clone(),
         );
         let decisions = Family::<DecisionLabels, Counter>::default();

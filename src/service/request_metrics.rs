@@ -3,11 +3,13 @@
 //! the whole gRPC server and the whole REST router, so no handler counts for itself.
 //!
 //! The method label is bounded: a gRPC path or a REST route the service does not serve is
-//! `other`. The latency runs from the request's arrival to its response's headers; for a
-//! `Drive` stream that is its opening, and its frames are timed by
-//! `rowguard_stage_seconds`. A gRPC status sent in trailers (a stream's end, or an OK
-//! unary answer) is not seen here: an answer whose headers carry no status is `ok`.
+//! `other`. A request is counted when its response body ends, with the time from its
+//! arrival: for a `Drive` stream that is the stream's life (its frames are timed by
+//! `rowguard_stage_seconds`). The gRPC outcome is the `grpc-status` of the trailers (a
+//! stream's end, an OK unary answer) or of the headers (an error answered at once); a
+//! response dropped before its end (the client went away) is `cancelled`.
 
+use http_body::{Body, Frame, SizeHint};
 use std::future::Future;
 use std::pin::Pin;
 use std::sync::Arc;
@@ -110,6 +112,14 @@ impl Transport {
     }
 }
 
+/// The `grpc-status` a header map carries, by name.
+fn grpc_status(headers: &axum::http::HeaderMap) -> Option<&'static str> {
+    let v = headers.get("grpc-status")?;
+    Some(grpc_code_name(
+        v.to_str().ok().and_then(|s| s.parse().ok()).unwrap_or(2),
+    ))
+}
+
 /// The lower-case name of a gRPC status code, as the metrics carry it.
 fn grpc_code_name(code: i32) -> &'static str {
     use tonic::Code;
@@ -176,10 +186,11 @@ impl<S, B, RB> tower::Service<Request<B>> for RequestMetricsService<S>
 where
     S: tower::Service<Request<B>, Response = Response<RB>>,
     S::Future: Send + 'static,
+    RB: Body + Unpin,
 {
-    type Response = S::Response;
+    type Response = Response<CountedBody<RB>>;
     type Error = S::Error;
-    type Future = Pin<Box<dyn Future<Output = Result<S::Response, S::Error>> + Send>>;
+    type Future = Pin<Box<dyn Future<Output = Result<Self::Response, S::Error>> + Send>>;
 
     fn poll_ready(&mut self, cx: &mut Context<'_>) -> Poll<Result<(), Self::Error>> {
         self.inner.poll_ready(cx)
@@ -192,19 +203,111 @@ where
         let start = Instant::now();
         let answer = self.inner.call(req);
         Box::pin(async move {
-            let result = answer.await;
-            let outcome = match &result {
-                Ok(response) => transport.outcome(response),
-                Err(_) => "error",
-            };
-            core.metrics().request(
-                transport.name(),
+            let mut pending = Pending {
+                core,
+                transport,
                 method,
-                outcome,
-                start.elapsed().as_secs_f64(),
-            );
-            result
+                outcome: "error",
+                start,
+            };
+            match answer.await {
+                Ok(response) => {
+                    pending.outcome = transport.outcome(&response);
+                    Ok(response.map(|inner| CountedBody {
+                        inner,
+                        pending: Some(pending),
+                    }))
+                }
+                Err(e) => {
+                    pending.record("error");
+                    Err(e)
+                }
+            }
         })
+    }
+}
+
+/// A request not yet counted: counted once, when its response ends.
+struct Pending {
+    core: Arc<DecisionService>,
+    transport: Transport,
+    method: &'static str,
+    /// The outcome so far (the headers'; the trailers' replace it).
+    outcome: &'static str,
+    start: Instant,
+}
+
+impl Pending {
+    fn record(self, outcome: &str) {
+        self.core.metrics().request(
+            self.transport.name(),
+            self.method,
+            outcome,
+            self.start.elapsed().as_secs_f64(),
+        );
+    }
+}
+
+/// A response body that counts its request when it ends.
+pub struct CountedBody<B: Body> {
+    inner: B,
+    pending: Option<Pending>,
+}
+
+impl<B: Body + Unpin> Body for CountedBody<B> {
+    type Data = B::Data;
+    type Error = B::Error;
+
+    fn poll_frame(
+        mut self: Pin<&mut Self>,
+        cx: &mut Context<'_>,
+    ) -> Poll<Option<Result<Frame<Self::Data>, Self::Error>>> {
+        let polled = Pin::new(&mut self.inner).poll_frame(cx);
+        match &polled {
+            Poll::Ready(Some(Ok(frame))) => {
+                if let (Some(trailers), Some(p)) = (frame.trailers_ref(), self.pending.as_mut())
+                    && p.transport == Transport::Grpc
+                {
+                    p.outcome = grpc_status(trailers).unwrap_or(p.outcome);
+                }
+            }
+            Poll::Ready(Some(Err(_))) => {
+                if let Some(p) = self.pending.take() {
+                    p.record("error");
+                }
+            }
+            Poll::Ready(None) => {
+                if let Some(p) = self.pending.take() {
+                    let outcome = p.outcome;
+                    p.record(outcome);
+                }
+            }
+            Poll::Pending => {}
+        }
+        polled
+    }
+
+    fn is_end_stream(&self) -> bool {
+        self.inner.is_end_stream()
+    }
+
+    fn size_hint(&self) -> SizeHint {
+        self.inner.size_hint()
+    }
+}
+
+impl<B: Body> Drop for CountedBody<B> {
+    fn drop(&mut self) {
+        if let Some(p) = self.pending.take() {
+            // A body the server need not poll (empty, or trailers only) ended with its
+            // headers; any other was cut short by the client.
+            let outcome = if self.inner.is_end_stream() {
+                p.outcome
+            } else {
+                "cancelled"
+            };
+            p.record(outcome);
+        }
     }
 }
 

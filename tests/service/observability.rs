@@ -119,6 +119,19 @@ async fn requests_are_counted_per_method_and_outcome_with_a_bounded_label() {
         .unwrap_err();
     assert_eq!(missing.code(), tonic::Code::NotFound);
     c.list_planners(pb::ListPlannersRequest {}).await.unwrap();
+    // A stream whose status comes in its trailers, at its end.
+    let request = pb::DriveRequest {
+        session_id: "no-such-session".into(),
+        frame: Some(frame(0.0)),
+    };
+    let mut replies = c
+        .drive(tokio_stream::iter(vec![request]))
+        .await
+        .unwrap()
+        .into_inner();
+    let ended = replies.message().await.unwrap_err();
+    assert_eq!(ended.code(), tonic::Code::NotFound);
+    drop(replies);
     let http = reqwest::Client::new();
     for path in [
         "/v1/planners",
@@ -128,7 +141,19 @@ async fn requests_are_counted_per_method_and_outcome_with_a_bounded_label() {
     ] {
         http.get(format!("{base}{path}")).send().await.unwrap();
     }
-    let metrics = Exposition::scrape(&base).await;
+    // A request is counted when its response body is done with, just after the client
+    // saw its end: wait for the stream's count, briefly.
+    let mut metrics = Exposition::scrape(&base).await;
+    for _ in 0..100 {
+        if metrics
+            .text
+            .contains(r#"method="rowguard.v1.DecisionService/Drive",code="not_found"} 1"#)
+        {
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+        metrics = Exposition::scrape(&base).await;
+    }
     let count = |transport: &str, method: &str, code: &str| {
         metrics.value(&format!(
             "rowguard_requests_total{{transport=\"{transport}\",method=\"{method}\",code=\"{code}\"}}"
