@@ -10,10 +10,10 @@ use super::api::{
 use super::clients::Caller;
 use super::error::ServiceError;
 use super::limits::FrameRateLimit;
-use super::metrics::{ClientLabels, DecisionLabels, PlannerLabels, ServiceMetrics};
+use super::metrics::{ClientLabels, DecisionLabels, PlannerLabels, STAGES, ServiceMetrics};
 use super::scheduler::FairScheduler;
 use super::settings::{self, CoreConfig};
-use super::telemetry::trace_id;
+use super::telemetry::TraceId;
 use crate::intersection::{Approach, ConflictTable, Control, Layout, MapFrame, Route};
 use crate::pipeline::{Fallback, PlannerKind, QmdpCache, SessionDefaults, SessionPipeline};
 use crate::planners::Interrupt;
@@ -460,7 +460,7 @@ impl DecisionService {
             .bounded(self.open_session(caller, request))
             .instrument(span.clone())
             .await;
-        let trace_id = trace_id(&span);
+        let trace_id = TraceId(&span);
         match &result {
             Ok(s) => tracing::info!(
                 parent: &span,
@@ -699,7 +699,7 @@ impl DecisionService {
             .bounded(self.decide_now(caller, id, frame, &span))
             .instrument(span.clone())
             .await;
-        let trace_id = trace_id(&span);
+        let trace_id = TraceId(&span);
         match &result {
             Ok(d) => tracing::debug!(
                 parent: &span,
@@ -875,13 +875,14 @@ impl DecisionService {
     ) -> DecisionOut {
         d.timings.total_ms = ms(start.elapsed().as_secs_f64());
         let t = &d.timings;
-        for (stage, v) in [
-            ("validate", t.validate_ms),
-            ("perception", t.perception_ms),
-            ("belief", t.belief_ms),
-            ("plan", t.plan_ms),
-            ("total", t.total_ms),
-        ] {
+        let times = [
+            t.validate_ms,
+            t.perception_ms,
+            t.belief_ms,
+            t.plan_ms,
+            t.total_ms,
+        ];
+        for (stage, v) in STAGES.into_iter().zip(times) {
             self.metrics.stage(stage, v / 1e3);
         }
         self.metrics

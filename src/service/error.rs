@@ -42,6 +42,17 @@ pub enum ServiceError {
 }
 
 impl ServiceError {
+    /// Every stable code [`ServiceError::code`] gives (the label set of
+    /// `rowguard_errors_total`, created at zero).
+    pub const CODES: [&'static str; 6] = [
+        "invalid_argument",
+        "not_found",
+        "resource_exhausted",
+        "deadline_exceeded",
+        "unavailable",
+        "internal",
+    ];
+
     /// The stable code, as REST bodies and metrics carry it.
     pub fn code(&self) -> &'static str {
         match self {
@@ -62,6 +73,31 @@ impl From<FrameError> for ServiceError {
         match e {
             FrameError::TooMany { .. } => ServiceError::TooLarge(format!("frame.{e}")),
             _ => ServiceError::InvalidArgument(format!("frame.{e}")),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_code_is_listed() {
+        for e in [
+            ServiceError::InvalidArgument(String::new()),
+            ServiceError::NotFound(String::new()),
+            ServiceError::ResourceExhausted(String::new()),
+            ServiceError::RateLimited {
+                rate_hz: 1.0,
+                burst: 1,
+                retry_after_s: 1.0,
+            },
+            ServiceError::TooLarge(String::new()),
+            ServiceError::Timeout(1.0),
+            ServiceError::Unavailable,
+            ServiceError::Internal(String::new()),
+        ] {
+            assert!(ServiceError::CODES.contains(&e.code()), "{}", e.code());
         }
     }
 }

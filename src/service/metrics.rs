@@ -11,18 +11,9 @@ use prometheus_client::metrics::histogram::{Histogram, exponential_buckets};
 use prometheus_client::metrics::info::Info;
 use prometheus_client::registry::Registry;
 
+use super::error::ServiceError;
 use crate::pipeline::PlannerKind;
-
-/// The stable error codes of `rowguard_errors_total{code}` (a refused bearer token is
-/// counted by `rowguard_requests_total{code="unauthenticated"}` / `4xx` instead).
-pub const ERROR_CODES: [&str; 6] = [
-    "invalid_argument",
-    "not_found",
-    "resource_exhausted",
-    "deadline_exceeded",
-    "unavailable",
-    "internal",
-];
+use crate::pomdp::right_of_way::RowAction;
 
 /// The pipeline stages timed per frame (`rowguard_stage_seconds{stage}`).
 pub const STAGES: [&str; 5] = ["validate", "perception", "belief", "plan", "total"];
@@ -80,22 +71,22 @@ pub struct PlannerLabels {
 #[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
 pub struct RequestLabels {
     /// grpc or rest.
-    pub transport: String,
+    pub transport: &'static str,
     /// The gRPC method (`DecisionService/Decide`) or the REST route (`POST /v1/sessions`);
     /// anything else is `other`, so that a caller cannot grow the label set.
-    pub method: String,
+    pub method: &'static str,
     /// The outcome: the gRPC status (`ok`, `not_found`, ...) or the HTTP status class
     /// (`2xx`, `4xx`, `5xx`).
-    pub code: String,
+    pub code: &'static str,
 }
 
 /// Labels of the request latency histogram.
 #[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
 pub struct MethodLabels {
     /// grpc or rest.
-    pub transport: String,
+    pub transport: &'static str,
     /// As in [`RequestLabels::method`].
-    pub method: String,
+    pub method: &'static str,
 }
 
 fn stage_histogram() -> Histogram {
@@ -319,7 +310,7 @@ impl ServiceMetrics {
     /// Creates at zero every series whose labels are known before the first event.
     fn create_known_series(&self) {
         for planner in PlannerKind::ALL.map(PlannerKind::name) {
-            for action in ["STOP", "YIELD", "GO"] {
+            for action in RowAction::ALL.map(RowAction::label) {
                 for degraded in ["false", "true"] {
                     let _ = self.decisions.get_or_create(&DecisionLabels {
                         planner: planner.into(),
@@ -337,7 +328,8 @@ impl ServiceMetrics {
                 stage: stage.into(),
             });
         }
-        for code in ERROR_CODES {
+        // A refused bearer token is counted by rowguard_requests_total instead.
+        for code in ServiceError::CODES {
             let _ = self
                 .errors
                 .get_or_create(&ErrorLabels { code: code.into() });
@@ -362,35 +354,42 @@ impl ServiceMetrics {
 
     /// Creates at zero the request series of each method or route a transport serves,
     /// with the outcome `ok_code` (`ok` for gRPC, `2xx` for REST).
-    pub fn create_request_series(&self, transport: &str, methods: &[&str], ok_code: &str) {
-        for method in methods {
-            let method = method.to_string();
-            let _ = self.request_seconds.get_or_create(&MethodLabels {
-                transport: transport.into(),
-                method: method.clone(),
-            });
+    pub fn create_request_series(
+        &self,
+        transport: &'static str,
+        methods: &[&'static str],
+        ok_code: &'static str,
+    ) {
+        for &method in methods {
+            let _ = self
+                .request_seconds
+                .get_or_create(&MethodLabels { transport, method });
             let _ = self.requests.get_or_create(&RequestLabels {
-                transport: transport.into(),
+                transport,
                 method,
-                code: ok_code.into(),
+                code: ok_code,
             });
         }
     }
 
-    /// Counts one answered request and its latency.
-    pub fn request(&self, transport: &str, method: &str, code: &str, seconds: f64) {
+    /// Counts one request and its latency (labels of the bounded sets only: no
+    /// allocation per request).
+    pub fn request(
+        &self,
+        transport: &'static str,
+        method: &'static str,
+        code: &'static str,
+        seconds: f64,
+    ) {
         self.requests
             .get_or_create(&RequestLabels {
-                transport: transport.into(),
-                method: method.into(),
-                code: code.into(),
+                transport,
+                method,
+                code,
             })
             .inc();
         self.request_seconds
-            .get_or_create(&MethodLabels {
-                transport: transport.into(),
-                method: method.into(),
-            })
+            .get_or_create(&MethodLabels { transport, method })
             .observe(seconds);
     }
 

@@ -76,31 +76,31 @@ impl Transport {
         }
     }
 
-    /// The request's method label: a known method or route, else `other`.
+    /// The request's method label: a known method or route, else `other` (found without
+    /// allocating: this runs on every request).
     fn method<B>(self, req: &Request<B>) -> &'static str {
-        let name = match self {
-            Transport::Grpc => req.uri().path().trim_start_matches('/').to_string(),
-            Transport::Rest => match req.extensions().get::<MatchedPath>() {
-                Some(route) => format!("{} {}", req.method(), route.as_str()),
-                None => return "other",
-            },
+        let known = match self {
+            Transport::Grpc => {
+                let path = req.uri().path().trim_start_matches('/');
+                self.known().iter().find(|m| **m == path)
+            }
+            Transport::Rest => {
+                let Some(route) = req.extensions().get::<MatchedPath>() else {
+                    return "other";
+                };
+                let wanted = (req.method().as_str(), route.as_str());
+                self.known()
+                    .iter()
+                    .find(|m| m.split_once(' ') == Some(wanted))
+            }
         };
-        self.known()
-            .iter()
-            .find(|m| **m == name)
-            .copied()
-            .unwrap_or("other")
+        known.copied().unwrap_or("other")
     }
 
     /// The response's outcome label.
     fn outcome<B>(self, response: &Response<B>) -> &'static str {
         match self {
-            Transport::Grpc => match response.headers().get("grpc-status") {
-                None => "ok",
-                Some(v) => {
-                    grpc_code_name(v.to_str().ok().and_then(|s| s.parse().ok()).unwrap_or(2))
-                }
-            },
+            Transport::Grpc => grpc_status(response.headers()).unwrap_or("ok"),
             Transport::Rest => match response.status().as_u16() {
                 100..=199 => "1xx",
                 200..=299 => "2xx",
@@ -238,7 +238,7 @@ struct Pending {
 }
 
 impl Pending {
-    fn record(self, outcome: &str) {
+    fn record(self, outcome: &'static str) {
         self.core.metrics().request(
             self.transport.name(),
             self.method,

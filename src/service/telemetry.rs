@@ -138,15 +138,21 @@ fn otlp_exporter(
     built.map_err(|e| TelemetryError::Exporter(e.to_string()))
 }
 
-/// The trace id of `span` as hex, or `-` when spans are not exported.
-pub fn trace_id(span: &tracing::Span) -> String {
-    use opentelemetry::trace::TraceContextExt;
-    use tracing_opentelemetry::OpenTelemetrySpanExt;
-    let id = span.context().span().span_context().trace_id();
-    if id == opentelemetry::trace::TraceId::INVALID {
-        "-".to_string()
-    } else {
-        id.to_string()
+/// The trace id of a span, formatted (hex, or `-` when spans are not exported) only
+/// when a log line that carries it is written: a frame whose line is filtered out pays
+/// nothing.
+pub struct TraceId<'a>(pub &'a tracing::Span);
+
+impl std::fmt::Display for TraceId<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        use opentelemetry::trace::TraceContextExt;
+        use tracing_opentelemetry::OpenTelemetrySpanExt;
+        let id = self.0.context().span().span_context().trace_id();
+        if id == opentelemetry::trace::TraceId::INVALID {
+            f.write_str("-")
+        } else {
+            write!(f, "{id}")
+        }
     }
 }
 

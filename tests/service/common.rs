@@ -147,6 +147,22 @@ pub async fn frames_of(
 }
 
 /// `GET url` as JSON.
+/// POSTs `body` as JSON to `url` and reads the JSON answer as `T`.
+pub async fn post_json<T: serde::de::DeserializeOwned>(
+    http: &reqwest::Client,
+    url: impl reqwest::IntoUrl,
+    body: &(impl serde::Serialize + ?Sized),
+) -> T {
+    http.post(url)
+        .json(body)
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap()
+}
+
 pub async fn get_json(http: &reqwest::Client, url: String) -> serde_json::Value {
     http.get(url).send().await.unwrap().json().await.unwrap()
 }
@@ -297,4 +313,55 @@ pub fn terminate(child: &std::process::Child) {
         .status()
         .expect("kill runs");
     assert!(status.success());
+}
+
+/// The series names of a `/metrics` exposition, and the value of each series.
+pub struct Exposition {
+    /// The text as scraped.
+    pub text: String,
+}
+
+impl Exposition {
+    /// Scrapes `base`/metrics.
+    pub async fn scrape(base: &str) -> Self {
+        let text = reqwest::get(format!("{base}/metrics"))
+            .await
+            .unwrap()
+            .text()
+            .await
+            .unwrap();
+        Exposition { text }
+    }
+
+    /// The series names.
+    pub fn names(&self) -> std::collections::BTreeSet<String> {
+        self.text
+            .lines()
+            .filter(|l| !l.starts_with('#') && !l.is_empty())
+            .map(|l| l.split(['{', ' ']).next().unwrap().to_string())
+            .collect()
+    }
+
+    /// The value of the series whose line starts with `series` (name and labels).
+    pub fn value(&self, series: &str) -> Option<f64> {
+        self.text
+            .lines()
+            .find(|l| l.starts_with(series) && l[series.len()..].starts_with(' '))
+            .and_then(|l| l.rsplit(' ').next()?.parse().ok())
+    }
+
+    /// The sum of the series named `name` that carry every one of `labels` (None: there
+    /// is no such series). Families start with every known label set at zero, so a first
+    /// match would often be one of those.
+    pub fn sum(&self, name: &str, labels: &[&str]) -> Option<f64> {
+        let values: Vec<f64> = self
+            .text
+            .lines()
+            .filter(|l| {
+                l.split(['{', ' ']).next() == Some(name) && labels.iter().all(|x| l.contains(x))
+            })
+            .filter_map(|l| l.rsplit(' ').next()?.parse().ok())
+            .collect();
+        (!values.is_empty()).then(|| values.iter().sum())
+    }
 }

@@ -92,29 +92,19 @@ async fn over_rest(
 ) -> Vec<Step> {
     let base = common::rest(server);
     let http = reqwest::Client::new();
-    let info: serde_json::Value = http
-        .post(format!("{base}/v1/sessions"))
-        .json(&request(scenario, planner))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let info: serde_json::Value = common::post_json(
+        &http,
+        format!("{base}/v1/sessions"),
+        &request(scenario, planner),
+    )
+    .await;
     let id = info["session_id"].as_str().unwrap().to_string();
     let mut world = ClosedLoop::new(scenario, config);
     let mut steps = Vec::new();
     while world.next_decision() {
         let frame = world.frame();
-        let d: DecisionOut = http
-            .post(format!("{base}/v1/sessions/{id}/frames"))
-            .json(&frame)
-            .send()
-            .await
-            .unwrap()
-            .json()
-            .await
-            .unwrap();
+        let d: DecisionOut =
+            common::post_json(&http, format!("{base}/v1/sessions/{id}/frames"), &frame).await;
         steps.push((
             d.action,
             d.confidence.to_bits(),

@@ -42,15 +42,7 @@ async fn actions(base: &str, context: Value, frames: &[Value]) -> Vec<String> {
     );
     let mut out = Vec::new();
     for f in frames {
-        let d: Value = http
-            .post(&url)
-            .json(f)
-            .send()
-            .await
-            .unwrap()
-            .json()
-            .await
-            .unwrap();
+        let d: Value = common::post_json(&http, &url, f).await;
         out.push(d["action"].as_str().expect("an action").to_string());
     }
     out

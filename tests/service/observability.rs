@@ -3,45 +3,12 @@
 //! count what each transport answered with a bounded method label, and every metric the
 //! Grafana dashboard and the Prometheus alert rules read exists.
 
-use super::common::{frame, grpc, rest, start};
+use super::common::{Exposition, frame, grpc, rest, start};
 use rowguard::service::CoreConfig;
 use rowguard::service::proto as pb;
 use std::collections::BTreeSet;
 
 const ROOT: &str = env!("CARGO_MANIFEST_DIR");
-
-/// The series names of a `/metrics` exposition, and the value of each series.
-struct Exposition {
-    text: String,
-}
-
-impl Exposition {
-    async fn scrape(base: &str) -> Self {
-        let text = reqwest::get(format!("{base}/metrics"))
-            .await
-            .unwrap()
-            .text()
-            .await
-            .unwrap();
-        Exposition { text }
-    }
-
-    fn names(&self) -> BTreeSet<String> {
-        self.text
-            .lines()
-            .filter(|l| !l.starts_with('#') && !l.is_empty())
-            .map(|l| l.split(['{', ' ']).next().unwrap().to_string())
-            .collect()
-    }
-
-    /// The value of the series whose line starts with `series` (name and labels).
-    fn value(&self, series: &str) -> Option<f64> {
-        self.text
-            .lines()
-            .find(|l| l.starts_with(series) && l[series.len()..].starts_with(' '))
-            .and_then(|l| l.rsplit(' ').next()?.parse().ok())
-    }
-}
 
 /// The metric names (`rowguard_…`, `process_…`) a text mentions.
 fn metric_names(text: &str) -> BTreeSet<String> {

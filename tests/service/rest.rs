@@ -141,34 +141,17 @@ async fn openapi_documents_every_route_and_health_answers() {
     server.shutdown().await;
 }
 
-/// The sum of the series named `name` that carry every one of `labels` (None: there is no
-/// such series). Families start with every known label set at zero, so a first match
-/// would often be one of those.
-fn sample(text: &str, name: &str, labels: &[&str]) -> Option<f64> {
-    let values: Vec<f64> = text
-        .lines()
-        .filter(|l| {
-            l.split(['{', ' ']).next() == Some(name.trim()) && labels.iter().all(|x| l.contains(x))
-        })
-        .filter_map(|l| l.rsplit(' ').next()?.parse().ok())
-        .collect();
-    (!values.is_empty()).then(|| values.iter().sum())
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn metrics_count_decisions_stages_sessions_and_errors() {
     let server = common::start(CoreConfig::default()).await;
     let base = common::rest(&server);
     let http = reqwest::Client::new();
-    let info: SessionInfo = http
-        .post(format!("{base}/v1/sessions"))
-        .json(&common::create(PlannerKind::Fsm))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let info: SessionInfo = common::post_json(
+        &http,
+        format!("{base}/v1/sessions"),
+        &common::create(PlannerKind::Fsm),
+    )
+    .await;
     for t in 0..5 {
         let r = http
             .post(format!("{}/v1/sessions/{}/frames", base, info.session_id))
@@ -185,32 +168,23 @@ async fn metrics_count_decisions_stages_sessions_and_errors() {
         .await
         .unwrap();
     assert_eq!(r.status(), 404);
-    let text = reqwest::get(format!("{base}/metrics"))
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let metrics = common::Exposition::scrape(&base).await;
+    let text = &metrics.text;
     assert_eq!(
-        sample(&text, "rowguard_decisions_total", &["planner=\"fsm\""]),
+        metrics.sum("rowguard_decisions_total", &["planner=\"fsm\""]),
         Some(5.0),
         "{text}"
     );
     for stage in ["validate", "perception", "belief", "plan", "total"] {
-        let count = sample(
-            &text,
+        let count = metrics.sum(
             "rowguard_stage_seconds_count",
             &[&format!("stage=\"{stage}\"")],
         );
         assert_eq!(count, Some(5.0), "{stage}");
     }
+    assert_eq!(metrics.sum("rowguard_sessions", &[]), Some(1.0), "{text}");
     assert_eq!(
-        sample(&text, "rowguard_sessions ", &[]),
-        Some(1.0),
-        "{text}"
-    );
-    assert_eq!(
-        sample(&text, "rowguard_errors_total", &["code=\"not_found\""]),
+        metrics.sum("rowguard_errors_total", &["code=\"not_found\""]),
         Some(1.0)
     );
     server.shutdown().await;
@@ -223,25 +197,14 @@ async fn a_missed_deadline_gives_a_flagged_conservative_fallback() {
     let http = reqwest::Client::new();
     let mut create = serde_json::to_value(common::create(PlannerKind::Pomcp)).unwrap();
     create["settings"] = json!({"simulations": 100000, "max_depth": 30, "deadline_ms": 1.0});
-    let info: SessionInfo = http
-        .post(format!("{base}/v1/sessions"))
-        .json(&create)
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let info: SessionInfo = common::post_json(&http, format!("{base}/v1/sessions"), &create).await;
     for t in 0..3 {
-        let d: DecisionOut = http
-            .post(format!("{}/v1/sessions/{}/frames", base, info.session_id))
-            .json(&frame(t as f64))
-            .send()
-            .await
-            .unwrap()
-            .json()
-            .await
-            .unwrap();
+        let d: DecisionOut = common::post_json(
+            &http,
+            format!("{}/v1/sessions/{}/frames", base, info.session_id),
+            &frame(t as f64),
+        )
+        .await;
         assert_eq!(
             d.frame_index, t,
             "frames keep their order through fallbacks"
@@ -251,23 +214,15 @@ async fn a_missed_deadline_gives_a_flagged_conservative_fallback() {
         assert_ne!(d.action, rowguard::pomdp::right_of_way::RowAction::Go);
         assert_eq!(d.confidence, 0.0);
     }
-    let text = reqwest::get(format!("{base}/metrics"))
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let metrics = common::Exposition::scrape(&base).await;
+    let text = &metrics.text;
     assert_eq!(
-        sample(
-            &text,
-            "rowguard_deadline_misses_total",
-            &["planner=\"pomcp\""]
-        ),
+        metrics.sum("rowguard_deadline_misses_total", &["planner=\"pomcp\""]),
         Some(3.0),
         "{text}"
     );
     assert_eq!(
-        sample(&text, "rowguard_decisions_total", &["degraded=\"true\""]),
+        metrics.sum("rowguard_decisions_total", &["degraded=\"true\""]),
         Some(3.0)
     );
     server.shutdown().await;
@@ -289,15 +244,7 @@ async fn seeds_are_strings_in_json_and_read_from_either() {
     );
     for seed in [json!(big), json!(10834399201619998531u64)] {
         request["settings"]["seed"] = seed;
-        let info: Value = http
-            .post(format!("{base}/v1/sessions"))
-            .json(&request)
-            .send()
-            .await
-            .unwrap()
-            .json()
-            .await
-            .unwrap();
+        let info: Value = common::post_json(&http, format!("{base}/v1/sessions"), &request).await;
         assert_eq!(info["settings"]["seed"], json!(big), "{info}");
     }
     for bad in [

@@ -37,15 +37,7 @@ async fn actions_over_rest(base: &str, control: &str) -> Vec<String> {
             "ego": {"x": 1.75, "y": -10.25, "speed": 0.0, "heading": FRAC_PI_2},
             "objects": {"objects": [{"id": 4, "class": "car", "x": 29.75 - 5.0 * t, "y": 1.75,
                                      "vx": -5.0, "heading": PI}]}});
-        let d: Value = http
-            .post(&url)
-            .json(&frame)
-            .send()
-            .await
-            .unwrap()
-            .json()
-            .await
-            .unwrap();
+        let d: Value = common::post_json(&http, &url, &frame).await;
         let planner = if d["safety_override"] == json!(true) {
             assert_eq!(d["safety"]["track_id"], 4, "{d}");
             assert_ne!(d["action"], "GO");

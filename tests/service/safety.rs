@@ -174,29 +174,13 @@ async fn overrides_are_the_suites_through_both_transports() {
         })
         .await;
         // REST.
-        let info: serde_json::Value = http
-            .post(format!("{base}/v1/sessions"))
-            .json(&request)
-            .send()
-            .await
-            .unwrap()
-            .json()
-            .await
-            .unwrap();
+        let info: serde_json::Value =
+            common::post_json(&http, format!("{base}/v1/sessions"), &request).await;
         let rid = info["session_id"].as_str().unwrap().to_string();
         let rest = drive(scenario, &config, |frame| {
             let http = http.clone();
             let url = format!("{base}/v1/sessions/{rid}/frames");
-            async move {
-                http.post(url)
-                    .json(&frame)
-                    .send()
-                    .await
-                    .unwrap()
-                    .json()
-                    .await
-                    .unwrap()
-            }
+            async move { common::post_json(&http, url, &frame).await }
         })
         .await;
         let got = |a: &[Answer]| a.iter().map(|(x, o, _)| (*x, *o)).collect::<Vec<_>>();

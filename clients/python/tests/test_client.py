@@ -13,7 +13,7 @@ import post_rest
 import stream_grpc
 from conftest import RECORDING, TOKEN
 from rowguard_client import (Decision, DeadlineExceeded, GrpcClient, InvalidArgument, NotFound,
-                             RestClient, RowguardError, Unauthenticated, Unavailable, pb,
+                             RestClient, RowguardError, Unauthenticated, Unavailable,
                              read_recording)
 
 
@@ -232,8 +232,6 @@ def test_a_described_junction_over_both_transports(server: tuple[str, str]) -> N
             g.create_session(typo)
 
 
-def test_the_protobuf_messages_are_there() -> None:
-    assert pb.Frame(timestamp_s=1.0).timestamp_s == 1.0
 
 
 def test_a_rate_limit_is_resource_exhausted_with_its_delay() -> None:

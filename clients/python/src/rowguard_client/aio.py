@@ -41,6 +41,7 @@ class AsyncGrpcClient:
         self.metadata: tuple[tuple[str, str], ...] = (
             (("authorization", f"Bearer {token}"),) if token else ())
         self.timeout = timeout
+        self._stubs: dict[str, Any] = {}
 
     async def __aenter__(self) -> AsyncGrpcClient:
         return self
@@ -55,9 +56,12 @@ class AsyncGrpcClient:
 
     async def _call(self, method: str, request: Any, reply: Callable[[bytes], T],
                     timeout: float | None) -> T:
-        stub = self.channel.unary_unary(SERVICE + method,
-                                        request_serializer=type(request).SerializeToString,
-                                        response_deserializer=reply)
+        # One callable per method, made on first use (not on every call).
+        stub = self._stubs.get(method)
+        if stub is None:
+            stub = self._stubs[method] = self.channel.unary_unary(
+                SERVICE + method, request_serializer=type(request).SerializeToString,
+                response_deserializer=reply)
         try:
             result: T = await stub(request, metadata=self.metadata,
                                    timeout=self.timeout if timeout is None else timeout)
