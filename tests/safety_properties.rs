@@ -115,6 +115,7 @@ proptest! {
         let (runtime, core) = core();
         let caller = Caller::anonymous();
         let session = runtime.block_on(core.create_session(&caller, CreateSession {
+            session_id: None,
             planner: kind,
             settings: SessionSettings {
                 seed,

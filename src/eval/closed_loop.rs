@@ -217,6 +217,7 @@ impl ClosedLoop {
     /// and seed, every other setting the default.
     pub fn session_request(scenario: &Scenario, planner: PlannerKind) -> CreateSession {
         CreateSession {
+            session_id: None,
             planner,
             settings: SessionSettings {
                 seed: scenario.seed,

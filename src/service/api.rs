@@ -105,6 +105,10 @@ pub struct SessionSettings {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct CreateSession {
+    /// The session's id, where the caller chooses it (32 lowercase hex digits, 128 random
+    /// bits) so that a proxy can route its creation by it; the service picks one otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub session_id: Option<String>,
     /// The planner: fsm, qmdp, pomcp or despot.
     pub planner: PlannerKind,
     /// Its settings.

@@ -11,6 +11,7 @@ use super::clients::Caller;
 use super::error::ServiceError;
 use super::limits::FrameRateLimit;
 use super::metrics::{ClientLabels, DecisionLabels, PlannerLabels, STAGES, ServiceMetrics};
+use super::routing;
 use super::scheduler::FairScheduler;
 use super::settings::{self, CoreConfig};
 use super::telemetry::TraceId;
@@ -505,6 +506,16 @@ impl DecisionService {
             return self.fail(ServiceError::Unavailable);
         }
         self.room_in(&self.sessions(), caller)?;
+        if let Some(id) = &request.session_id {
+            if !routing::is_session_id(id) {
+                return self.fail(ServiceError::InvalidArgument(
+                    "session_id: not 32 lowercase hex digits".into(),
+                ));
+            }
+            if self.sessions().contains_key(id) {
+                return self.fail(ServiceError::AlreadyExists(id.clone()));
+            }
+        }
         let settings = match settings::resolve(
             request.planner,
             request.settings,
@@ -557,7 +568,9 @@ impl DecisionService {
             }
             Err(_) => return self.fail(ServiceError::Internal("the build job was lost".into())),
         };
-        let id = format!("{:032x}", rand::rng().random::<u128>());
+        let id = request
+            .session_id
+            .unwrap_or_else(|| format!("{:032x}", rand::rng().random::<u128>()));
         let state = SessionState {
             pipeline,
             frames: 0,
@@ -589,6 +602,10 @@ impl DecisionService {
             // them together.
             let mut sessions = self.sessions();
             self.room_in(&sessions, caller)?;
+            if sessions.contains_key(&id) {
+                drop(sessions);
+                return self.fail(ServiceError::AlreadyExists(id));
+            }
             sessions.insert(id.clone(), session.clone());
             self.metrics.sessions.set(sessions.len() as i64);
         }

@@ -12,6 +12,9 @@ pub enum ServiceError {
     /// No such session.
     #[error("no session {0:?}")]
     NotFound(String),
+    /// A session with the id the caller chose is open already.
+    #[error("session {0:?} is open already")]
+    AlreadyExists(String),
     /// A limit on open work was reached (sessions).
     #[error("{0}")]
     ResourceExhausted(String),
@@ -44,9 +47,10 @@ pub enum ServiceError {
 impl ServiceError {
     /// Every stable code [`ServiceError::code`] gives (the label set of
     /// `rowguard_errors_total`, created at zero).
-    pub const CODES: [&'static str; 6] = [
+    pub const CODES: [&'static str; 7] = [
         "invalid_argument",
         "not_found",
+        "already_exists",
         "resource_exhausted",
         "deadline_exceeded",
         "unavailable",
@@ -58,6 +62,7 @@ impl ServiceError {
         match self {
             ServiceError::InvalidArgument(_) => "invalid_argument",
             ServiceError::NotFound(_) => "not_found",
+            ServiceError::AlreadyExists(_) => "already_exists",
             ServiceError::ResourceExhausted(_)
             | ServiceError::TooLarge(_)
             | ServiceError::RateLimited { .. } => "resource_exhausted",
@@ -86,6 +91,7 @@ mod tests {
         for e in [
             ServiceError::InvalidArgument(String::new()),
             ServiceError::NotFound(String::new()),
+            ServiceError::AlreadyExists(String::new()),
             ServiceError::ResourceExhausted(String::new()),
             ServiceError::RateLimited {
                 rate_hz: 1.0,

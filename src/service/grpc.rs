@@ -9,6 +9,7 @@ use super::clients::Caller;
 use super::core::DecisionService;
 use super::error::ServiceError;
 use super::proto as pb;
+use super::routing::{self, SESSION_HEADER};
 use crate::intersection::{
     Approach, ArmControl, ArmSpec, Control, JunctionSpec, MapFrame, Route, TrafficSide,
 };
@@ -31,6 +32,7 @@ pub fn status_of(e: &ServiceError) -> Status {
     match e {
         ServiceError::InvalidArgument(m) => Status::invalid_argument(m.clone()),
         ServiceError::NotFound(_) => Status::not_found(e.to_string()),
+        ServiceError::AlreadyExists(_) => Status::already_exists(e.to_string()),
         ServiceError::ResourceExhausted(m) | ServiceError::TooLarge(m) => {
             Status::resource_exhausted(m.clone())
         }
@@ -606,6 +608,29 @@ fn request_frame(core: &DecisionService, frame: Option<pb::Frame>) -> Result<Fra
         .inspect_err(|_| core.metrics().error("invalid_argument"))
 }
 
+/// The routing key of a request's metadata ([`SESSION_HEADER`]); a malformed one is
+/// counted as the caller's error.
+fn routing_key_of<T>(
+    core: &DecisionService,
+    request: &Request<T>,
+) -> Result<Option<String>, Status> {
+    let values = request.metadata().get_all(SESSION_HEADER);
+    routing::routing_key(values.iter().map(|v| v.as_encoded_bytes()))
+        .map(|k| k.map(str::to_string))
+        .map_err(|e| refused(core, &e))
+}
+
+/// A caller's error found here, counted as the core counts its own.
+fn refused(core: &DecisionService, e: &ServiceError) -> Status {
+    core.metrics().error(e.code());
+    status_of(e)
+}
+
+/// Checks that the routing key, where sent, names the session the body names.
+fn routed(core: &DecisionService, key: Option<&str>, id: &str) -> Result<(), Status> {
+    routing::agrees(key, id, "session_id").map_err(|e| refused(core, &e))
+}
+
 impl GrpcService {
     /// A gRPC layer over `core`; when `shutdown` turns true, open `Drive` streams finish the
     /// frame in flight and then close cleanly.
@@ -627,8 +652,11 @@ impl pb::decision_service_server::DecisionService for GrpcService {
         request: Request<pb::CreateSessionRequest>,
     ) -> Result<Response<pb::CreateSessionResponse>, Status> {
         let caller = caller_of(&request);
+        let key = routing_key_of(&self.core, &request)?;
         let r = request.into_inner();
         let create = CreateSession {
+            session_id: routing::chosen_id(key.as_deref(), Some(&r.session_id))
+                .map_err(|e| refused(&self.core, &e))?,
             planner: planner_from(r.planner, "planner")?,
             settings: settings_from(r.settings),
             context: context_from(r.context)?,
@@ -648,9 +676,12 @@ impl pb::decision_service_server::DecisionService for GrpcService {
         request: Request<pb::GetSessionRequest>,
     ) -> Result<Response<pb::GetSessionResponse>, Status> {
         let caller = caller_of(&request);
+        let key = routing_key_of(&self.core, &request)?;
+        let id = request.into_inner().session_id;
+        routed(&self.core, key.as_deref(), &id)?;
         let info = self
             .core
-            .get_session(&caller, &request.into_inner().session_id)
+            .get_session(&caller, &id)
             .map_err(|e| status_of(&e))?;
         Ok(Response::new(pb::GetSessionResponse {
             session: Some(session_to(&info)),
@@ -662,9 +693,12 @@ impl pb::decision_service_server::DecisionService for GrpcService {
         request: Request<pb::CloseSessionRequest>,
     ) -> Result<Response<pb::CloseSessionResponse>, Status> {
         let caller = caller_of(&request);
+        let key = routing_key_of(&self.core, &request)?;
+        let id = request.into_inner().session_id;
+        routed(&self.core, key.as_deref(), &id)?;
         let closed = self
             .core
-            .close_session(&caller, &request.into_inner().session_id)
+            .close_session(&caller, &id)
             .map_err(|e| status_of(&e))?;
         Ok(Response::new(pb::CloseSessionResponse {
             frames: closed.frames,
@@ -693,6 +727,7 @@ impl pb::decision_service_server::DecisionService for GrpcService {
         request: Request<Streaming<pb::DriveRequest>>,
     ) -> Result<Response<Self::DriveStream>, Status> {
         let caller = caller_of(&request);
+        let key = routing_key_of(&self.core, &request)?;
         let mut inbound = request.into_inner();
         let (tx, rx) = mpsc::channel(self.stream_buffer);
         let core = self.core.clone();
@@ -722,6 +757,10 @@ impl pb::decision_service_server::DecisionService for GrpcService {
                         break;
                     }
                     (None, id) => {
+                        if let Err(status) = routed(&core, key.as_deref(), id) {
+                            let _ = tx.send(Err(status)).await;
+                            break;
+                        }
                         session = Some(id.to_string());
                         id.to_string()
                     }
@@ -765,7 +804,9 @@ impl pb::decision_service_server::DecisionService for GrpcService {
         request: Request<pb::DecideRequest>,
     ) -> Result<Response<pb::DecideResponse>, Status> {
         let caller = caller_of(&request);
+        let key = routing_key_of(&self.core, &request)?;
         let r = request.into_inner();
+        routed(&self.core, key.as_deref(), &r.session_id)?;
         let frame = request_frame(&self.core, r.frame)?;
         let d = self
             .core
@@ -889,6 +930,7 @@ pub fn frame_to(f: &Frame) -> pb::Frame {
 /// A session request to the wire.
 pub fn create_session_to(c: &CreateSession) -> pb::CreateSessionRequest {
     pb::CreateSessionRequest {
+        session_id: c.session_id.clone().unwrap_or_default(),
         planner: planner_to(c.planner) as i32,
         settings: Some(settings_to(&c.settings)),
         context: Some(context_to(&c.context)),

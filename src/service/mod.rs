@@ -6,6 +6,7 @@
 //! (bearer tokens), `clients.rs` (named clients: whose a session is), `scheduler.rs` (the
 //! planning threads, shared fairly between clients), `tls.rs` (rustls on both ports), `limits.rs` (the per-session frame
 //! rate), `codec.rs` (prost, with malformed messages answered as the caller's error),
+//! `routing.rs` (the `x-rowguard-session` header a proxy routes by),
 //! `metrics.rs` (Prometheus) and `telemetry.rs` (logs and OTLP traces).
 
 mod api;
@@ -21,6 +22,7 @@ mod metrics;
 pub mod proto;
 mod request_metrics;
 mod rest;
+mod routing;
 mod scheduler;
 mod server;
 mod settings;
@@ -37,6 +39,7 @@ pub use connections::ConnectionLimits;
 pub use core::DecisionService;
 pub use error::ServiceError;
 pub use metrics::ServiceMetrics;
+pub use routing::SESSION_HEADER;
 pub use server::{LogFormat, RunningServer, ServeConfig, ServerError, start, termination};
 pub use settings::CoreConfig;
 pub use telemetry::{Telemetry, TelemetryError, init as init_telemetry};

@@ -10,10 +10,11 @@ use super::clients::Caller;
 use super::core::DecisionService;
 use super::error::ServiceError;
 use super::request_metrics::{RequestMetricsLayer, Transport};
+use super::routing::{self, SESSION_HEADER};
 use crate::sensors::Frame;
 use axum::extract::rejection::JsonRejection;
 use axum::extract::{DefaultBodyLimit, Extension, Path, State};
-use axum::http::{StatusCode, header};
+use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use axum::{Json, Router};
@@ -52,6 +53,7 @@ impl From<ServiceError> for RestError {
         let status = match e {
             ServiceError::InvalidArgument(_) => StatusCode::BAD_REQUEST,
             ServiceError::NotFound(_) => StatusCode::NOT_FOUND,
+            ServiceError::AlreadyExists(_) => StatusCode::CONFLICT,
             ServiceError::ResourceExhausted(_) | ServiceError::RateLimited { .. } => {
                 StatusCode::TOO_MANY_REQUESTS
             }
@@ -123,6 +125,24 @@ impl From<Rejected<'_>> for RestError {
 
 type Core = State<Arc<DecisionService>>;
 
+/// The routing key of a request's headers ([`SESSION_HEADER`]), checked against the
+/// session the path names, where it names one; a refusal is counted as the core counts
+/// its own.
+fn routed(
+    core: &DecisionService,
+    headers: &HeaderMap,
+    path_id: Option<&str>,
+) -> Result<Option<String>, RestError> {
+    let values = headers.get_all(SESSION_HEADER);
+    let key = routing::routing_key(values.iter().map(|v| v.as_bytes()))
+        .and_then(|key| match path_id {
+            Some(id) => routing::agrees(key, id, "the path's session id").map(|()| key),
+            None => Ok(key),
+        })
+        .inspect_err(|e| core.metrics().error(e.code()))?;
+    Ok(key.map(str::to_string))
+}
+
 /// Lists the planners with their defaults.
 #[utoipa::path(get, path = "/v1/planners", responses((status = 200, body = Vec<PlannerInfo>)))]
 async fn list_planners(State(core): Core) -> Json<Vec<PlannerInfo>> {
@@ -133,13 +153,18 @@ async fn list_planners(State(core): Core) -> Json<Vec<PlannerInfo>> {
 #[utoipa::path(post, path = "/v1/sessions", request_body = CreateSession, responses(
     (status = 201, body = SessionInfo),
     (status = 400, body = ErrorBody),
+    (status = 409, body = ErrorBody, description = "a session with the chosen id is open"),
     (status = 429, body = ErrorBody, description = "session limit reached")))]
 async fn create_session(
     State(core): Core,
     Extension(caller): Extension<Caller>,
+    headers: HeaderMap,
     body: Result<Json<CreateSession>, JsonRejection>,
 ) -> Result<(StatusCode, Json<SessionInfo>), RestError> {
-    let Json(request) = body.map_err(|r| Rejected(&core, r))?;
+    let key = routed(&core, &headers, None)?;
+    let Json(mut request) = body.map_err(|r| Rejected(&core, r))?;
+    request.session_id = routing::chosen_id(key.as_deref(), request.session_id.as_deref())
+        .inspect_err(|e| core.metrics().error(e.code()))?;
     Ok((
         StatusCode::CREATED,
         Json(core.create_session(&caller, request).await?),
@@ -162,7 +187,9 @@ async fn get_session(
     State(core): Core,
     Extension(caller): Extension<Caller>,
     Path(id): Path<String>,
+    headers: HeaderMap,
 ) -> Result<Json<SessionInfo>, RestError> {
+    routed(&core, &headers, Some(&id))?;
     Ok(Json(core.get_session(&caller, &id)?))
 }
 
@@ -173,7 +200,9 @@ async fn close_session(
     State(core): Core,
     Extension(caller): Extension<Caller>,
     Path(id): Path<String>,
+    headers: HeaderMap,
 ) -> Result<Json<ClosedSession>, RestError> {
+    routed(&core, &headers, Some(&id))?;
     Ok(Json(core.close_session(&caller, &id)?))
 }
 
@@ -190,8 +219,10 @@ async fn post_frame(
     State(core): Core,
     Extension(caller): Extension<Caller>,
     Path(id): Path<String>,
+    headers: HeaderMap,
     body: Result<Json<Frame>, JsonRejection>,
 ) -> Result<Json<DecisionOut>, RestError> {
+    routed(&core, &headers, Some(&id))?;
     let Json(frame) = body.map_err(|r| Rejected(&core, r))?;
     Ok(Json(core.decide(&caller, &id, frame).await?))
 }

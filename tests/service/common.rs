@@ -45,6 +45,7 @@ pub fn rest(server: &RunningServer) -> String {
 /// An all-way-stop session from the south, going straight.
 pub fn create(planner: PlannerKind) -> CreateSession {
     CreateSession {
+        session_id: None,
         planner,
         settings: SessionSettings::default(),
         context: IntersectionContext {

@@ -12,6 +12,7 @@ mod limits;
 mod observability;
 mod plausibility;
 mod rest;
+mod routing;
 mod rules;
 mod safety;
 mod shutdown;

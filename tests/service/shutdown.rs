@@ -38,6 +38,7 @@ async fn sigterm_drains_the_stream_and_exits_cleanly() {
                 ego_vehicle: Default::default(),
                 junction: Default::default(),
             }),
+            session_id: String::new(),
         })
         .await
         .unwrap()
