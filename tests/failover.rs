@@ -32,6 +32,79 @@ fn actions(
         .collect()
 }
 
+/// How a failover went over a suite: frames until the new session's recommendation
+/// agrees again, per scenario.
+struct Settling {
+    settle: Vec<usize>,
+    never: usize,
+    differing: usize,
+}
+
+impl Settling {
+    fn mean(&self) -> f64 {
+        self.settle.iter().sum::<usize>() as f64 / self.settle.len().max(1) as f64
+    }
+
+    fn quantile(&self, p: f64) -> usize {
+        let mut s = self.settle.clone();
+        s.sort();
+        s.get(((s.len().max(1) - 1) as f64 * p).round() as usize)
+            .copied()
+            .unwrap_or(0)
+    }
+}
+
+/// The replacement session is re-created with the same request (so the same seed) after
+/// the frame at `cut(len)`, and first replays the `history` frames before it, as the
+/// clients do (docs/DEPLOY.md "Failover"); its answers from the cut on are compared with
+/// the uninterrupted session's.
+fn failover(
+    kind: PlannerKind,
+    history: usize,
+    cut: impl Fn(usize) -> usize,
+    list: &[Scenario],
+    config: &SuiteConfig,
+    cache: &QmdpCache,
+    conflicts: &Arc<ConflictTable>,
+) -> Settling {
+    let mut out = Settling {
+        settle: Vec::new(),
+        never: 0,
+        differing: 0,
+    };
+    for scenario in list {
+        let frames = ClosedLoop::oracle_frames(scenario, config);
+        let cut = cut(frames.len());
+        if cut < 4 || frames.len() <= cut + 3 {
+            continue;
+        }
+        let run = |from: usize| {
+            actions(
+                scenario,
+                kind,
+                &frames[from..],
+                config,
+                cache,
+                conflicts.clone(),
+                scenario.seed,
+            )
+        };
+        let whole = run(0);
+        let from = cut.saturating_sub(history);
+        let after = run(from).split_off(cut - from);
+        // Settled: the first frame from which the recommendation agrees with the
+        // uninterrupted session's for three frames running (or to the end).
+        let n = after.len();
+        let agrees = |k: usize| after[k] == whole[cut + k];
+        out.differing += (0..n).filter(|&k| !agrees(k)).count();
+        match (0..n).find(|&k| (k..(k + 3).min(n)).all(agrees)) {
+            Some(k) => out.settle.push(k),
+            None => out.never += 1,
+        }
+    }
+    out
+}
+
 #[test]
 fn a_recreated_session_settles_within_a_few_frames() {
     let config = SuiteConfig {
@@ -41,67 +114,41 @@ fn a_recreated_session_settles_within_a_few_frames() {
     let conflicts = Arc::new(ConflictTable::new(&config.sim.layout));
     let cache = QmdpCache::default();
     let list = scenarios::suite(&GeneratorConfig::default(), SuiteSeed::Paper60, 60);
-    let mut report = String::new();
+    let mut report = String::from(
+        "| planner | failover at | frames replayed | scenarios | mean frames to settle | median | p90 | max | never | differing frames |\n|---|---|---|---|---|---|---|---|---|---|\n",
+    );
     for kind in [PlannerKind::Qmdp, PlannerKind::Despot] {
-        let mut settle = Vec::new();
-        let mut never = 0;
-        for scenario in &list {
-            let frames = ClosedLoop::oracle_frames(scenario, &config);
-            let cut = 4;
-            if frames.len() <= cut + 3 {
-                continue;
-            }
-            let whole = actions(
-                scenario,
-                kind,
-                &frames,
-                &config,
-                &cache,
-                conflicts.clone(),
-                scenario.seed,
-            );
-            // The replacement session, re-created with the same request (so the same
-            // seed), sees only the frames after the failure.
-            let after = actions(
-                scenario,
-                kind,
-                &frames[cut..],
-                &config,
-                &cache,
-                conflicts.clone(),
-                scenario.seed,
-            );
-            // Settled: the first frame from which the recommendation agrees with the
-            // uninterrupted session's for three frames running (or to the end).
-            let n = after.len();
-            let agrees = |k: usize| after[k] == whole[cut + k];
-            let agree_from = (0..n)
-                .find(|&k| (k..(k + 3).min(n)).all(agrees))
-                .unwrap_or(n);
-            if agree_from == n {
-                never += 1;
-            } else {
-                settle.push(agree_from);
+        let cuts: [(&str, fn(usize) -> usize); 2] = [("frame 4", |_| 4), ("mid-run", |n| n / 2)];
+        for (at, cut) in cuts {
+            for history in [0, 2, 4, 8] {
+                let s = failover(kind, history, cut, &list, &config, &cache, &conflicts);
+                report.push_str(&format!(
+                    "| {} | {at} | {history} | {} | {:.2} | {} | {} | {} | {} | {} |\n",
+                    kind.name(),
+                    s.settle.len() + s.never,
+                    s.mean(),
+                    s.quantile(0.5),
+                    s.quantile(0.9),
+                    s.quantile(1.0),
+                    s.never,
+                    s.differing
+                ));
+                // The clients' bound (rowguard-load's and the Python client's default
+                // history) must keep the bar: within 2 frames on average.
+                if history == HISTORY {
+                    assert!(s.mean() <= 2.0, "{kind:?} at {at}: mean {:.2}", s.mean());
+                    assert!(
+                        s.never * 10 <= s.settle.len() + s.never,
+                        "{kind:?} at {at}: {} never re-agreed",
+                        s.never
+                    );
+                }
             }
         }
-        settle.sort();
-        let q = |p: f64| settle[((settle.len() - 1) as f64 * p).round() as usize];
-        let mean = settle.iter().sum::<usize>() as f64 / settle.len() as f64;
-        report.push_str(&format!(
-            "{}: {} scenarios, frames to settle after a failover at frame 4: mean {:.2}, median {}, p90 {}, max {}; never re-agreed: {}\n",
-            kind.name(),
-            settle.len() + never,
-            mean,
-            q(0.5),
-            q(0.9),
-            settle.last().unwrap(),
-            never
-        ));
-        assert!(q(0.5) <= 2, "{kind:?}: median {} frames", q(0.5));
-        assert!(
-            never * 10 <= settle.len() + never,
-            "{kind:?}: {never} never re-agreed"
-        );
     }
     eprintln!("{report}");
 }
+
+/// The clients' default history (rowguard-load `--history`, the Python client's
+/// `ResumingSession(history=)`).
+const HISTORY: usize = 8;
