@@ -120,7 +120,7 @@ fn a_recreated_session_settles_within_a_few_frames() {
     for kind in [PlannerKind::Qmdp, PlannerKind::Despot] {
         let cuts: [(&str, fn(usize) -> usize); 2] = [("frame 4", |_| 4), ("mid-run", |n| n / 2)];
         for (at, cut) in cuts {
-            for history in [0, 2, 4, 8] {
+            for history in [0, 4, 8, 16] {
                 let s = failover(kind, history, cut, &list, &config, &cache, &conflicts);
                 report.push_str(&format!(
                     "| {} | {at} | {history} | {} | {:.2} | {} | {} | {} | {} | {} |\n",
@@ -146,9 +146,37 @@ fn a_recreated_session_settles_within_a_few_frames() {
             }
         }
     }
+    // At 10 Hz, as a perception stack sends frames (QMDP only: DESPOT at 10 Hz over the
+    // suite takes minutes).
+    let mut fast = config.clone();
+    fast.sim.decision_interval = 0.1;
+    for history in [0, 8, HISTORY, 32, 64] {
+        let s = failover(
+            PlannerKind::Qmdp,
+            history,
+            |n| n / 2,
+            &list,
+            &fast,
+            &cache,
+            &conflicts,
+        );
+        report.push_str(&format!(
+            "| qmdp at 10 Hz | mid-run | {history} | {} | {:.2} | {} | {} | {} | {} | {} |\n",
+            s.settle.len() + s.never,
+            s.mean(),
+            s.quantile(0.5),
+            s.quantile(0.9),
+            s.quantile(1.0),
+            s.never,
+            s.differing
+        ));
+        if history == HISTORY {
+            assert!(s.mean() <= 2.0, "qmdp at 10 Hz: mean {:.2}", s.mean());
+        }
+    }
     eprintln!("{report}");
 }
 
 /// The clients' default history (rowguard-load `--history`, the Python client's
 /// `ResumingSession(history=)`).
-const HISTORY: usize = 8;
+const HISTORY: usize = 16;

@@ -16,20 +16,22 @@ use rowguard::eval::suite::{PerceptionPath, ScenarioRecord, SuiteConfig, SuiteRu
 use rowguard::eval::{ClosedLoop, DecisionRecord};
 use rowguard::intersection::Intent;
 use rowguard::pipeline::PlannerKind;
-use rowguard::service::grpc::{create_session_to, decision_from, frame_to};
-use rowguard::service::proto as pb;
+use rowguard::service::DecisionOut;
 use rowguard::service::proto::decision_service_client::DecisionServiceClient;
-use rowguard::service::{CreateSession, DecisionOut, SessionInfo};
 use rowguard::sim::scenario::{self as scenarios, GeneratorConfig, Scenario, SuiteSeed};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
-use tokio::sync::mpsc;
-use tokio_stream::wrappers::ReceiverStream;
-use tonic::service::interceptor::InterceptedService;
 use tonic::transport::Channel;
+
+mod session;
+
+pub use session::{
+    Answer, CallError, Connection, DEFAULT_HISTORY, Resumes, ResumingSession, new_session_id,
+};
+use session::{BearerHeader, Transported};
 
 /// How frames travel.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, clap::ValueEnum)]
@@ -76,6 +78,8 @@ pub struct LoadConfig {
     pub timeline: Option<Duration>,
     /// The server's process id, on this machine, to read its memory from `/proc`.
     pub server_pid: Option<u32>,
+    /// Frames each session keeps to replay into its replacement when its replica is lost.
+    pub history: usize,
 }
 
 /// One interval of a run.
@@ -175,195 +179,17 @@ pub struct LoadReport {
     pub planners: BTreeMap<String, PlannerLoad>,
     /// Deadline fallbacks.
     pub deadline_misses: u64,
-    /// Failed calls by status code (`grpc:InvalidArgument`, `http:404`, `transport`).
+    /// Failed sessions by the status code of the call that failed them
+    /// (`grpc:InvalidArgument`, `http:404`, `transport`), after any resume.
     pub errors: BTreeMap<String, u64>,
+    /// Sessions re-created on another replica (with the same id) after theirs was lost.
+    pub recreated: u64,
+    /// Decisions of re-created sessions still holding replayed frames.
+    pub resumed_decisions: u64,
     /// The suite's quality metrics, from the first run of every (scenario, planner).
     pub quality: SuiteReport,
     /// Latency, throughput and memory over time (with `timeline` set).
     pub timeline: Vec<TimelinePoint>,
-}
-
-/// A failed call.
-#[derive(Clone, Debug, thiserror::Error)]
-#[error("{code}: {message}")]
-pub struct CallError {
-    /// `grpc:<Code>`, `http:<status>` or `transport`.
-    pub code: String,
-    /// What the server or the transport said.
-    pub message: String,
-}
-
-impl From<tonic::Status> for CallError {
-    fn from(s: tonic::Status) -> Self {
-        CallError {
-            code: format!("grpc:{:?}", s.code()),
-            message: s.message().to_string(),
-        }
-    }
-}
-
-impl From<reqwest::Error> for CallError {
-    fn from(e: reqwest::Error) -> Self {
-        CallError {
-            code: e.status().map_or_else(
-                || "transport".to_string(),
-                |s| format!("http:{}", s.as_u16()),
-            ),
-            message: e.to_string(),
-        }
-    }
-}
-
-/// A connection to the server.
-#[derive(Clone)]
-enum Client {
-    Grpc(Rpc),
-    Rest(reqwest::Client, String),
-}
-
-/// A gRPC client that adds the bearer token to every call.
-type Rpc = DecisionServiceClient<InterceptedService<Channel, BearerHeader>>;
-
-/// Adds `authorization: Bearer TOKEN` to a call (nothing without a token).
-#[derive(Clone)]
-struct BearerHeader(Option<tonic::metadata::AsciiMetadataValue>);
-
-impl tonic::service::Interceptor for BearerHeader {
-    fn call(&mut self, mut r: tonic::Request<()>) -> Result<tonic::Request<()>, tonic::Status> {
-        if let Some(v) = &self.0 {
-            r.metadata_mut().insert("authorization", v.clone());
-        }
-        Ok(r)
-    }
-}
-
-/// One live session.
-enum Session {
-    Grpc {
-        id: String,
-        tx: mpsc::Sender<pb::DriveRequest>,
-        replies: Box<tonic::Streaming<pb::DriveResponse>>,
-        client: Rpc,
-    },
-    Rest {
-        id: String,
-        http: reqwest::Client,
-        base: String,
-    },
-}
-
-async fn rest_json<T: serde::de::DeserializeOwned>(
-    r: reqwest::RequestBuilder,
-) -> Result<T, CallError> {
-    let response = r.send().await?;
-    let status = response.status();
-    if !status.is_success() {
-        let body = response.text().await.unwrap_or_default();
-        return Err(CallError {
-            code: format!("http:{}", status.as_u16()),
-            message: body,
-        });
-    }
-    Ok(response.json().await?)
-}
-
-impl Client {
-    async fn open(&self, request: &CreateSession) -> Result<Session, CallError> {
-        match self {
-            Client::Grpc(c) => {
-                let mut c = c.clone();
-                let id = c
-                    .create_session(create_session_to(request))
-                    .await?
-                    .into_inner()
-                    .session
-                    .ok_or_else(|| CallError {
-                        code: "protocol".into(),
-                        message: "no session in the reply".into(),
-                    })?
-                    .session_id;
-                let (tx, rx) = mpsc::channel(1);
-                let replies = Box::new(c.drive(ReceiverStream::new(rx)).await?.into_inner());
-                Ok(Session::Grpc {
-                    id,
-                    tx,
-                    replies,
-                    client: c,
-                })
-            }
-            Client::Rest(http, base) => {
-                let info: SessionInfo =
-                    rest_json(http.post(format!("{base}/v1/sessions")).json(request)).await?;
-                Ok(Session::Rest {
-                    id: info.session_id,
-                    http: http.clone(),
-                    base: base.clone(),
-                })
-            }
-        }
-    }
-}
-
-impl Session {
-    async fn decide(&mut self, frame: &rowguard::sensors::Frame) -> Result<DecisionOut, CallError> {
-        match self {
-            Session::Grpc {
-                id, tx, replies, ..
-            } => {
-                tx.send(pb::DriveRequest {
-                    session_id: id.clone(),
-                    frame: Some(frame_to(frame)),
-                })
-                .await
-                .map_err(|_| CallError {
-                    code: "transport".into(),
-                    message: "the stream closed".into(),
-                })?;
-                let reply = replies.message().await?.ok_or_else(|| CallError {
-                    code: "protocol".into(),
-                    message: "the stream ended early".into(),
-                })?;
-                reply
-                    .decision
-                    .as_ref()
-                    .and_then(decision_from)
-                    .ok_or_else(|| CallError {
-                        code: "protocol".into(),
-                        message: "a reply without a readable decision".into(),
-                    })
-            }
-            Session::Rest { id, http, base } => {
-                rest_json(
-                    http.post(format!("{base}/v1/sessions/{id}/frames"))
-                        .json(frame),
-                )
-                .await
-            }
-        }
-    }
-
-    async fn close(self) -> Result<(), CallError> {
-        match self {
-            Session::Grpc {
-                id,
-                tx,
-                mut replies,
-                mut client,
-            } => {
-                drop(tx);
-                while replies.message().await?.is_some() {}
-                client
-                    .close_session(pb::CloseSessionRequest { session_id: id })
-                    .await?;
-                Ok(())
-            }
-            Session::Rest { id, http, base } => {
-                let _: serde_json::Value =
-                    rest_json(http.delete(format!("{base}/v1/sessions/{id}"))).await?;
-                Ok(())
-            }
-        }
-    }
 }
 
 /// Shared counters of a run.
@@ -376,6 +202,10 @@ struct Tally {
     records: Mutex<BTreeMap<(usize, PlannerKind), ScenarioRecord>>,
     sessions: AtomicU64,
     sent: AtomicU64,
+    /// Sessions re-created on another replica.
+    recreated: AtomicU64,
+    /// Decisions marked resumed.
+    resumed_decisions: AtomicU64,
     /// Latency since the last timeline point.
     window: Mutex<Histogram<u64>>,
 }
@@ -406,25 +236,30 @@ impl Pacer {
 
 #[allow(clippy::too_many_arguments)]
 async fn run_session(
-    client: &Client,
+    client: &Connection,
     scenario: &Scenario,
     planner: PlannerKind,
     config: &SuiteConfig,
     reference: &[Option<f64>],
     deadline_ms: Option<f64>,
+    history: usize,
     tally: &Tally,
     pacer: &Pacer,
 ) -> Result<(), CallError> {
     let mut request = ClosedLoop::session_request(scenario, planner);
     request.settings.deadline_ms = deadline_ms;
-    let mut session = client.open(&request).await?;
+    let mut session = ResumingSession::open(client, request, history).await?;
     let mut world = ClosedLoop::new(scenario, config);
     while world.next_decision() {
         let frame = world.frame();
         pacer.wait(tally.sent.fetch_add(1, Ordering::Relaxed)).await;
         let start = Instant::now();
-        let d = session.decide(&frame).await?;
+        let answer = session.decide(&frame).await?;
         let latency = start.elapsed();
+        if answer.resumed {
+            tally.resumed_decisions.fetch_add(1, Ordering::Relaxed);
+        }
+        let d = answer.decision;
         let us = (latency.as_micros() as u64).clamp(1, 60_000_000);
         if let Some(h) = tally.latency.get(&planner) {
             let _ = h.lock().unwrap_or_else(|e| e.into_inner()).record(us);
@@ -466,6 +301,9 @@ async fn run_session(
         };
         world.apply(record, &predicted(&d));
     }
+    tally
+        .recreated
+        .fetch_add(session.resumes.recreated, Ordering::Relaxed);
     session.close().await?;
     tally.sessions.fetch_add(1, Ordering::Relaxed);
     tally
@@ -493,8 +331,8 @@ pub enum LoadError {
     },
 }
 
-/// The client of `target`, with the token and the CA of `config`.
-async fn connect(config: &LoadConfig, target: &str) -> Result<Client, LoadError> {
+/// A connection to `target` over `config`'s transport, with its token and CA.
+pub async fn connect(config: &LoadConfig, target: &str) -> Result<Connection, LoadError> {
     let failed = |reason: String| LoadError::Connect {
         target: target.to_string(),
         reason,
@@ -530,9 +368,8 @@ async fn connect(config: &LoadConfig, target: &str) -> Result<Client, LoadError>
                 .connect()
                 .await
                 .map_err(|e| failed(format!("{e:?}")))?;
-            Ok(Client::Grpc(DecisionServiceClient::with_interceptor(
-                channel,
-                BearerHeader(bearer),
+            Ok(Connection(Transported::Grpc(
+                DecisionServiceClient::with_interceptor(channel, BearerHeader(bearer)),
             )))
         }
         Transport::Rest => {
@@ -552,14 +389,14 @@ async fn connect(config: &LoadConfig, target: &str) -> Result<Client, LoadError>
                 builder = builder.default_headers(headers);
             }
             let http = builder.build().map_err(|e| failed(e.to_string()))?;
-            Ok(Client::Rest(http, target.to_string()))
+            Ok(Connection(Transported::Rest(http, target.to_string())))
         }
     }
 }
 
 /// Everything the workers of one run share.
 struct Run {
-    client: Client,
+    client: Connection,
     scenarios: Vec<Scenario>,
     references: Vec<Vec<Option<f64>>>,
     /// Every (scenario, planner) pair of one pass over the suite.
@@ -574,6 +411,7 @@ struct Run {
     total_items: Option<usize>,
     duration: Option<Duration>,
     deadline_ms: Option<f64>,
+    history: usize,
 }
 
 impl Tally {
@@ -591,6 +429,8 @@ impl Tally {
             records: Mutex::new(BTreeMap::new()),
             sessions: AtomicU64::new(0),
             sent: AtomicU64::new(0),
+            recreated: AtomicU64::new(0),
+            resumed_decisions: AtomicU64::new(0),
             window: Mutex::new(new_histogram()),
         }
     }
@@ -634,6 +474,7 @@ async fn worker(run: Arc<Run>) {
             &run.suite_config,
             &run.references[s],
             run.deadline_ms,
+            run.history,
             &run.tally,
             &run.pacer,
         )
@@ -730,6 +571,7 @@ pub async fn run(config: LoadConfig) -> Result<LoadReport, LoadError> {
         total_items: config.duration.is_none().then_some(total_items),
         duration: config.duration,
         deadline_ms: config.deadline_ms,
+        history: config.history,
     });
     let workers: Vec<_> = (0..config.concurrency)
         .map(|_| tokio::spawn(worker(run.clone())))
@@ -810,6 +652,8 @@ fn load_report(
         planners: per_planner,
         deadline_misses: misses,
         errors: tally.errors().clone(),
+        recreated: tally.recreated.load(Ordering::Relaxed),
+        resumed_decisions: tally.resumed_decisions.load(Ordering::Relaxed),
         quality: report::summarise(&suite),
         timeline,
     }

@@ -73,6 +73,10 @@ struct Args {
     /// The server's pid on this machine: the timeline then has its resident memory.
     #[arg(long, requires = "timeline_s")]
     server_pid: Option<u32>,
+    /// Frames each session keeps to replay into a re-created session when its replica is
+    /// lost (docs/DEPLOY.md "Failover").
+    #[arg(long, default_value_t = rowguard_load::DEFAULT_HISTORY as u64, value_parser = clap::value_parser!(u64).range(0..=1_000))]
+    history: u64,
 }
 
 fn main() -> Result<()> {
@@ -113,11 +117,12 @@ fn main() -> Result<()> {
         tls_ca: args.tls_ca,
         timeline: args.timeline_s.map(Duration::from_secs_f64),
         server_pid: args.server_pid,
+        history: args.history as usize,
     };
     let runtime = tokio::runtime::Runtime::new().context("starting the Tokio runtime")?;
     let report = runtime.block_on(run(config))?;
     say!(
-        "{} sessions, {} decisions in {:.1} s over {:?}: {:.0} decisions/s; p50 {:.2} ms, p99 {:.2} ms; {} deadline misses; errors {:?}\n",
+        "{} sessions, {} decisions in {:.1} s over {:?}: {:.0} decisions/s; p50 {:.2} ms, p99 {:.2} ms; {} deadline misses; errors {:?}; {} sessions re-created, {} decisions resumed\n",
         report.sessions,
         report.decisions,
         report.elapsed_s,
@@ -126,7 +131,9 @@ fn main() -> Result<()> {
         report.latency_ms.p50,
         report.latency_ms.p99,
         report.deadline_misses,
-        report.errors
+        report.errors,
+        report.recreated,
+        report.resumed_decisions
     );
     say!("{}", load_table(&report));
     say!("{}", report::table_document(&report.quality));

@@ -69,6 +69,7 @@ async fn the_load_client_scores_as_the_suite_does() {
             tls_ca: None,
             timeline: None,
             server_pid: None,
+            history: rowguard_load::DEFAULT_HISTORY,
         })
         .await
         .unwrap();

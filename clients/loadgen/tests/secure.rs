@@ -43,6 +43,7 @@ async fn the_load_client_speaks_tls_and_sends_the_token() {
         tls_ca: Some(ca.clone()),
         timeline: Some(Duration::from_millis(50)),
         server_pid: Some(std::process::id()),
+        history: rowguard_load::DEFAULT_HISTORY,
     };
     for (transport, port, refused) in [
         (
