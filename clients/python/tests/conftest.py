@@ -21,11 +21,12 @@ TOKEN = "python-client-token-0123456789"
 sys.path.insert(0, str(EXAMPLES))
 
 
-def serve(*extra: str) -> tuple[subprocess.Popen[str], tuple[str, str]]:
-    """Starts `rowguard serve` on free loopback ports; returns the process and its
-    (gRPC, REST) addresses."""
+def serve(*extra: str, grpc: str = "127.0.0.1:0",
+          http: str = "127.0.0.1:0") -> tuple[subprocess.Popen[str], tuple[str, str]]:
+    """Starts `rowguard serve` on free loopback ports (or the ones given); returns the
+    process and its (gRPC, REST) addresses."""
     proc = subprocess.Popen(
-        [BINARY, "serve", "--grpc-addr", "127.0.0.1:0", "--http-addr", "127.0.0.1:0",
+        [BINARY, "serve", "--grpc-addr", grpc, "--http-addr", http,
          "--warm-up", "false", *extra],
         stderr=subprocess.PIPE, text=True,
         env={k: v for k, v in os.environ.items()

@@ -6,6 +6,8 @@
   `TypedDict`s in `rowguard_client.types`); `read_recording` reads a recording.
 - Results are frozen dataclasses: `Decision`, `Session`, `PlannerInfo`, `ClosedSession`.
 - Every failure is a `RowguardError` with the service's stable `.code`.
+- `ResumingSession(client, request)` survives a lost replica: it re-creates itself (same
+  id) where its id routes now and replays its last frames (docs/DEPLOY.md "Failover").
 
 The protobuf messages are `rowguard_client.pb` (generated from the repository's proto/
 when the package is built).
@@ -17,10 +19,11 @@ from typing import Any
 
 from ._convert import create_to_proto, frame_to_proto
 from .aio import AsyncGrpcClient
-from .errors import (DeadlineExceeded, Internal, InvalidArgument, NotFound, ResourceExhausted,
-                     RowguardError, Unauthenticated, Unavailable)
+from .errors import (AlreadyExists, DeadlineExceeded, Internal, InvalidArgument, NotFound,
+                     ResourceExhausted, RowguardError, Unauthenticated, Unavailable)
 from .grpc_client import GrpcClient
 from .rest import RestClient
+from .resume import DEFAULT_HISTORY, ResumingSession, new_session_id
 from .rowguard.v1 import rowguard_pb2 as pb
 from .types import (ActionValue, BeliefSummary, ClosedSession, Decision, Frame, Intent,
                     PlannerInfo, SafetyOverride, Session, SessionRequest, Settings,
@@ -30,8 +33,9 @@ __version__ = "1.0.0"
 
 __all__ = [
     "GrpcClient", "AsyncGrpcClient", "RestClient", "read_recording", "frame_to_proto",
-    "create_to_proto", "pb",
-    "RowguardError", "InvalidArgument", "NotFound", "ResourceExhausted", "DeadlineExceeded",
+    "create_to_proto", "pb", "ResumingSession", "DEFAULT_HISTORY", "new_session_id",
+    "RowguardError", "InvalidArgument", "NotFound", "AlreadyExists", "ResourceExhausted",
+    "DeadlineExceeded",
     "Unavailable", "Unauthenticated", "Internal",
     "ActionValue", "BeliefSummary", "ClosedSession", "Decision", "Frame", "Intent",
     "PlannerInfo", "SafetyOverride", "Session", "SessionRequest", "Settings", "StageTimings",

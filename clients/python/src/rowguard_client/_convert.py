@@ -216,7 +216,7 @@ _SAFETY = ("entry_margin_s", "exit_margin_s", "reaction_s", "ego_accel", "speed_
 
 def create_to_proto(request: Any) -> pb.CreateSessionRequest:
     """A JSON session request as a `CreateSessionRequest`."""
-    r = _fields(request, "request", ("planner", "context"), ("settings",))
+    r = _fields(request, "request", ("planner", "context"), ("settings", "session_id"))
     s = _fields(r.get("settings") or {}, "settings", (),
                 ("seed", "particles", "simulations", "max_depth", "exploration", "scenarios",
                  "deadline_ms", "safety"))
@@ -252,7 +252,8 @@ def create_to_proto(request: Any) -> pb.CreateSessionRequest:
     if c.get("junction") is not None:
         context.junction.CopyFrom(_junction_to_proto(c["junction"]))
     return pb.CreateSessionRequest(planner=_enum(pb.Planner, "PLANNER", r["planner"], "planner"),
-                                   settings=settings, context=context)
+                                   settings=settings, context=context,
+                                   session_id=str(r.get("session_id") or ""))
 
 
 def _enum_prefix(enum: EnumDescriptor) -> str:

@@ -13,7 +13,7 @@ import grpc.aio
 
 from . import _convert
 from .errors import from_grpc
-from .grpc_client import (SERVICE, channel_options, decision_from_proto, planner_from_proto,
+from .grpc_client import (SERVICE, channel_options, decision_from_proto, planner_from_proto, routed,
                           session_from_proto)
 from .rowguard.v1 import rowguard_pb2 as pb
 from .types import ClosedSession, Decision, Frame, PlannerInfo, Session, SessionRequest
@@ -55,7 +55,7 @@ class AsyncGrpcClient:
         await self.channel.close()
 
     async def _call(self, method: str, request: Any, reply: Callable[[bytes], T],
-                    timeout: float | None) -> T:
+                    timeout: float | None, session: str | None = None) -> T:
         # One callable per method, made on first use (not on every call).
         stub = self._stubs.get(method)
         if stub is None:
@@ -63,7 +63,7 @@ class AsyncGrpcClient:
                 SERVICE + method, request_serializer=type(request).SerializeToString,
                 response_deserializer=reply)
         try:
-            result: T = await stub(request, metadata=self.metadata,
+            result: T = await stub(request, metadata=routed(self.metadata, session),
                                    timeout=self.timeout if timeout is None else timeout)
         except grpc.RpcError as e:
             raise from_grpc(e) from None
@@ -79,13 +79,14 @@ class AsyncGrpcClient:
                              timeout: float | None = None) -> Session:
         """Opens a session from a JSON session request."""
         r = await self._call("CreateSession", _convert.create_to_proto(request),
-                             pb.CreateSessionResponse.FromString, timeout)
+                             pb.CreateSessionResponse.FromString, timeout,
+                             request.get("session_id"))
         return session_from_proto(r.session)
 
     async def session(self, session_id: str, *, timeout: float | None = None) -> Session:
         """One of this client's sessions."""
         r = await self._call("GetSession", pb.GetSessionRequest(session_id=session_id),
-                             pb.GetSessionResponse.FromString, timeout)
+                             pb.GetSessionResponse.FromString, timeout, session_id)
         return session_from_proto(r.session)
 
     async def list_sessions(self, *, timeout: float | None = None) -> list[Session]:
@@ -98,14 +99,15 @@ class AsyncGrpcClient:
                             timeout: float | None = None) -> ClosedSession:
         """Closes a session."""
         r = await self._call("CloseSession", pb.CloseSessionRequest(session_id=session_id),
-                             pb.CloseSessionResponse.FromString, timeout)
+                             pb.CloseSessionResponse.FromString, timeout, session_id)
         return ClosedSession(session_id, int(r.frames))
 
     async def decide(self, session_id: str, frame: Frame, *,
                      timeout: float | None = None) -> Decision:
         """Decides on one JSON frame."""
         request = pb.DecideRequest(session_id=session_id, frame=_convert.frame_to_proto(frame))
-        r = await self._call("Decide", request, pb.DecideResponse.FromString, timeout)
+        r = await self._call("Decide", request, pb.DecideResponse.FromString, timeout,
+                             session_id)
         return decision_from_proto(r.decision)
 
     async def drive(self, session_id: str, frames: Iterable[Frame] | AsyncIterable[Frame], *,
@@ -123,7 +125,7 @@ class AsyncGrpcClient:
         stream = self.channel.stream_stream(SERVICE + "Drive",
                                             request_serializer=pb.DriveRequest.SerializeToString,
                                             response_deserializer=pb.DriveResponse.FromString)
-        call = stream(requests(), metadata=self.metadata, timeout=timeout)
+        call = stream(requests(), metadata=routed(self.metadata, session_id), timeout=timeout)
         try:
             async for reply in call:
                 yield decision_from_proto(reply.decision)

@@ -41,6 +41,11 @@ class NotFound(RowguardError, LookupError):
     code = "not_found"
 
 
+class AlreadyExists(RowguardError):
+    """A session with the id the caller chose is open already."""
+    code = "already_exists"
+
+
 class ResourceExhausted(RowguardError):
     """A limit was reached: sessions, frame rate, message size."""
     code = "resource_exhausted"
@@ -67,8 +72,8 @@ class Internal(RowguardError):
 
 
 _BY_CODE: dict[str, type[RowguardError]] = {
-    c.code: c for c in (InvalidArgument, NotFound, ResourceExhausted, DeadlineExceeded,
-                        Unavailable, Unauthenticated, Internal)
+    c.code: c for c in (InvalidArgument, NotFound, AlreadyExists, ResourceExhausted,
+                        DeadlineExceeded, Unavailable, Unauthenticated, Internal)
 }
 
 
@@ -93,7 +98,7 @@ def from_rest(status: int, code: str | None, message: str | None,
     """The `RowguardError` of a REST error answer (its status and JSON body)."""
     if code is None:
         code = {400: "invalid_argument", 401: "unauthenticated", 404: "not_found",
-                413: "resource_exhausted", 429: "resource_exhausted", 503: "unavailable",
+                409: "already_exists", 413: "resource_exhausted", 429: "resource_exhausted", 503: "unavailable",
                 504: "deadline_exceeded"}.get(status, "internal")
     return _class_of(code)(message or f"HTTP {status}", http_status=status,
                            retry_after_s=retry_after_s)

@@ -16,9 +16,11 @@ from .errors import from_grpc
 from .rowguard.v1 import rowguard_pb2 as pb
 from .types import ClosedSession, Decision, Frame, PlannerInfo, Session, SessionRequest
 
-__all__ = ["GrpcClient", "channel_options", "session_from_proto", "SERVICE"]
+__all__ = ["GrpcClient", "channel_options", "session_from_proto", "SERVICE", "SESSION_HEADER"]
 
 SERVICE = "/rowguard.v1.DecisionService/"
+# The routing key a proxy hashes (docs/API.md "Routing"), sent on every call of a session.
+SESSION_HEADER = "x-rowguard-session"
 T = TypeVar("T")
 
 
@@ -44,6 +46,12 @@ def planner_from_proto(p: pb.PlannerInfo) -> PlannerInfo:
 def decision_from_proto(d: pb.Decision) -> Decision:
     """A `Decision` message in the shape REST gives."""
     return Decision.from_json(_convert.message_to_json(d))
+
+
+def routed(metadata: tuple[tuple[str, str], ...],
+           session: str | None) -> tuple[tuple[str, str], ...]:
+    """`metadata` with the routing key of `session`, where the call concerns one."""
+    return metadata + ((SESSION_HEADER, session),) if session else metadata
 
 
 class GrpcClient:
@@ -79,7 +87,7 @@ class GrpcClient:
         self.channel.close()
 
     def _call(self, method: str, request: Any, reply: Callable[[bytes], T],
-              timeout: float | None) -> T:
+              timeout: float | None, session: str | None = None) -> T:
         # One callable per method, made on first use (not on every call).
         stub = self._stubs.get(method)
         if stub is None:
@@ -87,7 +95,7 @@ class GrpcClient:
                 SERVICE + method, request_serializer=type(request).SerializeToString,
                 response_deserializer=reply)
         try:
-            result: T = stub(request, metadata=self.metadata,
+            result: T = stub(request, metadata=routed(self.metadata, session),
                              timeout=self.timeout if timeout is None else timeout)
         except grpc.RpcError as e:
             raise from_grpc(e) from None
@@ -103,13 +111,14 @@ class GrpcClient:
                        timeout: float | None = None) -> Session:
         """Opens a session from a JSON session request."""
         r = self._call("CreateSession", _convert.create_to_proto(request),
-                       pb.CreateSessionResponse.FromString, timeout)
+                       pb.CreateSessionResponse.FromString, timeout,
+                       request.get("session_id"))
         return session_from_proto(r.session)
 
     def session(self, session_id: str, *, timeout: float | None = None) -> Session:
         """One of this client's sessions."""
         r = self._call("GetSession", pb.GetSessionRequest(session_id=session_id),
-                       pb.GetSessionResponse.FromString, timeout)
+                       pb.GetSessionResponse.FromString, timeout, session_id)
         return session_from_proto(r.session)
 
     def list_sessions(self, *, timeout: float | None = None) -> list[Session]:
@@ -121,14 +130,14 @@ class GrpcClient:
     def close_session(self, session_id: str, *, timeout: float | None = None) -> ClosedSession:
         """Closes a session."""
         r = self._call("CloseSession", pb.CloseSessionRequest(session_id=session_id),
-                       pb.CloseSessionResponse.FromString, timeout)
+                       pb.CloseSessionResponse.FromString, timeout, session_id)
         return ClosedSession(session_id, int(r.frames))
 
     def decide(self, session_id: str, frame: Frame, *,
                timeout: float | None = None) -> Decision:
         """Decides on one JSON frame."""
         request = pb.DecideRequest(session_id=session_id, frame=_convert.frame_to_proto(frame))
-        r = self._call("Decide", request, pb.DecideResponse.FromString, timeout)
+        r = self._call("Decide", request, pb.DecideResponse.FromString, timeout, session_id)
         return decision_from_proto(r.decision)
 
     def drive(self, session_id: str, frames: Iterable[Frame], *,
@@ -142,7 +151,8 @@ class GrpcClient:
                                             request_serializer=pb.DriveRequest.SerializeToString,
                                             response_deserializer=pb.DriveResponse.FromString)
         try:
-            for reply in stream(iter(requests), metadata=self.metadata, timeout=timeout):
+            for reply in stream(iter(requests), metadata=routed(self.metadata, session_id),
+                                timeout=timeout):
                 yield decision_from_proto(reply.decision)
         except grpc.RpcError as e:
             raise from_grpc(e) from None

@@ -13,6 +13,7 @@ from types import TracebackType
 from typing import Any
 
 from .errors import DeadlineExceeded, Unavailable, from_rest
+from .grpc_client import SESSION_HEADER
 from .types import ClosedSession, Decision, Frame, PlannerInfo, Session, SessionRequest
 
 __all__ = ["RestClient"]
@@ -51,10 +52,13 @@ class RestClient:
         """Nothing to release: each call has its own connection."""
 
     def _call(self, method: str, path: str, body: Any = None,
-              timeout: float | None = None) -> Any:
+              timeout: float | None = None, session: str | None = None) -> Any:
         data = None if body is None else json.dumps(body, allow_nan=True).encode()
+        headers = dict(self.headers)
+        if session:
+            headers[SESSION_HEADER] = session
         req = urllib.request.Request(self.base + path, data=data, method=method,
-                                     headers=self.headers)
+                                     headers=headers)
         limit = self.timeout if timeout is None else timeout
         try:
             with urllib.request.urlopen(req, context=self.context, timeout=limit) as r:
@@ -83,12 +87,13 @@ class RestClient:
     def create_session(self, request: SessionRequest, *,
                        timeout: float | None = None) -> Session:
         """Opens a session from a JSON session request."""
-        return Session.from_json(self._call("POST", "/v1/sessions", request, timeout))
+        return Session.from_json(self._call("POST", "/v1/sessions", request, timeout,
+                                            request.get("session_id")))
 
     def session(self, session_id: str, *, timeout: float | None = None) -> Session:
         """One of this client's sessions."""
         return Session.from_json(self._call("GET", f"/v1/sessions/{session_id}",
-                                            timeout=timeout))
+                                            timeout=timeout, session=session_id))
 
     def list_sessions(self, *, timeout: float | None = None) -> list[Session]:
         """This client's open sessions (every client's, for an admin token)."""
@@ -98,12 +103,12 @@ class RestClient:
     def close_session(self, session_id: str, *, timeout: float | None = None) -> ClosedSession:
         """Closes a session."""
         return ClosedSession.from_json(self._call("DELETE", f"/v1/sessions/{session_id}",
-                                                  timeout=timeout))
+                                                  timeout=timeout, session=session_id))
 
     def decide(self, session_id: str, frame: Frame, *,
                timeout: float | None = None) -> Decision:
         """Decides on one JSON frame."""
         return Decision.from_json(self._call("POST", f"/v1/sessions/{session_id}/frames",
-                                             frame, timeout))
+                                             frame, timeout, session_id))
 
 

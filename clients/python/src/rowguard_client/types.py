@@ -174,7 +174,9 @@ class SessionSettings(TypedDict, total=False):
 
 
 class SessionRequest(TypedDict, total=False):
-    """What opens a session."""
+    """What opens a session. `session_id`, where given, is the caller's choice of id (32
+    lowercase hex digits), so that a proxy can route the creation by it."""
+    session_id: str
     planner: Required[str]
     settings: SessionSettings | None
     context: Required[IntersectionContext]
@@ -261,6 +263,9 @@ class Decision:
     simulations: int
     safety_override: bool
     safety: SafetyOverride | None
+    # Set by `ResumingSession`: decided by a session re-created on another replica that
+    # still holds replayed frames (docs/DEPLOY.md "Failover"). Never set by the service.
+    resumed: bool = False
 
     @classmethod
     def from_json(cls, d: Mapping[str, Any]) -> Decision:
