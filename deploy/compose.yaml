@@ -1,7 +1,24 @@
 # rowguard with its observability stack:
 #   docker compose -f deploy/compose.yaml up --build
 # gRPC :50051, REST :8080, Jaeger UI :16686, Prometheus :9090.
+# Three replicas behind nginx (session-affine on x-rowguard-session, docs/DEPLOY.md):
+#   docker compose -f deploy/compose.yaml --profile scaled up --build
+# gRPC :50061, REST :8090 (through the proxy).
 version: "3.8"
+
+x-replica: &replica
+  image: rowguard:latest
+  environment:
+    OTEL_EXPORTER_OTLP_ENDPOINT: http://otel-collector:4317
+    OTEL_SERVICE_NAME: rowguard
+    ROWGUARD_LOG_FORMAT: json
+  read_only: true
+  user: "65532:65532"
+  depends_on:
+    - rowguard
+  stop_grace_period: 30s
+  profiles: ["scaled"]
+
 services:
   rowguard:
     build:
@@ -21,6 +38,24 @@ services:
     depends_on:
       - otel-collector
     stop_grace_period: 30s
+
+  # The scaled stack: three replicas (the image the rowguard service builds) and the proxy.
+  rowguard-1: *replica
+  rowguard-2: *replica
+  rowguard-3: *replica
+  proxy:
+    image: nginx:1.27-alpine
+    command: ["nginx", "-p", "/tmp/", "-c", "/etc/rowguard/nginx.conf", "-g", "daemon off;"]
+    volumes:
+      - ./proxy/nginx.conf:/etc/rowguard/nginx.conf:ro
+    ports:
+      - "50061:50051"
+      - "8090:8080"
+    depends_on:
+      - rowguard-1
+      - rowguard-2
+      - rowguard-3
+    profiles: ["scaled"]
 
   otel-collector:
     image: otel/opentelemetry-collector:0.115.0

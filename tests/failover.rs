@@ -32,6 +32,9 @@ fn actions(
         .collect()
 }
 
+/// Where a failover cuts a run of `n` frames.
+type Cut = fn(usize) -> usize;
+
 /// How a failover went over a suite: frames until the new session's recommendation
 /// agrees again, per scenario.
 struct Settling {
@@ -118,7 +121,7 @@ fn a_recreated_session_settles_within_a_few_frames() {
         "| planner | failover at | frames replayed | scenarios | mean frames to settle | median | p90 | max | never | differing frames |\n|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for kind in [PlannerKind::Qmdp, PlannerKind::Despot] {
-        let cuts: [(&str, fn(usize) -> usize); 2] = [("frame 4", |_| 4), ("mid-run", |n| n / 2)];
+        let cuts: [(&str, Cut); 2] = [("frame 4", |_| 4), ("mid-run", |n| n / 2)];
         for (at, cut) in cuts {
             for history in [0, 4, 8, 16] {
                 let s = failover(kind, history, cut, &list, &config, &cache, &conflicts);

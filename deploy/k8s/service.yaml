@@ -1,8 +1,6 @@
-# A ClusterIP service for REST and for gRPC clients that need no affinity (one unary
-# Decide per session is rare; sessions are stateful), and a headless service whose DNS
-# name resolves to every ready pod, for session-affine client routing: the client opens a
-# session on one pod (by its own hash of a vehicle id over the resolved addresses) and sends
-# that session's frames to that pod. See docs/DEPLOY.md.
+# A ClusterIP service behind the session-affine Ingress (ingress.yaml: consistent hashing on
+# the x-rowguard-session header), and a headless service whose DNS name resolves to every
+# ready pod, for clients that route sessions themselves. See docs/DEPLOY.md.
 apiVersion: v1
 kind: Service
 metadata:
