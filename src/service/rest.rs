@@ -150,7 +150,7 @@ async fn list_planners(State(core): Core) -> Json<Vec<PlannerInfo>> {
 }
 
 /// Opens a session.
-#[utoipa::path(post, path = "/v1/sessions", request_body = CreateSession, responses(
+#[utoipa::path(post, path = "/v1/sessions", request_body = CreateSession, params(("x-rowguard-session" = Option<String>, Header, description = "the id the caller chooses for the new session (or session_id in the body), for a proxy to route by")), responses(
     (status = 201, body = SessionInfo),
     (status = 400, body = ErrorBody),
     (status = 409, body = ErrorBody, description = "a session with the chosen id is open"),
@@ -181,7 +181,8 @@ async fn list_sessions(
 }
 
 /// Describes a session, with a summary of its belief.
-#[utoipa::path(get, path = "/v1/sessions/{session_id}", params(("session_id" = String, Path)),
+#[utoipa::path(get, path = "/v1/sessions/{session_id}", params(("session_id" = String, Path),
+    ("x-rowguard-session" = Option<String>, Header, description = "the session id, for a proxy to route by; must agree with the path")),
     responses((status = 200, body = SessionInfo), (status = 404, body = ErrorBody)))]
 async fn get_session(
     State(core): Core,
@@ -194,7 +195,8 @@ async fn get_session(
 }
 
 /// Closes a session.
-#[utoipa::path(delete, path = "/v1/sessions/{session_id}", params(("session_id" = String, Path)),
+#[utoipa::path(delete, path = "/v1/sessions/{session_id}", params(("session_id" = String, Path),
+    ("x-rowguard-session" = Option<String>, Header, description = "the session id, for a proxy to route by; must agree with the path")),
     responses((status = 200, body = ClosedSession), (status = 404, body = ErrorBody)))]
 async fn close_session(
     State(core): Core,
@@ -207,7 +209,8 @@ async fn close_session(
 }
 
 /// Decides on one frame of a session.
-#[utoipa::path(post, path = "/v1/sessions/{session_id}/frames", params(("session_id" = String, Path)),
+#[utoipa::path(post, path = "/v1/sessions/{session_id}/frames", params(("session_id" = String, Path),
+    ("x-rowguard-session" = Option<String>, Header, description = "the session id, for a proxy to route by; must agree with the path")),
     request_body = Frame, responses(
     (status = 200, body = DecisionOut),
     (status = 400, body = ErrorBody, description = "invalid frame; the message names the field"),

@@ -223,6 +223,26 @@ async fn rest_sessions_are_routed_by_a_header_that_must_agree_with_the_path() {
         .await
         .unwrap();
     assert_eq!(r.status(), 200);
+    // The OpenAPI document names the header on every route of a session, and the 409.
+    let doc = common::get_json(&http, format!("{base}/openapi.json")).await;
+    for (path, method) in [
+        ("/v1/sessions", "post"),
+        ("/v1/sessions/{session_id}", "get"),
+        ("/v1/sessions/{session_id}", "delete"),
+        ("/v1/sessions/{session_id}/frames", "post"),
+    ] {
+        let params = doc["paths"][path][method]["parameters"]
+            .as_array()
+            .expect(path);
+        assert!(
+            params
+                .iter()
+                .any(|p| p["name"] == SESSION_HEADER && p["in"] == "header"),
+            "{method} {path}: {params:?}"
+        );
+    }
+    assert!(doc["paths"]["/v1/sessions"]["post"]["responses"]["409"].is_object());
+    assert!(doc["components"]["schemas"]["CreateSession"]["properties"]["session_id"].is_object());
     // Refusals are counted as the caller's errors.
     let m = common::Exposition::scrape(&base).await;
     assert!(
