@@ -11,7 +11,8 @@ from typing import Any, Callable
 import pytest
 
 from conftest import RECORDING, serve
-from rowguard_client import (GrpcClient, NotFound, RestClient, ResumingSession,
+from rowguard_client import (AsyncGrpcClient, AsyncResumingSession, GrpcClient, NotFound,
+                             RestClient, ResumingSession,
                              new_session_id, read_recording)
 
 HISTORY = 4
@@ -61,6 +62,32 @@ def test_a_session_resumes_after_its_server_restarts(
                 client.session(session.session_id)
             # A second session under a fresh id: ids do not collide.
             assert new_session_id() != session.session_id
+    finally:
+        for p in (proc, restarted):
+            if p is not None and p.poll() is None:
+                p.kill()
+                p.wait()
+
+
+@pytest.mark.asyncio
+async def test_an_async_session_resumes_after_its_server_restarts() -> None:
+    request, frames = read_recording(RECORDING)
+    proc, addresses = serve()
+    restarted = None
+    try:
+        async with AsyncGrpcClient(addresses[0]) as client:
+            session = await AsyncResumingSession.open(client, request, history=HISTORY)
+            for f in frames[:6]:
+                assert not (await session.decide(f)).resumed
+            proc.kill()
+            proc.wait()
+            restarted = serve(grpc=addresses[0], http=addresses[1])[0]
+            assert (await session.decide(frames[6])).resumed
+            assert session.recreated == 1
+            assert (await client.session(session.session_id)).frames == HISTORY + 1
+            await session.close()
+            with pytest.raises(NotFound):
+                await client.session(session.session_id)
     finally:
         for p in (proc, restarted):
             if p is not None and p.poll() is None:

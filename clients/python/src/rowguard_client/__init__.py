@@ -6,7 +6,7 @@
   `TypedDict`s in `rowguard_client.types`); `read_recording` reads a recording.
 - Results are frozen dataclasses: `Decision`, `Session`, `PlannerInfo`, `ClosedSession`.
 - Every failure is a `RowguardError` with the service's stable `.code`.
-- `ResumingSession(client, request)` survives a lost replica: it re-creates itself (same
+- `ResumingSession(client, request)` (`AsyncResumingSession` on asyncio) survives a lost replica: it re-creates itself (same
   id) where its id routes now and replays its last frames (docs/DEPLOY.md "Failover").
 
 The protobuf messages are `rowguard_client.pb` (generated from the repository's proto/
@@ -23,7 +23,7 @@ from .errors import (AlreadyExists, DeadlineExceeded, Internal, InvalidArgument,
                      ResourceExhausted, RowguardError, Unauthenticated, Unavailable)
 from .grpc_client import GrpcClient
 from .rest import RestClient
-from .resume import DEFAULT_HISTORY, ResumingSession, new_session_id
+from .resume import DEFAULT_HISTORY, AsyncResumingSession, ResumingSession, new_session_id
 from .rowguard.v1 import rowguard_pb2 as pb
 from .types import (ActionValue, BeliefSummary, ClosedSession, Decision, Frame, Intent,
                     PlannerInfo, SafetyOverride, Session, SessionRequest, Settings,
@@ -33,7 +33,8 @@ __version__ = "1.0.0"
 
 __all__ = [
     "GrpcClient", "AsyncGrpcClient", "RestClient", "read_recording", "frame_to_proto",
-    "create_to_proto", "pb", "ResumingSession", "DEFAULT_HISTORY", "new_session_id",
+    "create_to_proto", "pb", "ResumingSession", "AsyncResumingSession", "DEFAULT_HISTORY",
+    "new_session_id",
     "RowguardError", "InvalidArgument", "NotFound", "AlreadyExists", "ResourceExhausted",
     "DeadlineExceeded",
     "Unavailable", "Unauthenticated", "Internal",

@@ -1,4 +1,5 @@
-"""A session that survives a lost replica: `ResumingSession(client, request)`.
+"""A session that survives a lost replica: `ResumingSession(client, request)` over
+`GrpcClient` or `RestClient`, `AsyncResumingSession` over `AsyncGrpcClient`.
 
 It chooses its own id, so that a proxy routes its creation by the `x-rowguard-session`
 header as it routes every later call, and keeps its last frames. When the session is gone
@@ -10,17 +11,19 @@ were replayed (docs/DEPLOY.md "Failover").
 """
 from __future__ import annotations
 
+import asyncio
 import dataclasses
+import functools
 import secrets
 import time
 from collections import deque
 from types import TracebackType
-from typing import Callable, Protocol, TypeVar
+from typing import Awaitable, Callable, Protocol, TypeVar
 
 from .errors import AlreadyExists, NotFound, Unavailable
 from .types import ClosedSession, Decision, Frame, Session, SessionRequest
 
-__all__ = ["ResumingSession", "DEFAULT_HISTORY", "new_session_id"]
+__all__ = ["ResumingSession", "AsyncResumingSession", "DEFAULT_HISTORY", "new_session_id"]
 
 T = TypeVar("T")
 
@@ -47,7 +50,60 @@ class SessionClient(Protocol):
                       timeout: float | None = None) -> ClosedSession: ...
 
 
-class ResumingSession:
+class AsyncSessionClient(Protocol):
+    """What an `AsyncResumingSession` needs of a client: `AsyncGrpcClient` has it."""
+
+    async def create_session(self, request: SessionRequest, *,
+                             timeout: float | None = None) -> Session: ...
+
+    async def decide(self, session_id: str, frame: Frame, *,
+                     timeout: float | None = None) -> Decision: ...
+
+    async def close_session(self, session_id: str, *,
+                            timeout: float | None = None) -> ClosedSession: ...
+
+
+class _Kept:
+    """The bookkeeping both kinds of session share: the request with its id, the kept
+    frames, and how many decisions are still to be marked resumed."""
+
+    def __init__(self, request: SessionRequest, history: int, resume_timeout: float) -> None:
+        if history < 0:
+            raise ValueError(f"history: {history} is negative")
+        self.request: SessionRequest = {**request}
+        self.request.setdefault("session_id", new_session_id())
+        self.session_id = self.request["session_id"]
+        self.resume_timeout = resume_timeout
+        self.history: deque[Frame] = deque(maxlen=history)
+        self.recreated = 0
+        self._marked = 0
+
+    def _replaying(self) -> list[Frame]:
+        """The frames to replay into a re-created session (which marks what follows)."""
+        self.recreated += 1
+        self._marked = max(len(self.history), 1)
+        return list(self.history)
+
+    def _decided(self, frame: Frame, decision: Decision) -> Decision:
+        self.history.append(frame)
+        resumed = self._marked > 0
+        self._marked = max(self._marked - 1, 0)
+        return dataclasses.replace(decision, resumed=True) if resumed else decision
+
+    def _waits(self) -> Callable[[Unavailable], float]:
+        """The pauses between tries after `Unavailable`, 10 ms doubling to 250 ms; the
+        error is raised once the resume timeout has passed."""
+        start, wait = time.monotonic(), [0.005]
+
+        def next_wait(error: Unavailable) -> float:
+            if time.monotonic() - start > self.resume_timeout:
+                raise error
+            wait[0] = min(wait[0] * 2, 0.25)
+            return wait[0]
+        return next_wait
+
+
+class ResumingSession(_Kept):
     """A session of `client` that re-creates itself where its id routes when it is lost.
 
     `history` frames are kept for the replay (0: re-create with none); `resume_timeout`
@@ -56,17 +112,9 @@ class ResumingSession:
 
     def __init__(self, client: SessionClient, request: SessionRequest, *,
                  history: int = DEFAULT_HISTORY, resume_timeout: float = 10.0) -> None:
-        if history < 0:
-            raise ValueError(f"history: {history} is negative")
+        super().__init__(request, history, resume_timeout)
         self.client = client
-        self.request: SessionRequest = {**request}
-        self.request.setdefault("session_id", new_session_id())
-        self.session_id = self.request["session_id"]
-        self.resume_timeout = resume_timeout
-        self.history: deque[Frame] = deque(maxlen=history)
-        self.recreated = 0
-        self._marked = 0
-        self._retrying(self._create_once)
+        self._retrying(self._create)
 
     def __enter__(self) -> ResumingSession:
         return self
@@ -75,51 +123,98 @@ class ResumingSession:
                  trace: TracebackType | None) -> None:
         self.close()
 
-    def _create_once(self) -> None:
-        try:
-            self.client.create_session(self.request)
-        except AlreadyExists:
-            # An earlier try made it before its answer was lost.
-            pass
-
     def _retrying(self, call: Callable[[], T]) -> T:
-        """`call`, tried again while the replica is unavailable, up to the resume timeout."""
-        start, wait = time.monotonic(), 0.01
+        next_wait = self._waits()
         while True:
             try:
                 return call()
-            except Unavailable:
-                if time.monotonic() - start > self.resume_timeout:
-                    raise
-                time.sleep(wait)
-                wait = min(wait * 2, 0.25)
+            except Unavailable as e:
+                time.sleep(next_wait(e))
+
+    def _create(self) -> None:
+        try:
+            self.client.create_session(self.request)
+        except AlreadyExists:
+            pass  # an earlier try made it before its answer was lost
 
     def decide(self, frame: Frame, *, timeout: float | None = None) -> Decision:
         """Decides `frame`, resuming the session elsewhere if it was lost."""
+        def once(f: Frame = frame) -> Decision:
+            return self.client.decide(self.session_id, f, timeout=timeout)
         try:
-            decision = self._retrying(
-                lambda: self.client.decide(self.session_id, frame, timeout=timeout))
+            decision = self._retrying(once)
         except NotFound:
-            decision = self._recreate(frame, timeout)
-        self.history.append(frame)
-        resumed = self._marked > 0
-        self._marked = max(self._marked - 1, 0)
-        return dataclasses.replace(decision, resumed=True) if resumed else decision
-
-    def _recreate(self, frame: Frame, timeout: float | None) -> Decision:
-        """Re-creates the session, replays the kept frames and decides `frame`."""
-        self._retrying(self._create_once)
-        self.recreated += 1
-        for kept in list(self.history):
-            self._retrying(lambda: self.client.decide(self.session_id, kept, timeout=timeout))
-        self._marked = max(len(self.history), 1)
-        return self._retrying(
-            lambda: self.client.decide(self.session_id, frame, timeout=timeout))
+            self._retrying(self._create)
+            for kept in self._replaying():
+                self._retrying(functools.partial(once, kept))
+            decision = self._retrying(once)
+        return self._decided(frame, decision)
 
     def close(self) -> None:
         """Closes the session where it lives now; one lost with its replica is closed
         already."""
         try:
             self._retrying(lambda: self.client.close_session(self.session_id))
+        except (NotFound, Unavailable):
+            pass
+
+
+class AsyncResumingSession(_Kept):
+    """`ResumingSession` on asyncio: `session = await AsyncResumingSession.open(client,
+    request)`."""
+
+    def __init__(self, client: AsyncSessionClient, request: SessionRequest, *,
+                 history: int = DEFAULT_HISTORY, resume_timeout: float = 10.0) -> None:
+        super().__init__(request, history, resume_timeout)
+        self.client = client
+
+    @classmethod
+    async def open(cls, client: AsyncSessionClient, request: SessionRequest, *,
+                   history: int = DEFAULT_HISTORY,
+                   resume_timeout: float = 10.0) -> AsyncResumingSession:
+        """Opens the session."""
+        s = cls(client, request, history=history, resume_timeout=resume_timeout)
+        await s._retrying(s._create)
+        return s
+
+    async def __aenter__(self) -> AsyncResumingSession:
+        return self
+
+    async def __aexit__(self, kind: type[BaseException] | None, error: BaseException | None,
+                        trace: TracebackType | None) -> None:
+        await self.close()
+
+    async def _retrying(self, call: Callable[[], Awaitable[T]]) -> T:
+        next_wait = self._waits()
+        while True:
+            try:
+                return await call()
+            except Unavailable as e:
+                await asyncio.sleep(next_wait(e))
+
+    async def _create(self) -> None:
+        try:
+            await self.client.create_session(self.request)
+        except AlreadyExists:
+            pass  # an earlier try made it before its answer was lost
+
+    async def decide(self, frame: Frame, *, timeout: float | None = None) -> Decision:
+        """Decides `frame`, resuming the session elsewhere if it was lost."""
+        def once(f: Frame = frame) -> Awaitable[Decision]:
+            return self.client.decide(self.session_id, f, timeout=timeout)
+        try:
+            decision = await self._retrying(once)
+        except NotFound:
+            await self._retrying(self._create)
+            for kept in self._replaying():
+                await self._retrying(functools.partial(once, kept))
+            decision = await self._retrying(once)
+        return self._decided(frame, decision)
+
+    async def close(self) -> None:
+        """Closes the session where it lives now; one lost with its replica is closed
+        already."""
+        try:
+            await self._retrying(lambda: self.client.close_session(self.session_id))
         except (NotFound, Unavailable):
             pass
