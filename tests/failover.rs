@@ -48,6 +48,20 @@ impl Settling {
         self.settle.iter().sum::<usize>() as f64 / self.settle.len().max(1) as f64
     }
 
+    /// The report's row for `planner`, failed over `at`, with `history` frames replayed.
+    fn row(&self, planner: &str, at: &str, history: usize) -> String {
+        format!(
+            "| {planner} | {at} | {history} | {} | {:.2} | {} | {} | {} | {} | {} |\n",
+            self.settle.len() + self.never,
+            self.mean(),
+            self.quantile(0.5),
+            self.quantile(0.9),
+            self.quantile(1.0),
+            self.never,
+            self.differing
+        )
+    }
+
     fn quantile(&self, p: f64) -> usize {
         let mut s = self.settle.clone();
         s.sort();
@@ -125,17 +139,7 @@ fn a_recreated_session_settles_within_a_few_frames() {
         for (at, cut) in cuts {
             for history in [0, 4, 8, 16] {
                 let s = failover(kind, history, cut, &list, &config, &cache, &conflicts);
-                report.push_str(&format!(
-                    "| {} | {at} | {history} | {} | {:.2} | {} | {} | {} | {} | {} |\n",
-                    kind.name(),
-                    s.settle.len() + s.never,
-                    s.mean(),
-                    s.quantile(0.5),
-                    s.quantile(0.9),
-                    s.quantile(1.0),
-                    s.never,
-                    s.differing
-                ));
+                report.push_str(&s.row(kind.name(), at, history));
                 // The clients' bound (rowguard-load's and the Python client's default
                 // history) must keep the bar: within 2 frames on average.
                 if history == HISTORY {
@@ -163,16 +167,7 @@ fn a_recreated_session_settles_within_a_few_frames() {
             &cache,
             &conflicts,
         );
-        report.push_str(&format!(
-            "| qmdp at 10 Hz | mid-run | {history} | {} | {:.2} | {} | {} | {} | {} | {} |\n",
-            s.settle.len() + s.never,
-            s.mean(),
-            s.quantile(0.5),
-            s.quantile(0.9),
-            s.quantile(1.0),
-            s.never,
-            s.differing
-        ));
+        report.push_str(&s.row("qmdp at 10 Hz", "mid-run", history));
         if history == HISTORY {
             assert!(s.mean() <= 2.0, "qmdp at 10 Hz: mean {:.2}", s.mean());
         }

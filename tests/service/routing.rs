@@ -166,6 +166,13 @@ async fn rest_sessions_are_routed_by_a_header_that_must_agree_with_the_path() {
         "ego": {"x": 1.75, "y": -30.0, "speed": 4.0, "heading": std::f64::consts::FRAC_PI_2},
         "objects": {"objects": []}
     });
+    // The status of `request` with the header's values `keys`.
+    let status = |request: reqwest::RequestBuilder, keys: &[&str]| {
+        let request = keys
+            .iter()
+            .fold(request, |r, k| r.header(SESSION_HEADER, *k));
+        async move { request.send().await.unwrap().status() }
+    };
     let frames = format!("{base}/v1/sessions/{ID}/frames");
     let r = http
         .post(&frames)
@@ -184,45 +191,15 @@ async fn rest_sessions_are_routed_by_a_header_that_must_agree_with_the_path() {
         "{body}"
     );
     // Two values of the header: refused, whatever they say.
-    let r = http
-        .post(&frames)
-        .header(SESSION_HEADER, ID)
-        .header(SESSION_HEADER, ID)
-        .json(&frame)
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(r.status(), 400);
-    let r = http
-        .post(&frames)
-        .header(SESSION_HEADER, ID)
-        .json(&frame)
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(r.status(), 200);
+    assert_eq!(
+        status(http.post(&frames).json(&frame), &[ID, ID]).await,
+        400
+    );
+    assert_eq!(status(http.post(&frames).json(&frame), &[ID]).await, 200);
     let session = format!("{base}/v1/sessions/{ID}");
-    let r = http
-        .get(&session)
-        .header(SESSION_HEADER, OTHER)
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(r.status(), 400);
-    let r = http
-        .delete(&session)
-        .header(SESSION_HEADER, OTHER)
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(r.status(), 400);
-    let r = http
-        .delete(&session)
-        .header(SESSION_HEADER, ID)
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(r.status(), 200);
+    assert_eq!(status(http.get(&session), &[OTHER]).await, 400);
+    assert_eq!(status(http.delete(&session), &[OTHER]).await, 400);
+    assert_eq!(status(http.delete(&session), &[ID]).await, 200);
     // The OpenAPI document names the header on every route of a session, and the 409.
     let doc = common::get_json(&http, format!("{base}/openapi.json")).await;
     for (path, method) in [

@@ -82,6 +82,31 @@ pub struct LoadConfig {
     pub history: usize,
 }
 
+impl LoadConfig {
+    /// One pass of paper60 with the FSM, one session at a time, unpaced, against `target`
+    /// over `transport`, with the server's deadline and the default history.
+    pub fn new(target: impl Into<String>, transport: Transport) -> Self {
+        LoadConfig {
+            target: target.into(),
+            transport,
+            seed: SuiteSeed::Paper60,
+            scenarios: 60,
+            planners: vec![PlannerKind::Fsm],
+            concurrency: 1,
+            rate: None,
+            repeat: 1,
+            duration: None,
+            deadline_ms: None,
+            progress: false,
+            auth_token: None,
+            tls_ca: None,
+            timeline: None,
+            server_pid: None,
+            history: DEFAULT_HISTORY,
+        }
+    }
+}
+
 /// One interval of a run.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct TimelinePoint {

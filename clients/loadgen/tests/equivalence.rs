@@ -54,22 +54,11 @@ async fn the_load_client_scores_as_the_suite_does() {
         (Transport::Rest, format!("http://{}", server.http_addr)),
     ] {
         let got = run(LoadConfig {
-            target,
-            transport,
-            seed: SuiteSeed::Paper60,
             scenarios: n,
             planners: planners.clone(),
             concurrency: 8,
-            rate: None,
-            repeat: 1,
-            duration: None,
             deadline_ms: Some(1_000.0),
-            progress: false,
-            auth_token: None,
-            tls_ca: None,
-            timeline: None,
-            server_pid: None,
-            history: rowguard_load::DEFAULT_HISTORY,
+            ..LoadConfig::new(target, transport)
         })
         .await
         .unwrap();

@@ -165,24 +165,7 @@ async fn wait_ready(url: &str) {
 }
 
 async fn connection(transport: Transport, target: String) -> Connection {
-    let config = LoadConfig {
-        target: target.clone(),
-        transport,
-        seed: SuiteSeed::Paper60,
-        scenarios: 1,
-        planners: vec![PlannerKind::Qmdp],
-        concurrency: 1,
-        rate: None,
-        repeat: 1,
-        duration: None,
-        deadline_ms: None,
-        progress: false,
-        auth_token: None,
-        tls_ca: None,
-        timeline: None,
-        server_pid: None,
-        history: rowguard_load::DEFAULT_HISTORY,
-    };
+    let config = LoadConfig::new(target.clone(), transport);
     connect(&config, &target).await.expect("connects")
 }
 

@@ -5,9 +5,7 @@
 #[path = "../../../tests/support/pki.rs"]
 mod pki;
 
-use rowguard::pipeline::PlannerKind;
 use rowguard::service::{self, ServeConfig};
-use rowguard::sim::scenario::SuiteSeed;
 use rowguard_load::{LoadConfig, Transport, run};
 use std::time::Duration;
 
@@ -28,22 +26,14 @@ async fn the_load_client_speaks_tls_and_sends_the_token() {
     let ca = pki.dir.join("ca.pem");
     std::fs::write(&ca, &pki.ca_pem).unwrap();
     let config = |transport, port: u16, token: Option<&str>| LoadConfig {
-        target: format!("https://localhost:{port}"),
-        transport,
-        seed: SuiteSeed::Paper60,
         scenarios: 3,
-        planners: vec![PlannerKind::Fsm],
         concurrency: 2,
-        rate: None,
-        repeat: 1,
-        duration: None,
         deadline_ms: Some(1_000.0),
-        progress: false,
         auth_token: token.map(str::to_string),
         tls_ca: Some(ca.clone()),
         timeline: Some(Duration::from_millis(50)),
         server_pid: Some(std::process::id()),
-        history: rowguard_load::DEFAULT_HISTORY,
+        ..LoadConfig::new(format!("https://localhost:{port}"), transport)
     };
     for (transport, port, refused) in [
         (
