@@ -407,7 +407,7 @@ async fn sessions_survive_a_killed_and_a_drained_replica_behind_nginx() {
             settles.iter().max().unwrap_or(&0),
         ));
         pooled.extend(settles.iter().copied());
-        checks.push((event, delays.len(), last, median));
+        checks.push((event, delays.len(), last, median, mean));
     }
     let (mut resumed_decisions, mut control) = (0, (0, 0));
     for (d, whole) in results.iter().zip(&whole) {
@@ -424,16 +424,24 @@ async fn sessions_survive_a_killed_and_a_drained_replica_behind_nginx() {
     ));
     eprintln!("{report}");
     std::fs::write(dir.join("report.txt"), &report).ok();
-    for (event, resumed, last, median) in checks {
+    for (event, resumed, last, median, mean) in checks {
         assert!(resumed > 0, "no session resumed after the {event}");
         assert!(last < 1.0, "{event}: a session took {last:.2} s to resume");
         assert!(
             median <= 2,
             "{event}: half the resumed sessions took over {median} frames"
         );
+        // The bar for a replica killed: within 2 frames on average.
+        if event == "SIGKILL" {
+            assert!(
+                mean <= 2.0,
+                "after the SIGKILL: {mean:.2} frames on average"
+            );
+        }
     }
-    // The mean is carried by a few sessions that lose a long-held fact (tests/failover.rs
-    // has the deterministic figures): bounded loosely here, recorded in docs/DEPLOY.md.
+    // After the drain the mean is carried by a few sessions that lose a long-held fact
+    // (tests/failover.rs has the deterministic figures): bounded loosely over both events,
+    // recorded in docs/DEPLOY.md.
     let mean = pooled.iter().sum::<usize>() as f64 / pooled.len().max(1) as f64;
     assert!(
         mean <= 3.0,
