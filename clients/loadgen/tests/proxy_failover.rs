@@ -25,6 +25,13 @@ use std::time::{Duration, Instant};
 
 const SESSIONS: usize = 200;
 
+/// The frames' own pace, 10 Hz, for the run through the proxy.
+const REAL_TIME: Duration = Duration::from_millis(100);
+
+/// As fast as the service's per-session frame rate limit (200 frames/s) lets a session
+/// go, for the reference run, whose timing does not matter.
+const AS_FAST: Duration = Duration::from_millis(20);
+
 fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0")
         .and_then(|l| l.local_addr())
@@ -182,13 +189,13 @@ async fn drive(
     request: CreateSession,
     frames: Arc<Vec<Frame>>,
     answered: Arc<AtomicU64>,
+    every: Duration,
 ) -> Result<Driven, String> {
     let mut s = ResumingSession::open(&connection, request, rowguard_load::DEFAULT_HISTORY)
         .await
         .map_err(|e| format!("open: {e}"))?;
     let mut out = Driven::default();
-    // Below the service's per-session frame rate limit (200 frames/s).
-    let mut pace = tokio::time::interval(Duration::from_millis(20));
+    let mut pace = tokio::time::interval(every);
     pace.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     for (k, f) in frames.iter().enumerate() {
         pace.tick().await;
@@ -274,7 +281,15 @@ async fn sessions_survive_a_killed_and_a_drained_replica_behind_nginx() {
     let counted = Arc::new(AtomicU64::new(0));
     let runs: Vec<_> = sessions
         .iter()
-        .map(|(r, f)| tokio::spawn(drive(direct.clone(), r.clone(), f.clone(), counted.clone())))
+        .map(|(r, f)| {
+            tokio::spawn(drive(
+                direct.clone(),
+                r.clone(),
+                f.clone(),
+                counted.clone(),
+                AS_FAST,
+            ))
+        })
         .collect();
     let mut whole = Vec::new();
     for r in runs {
@@ -327,7 +342,7 @@ async fn sessions_survive_a_killed_and_a_drained_replica_behind_nginx() {
             } else {
                 rest.clone()
             };
-            tokio::spawn(drive(c, r.clone(), f.clone(), answered.clone()))
+            tokio::spawn(drive(c, r.clone(), f.clone(), answered.clone(), REAL_TIME))
         })
         .collect();
     // SIGKILL replica 1 at a third of the frames, SIGTERM replica 2 at two thirds.
@@ -370,12 +385,12 @@ async fn sessions_survive_a_killed_and_a_drained_replica_behind_nginx() {
 
     // Resumes after each event: when, and how soon the sessions agreed again.
     let mut report = format!(
-        "{SESSIONS} sessions (half gRPC Drive, half REST), {total} frames at 10 Hz through nginx \
+        "{SESSIONS} sessions (half gRPC Drive, half REST), {total} frames at 10 Hz, in real time, through nginx \
          in {:.1} s; SIGKILL after {answered_at_kill} frames, SIGTERM after {answered_at_drain} \
          (uninterrupted, on one in-process server: {reference_s:.1} s)\n",
         elapsed.as_secs_f64()
     );
-    let (mut checks, mut pooled) = (Vec::new(), Vec::new());
+    let mut checks = Vec::new();
     for (event, from, to) in [
         ("SIGKILL", killed, Some(drained)),
         ("SIGTERM", drained, None),
@@ -398,16 +413,16 @@ async fn sessions_survive_a_killed_and_a_drained_replica_behind_nginx() {
             .copied()
             .unwrap_or(usize::MAX);
         let last = delays.last().copied().unwrap_or(f64::INFINITY);
+        let slow = settles.iter().filter(|&&k| k > 10).count();
         report.push_str(&format!(
             "{event}: {} sessions resumed; first resumed decision {:.0} ms after it, last {:.0} ms; \
-             frames to agree again: mean {mean:.2}, median {median}, max {}\n",
+             frames to agree again: mean {mean:.2}, median {median}, max {}, over 10 frames: {slow}\n",
             delays.len(),
             delays.first().unwrap_or(&f64::NAN) * 1e3,
             last * 1e3,
             settles.iter().max().unwrap_or(&0),
         ));
-        pooled.extend(settles.iter().copied());
-        checks.push((event, delays.len(), last, median, mean));
+        checks.push((event, delays.len(), last, median, mean, slow));
     }
     let (mut resumed_decisions, mut control) = (0, (0, 0));
     for (d, whole) in results.iter().zip(&whole) {
@@ -424,14 +439,20 @@ async fn sessions_survive_a_killed_and_a_drained_replica_behind_nginx() {
     ));
     eprintln!("{report}");
     std::fs::write(dir.join("report.txt"), &report).ok();
-    for (event, resumed, last, median, mean) in checks {
+    for (event, resumed, last, median, mean, slow) in checks {
         assert!(resumed > 0, "no session resumed after the {event}");
         assert!(last < 1.0, "{event}: a session took {last:.2} s to resume");
         assert!(
             median <= 2,
             "{event}: half the resumed sessions took over {median} frames"
         );
-        // The issue's bar for a replica killed: within 2 frames on average.
+        // The few that lose a long-held fact (tests/failover.rs, docs/DEPLOY.md) stay few.
+        assert!(
+            slow * 10 <= resumed,
+            "{event}: {slow} of {resumed} took over 10 frames"
+        );
+        // The issue's bar for a replica killed: within 2 frames on average. (After a drain
+        // the bar is 0 frames with snapshots, which are not built; docs/DEPLOY.md.)
         if event == "SIGKILL" {
             assert!(
                 mean <= 2.0,
@@ -439,14 +460,6 @@ async fn sessions_survive_a_killed_and_a_drained_replica_behind_nginx() {
             );
         }
     }
-    // After the drain the mean is carried by a few sessions that lose a long-held fact
-    // (tests/failover.rs has the deterministic figures): bounded loosely over both events,
-    // recorded in docs/DEPLOY.md.
-    let mean = pooled.iter().sum::<usize>() as f64 / pooled.len().max(1) as f64;
-    assert!(
-        mean <= 3.0,
-        "resumed sessions took {mean:.2} frames on average to agree again"
-    );
     // The drained replica left cleanly.
     let mut drained_replica = replicas.into_iter().nth(1).expect("replica 2").process;
     let status = drained_replica.0.wait().expect("it exits");
