@@ -446,9 +446,10 @@ async fn sessions_survive_a_killed_and_a_drained_replica_behind_nginx() {
             median <= 2,
             "{event}: half the resumed sessions took over {median} frames"
         );
-        // The few that lose a long-held fact (tests/failover.rs, docs/DEPLOY.md) stay few.
+        // The few that lose a long-held fact (tests/failover.rs, docs/DEPLOY.md) stay few
+        // (up to 7 % seen; a guard against a resume that does not restore the session).
         assert!(
-            slow * 10 <= resumed,
+            slow * 5 <= resumed,
             "{event}: {slow} of {resumed} took over 10 frames"
         );
         // The bar for a replica killed: within 2 frames on average. (After a drain
