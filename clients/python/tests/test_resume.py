@@ -11,8 +11,8 @@ from typing import Any, Callable
 import pytest
 
 from conftest import RECORDING, serve
-from rowguard_client import (AsyncGrpcClient, AsyncResumingSession, GrpcClient, NotFound,
-                             RestClient, ResumingSession,
+from rowguard_client import (AlreadyExists, AsyncGrpcClient, AsyncResumingSession,
+                             GrpcClient, NotFound, RestClient, ResumingSession,
                              new_session_id, read_recording)
 
 HISTORY = 4
@@ -93,3 +93,16 @@ async def test_an_async_session_resumes_after_its_server_restarts() -> None:
             if p is not None and p.poll() is None:
                 p.kill()
                 p.wait()
+
+
+@pytest.mark.parametrize("name,make", clients(), ids=[n for n, _ in clients()])
+def test_a_chosen_id_in_use_is_refused_not_adopted(
+        name: str, make: Callable[[tuple[str, str]], Any], server: tuple[str, str]) -> None:
+    request, _ = read_recording(RECORDING)
+    taken = new_session_id()
+    with make((server[0], server[1].removeprefix("http://"))) as client:
+        assert client.create_session({**request, "session_id": taken}).session_id == taken
+        with pytest.raises(AlreadyExists) as e:
+            ResumingSession(client, {**request, "session_id": taken})
+        assert e.value.code == "already_exists"
+        client.close_session(taken)

@@ -77,6 +77,14 @@ class _Kept:
         self.history: deque[Frame] = deque(maxlen=history)
         self.recreated = 0
         self._marked = 0
+        self._creates = 0
+
+    def _tried_before(self) -> bool:
+        """Whether this session was created (or tried) before: then an `AlreadyExists` is
+        its own session, made by a try whose answer was lost; on the first try it is
+        someone else's."""
+        self._creates += 1
+        return self._creates > 1
 
     def _replaying(self) -> list[Frame]:
         """The frames to replay into a re-created session (which marks what follows)."""
@@ -132,10 +140,12 @@ class ResumingSession(_Kept):
                 time.sleep(next_wait(e))
 
     def _create(self) -> None:
+        tried = self._tried_before()
         try:
             self.client.create_session(self.request)
         except AlreadyExists:
-            pass  # an earlier try made it before its answer was lost
+            if not tried:
+                raise
 
     def decide(self, frame: Frame, *, timeout: float | None = None) -> Decision:
         """Decides `frame`, resuming the session elsewhere if it was lost."""
@@ -193,10 +203,12 @@ class AsyncResumingSession(_Kept):
                 await asyncio.sleep(next_wait(e))
 
     async def _create(self) -> None:
+        tried = self._tried_before()
         try:
             await self.client.create_session(self.request)
         except AlreadyExists:
-            pass  # an earlier try made it before its answer was lost
+            if not tried:
+                raise
 
     async def decide(self, frame: Frame, *, timeout: float | None = None) -> Decision:
         """Decides `frame`, resuming the session elsewhere if it was lost."""
