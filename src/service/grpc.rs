@@ -608,27 +608,26 @@ fn request_frame(core: &DecisionService, frame: Option<pb::Frame>) -> Result<Fra
         .inspect_err(|_| core.metrics().error("invalid_argument"))
 }
 
-/// The routing key of a request's metadata ([`SESSION_HEADER`]); a malformed one is
-/// counted as the caller's error.
-fn routing_key_of<T>(
+/// The routing key of `request`'s metadata ([`SESSION_HEADER`]), checked against the
+/// `session_id` it names elsewhere where `named` gives it; a refusal is counted as the
+/// core counts its own.
+fn routed<'r, T>(
     core: &DecisionService,
-    request: &Request<T>,
-) -> Result<Option<String>, Status> {
+    request: &'r Request<T>,
+    named: Option<&str>,
+) -> Result<Option<&'r str>, Status> {
     let values = request.metadata().get_all(SESSION_HEADER);
-    routing::routing_key(values.iter().map(|v| v.as_encoded_bytes()))
-        .map(|k| k.map(str::to_string))
-        .map_err(|e| refused(core, &e))
+    routing::checked(
+        values.iter().map(|v| v.as_encoded_bytes()),
+        named.map(|id| ("session_id", id)),
+    )
+    .map_err(|e| refused(core, &e))
 }
 
 /// A caller's error found here, counted as the core counts its own.
 fn refused(core: &DecisionService, e: &ServiceError) -> Status {
     core.metrics().error(e.code());
     status_of(e)
-}
-
-/// Checks that the routing key, where sent, names the session the body names.
-fn routed(core: &DecisionService, key: Option<&str>, id: &str) -> Result<(), Status> {
-    routing::agrees(key, id, "session_id").map_err(|e| refused(core, &e))
 }
 
 impl GrpcService {
@@ -652,11 +651,12 @@ impl pb::decision_service_server::DecisionService for GrpcService {
         request: Request<pb::CreateSessionRequest>,
     ) -> Result<Response<pb::CreateSessionResponse>, Status> {
         let caller = caller_of(&request);
-        let key = routing_key_of(&self.core, &request)?;
+        let body = routing::body_id(Some(&request.get_ref().session_id));
+        let key = routed(&self.core, &request, body)?;
+        let session_id = routing::chosen_id(key, body);
         let r = request.into_inner();
         let create = CreateSession {
-            session_id: routing::chosen_id(key.as_deref(), Some(&r.session_id))
-                .map_err(|e| refused(&self.core, &e))?,
+            session_id,
             planner: planner_from(r.planner, "planner")?,
             settings: settings_from(r.settings),
             context: context_from(r.context)?,
@@ -676,9 +676,8 @@ impl pb::decision_service_server::DecisionService for GrpcService {
         request: Request<pb::GetSessionRequest>,
     ) -> Result<Response<pb::GetSessionResponse>, Status> {
         let caller = caller_of(&request);
-        let key = routing_key_of(&self.core, &request)?;
+        routed(&self.core, &request, Some(&request.get_ref().session_id))?;
         let id = request.into_inner().session_id;
-        routed(&self.core, key.as_deref(), &id)?;
         let info = self
             .core
             .get_session(&caller, &id)
@@ -693,9 +692,8 @@ impl pb::decision_service_server::DecisionService for GrpcService {
         request: Request<pb::CloseSessionRequest>,
     ) -> Result<Response<pb::CloseSessionResponse>, Status> {
         let caller = caller_of(&request);
-        let key = routing_key_of(&self.core, &request)?;
+        routed(&self.core, &request, Some(&request.get_ref().session_id))?;
         let id = request.into_inner().session_id;
-        routed(&self.core, key.as_deref(), &id)?;
         let closed = self
             .core
             .close_session(&caller, &id)
@@ -727,7 +725,7 @@ impl pb::decision_service_server::DecisionService for GrpcService {
         request: Request<Streaming<pb::DriveRequest>>,
     ) -> Result<Response<Self::DriveStream>, Status> {
         let caller = caller_of(&request);
-        let key = routing_key_of(&self.core, &request)?;
+        let key = routed(&self.core, &request, None)?.map(str::to_string);
         let mut inbound = request.into_inner();
         let (tx, rx) = mpsc::channel(self.stream_buffer);
         let core = self.core.clone();
@@ -757,8 +755,8 @@ impl pb::decision_service_server::DecisionService for GrpcService {
                         break;
                     }
                     (None, id) => {
-                        if let Err(status) = routed(&core, key.as_deref(), id) {
-                            let _ = tx.send(Err(status)).await;
+                        if let Err(e) = routing::agrees(key.as_deref(), id, "session_id") {
+                            let _ = tx.send(Err(refused(&core, &e))).await;
                             break;
                         }
                         session = Some(id.to_string());
@@ -804,9 +802,8 @@ impl pb::decision_service_server::DecisionService for GrpcService {
         request: Request<pb::DecideRequest>,
     ) -> Result<Response<pb::DecideResponse>, Status> {
         let caller = caller_of(&request);
-        let key = routing_key_of(&self.core, &request)?;
+        routed(&self.core, &request, Some(&request.get_ref().session_id))?;
         let r = request.into_inner();
-        routed(&self.core, key.as_deref(), &r.session_id)?;
         let frame = request_frame(&self.core, r.frame)?;
         let d = self
             .core

@@ -126,21 +126,21 @@ impl From<Rejected<'_>> for RestError {
 type Core = State<Arc<DecisionService>>;
 
 /// The routing key of a request's headers ([`SESSION_HEADER`]), checked against the
-/// session the path names, where it names one; a refusal is counted as the core counts
-/// its own.
-fn routed(
+/// session the request names elsewhere where `named` (field, id) gives it; a refusal is
+/// counted as the core counts its own.
+fn routed<'h>(
     core: &DecisionService,
-    headers: &HeaderMap,
-    path_id: Option<&str>,
-) -> Result<Option<String>, RestError> {
+    headers: &'h HeaderMap,
+    named: Option<(&str, &str)>,
+) -> Result<Option<&'h str>, RestError> {
     let values = headers.get_all(SESSION_HEADER);
-    let key = routing::routing_key(values.iter().map(|v| v.as_bytes()))
-        .and_then(|key| match path_id {
-            Some(id) => routing::agrees(key, id, "the path's session id").map(|()| key),
-            None => Ok(key),
-        })
-        .inspect_err(|e| core.metrics().error(e.code()))?;
-    Ok(key.map(str::to_string))
+    Ok(routing::checked(values.iter().map(|v| v.as_bytes()), named)
+        .inspect_err(|e| core.metrics().error(e.code()))?)
+}
+
+/// The path's session id, as [`routed`] names it.
+fn path(id: &str) -> Option<(&'static str, &str)> {
+    Some(("the path's session id", id))
 }
 
 /// Lists the planners with their defaults.
@@ -161,10 +161,10 @@ async fn create_session(
     headers: HeaderMap,
     body: Result<Json<CreateSession>, JsonRejection>,
 ) -> Result<(StatusCode, Json<SessionInfo>), RestError> {
-    let key = routed(&core, &headers, None)?;
     let Json(mut request) = body.map_err(|r| Rejected(&core, r))?;
-    request.session_id = routing::chosen_id(key.as_deref(), request.session_id.as_deref())
-        .inspect_err(|e| core.metrics().error(e.code()))?;
+    let chosen = routing::body_id(request.session_id.as_deref());
+    let key = routed(&core, &headers, chosen.map(|id| ("session_id", id)))?;
+    request.session_id = routing::chosen_id(key, chosen);
     Ok((
         StatusCode::CREATED,
         Json(core.create_session(&caller, request).await?),
@@ -190,7 +190,7 @@ async fn get_session(
     Path(id): Path<String>,
     headers: HeaderMap,
 ) -> Result<Json<SessionInfo>, RestError> {
-    routed(&core, &headers, Some(&id))?;
+    routed(&core, &headers, path(&id))?;
     Ok(Json(core.get_session(&caller, &id)?))
 }
 
@@ -204,7 +204,7 @@ async fn close_session(
     Path(id): Path<String>,
     headers: HeaderMap,
 ) -> Result<Json<ClosedSession>, RestError> {
-    routed(&core, &headers, Some(&id))?;
+    routed(&core, &headers, path(&id))?;
     Ok(Json(core.close_session(&caller, &id)?))
 }
 
@@ -225,7 +225,7 @@ async fn post_frame(
     headers: HeaderMap,
     body: Result<Json<Frame>, JsonRejection>,
 ) -> Result<Json<DecisionOut>, RestError> {
-    routed(&core, &headers, Some(&id))?;
+    routed(&core, &headers, path(&id))?;
     let Json(frame) = body.map_err(|r| Rejected(&core, r))?;
     Ok(Json(core.decide(&caller, &id, frame).await?))
 }

@@ -7,9 +7,22 @@ use super::error::ServiceError;
 /// The header, in gRPC metadata and on REST requests.
 pub const SESSION_HEADER: &str = "x-rowguard-session";
 
-/// The routing key a request carries, from the raw values of [`SESSION_HEADER`]: none,
-/// or the one value; several values, or one that is not visible ASCII, are refused.
-pub fn routing_key<'a>(
+/// The routing key a request carries, from the raw values of [`SESSION_HEADER`] (none,
+/// or the one value; several, or one that is not visible ASCII, are refused), checked
+/// against the session the request names elsewhere: `named` is that id and the field that
+/// holds it, where the request names one.
+pub fn checked<'a>(
+    values: impl Iterator<Item = &'a [u8]>,
+    named: Option<(&str, &str)>,
+) -> Result<Option<&'a str>, ServiceError> {
+    let key = routing_key(values)?;
+    if let Some((field, id)) = named {
+        agrees(key, id, field)?;
+    }
+    Ok(key)
+}
+
+fn routing_key<'a>(
     mut values: impl Iterator<Item = &'a [u8]>,
 ) -> Result<Option<&'a str>, ServiceError> {
     let Some(first) = values.next() else {
@@ -41,14 +54,16 @@ pub fn agrees(key: Option<&str>, id: &str, field: &str) -> Result<(), ServiceErr
     }
 }
 
-/// The id a caller chose for a new session: the body's, or the header's where the body
-/// names none; both must agree where both are given.
-pub fn chosen_id(key: Option<&str>, body: Option<&str>) -> Result<Option<String>, ServiceError> {
-    match (key, body.filter(|b| !b.is_empty())) {
-        (key, Some(id)) => agrees(key, id, "session_id").map(|()| Some(id.to_string())),
-        (Some(k), None) => Ok(Some(k.to_string())),
-        (None, None) => Ok(None),
-    }
+/// The id a caller chose for a new session: the body's (empty is none), or else the
+/// routing key's. Check the key against the body's id first ([`checked`] with
+/// [`body_id`]).
+pub fn chosen_id(key: Option<&str>, body: Option<&str>) -> Option<String> {
+    body_id(body).or(key).map(str::to_string)
+}
+
+/// The id a creation's body names, for [`checked`]: none where it is empty.
+pub fn body_id(body: Option<&str>) -> Option<&str> {
+    body.filter(|b| !b.is_empty())
 }
 
 /// Whether `id` has the form of a session id: 128 bits as 32 lowercase hex digits, as
@@ -95,15 +110,14 @@ mod tests {
 
     #[test]
     fn a_chosen_id_comes_from_the_body_or_the_header() {
-        assert_eq!(chosen_id(None, None).unwrap(), None);
-        assert_eq!(chosen_id(None, Some("")).unwrap(), None);
-        assert_eq!(chosen_id(Some("a"), None).unwrap().as_deref(), Some("a"));
-        assert_eq!(chosen_id(None, Some("b")).unwrap().as_deref(), Some("b"));
-        assert_eq!(
-            chosen_id(Some("b"), Some("b")).unwrap().as_deref(),
-            Some("b")
-        );
-        assert!(chosen_id(Some("a"), Some("b")).is_err());
+        assert_eq!(chosen_id(None, None), None);
+        assert_eq!(chosen_id(None, Some("")), None);
+        assert_eq!(chosen_id(Some("a"), None).as_deref(), Some("a"));
+        assert_eq!(chosen_id(None, Some("b")).as_deref(), Some("b"));
+        assert_eq!(chosen_id(Some("b"), Some("b")).as_deref(), Some("b"));
+        let named = |body| body_id(body).map(|id| ("session_id", id));
+        assert!(checked([&b"a"[..]].into_iter(), named(Some("b"))).is_err());
+        assert!(checked([&b"a"[..]].into_iter(), named(Some(""))).is_ok());
     }
 
     #[test]

@@ -147,7 +147,6 @@ pub async fn frames_of(
     .frames)
 }
 
-/// `GET url` as JSON.
 /// POSTs `body` as JSON to `url` and reads the JSON answer as `T`.
 pub async fn post_json<T: serde::de::DeserializeOwned>(
     http: &reqwest::Client,
@@ -164,6 +163,7 @@ pub async fn post_json<T: serde::de::DeserializeOwned>(
         .unwrap()
 }
 
+/// `GET url` as JSON.
 pub async fn get_json(http: &reqwest::Client, url: String) -> serde_json::Value {
     http.get(url).send().await.unwrap().json().await.unwrap()
 }

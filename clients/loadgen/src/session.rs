@@ -137,15 +137,42 @@ async fn rest_json<T: serde::de::DeserializeOwned>(
     Ok(response.json().await?)
 }
 
-/// How frames reach the session now: a `Drive` stream, or REST calls.
-enum Link {
-    Stream {
-        tx: mpsc::Sender<pb::DriveRequest>,
-        replies: Box<tonic::Streaming<pb::DriveResponse>>,
-    },
-    Rest,
-    /// None yet, or broken: the next frame opens one.
-    Closed,
+/// A session's open `Drive` stream (gRPC only; REST sends each frame on its own).
+struct Stream {
+    tx: mpsc::Sender<pb::DriveRequest>,
+    replies: Box<tonic::Streaming<pb::DriveResponse>>,
+}
+
+/// The pauses between tries while a replica is unavailable: 10 ms doubling to 250 ms, for
+/// at most [`RESUME_LIMIT`] in all.
+struct Backoff {
+    start: Instant,
+    wait: Duration,
+}
+
+impl Backoff {
+    fn new() -> Self {
+        Backoff {
+            start: Instant::now(),
+            wait: Duration::from_millis(10),
+        }
+    }
+
+    /// Whether the limit has passed.
+    fn expired(&self) -> bool {
+        self.start.elapsed() > RESUME_LIMIT
+    }
+
+    /// Waits before the next try after `error`, or gives `error` back once the limit
+    /// has passed.
+    async fn pause(&mut self, error: CallError) -> Result<(), CallError> {
+        if self.expired() {
+            return Err(error);
+        }
+        tokio::time::sleep(self.wait).await;
+        self.wait = (self.wait * 2).min(Duration::from_millis(250));
+        Ok(())
+    }
 }
 
 /// A decision, and whether it came from a re-created session whose replayed history has
@@ -174,7 +201,8 @@ pub struct ResumingSession {
     client: Connection,
     request: CreateSession,
     id: String,
-    link: Link,
+    /// The open stream (gRPC); none yet, or broken: the next frame opens one.
+    stream: Option<Stream>,
     history: VecDeque<Frame>,
     bound: usize,
     /// Decisions still to be marked resumed.
@@ -188,6 +216,29 @@ pub fn new_session_id() -> String {
     format!("{:032x}", rand::random::<u128>())
 }
 
+/// Sends `frame` on `stream` and reads its decision.
+async fn drive_one(stream: &mut Stream, id: &str, frame: &Frame) -> Result<DecisionOut, CallError> {
+    let request = pb::DriveRequest {
+        session_id: id.to_string(),
+        frame: Some(frame_to(frame)),
+    };
+    if stream.tx.send(request).await.is_err() {
+        return Err(CallError {
+            code: "transport".into(),
+            message: "the stream closed".into(),
+        });
+    }
+    match stream.replies.message().await? {
+        None => Err(CallError::protocol("the stream ended early")),
+        Some(reply) => reply
+            .decision
+            .as_ref()
+            .and_then(decision_from)
+            .ok_or_else(|| CallError::protocol("a reply without a readable decision")),
+    }
+}
+
+/// `message` with the routing key of session `id` in its metadata.
 fn routed<T>(message: T, id: &str) -> tonic::Request<T> {
     let mut r = tonic::Request::new(message);
     if let Ok(v) = id.parse::<AsciiMetadataValue>() {
@@ -212,24 +263,22 @@ impl ResumingSession {
             client: client.clone(),
             request,
             id,
-            link: Link::Closed,
+            stream: None,
             history: VecDeque::with_capacity(history + 1),
             bound: history,
             marked: 0,
             resumes: Resumes::default(),
         };
         // A replica lost while the session is made: try again, for as long as a resume.
-        let start = Instant::now();
-        let mut wait = Duration::from_millis(10);
+        let mut backoff = Backoff::new();
         loop {
             match s.create().await {
                 Ok(()) => return Ok(s),
                 // An earlier try made it before its answer was lost.
                 Err(e) if e.already_exists() && s.resumes.retried > 0 => return Ok(s),
-                Err(e) if e.unavailable() && start.elapsed() < RESUME_LIMIT => {
+                Err(e) if e.unavailable() => {
                     s.resumes.retried += 1;
-                    tokio::time::sleep(wait).await;
-                    wait = (wait * 2).min(Duration::from_millis(250));
+                    backoff.pause(e).await?;
                 }
                 Err(e) => return Err(e),
             }
@@ -260,46 +309,32 @@ impl ResumingSession {
         Ok(())
     }
 
-    /// One try at `frame` over the current link (opening a stream where none is open).
+    /// One try at `frame`: on the session's stream (opened where none is), or by REST.
     async fn send(&mut self, frame: &Frame) -> Result<DecisionOut, CallError> {
-        if let (Link::Closed, Transported::Grpc(c)) = (&self.link, &self.client.0) {
-            let (tx, rx) = mpsc::channel(1);
-            let mut c = c.clone();
-            let replies = c.drive(routed(ReceiverStream::new(rx), &self.id)).await?;
-            self.link = Link::Stream {
-                tx,
-                replies: Box::new(replies.into_inner()),
-            };
-        } else if let (Link::Closed, Transported::Rest(..)) = (&self.link, &self.client.0) {
-            self.link = Link::Rest;
-        }
-        let result = match (&mut self.link, &self.client.0) {
-            (Link::Stream { tx, replies }, _) => {
-                let sent = tx
-                    .send(pb::DriveRequest {
-                        session_id: self.id.clone(),
-                        frame: Some(frame_to(frame)),
-                    })
-                    .await;
-                match sent {
-                    Err(_) => Err(CallError {
-                        code: "transport".into(),
-                        message: "the stream closed".into(),
-                    }),
-                    Ok(()) => match replies.message().await {
-                        Err(s) => Err(s.into()),
-                        Ok(None) => Err(CallError::protocol("the stream ended early")),
-                        Ok(Some(reply)) => reply
-                            .decision
-                            .as_ref()
-                            .and_then(decision_from)
-                            .ok_or_else(|| {
-                                CallError::protocol("a reply without a readable decision")
-                            }),
-                    },
+        match &self.client.0 {
+            Transported::Grpc(c) => {
+                let mut stream = match self.stream.take() {
+                    Some(s) => s,
+                    None => {
+                        let (tx, rx) = mpsc::channel(1);
+                        let replies = c
+                            .clone()
+                            .drive(routed(ReceiverStream::new(rx), &self.id))
+                            .await?;
+                        Stream {
+                            tx,
+                            replies: Box::new(replies.into_inner()),
+                        }
+                    }
+                };
+                // A failed stream is done (dropped here); the next try opens another.
+                let decided = drive_one(&mut stream, &self.id, frame).await;
+                if decided.is_ok() {
+                    self.stream = Some(stream);
                 }
+                decided
             }
-            (_, Transported::Rest(http, base)) => {
+            Transported::Rest(http, base) => {
                 rest_json(
                     http.post(format!("{base}/v1/sessions/{}/frames", self.id))
                         .header(SESSION_HEADER, &self.id)
@@ -307,13 +342,7 @@ impl ResumingSession {
                 )
                 .await
             }
-            (_, Transported::Grpc(_)) => Err(CallError::protocol("no stream")),
-        };
-        if result.is_err() {
-            // A failed stream is done; the next try opens another.
-            self.link = Link::Closed;
         }
-        result
     }
 
     /// Decides `frame`, resuming the session elsewhere if it was lost.
@@ -342,8 +371,7 @@ impl ResumingSession {
         frame: &Frame,
         failure: CallError,
     ) -> Result<DecisionOut, CallError> {
-        let start = Instant::now();
-        let mut wait = Duration::from_millis(10);
+        let mut backoff = Backoff::new();
         let mut last = failure;
         loop {
             self.resumes.retried += 1;
@@ -354,14 +382,12 @@ impl ResumingSession {
             };
             match outcome {
                 Ok(d) => return Ok(d),
-                Err(e) => last = e,
-            }
-            if !(last.not_found() || last.unavailable()) || start.elapsed() > RESUME_LIMIT {
-                return Err(last);
-            }
-            if !last.not_found() {
-                tokio::time::sleep(wait).await;
-                wait = (wait * 2).min(Duration::from_millis(250));
+                Err(e) if e.not_found() && !backoff.expired() => last = e,
+                Err(e) if e.unavailable() => {
+                    backoff.pause(e.clone()).await?;
+                    last = e;
+                }
+                Err(e) => return Err(e),
             }
         }
     }
@@ -395,20 +421,22 @@ impl ResumingSession {
     /// Closes the session where it lives now. A session lost with its replica is closed
     /// already: NOT_FOUND, or a replica that stays unavailable, is no error here.
     pub async fn close(mut self) -> Result<(), CallError> {
-        let start = Instant::now();
+        let mut backoff = Backoff::new();
         loop {
             match self.close_once().await {
-                Err(e) if e.unavailable() && start.elapsed() < RESUME_LIMIT => {
-                    tokio::time::sleep(Duration::from_millis(50)).await;
+                Err(e) if e.unavailable() => {
+                    if backoff.pause(e).await.is_err() {
+                        return Ok(());
+                    }
                 }
-                Err(e) if e.not_found() || e.unavailable() => return Ok(()),
+                Err(e) if e.not_found() => return Ok(()),
                 other => return other,
             }
         }
     }
 
     async fn close_once(&mut self) -> Result<(), CallError> {
-        if let Link::Stream { tx, mut replies } = std::mem::replace(&mut self.link, Link::Closed) {
+        if let Some(Stream { tx, mut replies }) = self.stream.take() {
             drop(tx);
             while replies.message().await?.is_some() {}
         }

@@ -374,6 +374,12 @@ async fn sessions_survive_a_killed_and_a_drained_replica_behind_nginx() {
         }
     }
     let elapsed = started.elapsed();
+    // A lost session the client could not resume would reach the caller as NOT_FOUND.
+    let not_found = failures
+        .iter()
+        .filter(|e| e.contains("grpc:NotFound") || e.contains("http:404"))
+        .count();
+    assert_eq!(not_found, 0, "NOT_FOUND reached the caller: {failures:?}");
     assert!(
         failures.is_empty(),
         "{} sessions failed: {:?}",
@@ -433,7 +439,7 @@ async fn sessions_survive_a_killed_and_a_drained_replica_behind_nginx() {
         }
     }
     report.push_str(&format!(
-        "decisions marked resumed: {resumed_decisions}; NOT_FOUND seen by the caller: 0; \
+        "decisions marked resumed: {resumed_decisions}; NOT_FOUND seen by the caller: {not_found}; \
          sessions never resumed: {} of {} frames differ from the uninterrupted run\n",
         control.0, control.1
     ));

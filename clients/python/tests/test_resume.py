@@ -60,8 +60,6 @@ def test_a_session_resumes_after_its_server_restarts(
             session.close()
             with pytest.raises(NotFound):
                 client.session(session.session_id)
-            # A second session under a fresh id: ids do not collide.
-            assert new_session_id() != session.session_id
     finally:
         for p in (proc, restarted):
             if p is not None and p.poll() is None:

@@ -14,7 +14,7 @@ import grpc.aio
 from . import _convert
 from .errors import from_grpc
 from .grpc_client import (SERVICE, channel_options, decision_from_proto, planner_from_proto, routed,
-                          session_from_proto)
+                          session_from_proto, unary_stub)
 from .rowguard.v1 import rowguard_pb2 as pb
 from .types import ClosedSession, Decision, Frame, PlannerInfo, Session, SessionRequest
 
@@ -56,12 +56,7 @@ class AsyncGrpcClient:
 
     async def _call(self, method: str, request: Any, reply: Callable[[bytes], T],
                     timeout: float | None, session: str | None = None) -> T:
-        # One callable per method, made on first use (not on every call).
-        stub = self._stubs.get(method)
-        if stub is None:
-            stub = self._stubs[method] = self.channel.unary_unary(
-                SERVICE + method, request_serializer=type(request).SerializeToString,
-                response_deserializer=reply)
+        stub = unary_stub(self.channel, self._stubs, method, request, reply)
         try:
             result: T = await stub(request, metadata=routed(self.metadata, session),
                                    timeout=self.timeout if timeout is None else timeout)

@@ -54,6 +54,18 @@ def routed(metadata: tuple[tuple[str, str], ...],
     return metadata + ((SESSION_HEADER, session),) if session else metadata
 
 
+def unary_stub(channel: Any, stubs: dict[str, Any], method: str, request: Any,
+               reply: Callable[[bytes], Any]) -> Any:
+    """The callable of a unary `method` on `channel` (sync or asyncio), made on first use
+    and kept in `stubs` (not made on every call)."""
+    stub = stubs.get(method)
+    if stub is None:
+        stub = stubs[method] = channel.unary_unary(
+            SERVICE + method, request_serializer=type(request).SerializeToString,
+            response_deserializer=reply)
+    return stub
+
+
 class GrpcClient:
     """A gRPC client. With `root_certificates` (the PEM bytes of the CA to trust) it speaks
     TLS; with `token` it sends `authorization: Bearer TOKEN`; `gzip` compresses requests;
@@ -88,12 +100,7 @@ class GrpcClient:
 
     def _call(self, method: str, request: Any, reply: Callable[[bytes], T],
               timeout: float | None, session: str | None = None) -> T:
-        # One callable per method, made on first use (not on every call).
-        stub = self._stubs.get(method)
-        if stub is None:
-            stub = self._stubs[method] = self.channel.unary_unary(
-                SERVICE + method, request_serializer=type(request).SerializeToString,
-                response_deserializer=reply)
+        stub = unary_stub(self.channel, self._stubs, method, request, reply)
         try:
             result: T = stub(request, metadata=routed(self.metadata, session),
                              timeout=self.timeout if timeout is None else timeout)

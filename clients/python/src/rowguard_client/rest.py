@@ -54,9 +54,7 @@ class RestClient:
     def _call(self, method: str, path: str, body: Any = None,
               timeout: float | None = None, session: str | None = None) -> Any:
         data = None if body is None else json.dumps(body, allow_nan=True).encode()
-        headers = dict(self.headers)
-        if session:
-            headers[SESSION_HEADER] = session
+        headers = {**self.headers, SESSION_HEADER: session} if session else self.headers
         req = urllib.request.Request(self.base + path, data=data, method=method,
                                      headers=headers)
         limit = self.timeout if timeout is None else timeout

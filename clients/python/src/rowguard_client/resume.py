@@ -98,17 +98,20 @@ class _Kept:
         self._marked = max(self._marked - 1, 0)
         return dataclasses.replace(decision, resumed=True) if resumed else decision
 
-    def _waits(self) -> Callable[[Unavailable], float]:
-        """The pauses between tries after `Unavailable`, 10 ms doubling to 250 ms; the
-        error is raised once the resume timeout has passed."""
-        start, wait = time.monotonic(), [0.005]
 
-        def next_wait(error: Unavailable) -> float:
-            if time.monotonic() - start > self.resume_timeout:
-                raise error
-            wait[0] = min(wait[0] * 2, 0.25)
-            return wait[0]
-        return next_wait
+
+class _Backoff:
+    """The pauses between tries after `Unavailable`, 10 ms doubling to 250 ms; the error
+    is raised once `limit` seconds have passed."""
+
+    def __init__(self, limit: float) -> None:
+        self.start, self.limit, self.wait = time.monotonic(), limit, 0.01
+
+    def __call__(self, error: Unavailable) -> float:
+        if time.monotonic() - self.start > self.limit:
+            raise error
+        wait, self.wait = self.wait, min(self.wait * 2, 0.25)
+        return wait
 
 
 class ResumingSession(_Kept):
@@ -132,7 +135,7 @@ class ResumingSession(_Kept):
         self.close()
 
     def _retrying(self, call: Callable[[], T]) -> T:
-        next_wait = self._waits()
+        next_wait = _Backoff(self.resume_timeout)
         while True:
             try:
                 return call()
@@ -195,7 +198,7 @@ class AsyncResumingSession(_Kept):
         await self.close()
 
     async def _retrying(self, call: Callable[[], Awaitable[T]]) -> T:
-        next_wait = self._waits()
+        next_wait = _Backoff(self.resume_timeout)
         while True:
             try:
                 return await call()
