@@ -175,20 +175,24 @@ impl<S: Clone> ParticleFilter<S> {
         };
         let mut next = Vec::with_capacity(from.len());
         let mut weights = Vec::with_capacity(from.len());
-        for (i, s) in from.iter().enumerate() {
-            let step = model.step(s, action, rng);
-            let likelihood = model.observation_probability(s, action, &step.next, observation);
-            // A likelihood that is NaN, infinite or negative is a model fault; the particle
-            // is treated as inconsistent rather than poisoning the belief.
-            let likelihood = if likelihood.is_finite() && likelihood > 0.0 {
-                likelihood
-            } else {
-                0.0
-            };
-            let w = prior.get(i).copied().unwrap_or(1.0);
-            next.push(step.next);
-            weights.push(w * likelihood);
-        }
+        model.step_weighted(
+            from,
+            action,
+            observation,
+            rng,
+            &mut |i, state, likelihood| {
+                // A likelihood that is NaN, infinite or negative is a model fault; the particle
+                // is treated as inconsistent rather than poisoning the belief.
+                let likelihood = if likelihood.is_finite() && likelihood > 0.0 {
+                    likelihood
+                } else {
+                    0.0
+                };
+                let w = prior.get(i).copied().unwrap_or(1.0);
+                next.push(state);
+                weights.push(w * likelihood);
+            },
+        );
         (next, weights)
     }
 

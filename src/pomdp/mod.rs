@@ -105,6 +105,27 @@ pub trait ObservationModel: Pomdp {
         next: &Self::State,
         observation: &Self::Observation,
     ) -> f64;
+
+    /// Steps each of `states` under `action` and weighs the result by `observation`,
+    /// calling `weighed(i, s', O(o | s_i, a, s'))` in order: what a particle filter does to
+    /// its particles. It draws from `rng` exactly as one [`Pomdp::step`] per state does, so
+    /// a filter's random stream does not depend on how a model computes it; a model
+    /// overrides it to share work between equal states (a resampled set holds runs of
+    /// copies).
+    fn step_weighted<R: Rng + ?Sized>(
+        &self,
+        states: &[Self::State],
+        action: Self::Action,
+        observation: &Self::Observation,
+        rng: &mut R,
+        weighed: &mut dyn FnMut(usize, Self::State, f64),
+    ) {
+        for (i, s) in states.iter().enumerate() {
+            let next = self.step(s, action, rng).next;
+            let likelihood = self.observation_probability(s, action, &next, observation);
+            weighed(i, next, likelihood);
+        }
+    }
 }
 
 /// The explicit form of a finite POMDP: QMDP's value iteration and the exact Bayes filter

@@ -41,23 +41,38 @@ struct SessionState {
 }
 
 /// A hash of everything a frame carries, to tell a retry (the same frame again) from a
-/// different frame that reuses the last timestamp.
+/// different frame that reuses the last timestamp. Numbers enter as their shortest
+/// round-trip text (`serde_json`'s), streamed into the hasher: no string is built.
 fn fingerprint(frame: &Frame) -> u64 {
     use std::hash::{Hash, Hasher};
+    /// Feeds written bytes to a hasher.
+    struct HashWriter<'a>(&'a mut std::collections::hash_map::DefaultHasher);
+    impl std::io::Write for HashWriter<'_> {
+        fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+            self.0.write(buf);
+            Ok(buf.len())
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
     let mut h = std::collections::hash_map::DefaultHasher::new();
     frame.timestamp_s.to_bits().hash(&mut h);
-    // Debug prints every number exactly (shortest round-trip form).
-    format!(
-        "{:?}{:?}{:?}{:?}",
-        frame.ego, frame.objects, frame.cameras, frame.road_surface
-    )
-    .hash(&mut h);
+    // Plain data: serialising it cannot fail, and a failure would only weaken the hash.
+    let _ = serde_json::to_writer(
+        HashWriter(&mut h),
+        &(
+            &frame.ego,
+            &frame.objects,
+            &frame.cameras,
+            &frame.road_surface,
+        ),
+    );
     for b in &frame.lidar {
-        format!(
-            "{:?}{:?}{}{}",
-            b.sensor_id, b.fields, b.point_step, b.point_count
-        )
-        .hash(&mut h);
+        let _ = serde_json::to_writer(
+            HashWriter(&mut h),
+            &(&b.sensor_id, &b.fields, b.point_step, b.point_count),
+        );
         b.data.hash(&mut h);
     }
     h.finish()

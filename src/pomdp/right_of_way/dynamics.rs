@@ -12,6 +12,12 @@ use super::state::{Agent, Other, RowState};
 use crate::intersection::zones::{CLEARED, EXITING, FAR, IN_BOX, LINE, NEAR};
 use crate::intersection::{Approach, Claim, Control, OrderClock, Route};
 use crate::pomdp::GroundTruth;
+use smallvec::{SmallVec, smallvec};
+
+/// A factor's possible outcomes with their probabilities, kept inline: a step samples one
+/// per factor for every particle, so the lists must not touch the heap. `N` bounds the
+/// list (an other vehicle has at most 2 moves × 3 routes × 2 compliances).
+pub(crate) type Outcomes<T, const N: usize> = SmallVec<[(T, f64); N]>;
 
 /// A vehicle as the precedence rules see it.
 #[derive(Clone, Copy, Debug)]
@@ -157,18 +163,22 @@ fn held(a: &Agent) -> Agent {
 }
 
 /// The ego's possible next agent states under `action`, with probabilities.
-pub(crate) fn ego_outcomes(model: &RowModel, s: &RowState, action: RowAction) -> Vec<(Agent, f64)> {
+pub(crate) fn ego_outcomes(
+    model: &RowModel,
+    s: &RowState,
+    action: RowAction,
+) -> Outcomes<Agent, 2> {
     let d = &model.config.dynamics;
     let e = &s.ego;
     let t = s.t;
-    let out: Vec<(Agent, f64)> = match e.zone {
-        CLEARED => vec![(*e, 1.0)],
-        EXITING | IN_BOX if action == RowAction::Stop => vec![(held(e), 1.0)],
-        EXITING | IN_BOX => vec![(advanced(e, true), d.advance), (*e, 1.0 - d.advance)],
+    let out: Outcomes<Agent, 2> = match e.zone {
+        CLEARED => smallvec![(*e, 1.0)],
+        EXITING | IN_BOX if action == RowAction::Stop => smallvec![(held(e), 1.0)],
+        EXITING | IN_BOX => smallvec![(advanced(e, true), d.advance), (*e, 1.0 - d.advance)],
         LINE => match action {
             RowAction::Go => {
                 let p = if e.moving { d.advance } else { d.restart };
-                vec![(advanced(e, true), p), (held(e), 1.0 - p)]
+                smallvec![(advanced(e, true), p), (held(e), 1.0 - p)]
             }
             _ => {
                 // Braking at the line itself, still moving: on a slippery road the ego may
@@ -180,7 +190,7 @@ pub(crate) fn ego_outcomes(model: &RowModel, s: &RowState, action: RowAction) ->
                 } else {
                     d.dry_slide
                 };
-                let mut v = vec![(held(e), 1.0 - slide)];
+                let mut v: Outcomes<Agent, 2> = smallvec![(held(e), 1.0 - slide)];
                 if slide > 0.0 {
                     v.push((advanced(e, true), slide));
                 }
@@ -202,7 +212,7 @@ pub(crate) fn ego_outcomes(model: &RowModel, s: &RowState, action: RowAction) ->
             let p = if e.moving { base } else { base * d.restart };
             // Braking for the line from the near zone ends at rest on it.
             let halt_at_line = action != RowAction::Go && zone == NEAR;
-            vec![
+            smallvec![
                 (advanced(e, !halt_at_line), p),
                 (Agent { moving: true, ..*e }, 1.0 - p),
             ]
@@ -236,13 +246,13 @@ pub(crate) fn other_outcomes(
     model: &RowModel,
     s: &RowState,
     k: usize,
-) -> Vec<(Option<Other>, f64)> {
+) -> Outcomes<Option<Other>, 12> {
     let d = &model.config.dynamics;
     let t = s.t;
     let Some(o) = s.others[k].filter(|o| !o.agent.cleared()) else {
         // An empty approach: a vehicle may come into view far out.
         let spawn = model.spawn_rate(k);
-        let mut v = vec![(None, 1.0 - spawn)];
+        let mut v: Outcomes<Option<Other>, 12> = smallvec![(None, 1.0 - spawn)];
         for (route, pr) in Route::ALL.iter().zip(model.route_prior(k)) {
             for (runner, pc) in [(false, 1.0 - d.runner_prior), (true, d.runner_prior)] {
                 let agent = Agent {
@@ -271,8 +281,8 @@ pub(crate) fn other_outcomes(
             ..o
         })
     };
-    let v = match a.zone {
-        EXITING | IN_BOX => vec![
+    let v: Outcomes<Option<Other>, 2> = match a.zone {
+        EXITING | IN_BOX => smallvec![
             (with(advanced(a, true)), d.advance),
             (with(*a), 1.0 - d.advance),
         ],
@@ -283,9 +293,9 @@ pub(crate) fn other_outcomes(
                 } else {
                     d.other_go
                 };
-                vec![(with(advanced(a, true)), p), (with(held(a)), 1.0 - p)]
+                smallvec![(with(advanced(a, true)), p), (with(held(a)), 1.0 - p)]
             } else {
-                vec![(with(held(a)), 1.0)]
+                smallvec![(with(held(a)), 1.0)]
             }
         }
         zone => {
@@ -294,7 +304,7 @@ pub(crate) fn other_outcomes(
             } else {
                 d.advance
             };
-            vec![
+            smallvec![
                 (with(advanced(a, true)), p),
                 (with(Agent { moving: true, ..*a }), 1.0 - p),
             ]
@@ -306,7 +316,7 @@ pub(crate) fn other_outcomes(
     if change <= 0.0 || a.entered() {
         return v.into_iter().filter(|(_, p)| *p > 0.0).collect();
     }
-    let mut out = Vec::with_capacity(v.len() * 6);
+    let mut out = Outcomes::new();
     let prior = model.route_prior(k);
     for (next, p) in v {
         let Some(n) = next else { continue };
@@ -333,14 +343,14 @@ pub(crate) fn other_outcomes(
 }
 
 /// The possible next states of crosswalk `c` (steps a pedestrian still needs).
-pub(crate) fn crosswalk_outcomes(model: &RowModel, s: &RowState, c: usize) -> Vec<(u8, f64)> {
+pub(crate) fn crosswalk_outcomes(model: &RowModel, s: &RowState, c: usize) -> Outcomes<u8, 2> {
     let d = &model.config.dynamics;
-    let v = match s.crosswalks[c] {
-        0 => vec![
+    let v: Outcomes<u8, 2> = match s.crosswalks[c] {
+        0 => smallvec![
             (0, 1.0 - d.pedestrian_spawn),
             (d.pedestrian_steps, d.pedestrian_spawn),
         ],
-        r => vec![(r - 1, 1.0)],
+        r => smallvec![(r - 1, 1.0)],
     };
     v.into_iter().filter(|(_, p)| *p > 0.0).collect()
 }
@@ -354,18 +364,15 @@ pub(crate) fn settle(
     next: &mut RowState,
 ) -> f64 {
     let r = &model.config.rewards;
-    next.t = s.t.saturating_add(1);
-    next.slippery = s.slippery;
+    let collided = settle_state(model, s, next);
     if s.crashed || s.ego.cleared() {
-        next.crashed = s.crashed;
         return 0.0;
     }
     let mut reward = -r.time;
     if next.ego.cleared() {
         reward += r.cleared;
     }
-    let entering = !s.ego.entered() && next.ego.entered();
-    if entering {
+    if !s.ego.entered() && next.ego.entered() {
         if ego_must_yield(model, s) {
             reward += r.violation;
         }
@@ -373,6 +380,31 @@ pub(crate) fn settle(
             reward += r.violation;
         }
     }
+    if collided {
+        reward += r.collision;
+    }
+    // A recommendation other than the one the right-of-way rules prescribe in the true
+    // state (what the oracle would say) is a misjudgement. (A penalty, not a bonus for the
+    // right one: a bonus would pay the ego for dawdling.)
+    if model.oracle_action(s).is_some_and(|right| right != action) {
+        reward += r.misjudged;
+    }
+    if action == RowAction::Stop && s.ego.entered() {
+        reward += r.blocking;
+    }
+    reward
+}
+
+/// Completes a transition's state without its reward: the step count, the road surface
+/// and the collision flag. Returns whether the ego collided on this step.
+pub(crate) fn settle_state(model: &RowModel, s: &RowState, next: &mut RowState) -> bool {
+    next.t = s.t.saturating_add(1);
+    next.slippery = s.slippery;
+    if s.crashed || s.ego.cleared() {
+        next.crashed = s.crashed;
+        return false;
+    }
+    let entering = !s.ego.entered() && next.ego.entered();
     // A collision: the ego in the box with a conflicting vehicle, or crossing a crosswalk a
     // pedestrian is on.
     let ego = ego_party(model, next);
@@ -389,18 +421,9 @@ pub(crate) fn settle(
         || (s.ego.zone == IN_BOX
             && next.ego.zone == EXITING
             && (s.crosswalks[1] > 0 || next.crosswalks[1] > 0));
-    if hit_vehicle || hit_pedestrian {
-        reward += r.collision;
+    let collided = hit_vehicle || hit_pedestrian;
+    if collided {
         next.crashed = true;
     }
-    // A recommendation other than the one the right-of-way rules prescribe in the true
-    // state (what the oracle would say) is a misjudgement. (A penalty, not a bonus for the
-    // right one: a bonus would pay the ego for dawdling.)
-    if model.oracle_action(s).is_some_and(|right| right != action) {
-        reward += r.misjudged;
-    }
-    if action == RowAction::Stop && s.ego.entered() {
-        reward += r.blocking;
-    }
-    reward
+    collided
 }

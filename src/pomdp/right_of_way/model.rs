@@ -3,8 +3,8 @@
 
 use super::RowAction;
 use super::dynamics::{
-    crosswalk_outcomes, ego_must_yield, ego_outcomes, ego_party, must_yield, order_clock,
-    other_outcomes, other_party, runner_threat, settle,
+    Outcomes, crosswalk_outcomes, ego_must_yield, ego_outcomes, ego_party, must_yield, order_clock,
+    other_outcomes, other_party, runner_threat, settle, settle_state,
 };
 use super::observation::{CrosswalkView, Cue, RowObservation, VehicleView, likelihood};
 use super::state::{Agent, Other, RowState, VEHICLE_SLOTS};
@@ -512,17 +512,7 @@ impl Pomdp for RowModel {
         action: RowAction,
         rng: &mut R,
     ) -> Step<RowState, RowObservation> {
-        let mut next = *s;
-        let ego = ego_outcomes(self, s, action);
-        next.ego = ego[Self::sample_from(&ego, rng)].0;
-        for k in 0..VEHICLE_SLOTS {
-            let o = other_outcomes(self, s, k);
-            next.others[k] = o[Self::sample_from(&o, rng)].0;
-        }
-        for c in 0..2 {
-            let o = crosswalk_outcomes(self, s, c);
-            next.crosswalks[c] = o[Self::sample_from(&o, rng)].0;
-        }
+        let mut next = Factors::of(self, s, action).sample(s, rng);
         let reward = settle(self, s, action, &mut next);
         let observation = self.sample_observation(&next, rng);
         Step {
@@ -706,5 +696,121 @@ impl ObservationModel for RowModel {
         obs: &RowObservation,
     ) -> f64 {
         likelihood(&self.config.noise, obs, next)
+    }
+
+    /// As the default, but the factors' outcome lists are built once per run of equal
+    /// states and the likelihood once per run of equal successors; the observation each
+    /// step would draw is still drawn (and dropped), so the random stream is the same.
+    fn step_weighted<R: Rng + ?Sized>(
+        &self,
+        states: &[RowState],
+        action: RowAction,
+        observation: &RowObservation,
+        rng: &mut R,
+        weighed: &mut dyn FnMut(usize, RowState, f64),
+    ) {
+        let mut factors: Option<(RowState, Factors)> = None;
+        let mut weighed_last: Option<(RowState, f64)> = None;
+        for (i, s) in states.iter().enumerate() {
+            let f = match &factors {
+                Some((from, f)) if from == s => f,
+                _ => &factors.insert((*s, Factors::of(self, s, action))).1,
+            };
+            let mut next = f.sample(s, rng);
+            settle_state(self, s, &mut next);
+            let _ = self.sample_observation(&next, rng);
+            let l = match weighed_last {
+                Some((n, l)) if n == next => l,
+                _ => {
+                    let l = likelihood(&self.config.noise, observation, &next);
+                    weighed_last = Some((next, l));
+                    l
+                }
+            };
+            weighed(i, next, l);
+        }
+    }
+}
+
+/// The outcome lists of every factor of a transition from one state under one action
+/// (ego, each vehicle slot, each crosswalk), before [`settle`] completes a draw of them.
+struct Factors {
+    ego: Outcomes<Agent, 2>,
+    others: [Outcomes<Option<Other>, 12>; VEHICLE_SLOTS],
+    crosswalks: [Outcomes<u8, 2>; 2],
+}
+
+impl Factors {
+    fn of(model: &RowModel, s: &RowState, action: RowAction) -> Self {
+        Factors {
+            ego: ego_outcomes(model, s, action),
+            others: std::array::from_fn(|k| other_outcomes(model, s, k)),
+            crosswalks: std::array::from_fn(|c| crosswalk_outcomes(model, s, c)),
+        }
+    }
+
+    /// One draw of every factor, in the order ego, slots, crosswalks.
+    fn sample<R: Rng + ?Sized>(&self, s: &RowState, rng: &mut R) -> RowState {
+        let mut next = *s;
+        next.ego = self.ego[RowModel::sample_from(&self.ego, rng)].0;
+        for (k, o) in self.others.iter().enumerate() {
+            next.others[k] = o[RowModel::sample_from(o, rng)].0;
+        }
+        for (c, o) in self.crosswalks.iter().enumerate() {
+            next.crosswalks[c] = o[RowModel::sample_from(o, rng)].0;
+        }
+        next
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::intersection::{Approach, Control};
+    use crate::pomdp::right_of_way::RowContext;
+    use crate::rng::rng_from_seed;
+
+    /// `step_weighted`'s shortcuts (outcome lists per run of equal states, a likelihood per
+    /// run of equal successors) give what one `step` per state gives, draw for draw.
+    #[test]
+    fn step_weighted_is_one_step_per_state() {
+        let model = RowModel::new(
+            RowContext {
+                control: Control::AllWayStop,
+                ego_approach: Approach::South,
+                ego_route: Route::Left,
+            },
+            RowConfig::default(),
+        );
+        let mut rng = rng_from_seed(11);
+        let mut states = Vec::new();
+        for _ in 0..40 {
+            let s = model.sample_initial_state(&mut rng);
+            // Runs of copies, as resampling leaves them.
+            states.extend(std::iter::repeat_n(s, 1 + states.len() % 5));
+        }
+        let obs = model.sample_observation(&states[0], &mut rng);
+        for action in RowAction::ALL {
+            let (mut a, mut b) = (rng_from_seed(5), rng_from_seed(5));
+            let mut shared = Vec::new();
+            model.step_weighted(&states, action, &obs, &mut a, &mut |i, s, l| {
+                shared.push((i, s, l))
+            });
+            let plain: Vec<(usize, RowState, f64)> = states
+                .iter()
+                .enumerate()
+                .map(|(i, s)| {
+                    let next = model.step(s, action, &mut b).next;
+                    (
+                        i,
+                        next,
+                        model.observation_probability(s, action, &next, &obs),
+                    )
+                })
+                .collect();
+            assert_eq!(shared, plain, "{action:?}");
+            assert_eq!(a.random::<u64>(), b.random::<u64>(), "the streams part");
+            assert!(plain.iter().any(|(_, _, l)| *l > 0.0));
+        }
     }
 }

@@ -44,12 +44,11 @@ impl Cue {
         if rng.random_bool(p_correct) {
             Cue::of(route)
         } else {
-            let wrong: Vec<Cue> = Cue::ALL
-                .iter()
-                .copied()
-                .filter(|c| *c != Cue::of(route))
-                .collect();
-            wrong[rng.random_range(0..2)]
+            // The two wrong cues in `ALL`'s order, without a list on the heap.
+            let right = Cue::of(route);
+            let mut wrong = Cue::ALL.into_iter().filter(|c| *c != right);
+            let pick = rng.random_range(0..2);
+            wrong.nth(pick).unwrap_or(right)
         }
     }
 }
