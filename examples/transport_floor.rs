@@ -56,6 +56,7 @@ fn canned() -> DecisionOut {
         simulations: 1,
         safety_override: false,
         safety: None,
+        frames_skipped: 0,
     }
 }
 

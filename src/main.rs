@@ -275,6 +275,10 @@ struct ServeArgs {
     /// Seconds shutdown waits for in-flight work.
     #[arg(long, env = "ROWGUARD_DRAIN_TIMEOUT_S")]
     drain_timeout_s: Option<f64>,
+    /// Threads of the async runtime serving both transports (0: one per four cores, at
+    /// least one).
+    #[arg(long, env = "ROWGUARD_RUNTIME_THREADS", value_parser = clap::value_parser!(u64).range(0..=1024))]
+    runtime_threads: Option<u64>,
     /// Solve QMDP for every context before reporting ready (`true` or `false`).
     #[arg(long, env = "ROWGUARD_WARM_UP", value_name = "BOOL")]
     warm_up: Option<bool>,
@@ -356,6 +360,9 @@ fn serve_config(args: ServeArgs) -> Result<ServeConfig> {
     if let Some(v) = args.drain_timeout_s {
         c.drain_timeout_s = positive("--drain-timeout-s", v)?;
     }
+    if let Some(v) = args.runtime_threads {
+        c.runtime_threads = v as usize;
+    }
     if let (Some(cert), Some(key)) = (args.tls_cert, args.tls_key) {
         c.tls = Some(rowguard::service::TlsSettings { cert, key });
     }
@@ -384,6 +391,7 @@ fn serve_config(args: ServeArgs) -> Result<ServeConfig> {
 fn run_serve(args: ServeArgs) -> Result<ExitCode> {
     let config = serve_config(args)?;
     let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(config.runtime_threads())
         .enable_all()
         .build()
         .context("starting the Tokio runtime")?;

@@ -11,7 +11,7 @@ use crate::pomdp::right_of_way::{RowAction, RowModel, RowObservation};
 use crate::rng::{SimRng, child_rng};
 use crate::safety::{RoadUser, SafetyScene, SafetyVerdict};
 use crate::sensors::{EgoReference, EgoVehicle, Frame};
-use crate::service::{CreateSession, IntersectionContext, SessionSettings};
+use crate::service::{Backlog, CreateSession, IntersectionContext, SessionSettings};
 use crate::sim::oracle::{self, Label};
 use crate::sim::scenario::Scenario;
 use crate::sim::sensors::{IdealPerception, SyntheticObjectStack, SyntheticSensorRig};
@@ -214,13 +214,17 @@ impl ClosedLoop {
     }
 
     /// The session a client opens for `scenario` under `planner`: the scenario's context
-    /// and seed, every other setting the default.
+    /// and seed, backlog `queue` (a replay decides every frame), every other setting the
+    /// default.
     pub fn session_request(scenario: &Scenario, planner: PlannerKind) -> CreateSession {
         CreateSession {
             session_id: None,
             planner,
+            // A recorded scenario is replayed: every frame is decided, however fast
+            // the client sends them.
             settings: SessionSettings {
                 seed: scenario.seed,
+                backlog: Backlog::Queue,
                 ..SessionSettings::default()
             },
             context: IntersectionContext {

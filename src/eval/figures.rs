@@ -11,6 +11,9 @@
 //!   at each decision in the colour of its action;
 //! * `reliability`: the reliability diagram of each planner's confidence.
 //!
+//! [`write_load_sweep`] draws `rowguard-load --sweep`'s figure: throughput and latency of
+//! the service across concurrency, one line per planner.
+//!
 //! PNG text needs a TrueType font: DejaVu Sans is looked up in the usual places (or taken
 //! from `ROWGUARD_FONT`); without one the PNGs are skipped and the SVGs still written.
 
@@ -918,12 +921,167 @@ pub fn write_all(run: &SuiteRun, report: &SuiteReport, dir: &Path) -> Result<Wri
     Ok(written)
 }
 
+/// One point of a load sweep: a planner's sessions at one concurrency.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct LoadPoint {
+    /// The planner.
+    pub planner: String,
+    /// Sessions at once.
+    pub concurrency: usize,
+    /// Decisions per second.
+    pub decisions_per_s: f64,
+    /// Round-trip latency percentiles, milliseconds.
+    pub p50_ms: f64,
+    /// 99th percentile, milliseconds.
+    pub p99_ms: f64,
+    /// Share of answers that were deadline fallbacks.
+    pub fallback_share: f64,
+}
+
+/// Throughput (left) and p50 / p99 latency (right, log scale) against concurrency (log
+/// scale), one colour per planner.
+fn load_sweep<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    points: &[LoadPoint],
+    caption: &str,
+) -> DrawResult<DB> {
+    root.fill(&WHITE)?;
+    let root = root.titled(caption, ("sans-serif", 20))?;
+    let (left, right) = root.split_horizontally(root.dim_in_pixel().0 / 2);
+    let mut planners: Vec<&str> = Vec::new();
+    for p in points {
+        if !planners.contains(&p.planner.as_str()) {
+            planners.push(&p.planner);
+        }
+    }
+    let most = points.iter().map(|p| p.concurrency).max().unwrap_or(1) as f64;
+    let x = 0.8f64..most * 1.25;
+    let top = points.iter().map(|p| p.decisions_per_s).fold(1.0, f64::max) * 1.1;
+    let series = |name: &str| -> Vec<&LoadPoint> {
+        let mut v: Vec<&LoadPoint> = points.iter().filter(|p| p.planner == name).collect();
+        v.sort_by_key(|p| p.concurrency);
+        v
+    };
+    let mut chart = ChartBuilder::on(&left)
+        .caption("throughput", ("sans-serif", 17))
+        .margin(15)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(x.clone().log_scale(), 0.0..top)?;
+    chart
+        .configure_mesh()
+        .x_desc("sessions at once")
+        .y_desc("decisions per second")
+        .x_label_formatter(&|v| format!("{v:.0}"))
+        .label_style(("sans-serif", 13))
+        .draw()?;
+    for (i, name) in planners.iter().enumerate() {
+        let c = COLORS[i % COLORS.len()];
+        let line: Vec<(f64, f64)> = series(name)
+            .iter()
+            .map(|p| (p.concurrency as f64, p.decisions_per_s))
+            .collect();
+        chart
+            .draw_series(LineSeries::new(line.clone(), c.stroke_width(2)))?
+            .label(name.to_string())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
+        chart.draw_series(line.iter().map(|&p| Circle::new(p, 3, c.filled())))?;
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .border_style(BLACK)
+        .background_style(WHITE)
+        .label_font(("sans-serif", 14))
+        .draw()?;
+    let (low, high) = points.iter().fold((f64::MAX, 0.0f64), |(lo, hi), p| {
+        (lo.min(p.p50_ms.max(1e-3)), hi.max(p.p99_ms))
+    });
+    let (low, high) = if low <= high {
+        (low / 1.5, high * 1.5)
+    } else {
+        (0.01, 10.0)
+    };
+    let mut chart = ChartBuilder::on(&right)
+        .caption("latency: p50 solid, p99 dashed", ("sans-serif", 17))
+        .margin(15)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(x.log_scale(), (low..high).log_scale())?;
+    chart
+        .configure_mesh()
+        .x_desc("sessions at once")
+        .y_desc("round trip of a frame")
+        .x_label_formatter(&|v| format!("{v:.0}"))
+        .y_label_formatter(&|v| duration_label(*v / 1e3))
+        .label_style(("sans-serif", 13))
+        .draw()?;
+    for (i, name) in planners.iter().enumerate() {
+        let c = COLORS[i % COLORS.len()];
+        let s = series(name);
+        let p50: Vec<(f64, f64)> = s
+            .iter()
+            .map(|p| (p.concurrency as f64, p.p50_ms.max(low)))
+            .collect();
+        let p99: Vec<(f64, f64)> = s
+            .iter()
+            .map(|p| (p.concurrency as f64, p.p99_ms.max(low)))
+            .collect();
+        chart.draw_series(LineSeries::new(p50, c.stroke_width(2)))?;
+        chart.draw_series(DashedLineSeries::new(p99, 6, 4, c.stroke_width(2)))?;
+    }
+    root.present()
+}
+
+/// Writes `load_sweep.svg` and `load_sweep.png` of `points` into `dir`.
+pub fn write_load_sweep(
+    points: &[LoadPoint],
+    dir: &Path,
+    caption: &str,
+) -> Result<Written, FigureError> {
+    let mut written = Written {
+        png_skipped: font().err(),
+        ..Written::default()
+    };
+    both!(written, dir, "load_sweep", (1200, 520), |root| load_sweep(
+        &root, points, caption
+    ));
+    Ok(written)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::eval::suite::{PerceptionPath, SuiteConfig, run_suite};
     use crate::pipeline::PlannerKind;
     use crate::sim::scenario::{GeneratorConfig, SuiteSeed, suite};
+
+    #[test]
+    fn the_load_sweep_draws_every_planner() {
+        let point = |planner: &str, concurrency, rate| LoadPoint {
+            planner: planner.into(),
+            concurrency,
+            decisions_per_s: rate,
+            p50_ms: 0.4 * concurrency as f64,
+            p99_ms: concurrency as f64,
+            fallback_share: 0.0,
+        };
+        let points = vec![
+            point("fsm", 1, 1900.0),
+            point("fsm", 16, 4200.0),
+            point("despot", 1, 1000.0),
+            point("despot", 16, 1500.0),
+        ];
+        let dir = std::env::temp_dir().join(format!("rowguard-sweep-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let written = write_load_sweep(&points, &dir, "a sweep").unwrap();
+        let svg = std::fs::read_to_string(dir.join("load_sweep.svg")).unwrap();
+        for text in ["fsm", "despot", "a sweep", "sessions at once"] {
+            assert!(svg.contains(text), "{text}");
+        }
+        assert!(written.files.iter().any(|f| f.ends_with("load_sweep.svg")));
+        std::fs::remove_dir_all(&dir).ok();
+    }
 
     #[test]
     fn the_trajectory_replay_meets_every_recorded_decision() {

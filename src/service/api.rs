@@ -66,6 +66,20 @@ mod u64_in_json {
     }
 }
 
+/// What a session does with frames that come while one of its frames is being decided.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum Backlog {
+    /// Latest frame wins (the default): the newest waiting frame is decided and the older
+    /// ones are skipped, never decided late; the next decision counts them in
+    /// `frames_skipped`. On a `Drive` stream a skipped frame gets no answer; a skipped
+    /// unary call (`Decide`, REST) gets `ABORTED` / 409 `aborted`.
+    #[default]
+    Latest,
+    /// Every frame is decided, in arrival order, however late (replays and audits).
+    Queue,
+}
+
 /// Planner settings of a session; a field left out takes the default (the paper's).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
@@ -99,6 +113,9 @@ pub struct SessionSettings {
     /// docs/SAFETY.md).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub safety: Option<SafetySettings>,
+    /// Frames that come while one is being decided: `latest` (default) or `queue`.
+    #[serde(default)]
+    pub backlog: Backlog,
 }
 
 /// A request to open a session.
@@ -231,6 +248,10 @@ pub struct DecisionOut {
     /// What the check found, when it did.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub safety: Option<SafetyOverride>,
+    /// Frames of the session skipped since the last decision, the newest having won
+    /// (session setting `backlog`).
+    #[serde(default)]
+    pub frames_skipped: u64,
 }
 
 /// Why the safety check vetoed the planner: who can reach which conflict area of the ego's
@@ -394,6 +415,7 @@ impl DecisionOut {
                 simulations: d.stats.simulations,
                 safety_override: step.safety.veto.is_some(),
                 safety: step.safety.veto.as_ref().map(SafetyOverride::of),
+                frames_skipped: 0,
             },
             (_, fallback) => DecisionOut::fallback(
                 index,
@@ -421,6 +443,7 @@ impl DecisionOut {
             simulations: 0,
             safety_override: false,
             safety: None,
+            frames_skipped: 0,
         }
     }
 }

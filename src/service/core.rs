@@ -4,7 +4,7 @@
 //! REST layers call only this.
 
 use super::api::{
-    BeliefSummary, ClosedSession, CreateSession, DecisionOut, PlannerInfo, SessionInfo,
+    Backlog, BeliefSummary, ClosedSession, CreateSession, DecisionOut, PlannerInfo, SessionInfo,
     SessionSettings, StageTimings,
 };
 use super::clients::Caller;
@@ -22,7 +22,7 @@ use crate::pomdp::right_of_way::{RowAction, RowContext, RowModel};
 use crate::sensors::Frame;
 use rand::RngExt;
 use std::collections::HashMap;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tokio::sync::oneshot;
@@ -161,6 +161,11 @@ struct Session {
     last_active: Mutex<Instant>,
     deadline: Duration,
     rate: Mutex<FrameRateLimit>,
+    /// Frames that have come for the session's turn, counted; a frame that finds a later
+    /// count when its turn comes has been superseded (backlog `latest`).
+    arrivals: AtomicU64,
+    /// Frames skipped since the last decision, which counts them in `frames_skipped`.
+    skipped: AtomicU64,
 }
 
 impl Session {
@@ -611,6 +616,8 @@ impl DecisionService {
                 self.config.frame_rate_hz,
                 self.config.frame_burst,
             )),
+            arrivals: AtomicU64::new(0),
+            skipped: AtomicU64::new(0),
         });
         {
             // The limits again, with the insertion: a burst of creations must not pass
@@ -718,6 +725,25 @@ impl DecisionService {
         id: &str,
         frame: Frame,
     ) -> Result<DecisionOut, ServiceError> {
+        self.decide_newest(caller, id, frame, 0).await
+    }
+
+    /// What a session does with frames that come while one is decided (a stream reads it
+    /// once, to skip what the session would skip).
+    pub fn backlog(&self, caller: &Caller, id: &str) -> Result<Backlog, ServiceError> {
+        Ok(self.session(caller, id)?.settings.backlog)
+    }
+
+    /// [`DecisionService::decide`] for the newest of `skipped + 1` frames a stream had
+    /// waiting: the older ones were dropped unread by the planner (backlog `latest`), and
+    /// the decision counts them in `frames_skipped`.
+    pub async fn decide_newest(
+        &self,
+        caller: &Caller,
+        id: &str,
+        frame: Frame,
+        skipped: u64,
+    ) -> Result<DecisionOut, ServiceError> {
         let span = tracing::info_span!(
             "frame",
             session_id = %id,
@@ -728,7 +754,7 @@ impl DecisionService {
             degraded = tracing::field::Empty,
         );
         let result = self
-            .bounded(self.decide_now(caller, id, frame, &span))
+            .bounded(self.decide_now(caller, id, frame, skipped, &span))
             .instrument(span.clone())
             .await;
         let trace_id = TraceId(&span);
@@ -755,6 +781,22 @@ impl DecisionService {
             ),
         }
         result
+    }
+
+    /// Counts `n` frames of `session` as skipped: they take frame indices (so that a
+    /// decision's `frame_index` is its frame's place among those the session received)
+    /// and the next decision reports them. The caller holds the session's turn.
+    fn skip(&self, session: &Session, n: u64) {
+        if n == 0 {
+            return;
+        }
+        session
+            .state
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .frames += n;
+        session.skipped.fetch_add(n, Ordering::Relaxed);
+        self.metrics.frames_skipped.inc_by(n);
     }
 
     /// Takes a token from the session's bucket and the client's.
@@ -797,6 +839,7 @@ impl DecisionService {
         caller: &Caller,
         id: &str,
         frame: Frame,
+        skipped: u64,
         span: &tracing::Span,
     ) -> Result<DecisionOut, ServiceError> {
         let start = Instant::now();
@@ -817,7 +860,21 @@ impl DecisionService {
         let validate_ms = ms(start.elapsed().as_secs_f64());
         self.rate_limit(&session)?;
         session.touch();
+        let ticket = session.arrivals.fetch_add(1, Ordering::AcqRel) + 1;
         let turn = session.turn.clone().lock_owned().await;
+        // The frames a stream dropped unread before this one count as the session's.
+        self.skip(&session, skipped);
+        if session.settings.backlog == Backlog::Latest
+            && session.arrivals.load(Ordering::Acquire) > ticket
+        {
+            // A newer frame waits behind this one: it wins, this one is never decided.
+            self.skip(&session, 1);
+            return self.fail(ServiceError::Superseded(format!(
+                "frame.timestamp_s: {} was superseded by a newer frame of the session while it \
+                 waited (backlog latest); the newest is decided",
+                frame.timestamp_s
+            )));
+        }
         let (index, fallback) = match session.admit(&frame) {
             Ok(Admission::New { index, fallback }) => (index, fallback),
             Ok(Admission::Retry(answer)) => {
@@ -826,6 +883,9 @@ impl DecisionService {
             }
             Err(e) => return self.fail(e),
         };
+        // The frames skipped since the last decision are this one's to report (taken
+        // under the turn, so no later frame's skip can land here).
+        let frames_skipped = session.skipped.swap(0, Ordering::Relaxed);
         span.record("planner", session.planner.name());
         let (tx, mut rx) = oneshot::channel::<Result<JobOutcome, ServiceError>>();
         let timestamp = frame.timestamp_s;
@@ -874,7 +934,10 @@ impl DecisionService {
             }
         });
         match outcome {
-            Ok(d) => Ok(self.delivered(&session, d, start, span)),
+            Ok(mut d) => {
+                d.frames_skipped = frames_skipped;
+                Ok(self.delivered(&session, d, start, span))
+            }
             Err(e) => self.fail(e),
         }
     }

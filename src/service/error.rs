@@ -15,6 +15,10 @@ pub enum ServiceError {
     /// A session with the id the caller chose is open already.
     #[error("session {0:?} is open already")]
     AlreadyExists(String),
+    /// A newer frame of the same session came while this one waited for its turn, and the
+    /// session's backlog is `latest`: this one is skipped, never decided late.
+    #[error("{0}")]
+    Superseded(String),
     /// A limit on open work was reached (sessions).
     #[error("{0}")]
     ResourceExhausted(String),
@@ -47,10 +51,11 @@ pub enum ServiceError {
 impl ServiceError {
     /// Every stable code [`ServiceError::code`] gives (the label set of
     /// `rowguard_errors_total`, created at zero).
-    pub const CODES: [&'static str; 7] = [
+    pub const CODES: [&'static str; 8] = [
         "invalid_argument",
         "not_found",
         "already_exists",
+        "aborted",
         "resource_exhausted",
         "deadline_exceeded",
         "unavailable",
@@ -63,6 +68,7 @@ impl ServiceError {
             ServiceError::InvalidArgument(_) => "invalid_argument",
             ServiceError::NotFound(_) => "not_found",
             ServiceError::AlreadyExists(_) => "already_exists",
+            ServiceError::Superseded(_) => "aborted",
             ServiceError::ResourceExhausted(_)
             | ServiceError::TooLarge(_)
             | ServiceError::RateLimited { .. } => "resource_exhausted",
@@ -92,6 +98,7 @@ mod tests {
             ServiceError::InvalidArgument(String::new()),
             ServiceError::NotFound(String::new()),
             ServiceError::AlreadyExists(String::new()),
+            ServiceError::Superseded(String::new()),
             ServiceError::ResourceExhausted(String::new()),
             ServiceError::RateLimited {
                 rate_hz: 1.0,

@@ -2,8 +2,8 @@
 //! errors, nothing else.
 
 use super::api::{
-    ActionValueOut, BeliefSummary, CreateSession, DecisionOut, IntersectionContext, PlannerInfo,
-    RoadUserIntent, SessionInfo, SessionSettings,
+    ActionValueOut, Backlog, BeliefSummary, CreateSession, DecisionOut, IntersectionContext,
+    PlannerInfo, RoadUserIntent, SessionInfo, SessionSettings,
 };
 use super::clients::Caller;
 use super::core::DecisionService;
@@ -33,6 +33,7 @@ pub fn status_of(e: &ServiceError) -> Status {
         ServiceError::InvalidArgument(m) => Status::invalid_argument(m.clone()),
         ServiceError::NotFound(_) => Status::not_found(e.to_string()),
         ServiceError::AlreadyExists(_) => Status::already_exists(e.to_string()),
+        ServiceError::Superseded(_) => Status::aborted(e.to_string()),
         ServiceError::ResourceExhausted(m) | ServiceError::TooLarge(m) => {
             Status::resource_exhausted(m.clone())
         }
@@ -308,6 +309,10 @@ fn settings_from(s: Option<pb::PlannerSettings>) -> SessionSettings {
             speed_limit: p.speed_limit,
             runner_threshold: p.runner_threshold,
         }),
+        backlog: match pb::Backlog::try_from(s.backlog) {
+            Ok(pb::Backlog::Queue) => Backlog::Queue,
+            _ => Backlog::Latest,
+        },
     }
 }
 
@@ -328,6 +333,10 @@ fn settings_to(s: &SessionSettings) -> pb::PlannerSettings {
             speed_limit: p.speed_limit,
             runner_threshold: p.runner_threshold,
         }),
+        backlog: match s.backlog {
+            Backlog::Latest => pb::Backlog::Latest,
+            Backlog::Queue => pb::Backlog::Queue,
+        } as i32,
     }
 }
 
@@ -547,6 +556,7 @@ pub fn decision_to(d: &DecisionOut) -> pb::Decision {
             conflict_area: s.conflict_area.clone(),
             time_gap_s: s.time_gap_s,
         }),
+        frames_skipped: d.frames_skipped,
     }
 }
 
@@ -732,13 +742,16 @@ impl pb::decision_service_server::DecisionService for GrpcService {
         let mut shutdown = self.shutdown.clone();
         tokio::spawn(async move {
             let mut session: Option<String> = None;
-            loop {
+            // Whether frames that wait while one is decided are skipped (backlog latest).
+            let mut latest = true;
+            let mut ended = false;
+            while !ended {
                 let next = tokio::select! {
                     biased;
                     _ = shutdown.wait_for(|stop| *stop) => break,
                     m = inbound.message() => m,
                 };
-                let message = match next {
+                let mut message = match next {
                     Ok(Some(m)) => m,
                     Ok(None) => break,
                     Err(status) => {
@@ -747,49 +760,66 @@ impl pb::decision_service_server::DecisionService for GrpcService {
                         break;
                     }
                 };
-                let id = match (&session, message.session_id.as_str()) {
-                    (None, "") => {
-                        let _ = tx
-                            .send(Err(invalid("session_id", "required in the first message")))
-                            .await;
-                        break;
-                    }
-                    (None, id) => {
-                        if let Err(e) = routing::agrees(key.as_deref(), id, "session_id") {
-                            let _ = tx.send(Err(refused(&core, &e))).await;
-                            break;
-                        }
-                        session = Some(id.to_string());
-                        id.to_string()
-                    }
-                    (Some(s), id) if id.is_empty() || id == s => s.clone(),
-                    (Some(s), id) => {
-                        let _ = tx
-                            .send(Err(invalid(
-                                "session_id",
-                                format!("{id:?} differs from the stream's session {s:?}"),
-                            )))
-                            .await;
-                        break;
-                    }
-                };
-                let frame = match request_frame(&core, message.frame) {
-                    Ok(f) => f,
+                let first = session.is_none();
+                let id = match stream_session(&core, &mut session, key.as_deref(), &message) {
+                    Ok(id) => id,
                     Err(status) => {
                         let _ = tx.send(Err(status)).await;
                         break;
                     }
                 };
-                let reply = core
-                    .decide(&caller, &id, frame)
-                    .await
-                    .map(|d| pb::DriveResponse {
-                        decision: Some(decision_to(&d)),
-                    })
-                    .map_err(|e| status_of(&e));
-                let failed = reply.is_err();
+                if first {
+                    latest = core
+                        .backlog(&caller, &id)
+                        .map_or(true, |b| b == Backlog::Latest);
+                }
+                // Latest frame wins: of the frames already here, only the newest is decided.
+                let mut skipped = 0;
+                let mut failed = None;
+                if latest {
+                    loop {
+                        match ready_message(&mut inbound) {
+                            None => break,
+                            Some(Ok(None)) => {
+                                ended = true;
+                                break;
+                            }
+                            Some(Ok(Some(newer))) => {
+                                match stream_session(&core, &mut session, key.as_deref(), &newer) {
+                                    Ok(_) => {
+                                        skipped += 1;
+                                        message = newer;
+                                    }
+                                    Err(status) => {
+                                        failed = Some(status);
+                                        break;
+                                    }
+                                }
+                            }
+                            Some(Err(status)) => {
+                                failed = Some(super::codec::caller_status(status));
+                                break;
+                            }
+                        }
+                    }
+                }
+                let reply = match request_frame(&core, message.frame) {
+                    Ok(frame) => core
+                        .decide_newest(&caller, &id, frame, skipped)
+                        .await
+                        .map(|d| pb::DriveResponse {
+                            decision: Some(decision_to(&d)),
+                        })
+                        .map_err(|e| status_of(&e)),
+                    Err(status) => Err(status),
+                };
+                let stop = reply.is_err();
                 // A bounded channel: a slow reader stops us reading frames.
-                if tx.send(reply).await.is_err() || failed {
+                if tx.send(reply).await.is_err() || stop {
+                    break;
+                }
+                if let Some(status) = failed {
+                    let _ = tx.send(Err(status)).await;
                     break;
                 }
             }
@@ -822,6 +852,42 @@ impl pb::decision_service_server::DecisionService for GrpcService {
         Ok(Response::new(pb::ListPlannersResponse {
             planners: self.core.planners().iter().map(planner_info_to).collect(),
         }))
+    }
+}
+
+/// The session a `Drive` message is for: the first message names it (and must agree with
+/// the routing header), later ones may repeat it or leave it empty.
+fn stream_session(
+    core: &DecisionService,
+    session: &mut Option<String>,
+    key: Option<&str>,
+    message: &pb::DriveRequest,
+) -> Result<String, Status> {
+    match (session.as_deref(), message.session_id.as_str()) {
+        (None, "") => Err(invalid("session_id", "required in the first message")),
+        (None, id) => {
+            routing::agrees(key, id, "session_id").map_err(|e| refused(core, &e))?;
+            *session = Some(id.to_string());
+            Ok(id.to_string())
+        }
+        (Some(s), id) if id.is_empty() || id == s => Ok(s.to_string()),
+        (Some(s), id) => Err(invalid(
+            "session_id",
+            format!("{id:?} differs from the stream's session {s:?}"),
+        )),
+    }
+}
+
+/// The next message of a stream if it is already here, without waiting for one.
+fn ready_message(
+    inbound: &mut Streaming<pb::DriveRequest>,
+) -> Option<Result<Option<pb::DriveRequest>, Status>> {
+    use tokio_stream::Stream;
+    let mut cx = std::task::Context::from_waker(std::task::Waker::noop());
+    match std::pin::Pin::new(inbound).poll_next(&mut cx) {
+        std::task::Poll::Pending => None,
+        std::task::Poll::Ready(None) => Some(Ok(None)),
+        std::task::Poll::Ready(Some(m)) => Some(m.map(Some)),
     }
 }
 
@@ -998,5 +1064,6 @@ pub fn decision_from(d: &pb::Decision) -> Option<DecisionOut> {
             }),
             None => None,
         },
+        frames_skipped: d.frames_skipped,
     })
 }

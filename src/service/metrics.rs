@@ -115,6 +115,8 @@ pub struct ServiceMetrics {
     pub client_frames: Family<ClientLabels, Counter>,
     /// Retries of a session's last frame, answered as it was.
     pub frames_retried: Counter,
+    /// Frames skipped because a newer frame of the same session won (backlog `latest`).
+    pub frames_skipped: Counter,
     /// Lidar points dropped as non-finite (NaN, ±∞) or out of range.
     pub lidar_points_dropped: Counter,
     /// Open connections, by transport.
@@ -229,6 +231,7 @@ impl Default for ServiceMetrics {
         let errors = Family::<ErrorLabels, Counter>::default();
         let client_frames = Family::<ClientLabels, Counter>::default();
         let frames_retried = Counter::default();
+        let frames_skipped = Counter::default();
         let lidar_points_dropped = Counter::default();
         registry.register(
             "lidar_points_dropped",
@@ -246,6 +249,11 @@ impl Default for ServiceMetrics {
             "frames_retried",
             "Retries of a session's last frame, answered as it was",
             frames_retried.clone(),
+        );
+        registry.register(
+            "frames_skipped",
+            "Frames skipped because a newer frame of the same session won (backlog latest)",
+            frames_skipped.clone(),
         );
         registry.register(
             "connections",
@@ -295,6 +303,7 @@ impl Default for ServiceMetrics {
             errors,
             client_frames,
             frames_retried,
+            frames_skipped,
             lidar_points_dropped,
             connections,
             connections_refused,

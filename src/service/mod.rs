@@ -30,8 +30,8 @@ mod telemetry;
 mod tls;
 
 pub use api::{
-    ActionValueOut, BeliefSummary, ClosedSession, CreateSession, DecisionOut, IntersectionContext,
-    PlannerInfo, RoadUserIntent, SessionInfo, SessionSettings, StageTimings,
+    ActionValueOut, Backlog, BeliefSummary, ClosedSession, CreateSession, DecisionOut,
+    IntersectionContext, PlannerInfo, RoadUserIntent, SessionInfo, SessionSettings, StageTimings,
 };
 pub use auth::token_from;
 pub use clients::{ANONYMOUS, Caller, ClientToken, ClientsError, parse_clients};

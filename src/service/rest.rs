@@ -53,7 +53,7 @@ impl From<ServiceError> for RestError {
         let status = match e {
             ServiceError::InvalidArgument(_) => StatusCode::BAD_REQUEST,
             ServiceError::NotFound(_) => StatusCode::NOT_FOUND,
-            ServiceError::AlreadyExists(_) => StatusCode::CONFLICT,
+            ServiceError::AlreadyExists(_) | ServiceError::Superseded(_) => StatusCode::CONFLICT,
             ServiceError::ResourceExhausted(_) | ServiceError::RateLimited { .. } => {
                 StatusCode::TOO_MANY_REQUESTS
             }

@@ -51,6 +51,9 @@ pub struct ServeConfig {
     pub max_message_bytes: usize,
     /// How long shutdown waits for in-flight work, seconds.
     pub drain_timeout_s: f64,
+    /// Threads of the async runtime that runs both transports (0: the default rule,
+    /// [`ServeConfig::runtime_threads`]).
+    pub runtime_threads: usize,
     /// Bounds on each port's connections (`[connections]`).
     pub connections: ConnectionLimits,
     /// The core's limits and deadlines.
@@ -74,6 +77,7 @@ impl Default for ServeConfig {
             log_format: LogFormat::Text,
             max_message_bytes: 8 * 1024 * 1024,
             drain_timeout_s: 10.0,
+            runtime_threads: 0,
             connections: ConnectionLimits::default(),
             core: CoreConfig::default(),
             auth_token: None,
@@ -117,6 +121,20 @@ pub enum ServerError {
 }
 
 impl ServeConfig {
+    /// The async runtime's thread count: the setting, or by default one thread per four
+    /// cores (at least one). The transports' work is a few tens of microseconds a message
+    /// against hundreds for a decision, so the cores are left to the planning threads
+    /// (`core.compute_threads`, one per core): on 2 cores, 1 + 2 busy threads instead of
+    /// 2 + 2 (docs/PERFORMANCE.md, "Sizing the threads").
+    pub fn runtime_threads(&self) -> usize {
+        if self.runtime_threads > 0 {
+            self.runtime_threads
+        } else {
+            let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+            (cores / 4).max(1)
+        }
+    }
+
     /// Reads a TOML file.
     pub fn from_file(path: &Path) -> Result<Self, ServerError> {
         let text = std::fs::read_to_string(path).map_err(|e| ServerError::Config {

@@ -2,7 +2,7 @@
 //! configuration, checked at start, and each session's settings, checked at creation and
 //! completed from the defaults the suite runs with.
 
-use super::api::SessionSettings;
+use super::api::{Backlog, SessionSettings};
 use super::error::ServiceError;
 use crate::pipeline::{DEFAULT_STALENESS_S, PlannerKind, SessionDefaults};
 use crate::planners::Budget;
@@ -126,6 +126,7 @@ pub(crate) fn defaults_for(
         scenarios: (kind == PlannerKind::Despot).then_some(p.despot.scenarios as u32),
         deadline_ms: Some(config.deadline_ms),
         safety: None,
+        backlog: Backlog::Latest,
     }
 }
 
@@ -204,6 +205,7 @@ pub(crate) fn resolve(
         exploration: given.exploration.or(d.exploration),
         scenarios: given.scenarios.or(d.scenarios),
         deadline_ms: given.deadline_ms.or(d.deadline_ms),
+        backlog: given.backlog,
     })
 }
 

@@ -30,8 +30,11 @@ pub async fn start_with(mut config: ServeConfig) -> RunningServer {
     service::start(config).await.expect("the server starts")
 }
 
+/// The gRPC client the tests use.
+pub type Grpc = DecisionServiceClient<Channel>;
+
 /// A gRPC client of `server`.
-pub async fn grpc(server: &RunningServer) -> DecisionServiceClient<Channel> {
+pub async fn grpc(server: &RunningServer) -> Grpc {
     DecisionServiceClient::connect(format!("http://{}", server.grpc_addr))
         .await
         .expect("connects")
@@ -42,12 +45,17 @@ pub fn rest(server: &RunningServer) -> String {
     format!("http://{}", server.http_addr)
 }
 
-/// An all-way-stop session from the south, going straight.
+/// An all-way-stop session from the south, going straight, that decides every frame
+/// (backlog `queue`: the tests send frames at once and read each answer; backlog.rs tests
+/// the default, `latest`).
 pub fn create(planner: PlannerKind) -> CreateSession {
     CreateSession {
         session_id: None,
         planner,
-        settings: SessionSettings::default(),
+        settings: SessionSettings {
+            backlog: service::Backlog::Queue,
+            ..SessionSettings::default()
+        },
         context: IntersectionContext {
             control: Control::AllWayStop,
             ego_approach: Approach::South,

@@ -1,6 +1,7 @@
 //! Tests of the decision service against a real server over real loopback sockets.
 
 mod auth;
+mod backlog;
 mod bodies;
 mod common;
 mod equivalence;

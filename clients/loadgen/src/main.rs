@@ -77,6 +77,14 @@ struct Args {
     /// lost (docs/DEPLOY.md "Failover").
     #[arg(long, default_value_t = rowguard_load::DEFAULT_HISTORY as u64, value_parser = clap::value_parser!(u64).range(0..=1_000))]
     history: u64,
+    /// Run each planner at each of these concurrencies in turn (`1,4,16,64,256`), for
+    /// `--duration` seconds each (default 8), and write `load_sweep.svg`, `.png` and
+    /// `.json` to `--sweep-out`.
+    #[arg(long, value_delimiter = ',', value_parser = clap::value_parser!(u64).range(1..=100_000), conflicts_with = "json")]
+    sweep: Vec<u64>,
+    /// Where the sweep's figure and points go.
+    #[arg(long, value_name = "DIR", default_value = "out/load-sweep")]
+    sweep_out: PathBuf,
 }
 
 fn main() -> Result<()> {
@@ -120,6 +128,9 @@ fn main() -> Result<()> {
         history: args.history as usize,
     };
     let runtime = tokio::runtime::Runtime::new().context("starting the Tokio runtime")?;
+    if !args.sweep.is_empty() {
+        return sweep(&runtime, config, &args.sweep, &args.sweep_out);
+    }
     let report = runtime.block_on(run(config))?;
     say!(
         "{} sessions, {} decisions in {:.1} s over {:?}: {:.0} decisions/s; p50 {:.2} ms, p99 {:.2} ms; {} deadline misses; errors {:?}; {} sessions re-created, {} decisions resumed\n",
@@ -141,5 +152,64 @@ fn main() -> Result<()> {
         std::fs::write(&path, serde_json::to_string_pretty(&report)?)
             .with_context(|| format!("writing {}", path.display()))?;
     }
+    Ok(())
+}
+
+/// Runs `base` once per (planner, concurrency) and writes the sweep's points and figure.
+fn sweep(
+    runtime: &tokio::runtime::Runtime,
+    base: LoadConfig,
+    concurrencies: &[u64],
+    out: &std::path::Path,
+) -> Result<()> {
+    use rowguard::eval::figures::{LoadPoint, write_load_sweep};
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let mut points = Vec::new();
+    for planner in &base.planners {
+        for &c in concurrencies {
+            let config = LoadConfig {
+                planners: vec![*planner],
+                concurrency: c as usize,
+                duration: base.duration.or(Some(Duration::from_secs(8))),
+                ..base.clone()
+            };
+            let r = runtime.block_on(run(config))?;
+            let point = LoadPoint {
+                planner: planner.name().to_string(),
+                concurrency: c as usize,
+                decisions_per_s: r.decisions_per_s,
+                p50_ms: r.latency_ms.p50,
+                p99_ms: r.latency_ms.p99,
+                fallback_share: r.deadline_misses as f64 / r.decisions.max(1) as f64,
+            };
+            say!(
+                "{} x{}: {:.0} decisions/s, p50 {:.2} ms, p99 {:.2} ms, fallbacks {:.2} %, errors {:?}",
+                point.planner,
+                c,
+                point.decisions_per_s,
+                point.p50_ms,
+                point.p99_ms,
+                100.0 * point.fallback_share,
+                r.errors
+            );
+            points.push(point);
+        }
+    }
+    let json = out.join("load_sweep.json");
+    std::fs::write(&json, serde_json::to_string_pretty(&points)?)
+        .with_context(|| format!("writing {}", json.display()))?;
+    let caption = format!(
+        "rowguard-load over {:?} against {}",
+        base.transport, base.target
+    );
+    let written = write_load_sweep(&points, out, &caption)?;
+    if let Some(why) = &written.png_skipped {
+        say!("PNG skipped: {why}");
+    }
+    say!(
+        "wrote {} and {}",
+        json.display(),
+        out.join("load_sweep.svg").display()
+    );
     Ok(())
 }

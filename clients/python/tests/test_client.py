@@ -12,9 +12,10 @@ import pytest
 import post_rest
 import stream_grpc
 from conftest import RECORDING, TOKEN
-from rowguard_client import (Decision, DeadlineExceeded, GrpcClient, InvalidArgument, NotFound,
-                             RestClient, RowguardError, Unauthenticated, Unavailable,
+from rowguard_client import (Aborted, Decision, DeadlineExceeded, GrpcClient, InvalidArgument,
+                             NotFound, RestClient, RowguardError, Unauthenticated, Unavailable,
                              read_recording)
+from rowguard_client.errors import from_rest
 
 
 def without_timings(d: Decision) -> Decision:
@@ -123,6 +124,25 @@ def test_gzip_and_planner_list_over_grpc(server: tuple[str, str]) -> None:
         names = [p.planner for p in client.planners()]
         assert names == ["fsm", "qmdp", "pomcp", "despot"]
         assert client.planners()[2].defaults.simulations == 150
+
+
+def test_latest_frame_wins_on_a_stream_and_the_skipped_are_counted(
+        server: tuple[str, str]) -> None:
+    request, frames = read_recording(RECORDING)
+    # A slow session (POMCP at 100 000 simulations) under the default backlog, "latest".
+    slow = {**request, "planner": "pomcp",
+            "settings": {**request["settings"], "simulations": 100_000, "deadline_ms": 1000,
+                         "backlog": "latest"}}
+    sent = frames[:10]
+    with GrpcClient(server[0]) as client:
+        session = client.create_session(slow)
+        assert session.settings.backlog == "latest"
+        decisions = list(client.drive(session.session_id, sent))
+    assert len(decisions) < len(sent), [d.frame_index for d in decisions]
+    assert decisions[-1].frame_index == len(sent) - 1
+    assert sum(d.frames_skipped for d in decisions) + len(decisions) == len(sent)
+    # A unary frame superseded while it waited is REST's 409 with code "aborted".
+    assert isinstance(from_rest(409, "aborted", "superseded"), Aborted)
 
 
 def test_tls_and_the_token_over_grpc(secure_server: tuple[str, str, Any]) -> None:

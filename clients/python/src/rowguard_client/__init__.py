@@ -19,8 +19,8 @@ from typing import Any
 
 from ._convert import create_to_proto, frame_to_proto
 from .aio import AsyncGrpcClient
-from .errors import (AlreadyExists, DeadlineExceeded, Internal, InvalidArgument, NotFound,
-                     ResourceExhausted, RowguardError, Unauthenticated, Unavailable)
+from .errors import (Aborted, AlreadyExists, DeadlineExceeded, Internal, InvalidArgument,
+                     NotFound, ResourceExhausted, RowguardError, Unauthenticated, Unavailable)
 from .grpc_client import GrpcClient
 from .rest import RestClient
 from .resume import DEFAULT_HISTORY, AsyncResumingSession, ResumingSession, new_session_id
@@ -35,8 +35,8 @@ __all__ = [
     "GrpcClient", "AsyncGrpcClient", "RestClient", "read_recording", "frame_to_proto",
     "create_to_proto", "pb", "ResumingSession", "AsyncResumingSession", "DEFAULT_HISTORY",
     "new_session_id",
-    "RowguardError", "InvalidArgument", "NotFound", "AlreadyExists", "ResourceExhausted",
-    "DeadlineExceeded",
+    "RowguardError", "InvalidArgument", "NotFound", "AlreadyExists", "Aborted",
+    "ResourceExhausted", "DeadlineExceeded",
     "Unavailable", "Unauthenticated", "Internal",
     "ActionValue", "BeliefSummary", "ClosedSession", "Decision", "Frame", "Intent",
     "PlannerInfo", "SafetyOverride", "Session", "SessionRequest", "Settings", "StageTimings",

@@ -219,7 +219,7 @@ def create_to_proto(request: Any) -> pb.CreateSessionRequest:
     r = _fields(request, "request", ("planner", "context"), ("settings", "session_id"))
     s = _fields(r.get("settings") or {}, "settings", (),
                 ("seed", "particles", "simulations", "max_depth", "exploration", "scenarios",
-                 "deadline_ms", "safety"))
+                 "deadline_ms", "safety", "backlog"))
     settings = pb.PlannerSettings(
         seed=_integer(s, "seed", "settings"), particles=_integer(s, "particles", "settings"),
         simulations=_integer(s, "simulations", "settings"),
@@ -228,6 +228,8 @@ def create_to_proto(request: Any) -> pb.CreateSessionRequest:
         scenarios=_integer(s, "scenarios", "settings"),
         deadline_ms=_number(s, "deadline_ms", "settings"),
     )
+    if s.get("backlog") is not None:
+        settings.backlog = _enum(pb.Backlog, "BACKLOG", s["backlog"], "settings.backlog")
     if s.get("safety") is not None:
         safety = _fields(s["safety"], "settings.safety", (), _SAFETY)
         for k in _SAFETY:

@@ -107,7 +107,9 @@ class AsyncGrpcClient:
 
     async def drive(self, session_id: str, frames: Iterable[Frame] | AsyncIterable[Frame], *,
                     timeout: float | None = None) -> AsyncIterator[Decision]:
-        """Streams frames on one `Drive` stream; yields one decision per frame, in order."""
+        """Streams frames on one `Drive` stream and yields the decisions, in order: one per
+        frame with the session's backlog "queue"; under the default ("latest") frames that
+        arrive while one is decided are skipped and counted in `frames_skipped`."""
         async def requests() -> AsyncIterator[pb.DriveRequest]:
             if isinstance(frames, AsyncIterable):
                 async for f in frames:

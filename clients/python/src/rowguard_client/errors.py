@@ -46,6 +46,12 @@ class AlreadyExists(RowguardError):
     code = "already_exists"
 
 
+class Aborted(RowguardError):
+    """The frame was superseded by a newer frame of its session while it waited, and the
+    session's backlog is "latest": the newer one is decided, this one never is."""
+    code = "aborted"
+
+
 class ResourceExhausted(RowguardError):
     """A limit was reached: sessions, frame rate, message size."""
     code = "resource_exhausted"
@@ -72,7 +78,7 @@ class Internal(RowguardError):
 
 
 _BY_CODE: dict[str, type[RowguardError]] = {
-    c.code: c for c in (InvalidArgument, NotFound, AlreadyExists, ResourceExhausted,
+    c.code: c for c in (InvalidArgument, NotFound, AlreadyExists, Aborted, ResourceExhausted,
                         DeadlineExceeded, Unavailable, Unauthenticated, Internal)
 }
 

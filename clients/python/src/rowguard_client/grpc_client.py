@@ -149,8 +149,11 @@ class GrpcClient:
 
     def drive(self, session_id: str, frames: Iterable[Frame], *,
               timeout: float | None = None) -> Iterator[Decision]:
-        """Streams JSON frames on one `Drive` stream; yields one decision per frame, in
-        order. `timeout` bounds the whole stream (default: none)."""
+        """Streams JSON frames on one `Drive` stream and yields the decisions, in order.
+        Under the session's default backlog ("latest") frames that arrive while one is
+        decided are skipped, and the next decision counts them in `frames_skipped`; a
+        session created with `backlog: "queue"` gets one decision per frame. `timeout`
+        bounds the whole stream (default: none)."""
         # A frame that cannot be converted fails here, before anything is sent.
         requests = [pb.DriveRequest(session_id=session_id, frame=_convert.frame_to_proto(f))
                     for f in frames]

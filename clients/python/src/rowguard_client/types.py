@@ -171,6 +171,9 @@ class SessionSettings(TypedDict, total=False):
     scenarios: int | None
     deadline_ms: float | None
     safety: SafetySettings | None
+    # Frames that come while one is decided: "latest" (the default: the newest wins, the
+    # older are skipped) or "queue" (every frame, in order: replays and audits).
+    backlog: str | None
 
 
 class SessionRequest(TypedDict, total=False):
@@ -266,6 +269,9 @@ class Decision:
     # Set by `ResumingSession`: decided by a session re-created on another replica that
     # still holds replayed frames (docs/DEPLOY.md "Failover"). Never set by the service.
     resumed: bool = False
+    # Frames of the session skipped since the last decision, the newest having won
+    # (settings' backlog "latest").
+    frames_skipped: int = 0
 
     @classmethod
     def from_json(cls, d: Mapping[str, Any]) -> Decision:
@@ -282,6 +288,7 @@ class Decision:
             simulations=int(d.get("simulations", 0)),
             safety_override=bool(d.get("safety_override", False)),
             safety=None if safety is None else SafetyOverride.from_json(safety),
+            frames_skipped=int(d.get("frames_skipped", 0)),
         )
 
 
@@ -313,6 +320,7 @@ class Settings:
     scenarios: int | None
     deadline_ms: float | None
     safety: dict[str, float] | None
+    backlog: str = "latest"
 
     @classmethod
     def from_json(cls, d: Mapping[str, Any]) -> Settings:
@@ -330,6 +338,7 @@ class Settings:
             deadline_ms=_opt_float(d.get("deadline_ms")),
             safety=None if not safety else {k: float(v) for k, v in safety.items()
                                             if v is not None},
+            backlog=str(d.get("backlog") or "latest"),
         )
 
 
