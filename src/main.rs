@@ -275,6 +275,10 @@ struct ServeArgs {
     /// Seconds shutdown waits for in-flight work.
     #[arg(long, env = "ROWGUARD_DRAIN_TIMEOUT_S")]
     drain_timeout_s: Option<f64>,
+    /// A client's new sessions are refused while its recent frames take more than this
+    /// share of their deadline (0: never).
+    #[arg(long, env = "ROWGUARD_ADMIT_BELOW")]
+    admit_below: Option<f64>,
     /// Threads of the async runtime serving both transports (0: one per four cores, at
     /// least one).
     #[arg(long, env = "ROWGUARD_RUNTIME_THREADS", value_parser = clap::value_parser!(u64).range(0..=1024))]
@@ -363,6 +367,9 @@ fn serve_config(args: ServeArgs) -> Result<ServeConfig> {
     if let Some(v) = args.runtime_threads {
         c.runtime_threads = v as usize;
     }
+    if let Some(v) = args.admit_below {
+        c.core.admit_below = v;
+    }
     if let (Some(cert), Some(key)) = (args.tls_cert, args.tls_key) {
         c.tls = Some(rowguard::service::TlsSettings { cert, key });
     }
@@ -384,6 +391,11 @@ fn serve_config(args: ServeArgs) -> Result<ServeConfig> {
     }
     positive("idle_timeout_s", c.core.idle_timeout_s)?;
     positive("deadline_ms", c.core.deadline_ms)?;
+    anyhow::ensure!(
+        c.core.admit_below.is_finite() && (0.0..=2.0).contains(&c.core.admit_below),
+        "core.admit_below: {} is not a share in [0, 2] (0: never refuse)",
+        c.core.admit_below
+    );
     positive("staleness_s", c.core.staleness_s)?;
     Ok(c)
 }

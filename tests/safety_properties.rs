@@ -27,6 +27,9 @@ fn core() -> &'static (tokio::runtime::Runtime, DecisionService) {
             warm_up: false,
             frame_rate_hz: 0.0,
             client_frame_rate_hz: 0.0,
+            // Every case opens a session on this one core, after others' missed
+            // deadlines: admission at capacity is not what is tested here.
+            admit_below: 0.0,
             ..CoreConfig::default()
         })
         .unwrap();

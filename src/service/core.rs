@@ -3,6 +3,7 @@
 //! fallback, retries answered from the last decision, limits and expiry. The gRPC and
 //! REST layers call only this.
 
+use super::admission::LoadGauge;
 use super::api::{
     Backlog, BeliefSummary, ClosedSession, CreateSession, DecisionOut, PlannerInfo, SessionInfo,
     SessionSettings, StageTimings,
@@ -302,6 +303,10 @@ pub struct DecisionService {
     client_rates: Mutex<HashMap<Arc<str>, FrameRateLimit>>,
     metrics: ServiceMetrics,
     accepting: AtomicBool,
+    /// How much of their deadline each client's recent frames took: a client's new
+    /// sessions wait while its own is high, so that one client's load never closes the
+    /// door on another's.
+    client_load: Mutex<HashMap<Arc<str>, Arc<LoadGauge>>>,
     /// Warm-up jobs still running.
     warming: Arc<std::sync::atomic::AtomicUsize>,
 }
@@ -377,6 +382,7 @@ impl DecisionService {
             client_rates: Mutex::new(HashMap::new()),
             metrics: ServiceMetrics::default(),
             accepting: AtomicBool::new(true),
+            client_load: Mutex::new(HashMap::new()),
         })
     }
 
@@ -525,6 +531,7 @@ impl DecisionService {
         if !self.is_accepting() {
             return self.fail(ServiceError::Unavailable);
         }
+        self.admit_by_load(caller)?;
         self.room_in(&self.sessions(), caller)?;
         if let Some(id) = &request.session_id {
             if !routing::is_session_id(id) {
@@ -799,6 +806,31 @@ impl DecisionService {
         self.metrics.frames_skipped.inc_by(n);
     }
 
+    /// Refuses `caller` a new session while its recent frames take more than
+    /// `core.admit_below` of their deadline (docs/API.md "At capacity").
+    fn admit_by_load(&self, caller: &Caller) -> Result<(), ServiceError> {
+        let (level, limit) = (self.load_of(caller).level(), self.config.admit_below);
+        if limit > 0.0 && level > limit {
+            return self.fail(ServiceError::ResourceExhausted(format!(
+                "at capacity: this client's recent frames took {:.0} % of their deadline (new \
+                 sessions are admitted below {:.0} %, core.admit_below); retry later",
+                100.0 * level,
+                100.0 * limit
+            )));
+        }
+        Ok(())
+    }
+
+    /// The load gauge of `caller`'s client.
+    fn load_of(&self, caller: &Caller) -> Arc<LoadGauge> {
+        self.client_load
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .entry(caller.client.clone())
+            .or_default()
+            .clone()
+    }
+
     /// Takes a token from the session's bucket and the client's.
     fn rate_limit(&self, session: &Session) -> Result<(), ServiceError> {
         let now = Instant::now();
@@ -921,6 +953,14 @@ impl DecisionService {
             }
         };
         session.touch();
+        // The client's load: the share of the deadline the frame took, a miss counting
+        // double (how late the search would have been is not known).
+        let deadline_ms = ms(session.deadline.as_secs_f64()).max(1e-3);
+        let share = match &outcome {
+            Ok(JobOutcome::Missed) => f64::INFINITY,
+            _ => ms(start.elapsed().as_secs_f64()) / deadline_ms,
+        };
+        self.load_of(&session.owner).record(share);
         let outcome = outcome.map(|o| match o {
             JobOutcome::Decided(d) => *d,
             JobOutcome::Missed => {
@@ -969,6 +1009,7 @@ impl DecisionService {
         span: &tracing::Span,
     ) -> DecisionOut {
         d.timings.total_ms = ms(start.elapsed().as_secs_f64());
+
         let t = &d.timings;
         let times = [
             t.validate_ms,

@@ -9,6 +9,7 @@
 //! `routing.rs` (the `x-rowguard-session` header a proxy routes by),
 //! `metrics.rs` (Prometheus) and `telemetry.rs` (logs and OTLP traces).
 
+mod admission;
 mod api;
 mod auth;
 mod clients;

@@ -49,6 +49,10 @@ pub struct CoreConfig {
     /// The safety check's margins and limits, for every session that sets none of its
     /// own (`[core.safety]`; docs/SAFETY.md).
     pub safety: SafetyLimits,
+    /// A client's new sessions are refused (`RESOURCE_EXHAUSTED` / 429) while its recent
+    /// frames take more than this share of their deadline on average, queueing included,
+    /// a missed deadline counting as 2 (0: never refused).
+    pub admit_below: f64,
 }
 
 impl Default for CoreConfig {
@@ -69,6 +73,7 @@ impl Default for CoreConfig {
             request_timeout_s: 30.0,
             warm_up: true,
             safety: SafetyLimits::default(),
+            admit_below: 0.8,
         }
     }
 }

@@ -89,10 +89,16 @@ async fn heavy_sessions_of_one_client_do_not_starve_another() {
         deadline_ms: Some(1_000.0),
         ..SessionSettings::default()
     };
-    let mut attack = Vec::new();
+    // All 30 open before any frame: once its frames take most of their deadline, the
+    // attacker's new sessions are refused (core.admit_below).
+    let mut ids = Vec::new();
     for _ in 0..30 {
         let mut a = attacker.clone();
-        let id = open(&mut a, ATTACKER, heavy).await;
+        ids.push(open(&mut a, ATTACKER, heavy).await);
+    }
+    let mut attack = Vec::new();
+    for id in ids {
+        let mut a = attacker.clone();
         attack.push(tokio::spawn(async move {
             for k in 0..1000 {
                 let r = a

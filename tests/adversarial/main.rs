@@ -9,6 +9,7 @@
 #[path = "../service/common.rs"]
 mod common;
 
+mod capacity;
 mod clients;
 mod connections;
 mod cpu;

@@ -27,14 +27,7 @@ fn slow(backlog: Backlog) -> CreateSession {
 
 /// Streams `n` frames at once and returns the decisions' (frame_index, frames_skipped).
 async fn drive_all(c: &mut common::Grpc, request: &CreateSession, n: u64) -> Vec<(u64, u64)> {
-    let id = c
-        .create_session(create_session_to(request))
-        .await
-        .unwrap()
-        .into_inner()
-        .session
-        .unwrap()
-        .session_id;
+    let id = common::open_with(c, create_session_to(request)).await;
     let frames: Vec<pb::DriveRequest> = (0..n)
         .map(|t| pb::DriveRequest {
             session_id: id.clone(),

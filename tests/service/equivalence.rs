@@ -35,14 +35,7 @@ async fn over_grpc(
     config: &SuiteConfig,
 ) -> Vec<Step> {
     let mut c = common::grpc(server).await;
-    let id = c
-        .create_session(create_session_to(&request(scenario, planner)))
-        .await
-        .unwrap()
-        .into_inner()
-        .session
-        .unwrap()
-        .session_id;
+    let id = common::open_with(&mut c, create_session_to(&request(scenario, planner))).await;
     let (tx, rx) = mpsc::channel(1);
     let mut replies = c.drive(ReceiverStream::new(rx)).await.unwrap().into_inner();
     let mut world = ClosedLoop::new(scenario, config);

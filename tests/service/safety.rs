@@ -147,14 +147,7 @@ async fn overrides_are_the_suites_through_both_transports() {
         overrides += expected.iter().filter(|(_, o)| *o).count();
         // gRPC.
         let mut c = common::grpc(&server).await;
-        let id = c
-            .create_session(create_session_to(&request))
-            .await
-            .unwrap()
-            .into_inner()
-            .session
-            .unwrap()
-            .session_id;
+        let id = common::open_with(&mut c, create_session_to(&request)).await;
         let grpc = drive(scenario, &config, |frame| {
             let mut c = c.clone();
             let id = id.clone();

@@ -4,7 +4,7 @@
 //! logs name each session opened and closed, and (at debug) each decision and rejection,
 //! with the session id and the trace id the spans carry.
 
-use super::common::{FREE_PORTS, Spawned, spawn_binary, spawn_binary_capturing, terminate};
+use super::common::{self, FREE_PORTS, Spawned, spawn_binary, spawn_binary_capturing, terminate};
 use opentelemetry_proto::tonic::collector::trace::v1::trace_service_server::{
     TraceService, TraceServiceServer,
 };
@@ -126,17 +126,11 @@ async fn drive_one_scenario(Spawned { child, grpc, .. }: &mut Spawned) -> (Strin
     let mut c = DecisionServiceClient::connect(format!("http://{grpc}"))
         .await
         .unwrap();
-    let id = c
-        .create_session(create_session_to(&ClosedLoop::session_request(
-            &scenario,
-            PlannerKind::Qmdp,
-        )))
-        .await
-        .unwrap()
-        .into_inner()
-        .session
-        .unwrap()
-        .session_id;
+    let id = common::open_with(
+        &mut c,
+        create_session_to(&ClosedLoop::session_request(&scenario, PlannerKind::Qmdp)),
+    )
+    .await;
     let (tx, rx) = mpsc::channel(1);
     let mut replies = c.drive(ReceiverStream::new(rx)).await.unwrap().into_inner();
     let mut world = ClosedLoop::new(&scenario, &config);
