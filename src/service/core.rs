@@ -167,6 +167,8 @@ struct Session {
     arrivals: AtomicU64,
     /// Frames skipped since the last decision, which counts them in `frames_skipped`.
     skipped: AtomicU64,
+    /// The owner's load gauge, looked up once at creation rather than on every frame.
+    load: Arc<LoadGauge>,
 }
 
 impl Session {
@@ -625,6 +627,7 @@ impl DecisionService {
             )),
             arrivals: AtomicU64::new(0),
             skipped: AtomicU64::new(0),
+            load: self.load_of(caller),
         });
         {
             // The limits again, with the insertion: a burst of creations must not pass
@@ -960,7 +963,7 @@ impl DecisionService {
             Ok(JobOutcome::Missed) => f64::INFINITY,
             _ => ms(start.elapsed().as_secs_f64()) / deadline_ms,
         };
-        self.load_of(&session.owner).record(share);
+        session.load.record(share);
         let outcome = outcome.map(|o| match o {
             JobOutcome::Decided(d) => *d,
             JobOutcome::Missed => {
