@@ -113,6 +113,117 @@ enum Command {
         #[arg(long, value_name = "PATH")]
         out: PathBuf,
     },
+    /// Re-run a recorded live session (`serve --record-dir`) through the same pipeline,
+    /// in-process. With the recorded planner it reproduces every decision bit for bit or
+    /// names the first frame that differs (exit 1); with `--planner` another planner it
+    /// lists the frames where the two disagree.
+    Replay {
+        /// The session's recording: part 0 (`<session>-<ms>.mcap`); later parts beside
+        /// it are read too.
+        #[arg(value_name = "FILE.mcap")]
+        file: PathBuf,
+        /// Replay under this planner instead of the recorded one.
+        #[arg(long)]
+        planner: Option<PlannerKind>,
+        /// Also write the report as JSON to this path.
+        #[arg(long, value_name = "PATH")]
+        json: Option<PathBuf>,
+    },
+}
+
+fn run_replay(
+    file: &std::path::Path,
+    planner: Option<PlannerKind>,
+    json: Option<PathBuf>,
+) -> Result<ExitCode> {
+    use rowguard::service::recording::{Recording, replay};
+    let recording = Recording::read(file)?;
+    let report = replay(&recording, planner)?;
+    let header = recording.header();
+    say!(
+        "session {} ({} recorded, replayed with {}): {} frames, {} answers compared, {} identical bit for bit, {} with the same action",
+        report.session_id,
+        report.recorded_planner.name(),
+        report.planner.name(),
+        report.frames,
+        report.compared,
+        report.identical,
+        report.same_action
+    );
+    say!(
+        "seed {}, {} part(s)",
+        header.settings.seed,
+        recording.parts.len()
+    );
+    if report.truncated_parts > 0 {
+        say!(
+            "{} part(s) without their summary (still being written, or the server was killed): read up to their last whole chunk",
+            report.truncated_parts
+        );
+    }
+    if report.dropped > 0 {
+        say!(
+            "incomplete: the live writer dropped {} record(s)",
+            report.dropped
+        );
+    }
+    if !report.disagreements.is_empty() {
+        let mut table = comfy_table::Table::new();
+        table.load_style(comfy_table::presets::ASCII_MARKDOWN);
+        table.set_header([
+            "frame".to_string(),
+            "t (s)".to_string(),
+            format!("{} (recorded)", report.recorded_planner.name()),
+            format!("{} (replayed)", report.planner.name()),
+            "replayed reason".to_string(),
+        ]);
+        let shown =
+            |a: Option<rowguard::pomdp::right_of_way::RowAction>, c: Option<f64>| match (a, c) {
+                (Some(a), Some(c)) => format!("{} {c:.2}", a.label()),
+                _ => "none sent".to_string(),
+            };
+        for d in &report.disagreements {
+            table.add_row([
+                d.frame_index.to_string(),
+                format!("{:.2}", d.timestamp_s),
+                shown(d.recorded_action, d.recorded_confidence),
+                shown(Some(d.replayed_action), Some(d.replayed_confidence)),
+                d.replayed_reason.clone(),
+            ]);
+        }
+        say!("{table}");
+    }
+    if let Some(path) = json {
+        std::fs::write(&path, serde_json::to_string_pretty(&report)? + "\n")
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    if report.planner != report.recorded_planner {
+        return Ok(ExitCode::SUCCESS);
+    }
+    match &report.first_difference {
+        None if report.reproduced() => {
+            say!("reproduced: every decision is the recorded one");
+            Ok(ExitCode::SUCCESS)
+        }
+        None => {
+            say!("not reproduced in full: the recording lacks answers or records (see above)");
+            Ok(ExitCode::FAILURE)
+        }
+        Some(d) => {
+            say!(
+                "first difference: frame {} (t = {:.3} s): recorded {:?}, replayed {} {:.4}{}",
+                d.frame_index,
+                d.timestamp_s,
+                d.recorded_action.map(|a| a.label()),
+                d.replayed_action.label(),
+                d.replayed_confidence,
+                d.cause
+                    .as_ref()
+                    .map_or(String::new(), |c| format!(" ({c})"))
+            );
+            Ok(ExitCode::FAILURE)
+        }
+    }
 }
 
 fn run_fusion_report(
@@ -294,6 +405,10 @@ struct ServeArgs {
     /// that may list every session): each session belongs to the client that opened it.
     #[arg(long, env = "ROWGUARD_CLIENTS_FILE", value_name = "PATH")]
     clients_file: Option<PathBuf>,
+    /// Record sessions that ask for it (`settings.record`) to MCAP files in this
+    /// directory (docs/RECORDING.md; limits in `[core.recording]`).
+    #[arg(long, env = "ROWGUARD_RECORD_DIR", value_name = "DIR")]
+    record_dir: Option<PathBuf>,
     /// PEM certificate chain: serve gRPC and REST over TLS (with `--tls-key`).
     #[arg(
         long,
@@ -369,6 +484,9 @@ fn serve_config(args: ServeArgs) -> Result<ServeConfig> {
     }
     if let Some(v) = args.admit_below {
         c.core.admit_below = v;
+    }
+    if let Some(dir) = args.record_dir {
+        c.core.recording.dir = Some(dir);
     }
     if let (Some(cert), Some(key)) = (args.tls_cert, args.tls_key) {
         c.tls = Some(rowguard::service::TlsSettings { cert, key });
@@ -667,6 +785,11 @@ fn run() -> Result<ExitCode> {
             perception,
             out,
         } => run_record(seed, scenario as usize, planner, &perception, &out),
+        Command::Replay {
+            file,
+            planner,
+            json,
+        } => run_replay(&file, planner, json),
         Command::Validate {
             quick,
             json,

@@ -116,6 +116,10 @@ pub struct SessionSettings {
     /// Frames that come while one is being decided: `latest` (default) or `queue`.
     #[serde(default)]
     pub backlog: Backlog,
+    /// Record the session to an MCAP file (default off; the server needs `--record-dir`;
+    /// docs/RECORDING.md).
+    #[serde(default)]
+    pub record: bool,
 }
 
 /// A request to open a session.

@@ -12,12 +12,15 @@ use super::clients::Caller;
 use super::error::ServiceError;
 use super::limits::FrameRateLimit;
 use super::metrics::{ClientLabels, DecisionLabels, PlannerLabels, STAGES, ServiceMetrics};
+use super::recording::{Event, FORMAT, Recorder, SessionHeader, SessionRecording, StepRecord};
 use super::routing;
 use super::scheduler::FairScheduler;
 use super::settings::{self, CoreConfig};
 use super::telemetry::TraceId;
 use crate::intersection::{Approach, ConflictTable, Control, Layout, MapFrame, Route};
-use crate::pipeline::{Fallback, PlannerKind, QmdpCache, SessionDefaults, SessionPipeline};
+use crate::pipeline::{
+    Fallback, PipelineError, PlannerKind, QmdpCache, SessionDefaults, SessionPipeline,
+};
 use crate::planners::Interrupt;
 use crate::pomdp::right_of_way::{RowAction, RowContext, RowModel};
 use crate::sensors::Frame;
@@ -88,27 +91,11 @@ impl SessionState {
         index: u64,
         validate_ms: f64,
     ) -> Result<DecisionOut, ServiceError> {
-        let t0 = Instant::now();
-        let obs = tracing::info_span!("perception").in_scope(|| self.pipeline.perceive(frame));
-        let perception_ms = ms(t0.elapsed().as_secs_f64());
-        let result = self.pipeline.step(&obs, frame.timestamp_s);
+        let decided = decide_frame(&mut self.pipeline, frame, index, validate_ms);
         self.frames += 1;
         self.last_timestamp = Some(frame.timestamp_s);
         self.last_fingerprint = fingerprint(frame);
-        let step = result.map_err(|e| ServiceError::Internal(format!("belief: {e}")))?;
-        let timings = StageTimings {
-            validate_ms,
-            perception_ms,
-            belief_ms: ms(step.update.seconds),
-            plan_ms: ms(step.plan_s),
-            total_ms: 0.0,
-        };
-        Ok(DecisionOut::from_step(
-            index,
-            &self.pipeline,
-            &step,
-            timings,
-        ))
+        decided
     }
 
     /// What readers of the session see until the next frame is decided.
@@ -119,6 +106,56 @@ impl SessionState {
             belief: BeliefSummary::of(&self.pipeline),
         }
     }
+}
+
+/// Decides frame `index` on `pipeline` (perception, belief, planner, safety check): the
+/// one step every session runs, live or replayed from a recording.
+pub(crate) fn decide_frame(
+    pipeline: &mut SessionPipeline,
+    frame: &Frame,
+    index: u64,
+    validate_ms: f64,
+) -> Result<DecisionOut, ServiceError> {
+    let t0 = Instant::now();
+    let obs = tracing::info_span!("perception").in_scope(|| pipeline.perceive(frame));
+    let perception_ms = ms(t0.elapsed().as_secs_f64());
+    let step = pipeline
+        .step(&obs, frame.timestamp_s)
+        .map_err(|e| ServiceError::Internal(format!("belief: {e}")))?;
+    let timings = StageTimings {
+        validate_ms,
+        perception_ms,
+        belief_ms: ms(step.update.seconds),
+        plan_ms: ms(step.plan_s),
+        total_ms: 0.0,
+    };
+    Ok(DecisionOut::from_step(index, pipeline, &step, timings))
+}
+
+/// Builds a session's pipeline: its junction's model (`builtin` holds the built-in
+/// junction's shared paths; another junction's are built here), planner `kind`, the
+/// session's resolved `defaults` and `seed`, and the ego's body.
+pub(crate) fn session_pipeline(
+    kind: PlannerKind,
+    c: &super::api::IntersectionContext,
+    layout: &Layout,
+    defaults: &SessionDefaults,
+    seed: u64,
+    cache: &QmdpCache,
+    builtin: Option<Arc<ConflictTable>>,
+) -> Result<SessionPipeline, PipelineError> {
+    let conflicts = match builtin {
+        Some(shared) if layout.is_builtin() => shared,
+        _ => Arc::new(ConflictTable::new(layout)),
+    };
+    let context = RowContext {
+        control: c.control,
+        ego_approach: c.ego_approach,
+        ego_route: c.ego_route,
+    };
+    let model = RowModel::with_conflicts(context, defaults.model.clone(), conflicts);
+    SessionPipeline::new(kind, model, seed, defaults, cache)
+        .map(|p| p.with_ego_vehicle(c.ego_vehicle))
 }
 
 /// A session as readers see it (describe, list, close), published after each decision so
@@ -169,9 +206,18 @@ struct Session {
     skipped: AtomicU64,
     /// The owner's load gauge, looked up once at creation rather than on every frame.
     load: Arc<LoadGauge>,
+    /// Where the session is recorded, if it asked to be (set once it is open).
+    recording: std::sync::OnceLock<Arc<SessionRecording>>,
 }
 
 impl Session {
+    /// Records `event` if the session is recorded.
+    fn note(&self, event: Event) {
+        if let Some(r) = self.recording.get() {
+            r.event(event);
+        }
+    }
+
     fn touch(&self) {
         *self.last_active.lock().unwrap_or_else(|e| e.into_inner()) = Instant::now();
     }
@@ -250,6 +296,8 @@ struct FrameJob {
     interrupt: Interrupt,
     /// Counts the lidar points fusion dropped (non-finite or out of range).
     dropped_points: prometheus_client::metrics::counter::Counter,
+    /// Where the frame and what the session kept of it are recorded.
+    recording: Option<Arc<SessionRecording>>,
 }
 
 impl FrameJob {
@@ -288,6 +336,22 @@ impl FrameJob {
         } else {
             decided
         });
+        if let Some(r) = self.recording {
+            let step = StepRecord {
+                frame_index: self.index,
+                timestamp_s: self.frame.timestamp_s,
+                committed_fallback: told_fallback,
+                fallback: self.fallback,
+                search_cut: missed,
+                belief: snapshot
+                    .lock()
+                    .unwrap_or_else(|e| e.into_inner())
+                    .belief
+                    .clone(),
+            };
+            r.frame(self.index, self.frame);
+            r.step(step);
+        }
     }
 }
 
@@ -311,6 +375,8 @@ pub struct DecisionService {
     client_load: Mutex<HashMap<Arc<str>, Arc<LoadGauge>>>,
     /// Warm-up jobs still running.
     warming: Arc<std::sync::atomic::AtomicUsize>,
+    /// The recorder, when the server has a recording directory.
+    recorder: Option<Recorder>,
 }
 
 fn ms(seconds: f64) -> f64 {
@@ -373,7 +439,17 @@ impl DecisionService {
                 });
             }
         }
+        let metrics = ServiceMetrics::default();
+        let recorder = match &config.recording.dir {
+            Some(_) => Some(
+                Recorder::start(&config.recording, metrics.recorder.clone()).map_err(|e| {
+                    ServiceError::InvalidArgument(format!("core.recording.dir: {e}"))
+                })?,
+            ),
+            None => None,
+        };
         Ok(DecisionService {
+            recorder,
             warming,
             conflicts,
             defaults,
@@ -382,7 +458,7 @@ impl DecisionService {
             pool,
             sessions: Mutex::new(HashMap::new()),
             client_rates: Mutex::new(HashMap::new()),
-            metrics: ServiceMetrics::default(),
+            metrics,
             accepting: AtomicBool::new(true),
             client_load: Mutex::new(HashMap::new()),
         })
@@ -401,6 +477,14 @@ impl DecisionService {
     /// Stops accepting new sessions and frames (frames already running finish).
     pub fn stop_accepting(&self) {
         self.accepting.store(false, Ordering::SeqCst);
+    }
+
+    /// Finishes every recording (the server's last act on a clean stop), waiting at most
+    /// `timeout`.
+    pub fn finish_recordings(&self, timeout: Duration) {
+        if let Some(r) = &self.recorder {
+            r.finish(timeout);
+        }
     }
 
     /// Whether the core takes new work.
@@ -554,6 +638,11 @@ impl DecisionService {
             Ok(s) => s,
             Err(e) => return self.fail(e),
         };
+        if settings.record && self.recorder.is_none() {
+            return self.fail(ServiceError::InvalidArgument(
+                "settings.record: this server records nothing (start it with --record-dir)".into(),
+            ));
+        }
         let c = request.context;
         if let Err(e) = c.ego_vehicle.validate("context.ego_vehicle") {
             return self.fail(ServiceError::InvalidArgument(e.to_string()));
@@ -563,14 +652,11 @@ impl DecisionService {
             Err(e) => return self.fail(ServiceError::InvalidArgument(e)),
         };
         let map_frame = layout.map_frame().copied();
-        let context = RowContext {
-            control: c.control,
-            ego_approach: c.ego_approach,
-            ego_route: c.ego_route,
-        };
-        let (model_config, builtin) = (self.defaults.model.clone(), self.conflicts.clone());
+        let builtin = self.conflicts.clone();
         let defaults = settings::session_defaults(&settings, &self.defaults, &self.config);
+        let recorded_defaults = settings.record.then(|| defaults.clone());
         let cache = self.cache.clone();
+        let context = c.clone();
         let (kind, seed) = (request.planner, settings.seed);
         let (tx, rx) = oneshot::channel();
         // Building a session can take a second (QMDP solves a new context): builds queue
@@ -581,14 +667,16 @@ impl DecisionService {
         self.pool.submit_within(&builds, share, move || {
             // The built-in junction's paths are shared; another junction's are built here,
             // on the pool (a few milliseconds).
-            let conflicts = if layout.is_builtin() {
-                builtin
-            } else {
-                Arc::new(ConflictTable::new(&layout))
-            };
-            let model = RowModel::with_conflicts(context, model_config, conflicts);
-            let built = SessionPipeline::new(kind, model, seed, &defaults, &cache);
-            let _ = tx.send(built.map(|p| p.with_ego_vehicle(c.ego_vehicle)));
+            let built = session_pipeline(
+                kind,
+                &context,
+                &layout,
+                &defaults,
+                seed,
+                &cache,
+                Some(builtin),
+            );
+            let _ = tx.send(built);
         });
         let pipeline = match rx.await {
             Ok(Ok(p)) => p,
@@ -628,6 +716,7 @@ impl DecisionService {
             arrivals: AtomicU64::new(0),
             skipped: AtomicU64::new(0),
             load: self.load_of(caller),
+            recording: std::sync::OnceLock::new(),
         });
         {
             // The limits again, with the insertion: a burst of creations must not pass
@@ -640,6 +729,23 @@ impl DecisionService {
             }
             sessions.insert(id.clone(), session.clone());
             self.metrics.sessions.set(sessions.len() as i64);
+        }
+        if let (Some(recorder), Some(defaults)) = (&self.recorder, recorded_defaults) {
+            let header = SessionHeader {
+                format: FORMAT.to_string(),
+                part: 0,
+                session_id: id.clone(),
+                client: caller.client.to_string(),
+                planner: request.planner,
+                settings,
+                context: session.context.clone(),
+                defaults,
+                rowguard_version: env!("CARGO_PKG_VERSION").to_string(),
+                opened_unix_ms: std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map_or(0, |d| d.as_millis() as u64),
+            };
+            let _ = session.recording.set(Arc::new(recorder.open(header)));
         }
         self.metrics.sessions_created.inc();
         Ok(self.describe(&session))
@@ -890,20 +996,31 @@ impl DecisionService {
             frame.into_junction_frame(map);
         }
         if let Err(e) = frame.validate(&self.config.frame_limits) {
-            return self.fail(e.into());
+            let e: ServiceError = e.into();
+            session.note(refused(frame.timestamp_s, &e));
+            return self.fail(e);
         }
         let validate_ms = ms(start.elapsed().as_secs_f64());
-        self.rate_limit(&session)?;
+        if let Err(e) = self.rate_limit(&session) {
+            session.note(refused(frame.timestamp_s, &e));
+            return Err(e);
+        }
         session.touch();
         let ticket = session.arrivals.fetch_add(1, Ordering::AcqRel) + 1;
         let turn = session.turn.clone().lock_owned().await;
         // The frames a stream dropped unread before this one count as the session's.
         self.skip(&session, skipped);
+        if skipped > 0 {
+            session.note(Event::Skipped { count: skipped });
+        }
         if session.settings.backlog == Backlog::Latest
             && session.arrivals.load(Ordering::Acquire) > ticket
         {
             // A newer frame waits behind this one: it wins, this one is never decided.
             self.skip(&session, 1);
+            session.note(Event::Superseded {
+                timestamp_s: frame.timestamp_s,
+            });
             return self.fail(ServiceError::Superseded(format!(
                 "frame.timestamp_s: {} was superseded by a newer frame of the session while it \
                  waited (backlog latest); the newest is decided",
@@ -914,9 +1031,18 @@ impl DecisionService {
             Ok(Admission::New { index, fallback }) => (index, fallback),
             Ok(Admission::Retry(answer)) => {
                 self.metrics.frames_retried.inc();
+                session.note(Event::Retried {
+                    timestamp_s: frame.timestamp_s,
+                });
+                if let (Some(r), Ok(d)) = (session.recording.get(), answer.as_ref()) {
+                    r.decision(d);
+                }
                 return (*answer).or_else(|e| self.fail(e));
             }
-            Err(e) => return self.fail(e),
+            Err(e) => {
+                session.note(refused(frame.timestamp_s, &e));
+                return self.fail(e);
+            }
         };
         // The frames skipped since the last decision are this one's to report (taken
         // under the turn, so no later frame's skip can land here).
@@ -933,6 +1059,7 @@ impl DecisionService {
             deadline: session.deadline,
             interrupt: interrupt.clone(),
             dropped_points: self.metrics.lidar_points_dropped.clone(),
+            recording: session.recording.get().cloned(),
         };
         let (state, snapshot, job_span) = (
             session.state.clone(),
@@ -979,7 +1106,11 @@ impl DecisionService {
         match outcome {
             Ok(mut d) => {
                 d.frames_skipped = frames_skipped;
-                Ok(self.delivered(&session, d, start, span))
+                let d = self.delivered(&session, d, start, span);
+                if let Some(r) = session.recording.get() {
+                    r.decision(&d);
+                }
+                Ok(d)
             }
             Err(e) => self.fail(e),
         }
@@ -1045,10 +1176,19 @@ impl DecisionService {
     }
 }
 
+/// The event that records a frame refused with `e`.
+fn refused(timestamp_s: f64, e: &ServiceError) -> Event {
+    Event::Refused {
+        timestamp_s,
+        code: e.code().to_string(),
+        message: e.to_string(),
+    }
+}
+
 /// The session's junction, validated against its context: the description itself, its
 /// signs against the rule set, and the ego's arm and route on it. The error names the
 /// field.
-fn junction_of(c: &super::api::IntersectionContext) -> Result<Layout, String> {
+pub(crate) fn junction_of(c: &super::api::IntersectionContext) -> Result<Layout, String> {
     let layout = Layout::new(&c.junction).map_err(|e| format!("context.junction.{e}"))?;
     c.control
         .check_signs(&layout)

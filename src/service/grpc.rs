@@ -313,6 +313,7 @@ fn settings_from(s: Option<pb::PlannerSettings>) -> SessionSettings {
             Ok(pb::Backlog::Queue) => Backlog::Queue,
             _ => Backlog::Latest,
         },
+        record: s.record,
     }
 }
 
@@ -337,6 +338,7 @@ fn settings_to(s: &SessionSettings) -> pb::PlannerSettings {
             Backlog::Latest => pb::Backlog::Latest,
             Backlog::Queue => pb::Backlog::Queue,
         } as i32,
+        record: s.record,
     }
 }
 

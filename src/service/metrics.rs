@@ -12,6 +12,7 @@ use prometheus_client::metrics::info::Info;
 use prometheus_client::registry::Registry;
 
 use super::error::ServiceError;
+use super::recording::RecorderMetrics;
 use crate::pipeline::PlannerKind;
 use crate::pomdp::right_of_way::RowAction;
 
@@ -127,6 +128,8 @@ pub struct ServiceMetrics {
     pub requests: Family<RequestLabels, Counter>,
     /// Seconds from a request's arrival to the end of its response, by method or route.
     pub request_seconds: Family<MethodLabels, Histogram, fn() -> Histogram>,
+    /// The recorder's counters.
+    pub recorder: RecorderMetrics,
 }
 
 /// The standard `process_*` metrics (CPU seconds, memory, file descriptors, threads,
@@ -292,7 +295,24 @@ impl Default for ServiceMetrics {
             deadline_misses.clone(),
         );
         registry.register("errors", "Requests rejected, by code", errors.clone());
+        let recorder = RecorderMetrics::default();
+        registry.register(
+            "recording_dropped",
+            "Records of recorded sessions dropped because the recorder's queue was full",
+            recorder.dropped.clone(),
+        );
+        registry.register(
+            "recording_errors",
+            "Recording files that could not be created, written or removed",
+            recorder.errors.clone(),
+        );
+        registry.register(
+            "recording_files_removed",
+            "Finished recordings removed because the directory was over its cap",
+            recorder.removed.clone(),
+        );
         let metrics = ServiceMetrics {
+            recorder,
             registry: root,
             decisions,
             stage_seconds,

@@ -7,7 +7,8 @@
 //! planning threads, shared fairly between clients), `tls.rs` (rustls on both ports), `limits.rs` (the per-session frame
 //! rate), `codec.rs` (prost, with malformed messages answered as the caller's error),
 //! `routing.rs` (the `x-rowguard-session` header a proxy routes by),
-//! `metrics.rs` (Prometheus) and `telemetry.rs` (logs and OTLP traces).
+//! `metrics.rs` (Prometheus), `telemetry.rs` (logs and OTLP traces) and [`recording`]
+//! (live sessions to MCAP, and their replay).
 
 mod admission;
 mod api;
@@ -21,6 +22,7 @@ pub mod grpc;
 mod limits;
 mod metrics;
 pub mod proto;
+pub mod recording;
 mod request_metrics;
 mod rest;
 mod routing;

@@ -590,6 +590,9 @@ impl RunningServer {
             tracing::warn!("drain timeout reached; closing with work in flight");
         }
         self.core.stop_accepting();
+        let core = self.core.clone();
+        let _ = tokio::task::spawn_blocking(move || core.finish_recordings(Duration::from_secs(5)))
+            .await;
         tracing::info!("rowguard stopped");
     }
 }

@@ -4,6 +4,7 @@
 
 use super::api::{Backlog, SessionSettings};
 use super::error::ServiceError;
+use super::recording::RecordingConfig;
 use crate::pipeline::{DEFAULT_STALENESS_S, PlannerKind, SessionDefaults};
 use crate::planners::Budget;
 use crate::safety::SafetyLimits;
@@ -53,6 +54,8 @@ pub struct CoreConfig {
     /// frames take more than this share of their deadline on average, queueing included,
     /// a missed deadline counting as 2 (0: never refused).
     pub admit_below: f64,
+    /// Where and how sessions that ask for it are recorded (`[core.recording]`).
+    pub recording: RecordingConfig,
 }
 
 impl Default for CoreConfig {
@@ -74,6 +77,7 @@ impl Default for CoreConfig {
             warm_up: true,
             safety: SafetyLimits::default(),
             admit_below: 0.8,
+            recording: RecordingConfig::default(),
         }
     }
 }
@@ -89,6 +93,9 @@ impl CoreConfig {
         self.safety
             .validate("core.safety")
             .map_err(|e| ServiceError::InvalidArgument(e.to_string()))?;
+        self.recording
+            .check()
+            .map_err(ServiceError::InvalidArgument)?;
         for (field, v) in [
             ("frame_rate_hz", self.frame_rate_hz),
             ("client_frame_rate_hz", self.client_frame_rate_hz),
@@ -132,6 +139,7 @@ pub(crate) fn defaults_for(
         deadline_ms: Some(config.deadline_ms),
         safety: None,
         backlog: Backlog::Latest,
+        record: false,
     }
 }
 
@@ -211,6 +219,7 @@ pub(crate) fn resolve(
         scenarios: given.scenarios.or(d.scenarios),
         deadline_ms: given.deadline_ms.or(d.deadline_ms),
         backlog: given.backlog,
+        record: given.record,
     })
 }
 

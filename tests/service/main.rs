@@ -12,6 +12,7 @@ mod junctions;
 mod limits;
 mod observability;
 mod plausibility;
+mod recording;
 mod rest;
 mod routing;
 mod rules;

@@ -80,6 +80,16 @@ pub struct LoadConfig {
     pub server_pid: Option<u32>,
     /// Frames each session keeps to replay into its replacement when its replica is lost.
     pub history: usize,
+    /// Ask the server to record every session (`settings.record`; the server needs
+    /// `--record-dir`).
+    pub record: bool,
+}
+
+/// What every session of a run asks for beyond its scenario's request.
+#[derive(Clone, Copy, Debug)]
+struct SessionOverrides {
+    deadline_ms: Option<f64>,
+    record: bool,
 }
 
 impl LoadConfig {
@@ -97,6 +107,7 @@ impl LoadConfig {
             repeat: 1,
             duration: None,
             deadline_ms: None,
+            record: false,
             progress: false,
             auth_token: None,
             tls_ca: None,
@@ -266,13 +277,14 @@ async fn run_session(
     planner: PlannerKind,
     config: &SuiteConfig,
     reference: &[Option<f64>],
-    deadline_ms: Option<f64>,
+    overrides: SessionOverrides,
     history: usize,
     tally: &Tally,
     pacer: &Pacer,
 ) -> Result<(), CallError> {
     let mut request = ClosedLoop::session_request(scenario, planner);
-    request.settings.deadline_ms = deadline_ms;
+    request.settings.deadline_ms = overrides.deadline_ms;
+    request.settings.record = overrides.record;
     let mut session = ResumingSession::open(client, request, history).await?;
     let mut world = ClosedLoop::new(scenario, config);
     while world.next_decision() {
@@ -435,7 +447,7 @@ struct Run {
     /// Sessions to run; `None` with a duration.
     total_items: Option<usize>,
     duration: Option<Duration>,
-    deadline_ms: Option<f64>,
+    overrides: SessionOverrides,
     history: usize,
 }
 
@@ -498,7 +510,7 @@ async fn worker(run: Arc<Run>) {
             planner,
             &run.suite_config,
             &run.references[s],
-            run.deadline_ms,
+            run.overrides,
             run.history,
             &run.tally,
             &run.pacer,
@@ -595,7 +607,10 @@ pub async fn run(config: LoadConfig) -> Result<LoadReport, LoadError> {
         start: Instant::now(),
         total_items: config.duration.is_none().then_some(total_items),
         duration: config.duration,
-        deadline_ms: config.deadline_ms,
+        overrides: SessionOverrides {
+            deadline_ms: config.deadline_ms,
+            record: config.record,
+        },
         history: config.history,
     });
     let workers: Vec<_> = (0..config.concurrency)

@@ -53,6 +53,10 @@ struct Args {
     /// Each session's deadline, milliseconds (default: the server's).
     #[arg(long)]
     deadline_ms: Option<f64>,
+    /// Ask the server to record every session (`settings.record`; it needs
+    /// `--record-dir`).
+    #[arg(long)]
+    record: bool,
     /// Write the report as JSON here.
     #[arg(long, value_name = "PATH")]
     json: Option<PathBuf>,
@@ -120,6 +124,7 @@ fn main() -> Result<()> {
         repeat: args.repeat as usize,
         duration: args.duration.map(Duration::from_secs_f64),
         deadline_ms: args.deadline_ms,
+        record: args.record,
         progress: !args.no_progress,
         auth_token,
         tls_ca: args.tls_ca,

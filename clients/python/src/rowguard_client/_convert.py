@@ -219,7 +219,7 @@ def create_to_proto(request: Any) -> pb.CreateSessionRequest:
     r = _fields(request, "request", ("planner", "context"), ("settings", "session_id"))
     s = _fields(r.get("settings") or {}, "settings", (),
                 ("seed", "particles", "simulations", "max_depth", "exploration", "scenarios",
-                 "deadline_ms", "safety", "backlog"))
+                 "deadline_ms", "safety", "backlog", "record"))
     settings = pb.PlannerSettings(
         seed=_integer(s, "seed", "settings"), particles=_integer(s, "particles", "settings"),
         simulations=_integer(s, "simulations", "settings"),
@@ -230,6 +230,10 @@ def create_to_proto(request: Any) -> pb.CreateSessionRequest:
     )
     if s.get("backlog") is not None:
         settings.backlog = _enum(pb.Backlog, "BACKLOG", s["backlog"], "settings.backlog")
+    if s.get("record") is not None:
+        if not isinstance(s["record"], bool):
+            raise ValueError(f"settings.record: {s['record']!r} is not a bool")
+        settings.record = s["record"]
     if s.get("safety") is not None:
         safety = _fields(s["safety"], "settings.safety", (), _SAFETY)
         for k in _SAFETY:

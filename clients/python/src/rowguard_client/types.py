@@ -174,6 +174,8 @@ class SessionSettings(TypedDict, total=False):
     # Frames that come while one is decided: "latest" (the default: the newest wins, the
     # older are skipped) or "queue" (every frame, in order: replays and audits).
     backlog: str | None
+    # Record the session to an MCAP file on the server (it needs --record-dir).
+    record: bool | None
 
 
 class SessionRequest(TypedDict, total=False):
@@ -321,6 +323,7 @@ class Settings:
     deadline_ms: float | None
     safety: dict[str, float] | None
     backlog: str = "latest"
+    record: bool = False
 
     @classmethod
     def from_json(cls, d: Mapping[str, Any]) -> Settings:
@@ -339,6 +342,7 @@ class Settings:
             safety=None if not safety else {k: float(v) for k, v in safety.items()
                                             if v is not None},
             backlog=str(d.get("backlog") or "latest"),
+            record=bool(d.get("record") or False),
         )
 
 

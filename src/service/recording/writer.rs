@@ -1,0 +1,737 @@
+//! The recorder: one writer thread for every recorded session, fed through a bounded queue.
+//!
+//! A decision never waits for it: a record that finds the queue full is dropped, counted
+//! (`rowguard_recording_dropped_total`) and noted in the session's file, which is then
+//! marked incomplete. Encoding and compression run on the writer thread. Every
+//! `flush_interval_s` the writer ends each file's current chunk and hands it to the
+//! operating system, so a crash loses at most that interval; it also starts a new part of
+//! any file past `max_file_mib` and removes the directory's oldest finished files past
+//! `max_dir_mib`.
+
+use super::{
+    DECISION_TOPIC, EVENT_TOPIC, Event, FRAME_TOPIC, RecordingConfig, SESSION_TOPIC, STEP_TOPIC,
+    SessionHeader, StepRecord,
+};
+use crate::sensors::Frame;
+use crate::service::api::DecisionOut;
+use crate::service::grpc::{decision_to, frame_to};
+use crate::service::proto::FILE_DESCRIPTOR_SET;
+use prometheus_client::metrics::counter::Counter;
+use std::collections::{BTreeMap, HashMap};
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError};
+use std::time::{Duration, Instant, SystemTime};
+
+/// What the sessions hand the writer.
+enum Command {
+    Open(Box<SessionHeader>, Arc<Shared>),
+    Frame {
+        index: u64,
+        frame: Box<Frame>,
+    },
+    Decision(Box<DecisionOut>),
+    Step(Box<StepRecord>),
+    Event(Event),
+    Close,
+    /// Finish every file and stop; answered when done.
+    Finish(SyncSender<()>),
+}
+
+/// What a session and the writer share about its recording.
+#[derive(Default)]
+struct Shared {
+    /// Records the queue had no room for.
+    dropped: AtomicU64,
+    /// Set when the session has ended (its handle was dropped).
+    closed: AtomicBool,
+}
+
+/// The counters the recorder reports in the service's metrics.
+#[derive(Clone, Default)]
+pub struct RecorderMetrics {
+    /// Records dropped because the queue was full.
+    pub dropped: Counter,
+    /// Files that could not be created or written.
+    pub errors: Counter,
+    /// Finished files removed under the directory's cap.
+    pub removed: Counter,
+}
+
+/// The service's recorder: opens a [`SessionRecording`] per recorded session.
+pub struct Recorder {
+    tx: SyncSender<(u64, Command)>,
+    next: AtomicU64,
+    metrics: RecorderMetrics,
+}
+
+impl Recorder {
+    /// A recorder writing to `config.dir` (created if missing), with its writer thread.
+    pub fn start(config: &RecordingConfig, metrics: RecorderMetrics) -> std::io::Result<Self> {
+        let dir = config
+            .dir
+            .clone()
+            .ok_or_else(|| std::io::Error::other("no recording directory"))?;
+        std::fs::create_dir_all(&dir)?;
+        let (tx, rx) = std::sync::mpsc::sync_channel(config.queue);
+        let writer = Writer {
+            dir,
+            max_file_bytes: config.max_file_mib.saturating_mul(1 << 20),
+            max_dir_bytes: config.max_dir_mib.saturating_mul(1 << 20),
+            interval: Duration::from_secs_f64(config.flush_interval_s),
+            files: HashMap::new(),
+            metrics: metrics.clone(),
+        };
+        std::thread::Builder::new()
+            .name("rowguard-recorder".into())
+            .spawn(move || writer.run(rx))?;
+        Ok(Recorder {
+            tx,
+            next: AtomicU64::new(0),
+            metrics,
+        })
+    }
+
+    /// Finishes every open file (summary and all) and stops the writer, waiting at most
+    /// `timeout`: the server's last act, so that a clean stop leaves whole files. Records
+    /// sent later are dropped and counted.
+    pub fn finish(&self, timeout: Duration) {
+        let (done, wait) = std::sync::mpsc::sync_channel(1);
+        let deadline = Instant::now() + timeout;
+        let mut command = (u64::MAX, Command::Finish(done));
+        // The queue may be full: retry until there is room or the time is up.
+        loop {
+            match self.tx.try_send(command) {
+                Ok(()) => break,
+                Err(TrySendError::Full(c)) if Instant::now() < deadline => {
+                    command = c;
+                    std::thread::sleep(Duration::from_millis(5));
+                }
+                Err(_) => return,
+            }
+        }
+        let _ = wait.recv_timeout(deadline.saturating_duration_since(Instant::now()));
+    }
+
+    /// Begins the recording of a session described by `header`.
+    pub fn open(&self, header: SessionHeader) -> SessionRecording {
+        let recording = SessionRecording {
+            key: self.next.fetch_add(1, Ordering::Relaxed),
+            tx: self.tx.clone(),
+            shared: Arc::new(Shared::default()),
+            dropped_metric: self.metrics.dropped.clone(),
+        };
+        recording.send(Command::Open(Box::new(header), recording.shared.clone()));
+        recording
+    }
+}
+
+/// One session's recording: what the session records goes through here. Dropping it ends
+/// the recording (the writer finishes the file).
+pub struct SessionRecording {
+    key: u64,
+    tx: SyncSender<(u64, Command)>,
+    shared: Arc<Shared>,
+    dropped_metric: Counter,
+}
+
+impl SessionRecording {
+    fn send(&self, command: Command) {
+        match self.tx.try_send((self.key, command)) {
+            Ok(()) => {}
+            Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) => {
+                self.shared.dropped.fetch_add(1, Ordering::Relaxed);
+                self.dropped_metric.inc();
+            }
+        }
+    }
+
+    /// Records frame `index` as it was decided.
+    pub fn frame(&self, index: u64, frame: Frame) {
+        self.send(Command::Frame {
+            index,
+            frame: Box::new(frame),
+        });
+    }
+
+    /// Records an answer sent.
+    pub fn decision(&self, decision: &DecisionOut) {
+        self.send(Command::Decision(Box::new(decision.clone())));
+    }
+
+    /// Records what the session kept of a frame.
+    pub fn step(&self, step: StepRecord) {
+        self.send(Command::Step(Box::new(step)));
+    }
+
+    /// Records an event.
+    pub fn event(&self, event: Event) {
+        self.send(Command::Event(event));
+    }
+
+    /// Records the writer has not had so far.
+    pub fn dropped(&self) -> u64 {
+        self.shared.dropped.load(Ordering::Relaxed)
+    }
+}
+
+impl Drop for SessionRecording {
+    fn drop(&mut self) {
+        self.shared.closed.store(true, Ordering::Release);
+        // If the queue is full the writer still sees `closed` at its next flush.
+        let _ = self.tx.try_send((self.key, Command::Close));
+    }
+}
+
+fn unix_ns() -> u64 {
+    SystemTime::now()
+        .duration_since(SystemTime::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
+}
+
+/// The channel ids of one file.
+struct Channels {
+    frame: u16,
+    decision: u16,
+    step: u16,
+    event: u16,
+}
+
+/// One session's file being written.
+struct OpenFile {
+    header: SessionHeader,
+    /// The path of part 0 without `.mcap`; part k is `<base>.<k>.mcap`.
+    base: PathBuf,
+    path: PathBuf,
+    mcap: mcap::Writer<BufWriter<File>>,
+    /// A second handle on the file, for its length.
+    file: File,
+    channels: Channels,
+    shared: Option<Arc<Shared>>,
+    /// Drops already noted in the file.
+    noted: u64,
+    sequence: u32,
+}
+
+/// The path of part `part` of the recording whose part 0 is `<base>.mcap`.
+pub(super) fn part_path(base: &Path, part: u32) -> PathBuf {
+    let name = base
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    match part {
+        0 => base.with_file_name(format!("{name}.mcap")),
+        k => base.with_file_name(format!("{name}.{k}.mcap")),
+    }
+}
+
+fn mcap_error(e: mcap::McapError) -> std::io::Error {
+    std::io::Error::other(e.to_string())
+}
+
+impl OpenFile {
+    fn create(base: PathBuf, header: SessionHeader) -> std::io::Result<Self> {
+        let path = part_path(&base, header.part);
+        let file = File::options().write(true).create_new(true).open(&path)?;
+        let second = file.try_clone()?;
+        let options = mcap::WriteOptions::new()
+            .profile("rowguard")
+            .library(concat!("rowguard ", env!("CARGO_PKG_VERSION")))
+            .compression(Some(mcap::Compression::Zstd))
+            .chunk_size(None);
+        let mut mcap = options.create(BufWriter::new(file)).map_err(mcap_error)?;
+        let none = BTreeMap::new();
+        let json = |mcap: &mut mcap::Writer<_>, topic| mcap.add_channel(0, topic, "json", &none);
+        let proto = |mcap: &mut mcap::Writer<_>, name, topic| {
+            let schema = mcap.add_schema(name, "protobuf", FILE_DESCRIPTOR_SET)?;
+            mcap.add_channel(schema, topic, "protobuf", &none)
+        };
+        let session = json(&mut mcap, SESSION_TOPIC).map_err(mcap_error)?;
+        let channels = Channels {
+            frame: proto(&mut mcap, "rowguard.v1.Frame", FRAME_TOPIC).map_err(mcap_error)?,
+            decision: proto(&mut mcap, "rowguard.v1.Decision", DECISION_TOPIC)
+                .map_err(mcap_error)?,
+            step: json(&mut mcap, STEP_TOPIC).map_err(mcap_error)?,
+            event: json(&mut mcap, EVENT_TOPIC).map_err(mcap_error)?,
+        };
+        let mut open = OpenFile {
+            header,
+            base,
+            path,
+            mcap,
+            file: second,
+            channels,
+            shared: None,
+            noted: 0,
+            sequence: 0,
+        };
+        let data = serde_json::to_vec(&open.header).map_err(std::io::Error::other)?;
+        open.write(session, None, 0, &data)?;
+        Ok(open)
+    }
+
+    /// Writes one message; `sequence` is a frame's index on the frame and decision
+    /// topics, else the file's own count.
+    fn write(
+        &mut self,
+        channel: u16,
+        sequence: Option<u64>,
+        publish_ns: u64,
+        data: &[u8],
+    ) -> std::io::Result<()> {
+        let sequence = match sequence {
+            Some(index) => u32::try_from(index).unwrap_or(u32::MAX),
+            None => {
+                self.sequence = self.sequence.wrapping_add(1);
+                self.sequence
+            }
+        };
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence,
+            log_time: unix_ns(),
+            publish_time: publish_ns,
+        };
+        self.mcap
+            .write_to_known_channel(&header, data)
+            .map_err(mcap_error)
+    }
+
+    fn json(
+        &mut self,
+        channel: u16,
+        publish_ns: u64,
+        value: &impl serde::Serialize,
+    ) -> std::io::Result<()> {
+        let data = serde_json::to_vec(value).map_err(std::io::Error::other)?;
+        self.write(channel, None, publish_ns, &data)
+    }
+
+    fn record(&mut self, command: Command) -> std::io::Result<()> {
+        use prost::Message;
+        let ns = |s: f64| {
+            if s.is_finite() && s > 0.0 {
+                (s * 1e9) as u64
+            } else {
+                0
+            }
+        };
+        match command {
+            Command::Frame { index, frame } => {
+                let data = frame_to(&frame).encode_to_vec();
+                self.write(
+                    self.channels.frame,
+                    Some(index),
+                    ns(frame.timestamp_s),
+                    &data,
+                )
+            }
+            Command::Decision(d) => {
+                let data = decision_to(&d).encode_to_vec();
+                self.write(self.channels.decision, Some(d.frame_index), 0, &data)
+            }
+            Command::Step(s) => self.json(self.channels.step, ns(s.timestamp_s), &s),
+            Command::Event(e) => self.json(self.channels.event, 0, &e),
+            Command::Open(..) | Command::Close | Command::Finish(_) => Ok(()),
+        }
+    }
+
+    /// Notes in the file any records dropped since the last note.
+    fn note_drops(&mut self) -> std::io::Result<()> {
+        let dropped = self
+            .shared
+            .as_ref()
+            .map_or(0, |s| s.dropped.load(Ordering::Relaxed));
+        if dropped > self.noted {
+            self.noted = dropped;
+            self.json(self.channels.event, 0, &Event::Dropped { count: dropped })?;
+        }
+        Ok(())
+    }
+
+    /// Ends the file: the summary, and metadata saying whether the recording is whole.
+    fn finish(mut self) -> std::io::Result<()> {
+        self.note_drops()?;
+        let metadata = mcap::records::Metadata {
+            name: "rowguard.recording".into(),
+            metadata: BTreeMap::from([
+                ("complete".to_string(), (self.noted == 0).to_string()),
+                ("dropped".to_string(), self.noted.to_string()),
+            ]),
+        };
+        self.mcap.write_metadata(&metadata).map_err(mcap_error)?;
+        self.mcap.finish().map_err(mcap_error)?;
+        Ok(())
+    }
+}
+
+/// The writer thread's state.
+struct Writer {
+    dir: PathBuf,
+    max_file_bytes: u64,
+    max_dir_bytes: u64,
+    interval: Duration,
+    files: HashMap<u64, OpenFile>,
+    metrics: RecorderMetrics,
+}
+
+impl Writer {
+    fn run(mut self, rx: Receiver<(u64, Command)>) {
+        let mut next_flush = Instant::now() + self.interval;
+        loop {
+            let wait = next_flush.saturating_duration_since(Instant::now());
+            match rx.recv_timeout(wait) {
+                Ok((_, Command::Finish(done))) => {
+                    self.finish_all();
+                    let _ = done.send(());
+                    return;
+                }
+                Ok((key, command)) => self.handle(key, command),
+                Err(RecvTimeoutError::Timeout) => {}
+                Err(RecvTimeoutError::Disconnected) => break,
+            }
+            if Instant::now() >= next_flush {
+                self.flush_all();
+                next_flush = Instant::now() + self.interval;
+            }
+        }
+        self.finish_all();
+    }
+
+    fn finish_all(&mut self) {
+        let keys: Vec<u64> = self.files.keys().copied().collect();
+        for key in keys {
+            self.handle(key, Command::Close);
+        }
+    }
+
+    fn failed(&self, what: &str, path: &Path, e: &std::io::Error) {
+        self.metrics.errors.inc();
+        tracing::warn!(path = %path.display(), error = %e, "recording: {what}");
+    }
+
+    fn handle(&mut self, key: u64, command: Command) {
+        match command {
+            Command::Open(header, shared) => {
+                let stamp = header.opened_unix_ms;
+                let base = self.dir.join(format!("{}-{stamp}", header.session_id));
+                match OpenFile::create(base.clone(), *header) {
+                    Ok(mut file) => {
+                        file.shared = Some(shared);
+                        self.files.insert(key, file);
+                    }
+                    Err(e) => self.failed("creating the file", &part_path(&base, 0), &e),
+                }
+            }
+            Command::Close => {
+                if let Some(file) = self.files.remove(&key) {
+                    let path = file.path.clone();
+                    if let Err(e) = file.finish() {
+                        self.failed("finishing the file", &path, &e);
+                    }
+                }
+            }
+            command => {
+                let Some(file) = self.files.get_mut(&key) else {
+                    return;
+                };
+                if let Err(e) = file.record(command) {
+                    let path = file.path.clone();
+                    self.failed("writing", &path, &e);
+                }
+            }
+        }
+    }
+
+    /// Hands every file's data to the system, then rotates, closes and caps.
+    fn flush_all(&mut self) {
+        let mut ended = Vec::new();
+        let mut full = Vec::new();
+        for (&key, file) in self.files.iter_mut() {
+            let flushed = file
+                .note_drops()
+                .and_then(|()| file.mcap.flush().map_err(mcap_error));
+            if let Err(e) = flushed {
+                self.metrics.errors.inc();
+                tracing::warn!(path = %file.path.display(), error = %e, "recording: flushing");
+            }
+            if file
+                .shared
+                .as_ref()
+                .is_some_and(|s| s.closed.load(Ordering::Acquire))
+            {
+                ended.push(key);
+            } else if file
+                .file
+                .metadata()
+                .is_ok_and(|m| m.len() > self.max_file_bytes)
+            {
+                full.push(key);
+            }
+        }
+        for key in ended {
+            self.handle(key, Command::Close);
+        }
+        for key in full {
+            self.rotate(key);
+        }
+        self.cap();
+    }
+
+    /// Ends the file of `key` and begins its next part.
+    fn rotate(&mut self, key: u64) {
+        let Some(file) = self.files.remove(&key) else {
+            return;
+        };
+        let (base, shared, noted) = (file.base.clone(), file.shared.clone(), file.noted);
+        let mut header = file.header.clone();
+        header.part += 1;
+        let path = file.path.clone();
+        if let Err(e) = file.finish() {
+            self.failed("finishing a part", &path, &e);
+        }
+        match OpenFile::create(base.clone(), header.clone()) {
+            Ok(mut next) => {
+                next.shared = shared;
+                next.noted = noted;
+                self.files.insert(key, next);
+            }
+            Err(e) => self.failed("creating the next part", &part_path(&base, header.part), &e),
+        }
+    }
+
+    /// Removes the oldest finished recordings while the directory is over its cap.
+    fn cap(&mut self) {
+        if self.max_dir_bytes == 0 {
+            return;
+        }
+        let open: Vec<&Path> = self.files.values().map(|f| f.path.as_path()).collect();
+        let Ok(entries) = std::fs::read_dir(&self.dir) else {
+            return;
+        };
+        let mut files: Vec<(SystemTime, u64, PathBuf)> = entries
+            .filter_map(Result::ok)
+            .filter(|e| e.path().extension().is_some_and(|x| x == "mcap"))
+            .filter_map(|e| {
+                let m = e.metadata().ok()?;
+                Some((m.modified().ok()?, m.len(), e.path()))
+            })
+            .collect();
+        let mut total: u64 = files.iter().map(|f| f.1).sum();
+        files.sort();
+        for (_, len, path) in files {
+            if total <= self.max_dir_bytes {
+                break;
+            }
+            if open.contains(&path.as_path()) {
+                continue;
+            }
+            match std::fs::remove_file(&path) {
+                Ok(()) => {
+                    total -= len;
+                    self.metrics.removed.inc();
+                    tracing::info!(path = %path.display(), "recording removed: the directory is over its cap");
+                }
+                Err(e) => {
+                    self.metrics.errors.inc();
+                    tracing::warn!(path = %path.display(), error = %e, "recording: removing");
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::{FORMAT, Recording};
+    use super::*;
+    use crate::intersection::{Approach, Control, Route};
+    use crate::pipeline::{PlannerKind, SessionDefaults};
+    use crate::sensors::LidarBatch;
+    use crate::service::api::{IntersectionContext, SessionSettings};
+
+    fn scratch(name: &str) -> PathBuf {
+        let dir =
+            std::env::temp_dir().join(format!("rowguard-writer-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        dir
+    }
+
+    fn header(id: &str, opened_unix_ms: u64) -> SessionHeader {
+        SessionHeader {
+            format: FORMAT.into(),
+            part: 0,
+            session_id: id.into(),
+            client: "test".into(),
+            planner: PlannerKind::Fsm,
+            settings: SessionSettings::default(),
+            context: IntersectionContext {
+                control: Control::AllWayStop,
+                ego_approach: Approach::South,
+                ego_route: Route::Straight,
+                ego_vehicle: Default::default(),
+                junction: Default::default(),
+            },
+            defaults: SessionDefaults::default(),
+            rowguard_version: "test".into(),
+            opened_unix_ms,
+        }
+    }
+
+    /// A frame carrying `bytes` of incompressible lidar data.
+    fn heavy_frame(t: f64, bytes: usize) -> Frame {
+        let mut x: u64 = 0x9E37_79B9_7F4A_7C15 ^ t.to_bits();
+        let data = (0..bytes)
+            .map(|_| {
+                x ^= x << 13;
+                x ^= x >> 7;
+                x ^= x << 17;
+                x as u8
+            })
+            .collect();
+        Frame {
+            timestamp_s: t,
+            lidar: vec![LidarBatch {
+                sensor_id: "top".into(),
+                fields: Vec::new(),
+                point_step: 12,
+                point_count: (bytes / 12) as u32,
+                data,
+            }],
+            ..Frame::default()
+        }
+    }
+
+    fn config(dir: &Path) -> RecordingConfig {
+        RecordingConfig {
+            dir: Some(dir.to_path_buf()),
+            flush_interval_s: 0.02,
+            ..RecordingConfig::default()
+        }
+    }
+
+    fn mcap_files(dir: &Path) -> Vec<PathBuf> {
+        let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+            .unwrap()
+            .filter_map(Result::ok)
+            .map(|e| e.path())
+            .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+            .collect();
+        files.sort();
+        files
+    }
+
+    #[test]
+    fn a_file_past_its_size_continues_in_a_next_part_that_reads_as_one_recording() {
+        let dir = scratch("rotate");
+        let recorder = Recorder::start(
+            &RecordingConfig {
+                max_file_mib: 1,
+                ..config(&dir)
+            },
+            RecorderMetrics::default(),
+        )
+        .unwrap();
+        let session = recorder.open(header("rotate", 1));
+        for k in 0..4 {
+            session.frame(k, heavy_frame(k as f64, 700_000));
+            // Each flush sees the file's size; one frame per flush.
+            std::thread::sleep(Duration::from_millis(60));
+        }
+        drop(session);
+        recorder.finish(Duration::from_secs(5));
+        let files = mcap_files(&dir);
+        assert!(files.len() >= 2, "{files:?}");
+        let recording = Recording::read(&dir.join("rotate-1.mcap")).unwrap();
+        assert_eq!(recording.parts.len(), files.len());
+        assert!(recording.truncated.is_empty());
+        assert_eq!(recording.frames.len(), 4);
+        assert_eq!(
+            recording.frames[&3].lidar[0].data,
+            heavy_frame(3.0, 700_000).lidar[0].data
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn past_the_directory_cap_the_oldest_finished_files_go_first() {
+        let dir = scratch("cap");
+        let metrics = RecorderMetrics::default();
+        let recorder = Recorder::start(
+            &RecordingConfig {
+                max_dir_mib: 2,
+                ..config(&dir)
+            },
+            metrics.clone(),
+        )
+        .unwrap();
+        for (k, id) in ["a", "b", "c", "d"].into_iter().enumerate() {
+            let session = recorder.open(header(id, k as u64));
+            session.frame(0, heavy_frame(0.0, 800_000));
+            drop(session);
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        recorder.finish(Duration::from_secs(5));
+        let names: Vec<String> = mcap_files(&dir)
+            .iter()
+            .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+            .collect();
+        assert!(metrics.removed.get() >= 1, "{names:?}");
+        assert!(
+            !names.contains(&"a-0.mcap".to_string()),
+            "the oldest went: {names:?}"
+        );
+        assert!(
+            names.contains(&"d-3.mcap".to_string()),
+            "the newest stays: {names:?}"
+        );
+        let total: u64 = mcap_files(&dir)
+            .iter()
+            .map(|p| std::fs::metadata(p).unwrap().len())
+            .sum();
+        // The last file is finished after the last check: at most one over the cap.
+        assert!(total <= 3 << 20, "{total} bytes");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn records_the_queue_cannot_hold_are_counted_and_the_file_says_incomplete() {
+        let dir = scratch("drops");
+        let metrics = RecorderMetrics::default();
+        let recorder = Recorder::start(
+            &RecordingConfig {
+                queue: 1,
+                ..config(&dir)
+            },
+            metrics.clone(),
+        )
+        .unwrap();
+        let session = recorder.open(header("drops", 7));
+        // The writer is busy with this while the events come.
+        session.frame(0, heavy_frame(0.0, 2_000_000));
+        for k in 0..2_000 {
+            session.event(Event::Skipped { count: k });
+        }
+        let dropped = session.dropped();
+        assert!(dropped > 0);
+        assert_eq!(metrics.dropped.get(), dropped);
+        drop(session);
+        recorder.finish(Duration::from_secs(5));
+        let path = dir.join("drops-7.mcap");
+        let recording = Recording::read(&path).unwrap();
+        assert_eq!(recording.dropped, dropped);
+        assert!(
+            recording
+                .events
+                .contains(&Event::Dropped { count: dropped })
+        );
+        let buf = std::fs::read(&path).unwrap();
+        let summary = mcap::Summary::read(&buf).unwrap().unwrap();
+        let meta = mcap::read::metadata(&buf, &summary.metadata_indexes[0]).unwrap();
+        assert_eq!(meta.metadata["complete"], "false");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
