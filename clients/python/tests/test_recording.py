@@ -7,6 +7,7 @@ import pathlib
 import time
 from typing import Any
 
+from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
@@ -24,8 +25,11 @@ def finished(directory: pathlib.Path) -> pathlib.Path:
         files = list(directory.glob("*.mcap"))
         if files:
             with open(files[0], "rb") as f:
-                if make_reader(f).get_summary() is not None:
-                    return files[0]
+                try:
+                    if make_reader(f).get_summary() is not None:
+                        return files[0]
+                except McapError:
+                    pass  # still being written: no footer yet
         assert time.monotonic() < until, "the recording was not finished"
         time.sleep(0.05)
 
