@@ -349,8 +349,7 @@ impl FrameJob {
                     .belief
                     .clone(),
             };
-            r.frame(self.index, self.frame);
-            r.step(step);
+            r.frame(self.index, self.frame, step);
         }
     }
 }

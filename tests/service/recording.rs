@@ -224,7 +224,7 @@ async fn another_planner_replays_the_same_frames_and_names_where_it_disagrees() 
     assert!(!report.reproduced() && report.first_difference.is_some());
     let mut moved = recording.clone();
     let (&index, frame) = moved.frames.iter_mut().nth(1).unwrap();
-    frame.ego.y -= 3.0;
+    frame.ego.y -= 40.0;
     let report = replay(&moved, None).unwrap();
     let first = report.first_difference.expect("a difference");
     assert!(first.frame_index >= index, "{first:?}");

@@ -62,6 +62,22 @@ pub struct RecordingConfig {
     pub queue: usize,
     /// Seconds between flushes: a crash loses at most this much of a recording.
     pub flush_interval_s: f64,
+    /// How chunks are compressed.
+    pub compression: ChunkCompression,
+}
+
+/// How a recording's chunks are compressed.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ChunkCompression {
+    /// LZ4: a few times faster than zstd at a somewhat larger file (the default: the writer
+    /// shares the cores with the planners).
+    #[default]
+    Lz4,
+    /// Zstandard: smaller files for more CPU.
+    Zstd,
+    /// None.
+    None,
 }
 
 impl Default for RecordingConfig {
@@ -72,6 +88,7 @@ impl Default for RecordingConfig {
             max_dir_mib: 1024,
             queue: 4096,
             flush_interval_s: 1.0,
+            compression: ChunkCompression::default(),
         }
     }
 }

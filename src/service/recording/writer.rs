@@ -9,8 +9,8 @@
 //! `max_dir_mib`.
 
 use super::{
-    DECISION_TOPIC, EVENT_TOPIC, Event, FRAME_TOPIC, RecordingConfig, SESSION_TOPIC, STEP_TOPIC,
-    SessionHeader, StepRecord,
+    ChunkCompression, DECISION_TOPIC, EVENT_TOPIC, Event, FRAME_TOPIC, RecordingConfig,
+    SESSION_TOPIC, STEP_TOPIC, SessionHeader, StepRecord,
 };
 use crate::sensors::Frame;
 use crate::service::api::DecisionOut;
@@ -23,8 +23,11 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError};
+use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, TrySendError};
 use std::time::{Duration, Instant, SystemTime};
+
+/// How often the writer takes what the queue holds.
+const BATCH: Duration = Duration::from_millis(20);
 
 /// What the sessions hand the writer.
 enum Command {
@@ -32,9 +35,9 @@ enum Command {
     Frame {
         index: u64,
         frame: Box<Frame>,
+        step: Box<StepRecord>,
     },
     Decision(Box<DecisionOut>),
-    Step(Box<StepRecord>),
     Event(Event),
     Close,
     /// Finish every file and stop; answered when done.
@@ -82,7 +85,9 @@ impl Recorder {
             max_file_bytes: config.max_file_mib.saturating_mul(1 << 20),
             max_dir_bytes: config.max_dir_mib.saturating_mul(1 << 20),
             interval: Duration::from_secs_f64(config.flush_interval_s),
+            compression: config.compression,
             files: HashMap::new(),
+            finished_bytes: None,
             metrics: metrics.clone(),
         };
         std::thread::Builder::new()
@@ -149,22 +154,18 @@ impl SessionRecording {
         }
     }
 
-    /// Records frame `index` as it was decided.
-    pub fn frame(&self, index: u64, frame: Frame) {
+    /// Records frame `index` as it was decided, and what the session kept of it.
+    pub fn frame(&self, index: u64, frame: Frame, step: StepRecord) {
         self.send(Command::Frame {
             index,
             frame: Box::new(frame),
+            step: Box::new(step),
         });
     }
 
     /// Records an answer sent.
     pub fn decision(&self, decision: &DecisionOut) {
         self.send(Command::Decision(Box::new(decision.clone())));
-    }
-
-    /// Records what the session kept of a frame.
-    pub fn step(&self, step: StepRecord) {
-        self.send(Command::Step(Box::new(step)));
     }
 
     /// Records an event.
@@ -228,25 +229,51 @@ pub(super) fn part_path(base: &Path, part: u32) -> PathBuf {
     }
 }
 
+/// The schema the protobuf channels carry: the descriptor set of `proto/` without its
+/// source comments (9 KB instead of 32, written into every file twice).
+fn schema_data() -> &'static [u8] {
+    static SCHEMA: std::sync::OnceLock<Vec<u8>> = std::sync::OnceLock::new();
+    SCHEMA.get_or_init(|| {
+        use prost::Message;
+        match prost_types::FileDescriptorSet::decode(FILE_DESCRIPTOR_SET) {
+            Ok(mut set) => {
+                for file in &mut set.file {
+                    file.source_code_info = None;
+                }
+                set.encode_to_vec()
+            }
+            Err(_) => FILE_DESCRIPTOR_SET.to_vec(),
+        }
+    })
+}
+
 fn mcap_error(e: mcap::McapError) -> std::io::Error {
     std::io::Error::other(e.to_string())
 }
 
 impl OpenFile {
-    fn create(base: PathBuf, header: SessionHeader) -> std::io::Result<Self> {
+    fn create(
+        base: PathBuf,
+        header: SessionHeader,
+        compression: ChunkCompression,
+    ) -> std::io::Result<Self> {
         let path = part_path(&base, header.part);
         let file = File::options().write(true).create_new(true).open(&path)?;
         let second = file.try_clone()?;
         let options = mcap::WriteOptions::new()
             .profile("rowguard")
             .library(concat!("rowguard ", env!("CARGO_PKG_VERSION")))
-            .compression(Some(mcap::Compression::Zstd))
+            .compression(match compression {
+                ChunkCompression::Lz4 => Some(mcap::Compression::Lz4),
+                ChunkCompression::Zstd => Some(mcap::Compression::Zstd),
+                ChunkCompression::None => None,
+            })
             .chunk_size(None);
         let mut mcap = options.create(BufWriter::new(file)).map_err(mcap_error)?;
         let none = BTreeMap::new();
         let json = |mcap: &mut mcap::Writer<_>, topic| mcap.add_channel(0, topic, "json", &none);
         let proto = |mcap: &mut mcap::Writer<_>, name, topic| {
-            let schema = mcap.add_schema(name, "protobuf", FILE_DESCRIPTOR_SET)?;
+            let schema = mcap.add_schema(name, "protobuf", schema_data())?;
             mcap.add_channel(schema, topic, "protobuf", &none)
         };
         let session = json(&mut mcap, SESSION_TOPIC).map_err(mcap_error)?;
@@ -320,20 +347,34 @@ impl OpenFile {
             }
         };
         match command {
-            Command::Frame { index, frame } => {
-                let data = frame_to(&frame).encode_to_vec();
+            Command::Frame {
+                index,
+                mut frame,
+                step,
+            } => {
+                // The lidar bytes move into the message instead of being copied.
+                let points: Vec<Vec<u8>> = frame
+                    .lidar
+                    .iter_mut()
+                    .map(|b| std::mem::take(&mut b.data))
+                    .collect();
+                let mut message = frame_to(&frame);
+                for (batch, data) in message.lidar.iter_mut().zip(points) {
+                    batch.data = data;
+                }
+                let data = message.encode_to_vec();
                 self.write(
                     self.channels.frame,
                     Some(index),
                     ns(frame.timestamp_s),
                     &data,
-                )
+                )?;
+                self.json(self.channels.step, ns(step.timestamp_s), &step)
             }
             Command::Decision(d) => {
                 let data = decision_to(&d).encode_to_vec();
                 self.write(self.channels.decision, Some(d.frame_index), 0, &data)
             }
-            Command::Step(s) => self.json(self.channels.step, ns(s.timestamp_s), &s),
             Command::Event(e) => self.json(self.channels.event, 0, &e),
             Command::Open(..) | Command::Close | Command::Finish(_) => Ok(()),
         }
@@ -352,8 +393,9 @@ impl OpenFile {
         Ok(())
     }
 
-    /// Ends the file: the summary, and metadata saying whether the recording is whole.
-    fn finish(mut self) -> std::io::Result<()> {
+    /// Ends the file: the summary, and metadata saying whether the recording is whole;
+    /// returns its length.
+    fn finish(mut self) -> std::io::Result<u64> {
         self.note_drops()?;
         let metadata = mcap::records::Metadata {
             name: "rowguard.recording".into(),
@@ -364,7 +406,8 @@ impl OpenFile {
         };
         self.mcap.write_metadata(&metadata).map_err(mcap_error)?;
         self.mcap.finish().map_err(mcap_error)?;
-        Ok(())
+        std::io::Write::flush(&mut self.mcap.into_inner())?;
+        Ok(self.file.metadata()?.len())
     }
 }
 
@@ -374,31 +417,42 @@ struct Writer {
     max_file_bytes: u64,
     max_dir_bytes: u64,
     interval: Duration,
+    compression: ChunkCompression,
     files: HashMap<u64, OpenFile>,
+    /// The bytes of the directory's finished files as far as the writer knows (counted
+    /// when it finishes one; `None` until the directory is first listed), so that it is
+    /// listed only when that may pass the cap.
+    finished_bytes: Option<u64>,
     metrics: RecorderMetrics,
 }
 
 impl Writer {
+    /// Takes what the queue holds every [`BATCH`], never waiting on it: a session's send
+    /// then wakes no thread (a wake per record cost more than the writing, measured).
     fn run(mut self, rx: Receiver<(u64, Command)>) {
         let mut next_flush = Instant::now() + self.interval;
         loop {
-            let wait = next_flush.saturating_duration_since(Instant::now());
-            match rx.recv_timeout(wait) {
-                Ok((_, Command::Finish(done))) => {
-                    self.finish_all();
-                    let _ = done.send(());
-                    return;
+            loop {
+                match rx.try_recv() {
+                    Ok((_, Command::Finish(done))) => {
+                        self.finish_all();
+                        let _ = done.send(());
+                        return;
+                    }
+                    Ok((key, command)) => self.handle(key, command),
+                    Err(TryRecvError::Empty) => break,
+                    Err(TryRecvError::Disconnected) => {
+                        self.finish_all();
+                        return;
+                    }
                 }
-                Ok((key, command)) => self.handle(key, command),
-                Err(RecvTimeoutError::Timeout) => {}
-                Err(RecvTimeoutError::Disconnected) => break,
             }
             if Instant::now() >= next_flush {
                 self.flush_all();
                 next_flush = Instant::now() + self.interval;
             }
+            std::thread::sleep(BATCH.min(self.interval));
         }
-        self.finish_all();
     }
 
     fn finish_all(&mut self) {
@@ -418,7 +472,7 @@ impl Writer {
             Command::Open(header, shared) => {
                 let stamp = header.opened_unix_ms;
                 let base = self.dir.join(format!("{}-{stamp}", header.session_id));
-                match OpenFile::create(base.clone(), *header) {
+                match OpenFile::create(base.clone(), *header, self.compression) {
                     Ok(mut file) => {
                         file.shared = Some(shared);
                         self.files.insert(key, file);
@@ -429,8 +483,9 @@ impl Writer {
             Command::Close => {
                 if let Some(file) = self.files.remove(&key) {
                     let path = file.path.clone();
-                    if let Err(e) = file.finish() {
-                        self.failed("finishing the file", &path, &e);
+                    match file.finish() {
+                        Ok(len) => self.finished(len),
+                        Err(e) => self.failed("finishing the file", &path, &e),
                     }
                 }
             }
@@ -490,10 +545,11 @@ impl Writer {
         let mut header = file.header.clone();
         header.part += 1;
         let path = file.path.clone();
-        if let Err(e) = file.finish() {
-            self.failed("finishing a part", &path, &e);
+        match file.finish() {
+            Ok(len) => self.finished(len),
+            Err(e) => self.failed("finishing a part", &path, &e),
         }
-        match OpenFile::create(base.clone(), header.clone()) {
+        match OpenFile::create(base.clone(), header.clone(), self.compression) {
             Ok(mut next) => {
                 next.shared = shared;
                 next.noted = noted;
@@ -503,9 +559,16 @@ impl Writer {
         }
     }
 
+    /// Counts a file of `len` bytes finished.
+    fn finished(&mut self, len: u64) {
+        if let Some(bytes) = &mut self.finished_bytes {
+            *bytes += len;
+        }
+    }
+
     /// Removes the oldest finished recordings while the directory is over its cap.
     fn cap(&mut self) {
-        if self.max_dir_bytes == 0 {
+        if self.max_dir_bytes == 0 || self.finished_bytes.is_some_and(|b| b <= self.max_dir_bytes) {
             return;
         }
         let open: Vec<&Path> = self.files.values().map(|f| f.path.as_path()).collect();
@@ -522,6 +585,8 @@ impl Writer {
             .collect();
         let mut total: u64 = files.iter().map(|f| f.1).sum();
         files.sort();
+        // Open files count too (at their length now): the next listing comes a little early.
+        self.finished_bytes = Some(total);
         for (_, len, path) in files {
             if total <= self.max_dir_bytes {
                 break;
@@ -532,6 +597,7 @@ impl Writer {
             match std::fs::remove_file(&path) {
                 Ok(()) => {
                     total -= len;
+                    self.finished_bytes = Some(total);
                     self.metrics.removed.inc();
                     tracing::info!(path = %path.display(), "recording removed: the directory is over its cap");
                 }
@@ -605,6 +671,17 @@ mod tests {
         }
     }
 
+    fn step(frame_index: u64) -> StepRecord {
+        StepRecord {
+            frame_index,
+            timestamp_s: frame_index as f64,
+            committed_fallback: false,
+            fallback: crate::pomdp::right_of_way::RowAction::Stop,
+            search_cut: false,
+            belief: None,
+        }
+    }
+
     fn config(dir: &Path) -> RecordingConfig {
         RecordingConfig {
             dir: Some(dir.to_path_buf()),
@@ -637,7 +714,7 @@ mod tests {
         .unwrap();
         let session = recorder.open(header("rotate", 1));
         for k in 0..4 {
-            session.frame(k, heavy_frame(k as f64, 700_000));
+            session.frame(k, heavy_frame(k as f64, 700_000), step(k));
             // Each flush sees the file's size; one frame per flush.
             std::thread::sleep(Duration::from_millis(60));
         }
@@ -670,7 +747,7 @@ mod tests {
         .unwrap();
         for (k, id) in ["a", "b", "c", "d"].into_iter().enumerate() {
             let session = recorder.open(header(id, k as u64));
-            session.frame(0, heavy_frame(0.0, 800_000));
+            session.frame(0, heavy_frame(0.0, 800_000), step(0));
             drop(session);
             std::thread::sleep(Duration::from_millis(100));
         }
@@ -711,7 +788,7 @@ mod tests {
         .unwrap();
         let session = recorder.open(header("drops", 7));
         // The writer is busy with this while the events come.
-        session.frame(0, heavy_frame(0.0, 2_000_000));
+        session.frame(0, heavy_frame(0.0, 2_000_000), step(0));
         for k in 0..2_000 {
             session.event(Event::Skipped { count: k });
         }
