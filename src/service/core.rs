@@ -638,9 +638,7 @@ impl DecisionService {
             Err(e) => return self.fail(e),
         };
         if settings.record && self.recorder.is_none() {
-            return self.fail(ServiceError::InvalidArgument(
-                "settings.record: this server records nothing (start it with --record-dir)".into(),
-            ));
+            return self.fail(ServiceError::InvalidArgument(RECORD_OFF.into()));
         }
         let c = request.context;
         if let Err(e) = c.ego_vehicle.validate("context.ego_vehicle") {
@@ -651,39 +649,11 @@ impl DecisionService {
             Err(e) => return self.fail(ServiceError::InvalidArgument(e)),
         };
         let map_frame = layout.map_frame().copied();
-        let builtin = self.conflicts.clone();
         let defaults = settings::session_defaults(&settings, &self.defaults, &self.config);
         let recorded_defaults = settings.record.then(|| defaults.clone());
-        let cache = self.cache.clone();
-        let context = c.clone();
-        let (kind, seed) = (request.planner, settings.seed);
-        let (tx, rx) = oneshot::channel();
-        // Building a session can take a second (QMDP solves a new context): builds queue
-        // apart from the client's frames and never hold every thread, so that its open
-        // sessions keep meeting their deadlines meanwhile.
-        let builds: Arc<str> = format!("{}/session-builds", caller.client).into();
-        let share = self.pool.threads().saturating_sub(1).max(1);
-        self.pool.submit_within(&builds, share, move || {
-            // The built-in junction's paths are shared; another junction's are built here,
-            // on the pool (a few milliseconds).
-            let built = session_pipeline(
-                kind,
-                &context,
-                &layout,
-                &defaults,
-                seed,
-                &cache,
-                Some(builtin),
-            );
-            let _ = tx.send(built);
-        });
-        let pipeline = match rx.await {
-            Ok(Ok(p)) => p,
-            Ok(Err(e)) => {
-                return self.fail(ServiceError::InvalidArgument(format!("settings: {e}")));
-            }
-            Err(_) => return self.fail(ServiceError::Internal("the build job was lost".into())),
-        };
+        let built =
+            self.build_pipeline(caller, request.planner, &c, layout, defaults, settings.seed);
+        let pipeline = built.await?;
         let id = request
             .session_id
             .unwrap_or_else(|| format!("{:032x}", rand::rng().random::<u128>()));
@@ -729,25 +699,70 @@ impl DecisionService {
             sessions.insert(id.clone(), session.clone());
             self.metrics.sessions.set(sessions.len() as i64);
         }
-        if let (Some(recorder), Some(defaults)) = (&self.recorder, recorded_defaults) {
-            let header = SessionHeader {
-                format: FORMAT.to_string(),
-                part: 0,
-                session_id: id.clone(),
-                client: caller.client.to_string(),
-                planner: request.planner,
-                settings,
-                context: session.context.clone(),
-                defaults,
-                rowguard_version: env!("CARGO_PKG_VERSION").to_string(),
-                opened_unix_ms: std::time::SystemTime::now()
-                    .duration_since(std::time::UNIX_EPOCH)
-                    .map_or(0, |d| d.as_millis() as u64),
-            };
-            let _ = session.recording.set(Arc::new(recorder.open(header)));
+        if let Some(defaults) = recorded_defaults {
+            self.start_recording(&session, defaults);
         }
         self.metrics.sessions_created.inc();
         Ok(self.describe(&session))
+    }
+
+    /// Builds a session's pipeline on the planning pool. Building can take a second (QMDP
+    /// solves a new context): builds queue apart from the client's frames and never hold
+    /// every thread, so that its open sessions keep meeting their deadlines meanwhile.
+    async fn build_pipeline(
+        &self,
+        caller: &Caller,
+        kind: PlannerKind,
+        c: &super::api::IntersectionContext,
+        layout: Layout,
+        defaults: SessionDefaults,
+        seed: u64,
+    ) -> Result<SessionPipeline, ServiceError> {
+        let (builtin, cache, context) = (self.conflicts.clone(), self.cache.clone(), c.clone());
+        let (tx, rx) = oneshot::channel();
+        let builds: Arc<str> = format!("{}/session-builds", caller.client).into();
+        let share = self.pool.threads().saturating_sub(1).max(1);
+        self.pool.submit_within(&builds, share, move || {
+            // The built-in junction's paths are shared; another junction's are built here,
+            // on the pool (a few milliseconds).
+            let built = session_pipeline(
+                kind,
+                &context,
+                &layout,
+                &defaults,
+                seed,
+                &cache,
+                Some(builtin),
+            );
+            let _ = tx.send(built);
+        });
+        match rx.await {
+            Ok(Ok(p)) => Ok(p),
+            Ok(Err(e)) => self.fail(ServiceError::InvalidArgument(format!("settings: {e}"))),
+            Err(_) => self.fail(ServiceError::Internal("the build job was lost".into())),
+        }
+    }
+
+    /// Begins the recording of `session`, opened with `defaults`.
+    fn start_recording(&self, session: &Session, defaults: SessionDefaults) {
+        let Some(recorder) = &self.recorder else {
+            return;
+        };
+        let header = SessionHeader {
+            format: FORMAT.to_string(),
+            part: 0,
+            session_id: session.id.clone(),
+            client: session.owner.client.to_string(),
+            planner: session.planner,
+            settings: session.settings,
+            context: session.context.clone(),
+            defaults,
+            rowguard_version: env!("CARGO_PKG_VERSION").to_string(),
+            opened_unix_ms: std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_millis() as u64),
+        };
+        let _ = session.recording.set(Arc::new(recorder.open(header)));
     }
 
     /// The session as its last published snapshot shows it: never waits for a search.
@@ -914,6 +929,48 @@ impl DecisionService {
         self.metrics.frames_skipped.inc_by(n);
     }
 
+    /// With the session's turn: counts the `skipped` frames a stream dropped before this
+    /// one (ticket `ticket`, at `timestamp_s`), and refuses this one if a newer frame
+    /// waits behind it under backlog `latest` (it wins; this one is never decided).
+    fn counted_skips(
+        &self,
+        session: &Session,
+        skipped: u64,
+        ticket: u64,
+        timestamp_s: f64,
+    ) -> Result<(), ServiceError> {
+        self.skip(session, skipped);
+        if skipped > 0 {
+            session.note(Event::Skipped { count: skipped });
+        }
+        if session.settings.backlog == Backlog::Latest
+            && session.arrivals.load(Ordering::Acquire) > ticket
+        {
+            self.skip(session, 1);
+            session.note(Event::Superseded { timestamp_s });
+            return self.fail(ServiceError::Superseded(format!(
+                "frame.timestamp_s: {timestamp_s} was superseded by a newer frame of the session \
+                 while it waited (backlog latest); the newest is decided"
+            )));
+        }
+        Ok(())
+    }
+
+    /// The answer to a retry of the session's last frame: what that frame got.
+    fn retried(
+        &self,
+        session: &Session,
+        answer: Result<DecisionOut, ServiceError>,
+        timestamp_s: f64,
+    ) -> Result<DecisionOut, ServiceError> {
+        self.metrics.frames_retried.inc();
+        session.note(Event::Retried { timestamp_s });
+        if let (Some(r), Ok(d)) = (session.recording.get(), answer.as_ref()) {
+            r.decision(d);
+        }
+        answer.or_else(|e| self.fail(e))
+    }
+
     /// Refuses `caller` a new session while its recent frames take more than
     /// `core.admit_below` of their deadline (docs/API.md "At capacity").
     fn admit_by_load(&self, caller: &Caller) -> Result<(), ServiceError> {
@@ -1007,36 +1064,11 @@ impl DecisionService {
         session.touch();
         let ticket = session.arrivals.fetch_add(1, Ordering::AcqRel) + 1;
         let turn = session.turn.clone().lock_owned().await;
-        // The frames a stream dropped unread before this one count as the session's.
-        self.skip(&session, skipped);
-        if skipped > 0 {
-            session.note(Event::Skipped { count: skipped });
-        }
-        if session.settings.backlog == Backlog::Latest
-            && session.arrivals.load(Ordering::Acquire) > ticket
-        {
-            // A newer frame waits behind this one: it wins, this one is never decided.
-            self.skip(&session, 1);
-            session.note(Event::Superseded {
-                timestamp_s: frame.timestamp_s,
-            });
-            return self.fail(ServiceError::Superseded(format!(
-                "frame.timestamp_s: {} was superseded by a newer frame of the session while it \
-                 waited (backlog latest); the newest is decided",
-                frame.timestamp_s
-            )));
-        }
+        self.counted_skips(&session, skipped, ticket, frame.timestamp_s)?;
         let (index, fallback) = match session.admit(&frame) {
             Ok(Admission::New { index, fallback }) => (index, fallback),
             Ok(Admission::Retry(answer)) => {
-                self.metrics.frames_retried.inc();
-                session.note(Event::Retried {
-                    timestamp_s: frame.timestamp_s,
-                });
-                if let (Some(r), Ok(d)) = (session.recording.get(), answer.as_ref()) {
-                    r.decision(d);
-                }
-                return (*answer).or_else(|e| self.fail(e));
+                return self.retried(&session, *answer, frame.timestamp_s);
             }
             Err(e) => {
                 session.note(refused(frame.timestamp_s, &e));
@@ -1174,6 +1206,10 @@ impl DecisionService {
         d
     }
 }
+
+/// Why a session asking to be recorded is refused on a server without a directory.
+const RECORD_OFF: &str =
+    "settings.record: this server records nothing (start it with --record-dir)";
 
 /// The event that records a frame refused with `e`.
 fn refused(timestamp_s: f64, e: &ServiceError) -> Event {

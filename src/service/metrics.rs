@@ -197,6 +197,27 @@ impl prometheus_client::collector::Collector for ProcessMetrics {
     }
 }
 
+/// The recorder's counters, registered in `registry`.
+fn recorder_metrics(registry: &mut Registry) -> RecorderMetrics {
+    let recorder = RecorderMetrics::default();
+    registry.register(
+        "recording_dropped",
+        "Records of recorded sessions dropped because the recorder's queue was full",
+        recorder.dropped.clone(),
+    );
+    registry.register(
+        "recording_errors",
+        "Recording files that could not be created, written or removed",
+        recorder.errors.clone(),
+    );
+    registry.register(
+        "recording_files_removed",
+        "Finished recordings removed because the directory was over its cap",
+        recorder.removed.clone(),
+    );
+    recorder
+}
+
 impl Default for ServiceMetrics {
     fn default() -> Self {
         let mut root = Registry::default();
@@ -295,22 +316,7 @@ impl Default for ServiceMetrics {
             deadline_misses.clone(),
         );
         registry.register("errors", "Requests rejected, by code", errors.clone());
-        let recorder = RecorderMetrics::default();
-        registry.register(
-            "recording_dropped",
-            "Records of recorded sessions dropped because the recorder's queue was full",
-            recorder.dropped.clone(),
-        );
-        registry.register(
-            "recording_errors",
-            "Recording files that could not be created, written or removed",
-            recorder.errors.clone(),
-        );
-        registry.register(
-            "recording_files_removed",
-            "Finished recordings removed because the directory was over its cap",
-            recorder.removed.clone(),
-        );
+        let recorder = recorder_metrics(registry);
         let metrics = ServiceMetrics {
             recorder,
             registry: root,
