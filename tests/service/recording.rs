@@ -78,13 +78,7 @@ async fn over_rest(
 ) -> (String, usize) {
     let base = common::rest(server);
     let http = reqwest::Client::new();
-    let info: serde_json::Value = common::post_json(
-        &http,
-        format!("{base}/v1/sessions"),
-        &request(scenario, planner),
-    )
-    .await;
-    let id = info["session_id"].as_str().unwrap().to_string();
+    let id = common::open_rest_as(&http, &base, None, &request(scenario, planner)).await;
     let mut world = ClosedLoop::new(scenario, config);
     let mut sent = 0;
     while world.next_decision() {
@@ -105,6 +99,15 @@ async fn over_rest(
         .unwrap();
     assert!(closed.status().is_success());
     (id, sent)
+}
+
+/// A server recording to a fresh directory `name`, flushing every 50 ms.
+async fn recording_server(name: &str) -> (RunningServer, PathBuf) {
+    let dir = scratch_dir(name);
+    let mut core = CoreConfig::default();
+    core.recording.dir = Some(dir.clone());
+    core.recording.flush_interval_s = 0.05;
+    (common::start(core).await, dir)
 }
 
 /// The finished recording of session `id` in `dir`, waiting for the writer to end it.
@@ -135,11 +138,7 @@ pub fn finished_recording(dir: &Path, id: &str) -> Recording {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn recorded_sessions_replay_bit_for_bit_over_both_transports() {
-    let dir = scratch_dir("recording");
-    let mut core = CoreConfig::default();
-    core.recording.dir = Some(dir.clone());
-    core.recording.flush_interval_s = 0.05;
-    let server = common::start(core).await;
+    let (server, dir) = recording_server("recording").await;
     let all = scenarios::suite(&GeneratorConfig::default(), SuiteSeed::Paper60, 60);
     let objects = SuiteConfig {
         perception_path: PerceptionPath::Objects,
@@ -196,11 +195,7 @@ async fn recorded_sessions_replay_bit_for_bit_over_both_transports() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn another_planner_replays_the_same_frames_and_names_where_it_disagrees() {
-    let dir = scratch_dir("recording-other");
-    let mut core = CoreConfig::default();
-    core.recording.dir = Some(dir.clone());
-    core.recording.flush_interval_s = 0.05;
-    let server = common::start(core).await;
+    let (server, dir) = recording_server("recording-other").await;
     let all = scenarios::suite(&GeneratorConfig::default(), SuiteSeed::Paper60, 60);
     let config = SuiteConfig {
         perception_path: PerceptionPath::Objects,
@@ -281,13 +276,8 @@ async fn a_killed_server_leaves_every_flushed_chunk_readable_and_replayable() {
         ..SuiteConfig::default()
     };
     let scenario = &all[40];
-    let info: serde_json::Value = common::post_json(
-        &http,
-        format!("{base}/v1/sessions"),
-        &request(scenario, PlannerKind::Despot),
-    )
-    .await;
-    let id = info["session_id"].as_str().unwrap().to_string();
+    let id =
+        common::open_rest_as(&http, &base, None, &request(scenario, PlannerKind::Despot)).await;
     let mut world = ClosedLoop::new(scenario, &config);
     let mut answered = Vec::new();
     while world.next_decision() {

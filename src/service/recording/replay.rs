@@ -198,7 +198,7 @@ pub fn replay(
                     .to_string()
             }),
         };
-        if report.first_difference.is_none() && (kind == header.planner || !identical) {
+        if report.first_difference.is_none() {
             report.first_difference = Some(disagreement.clone());
         }
         if !same_action {
