@@ -17,6 +17,7 @@
 use axum::Json;
 use axum::extract::Path;
 use axum::routing::{delete, post};
+use rowguard::pipeline::{DecisionRule, Explanation};
 use rowguard::service::grpc::decision_to;
 use rowguard::service::proto as pb;
 use rowguard::service::proto::decision_service_server::{DecisionService, DecisionServiceServer};
@@ -36,6 +37,7 @@ fn canned() -> DecisionOut {
         yield_: 0.61,
         proceed: 0.27,
         turn_across: 0.12,
+        track_id: Some(7),
     };
     DecisionOut {
         frame_index: 0,
@@ -50,13 +52,23 @@ fn canned() -> DecisionOut {
             })
             .collect(),
         intents: vec![intent(Approach::East), intent(Approach::North)],
-        reason: "FSM recommends YIELD with confidence 0.87".into(),
+        reason: "FSM recommends YIELD with confidence 0.87: vehicle 7 from the east arrived \
+                 first; time gap -0.8 s"
+            .into(),
         degraded: false,
         timings: StageTimings::default(),
         simulations: 1,
         safety_override: false,
         safety: None,
         frames_skipped: 0,
+        explanation: Some(Explanation {
+            rule: DecisionRule::EarlierArrival,
+            track_id: Some(7),
+            approach: Some(Approach::East),
+            time_gap_s: Some(-0.8),
+            probability: None,
+            text: "vehicle 7 from the east arrived first; time gap -0.8 s".into(),
+        }),
     }
 }
 

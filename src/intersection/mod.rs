@@ -23,5 +23,7 @@ pub use layout::{
 };
 pub use map::{IntersectionMap, Location};
 pub use paths::{CONFLICT_DISTANCE, ConflictPoint, ConflictTable, Path, STEP, conflict};
-pub use rules::{Claim, Control, OrderClock, TIE_WINDOW, WireName, tie_break, tie_break_on};
+pub use rules::{
+    Claim, Control, OrderClock, Precedence, TIE_WINDOW, WireName, tie_break, tie_break_on,
+};
 pub use zones::{ARRIVAL_ZONE, STOPPED_SPEED, zone_of};

@@ -227,59 +227,77 @@ impl Control {
     /// vehicle goes first; one expected beyond the clock's horizon takes no part; then the
     /// rule set decides (see the module's table).
     pub fn yields(self, me: &Claim, other: &Claim, clock: &OrderClock) -> bool {
+        self.precedence(me, other, clock).is_some()
+    }
+
+    /// Why `me` must let `other` go first ([`Control::yields`]), naming the rule that
+    /// decided it; `None` where `me` goes first or `other` takes no part.
+    pub fn precedence(self, me: &Claim, other: &Claim, clock: &OrderClock) -> Option<Precedence> {
         match (me.committed, other.committed) {
-            (true, false) => return false,
-            (false, true) => return true,
+            (true, false) => return None,
+            (false, true) => return Some(Precedence::Committed),
             _ => {}
         }
         if other.arrival > clock.now + clock.horizon {
-            return false;
+            return None;
         }
-        let by_arrival = || {
-            if other.arrival + clock.tie_window < me.arrival {
-                Ordering::Greater
-            } else if me.arrival + clock.tie_window < other.arrival {
-                Ordering::Less
-            } else {
-                tie_break_on(
-                    clock.traffic,
-                    me.approach,
-                    me.route,
-                    other.approach,
-                    other.route,
-                )
-            }
-        };
-        let order = match self {
-            Control::Uncontrolled | Control::AllWayStop => by_arrival(),
-            Control::RightBeforeLeft if clock.standoff => by_arrival(),
-            Control::RightBeforeLeft => tie_break_on(
+        let tie = || {
+            tie_rule(
                 clock.traffic,
                 me.approach,
                 me.route,
                 other.approach,
                 other.route,
-            ),
+            )
+        };
+        let by_arrival = || {
+            if other.arrival + clock.tie_window < me.arrival {
+                (Ordering::Greater, Precedence::EarlierArrival)
+            } else if me.arrival + clock.tie_window < other.arrival {
+                (Ordering::Less, Precedence::EarlierArrival)
+            } else {
+                tie()
+            }
+        };
+        let (order, rule) = match self {
+            Control::Uncontrolled | Control::AllWayStop => by_arrival(),
+            Control::RightBeforeLeft if clock.standoff => by_arrival(),
+            Control::RightBeforeLeft => tie(),
             Control::PriorityNorthSouth | Control::PriorityEastWest => {
                 match (
                     self.is_priority(me.approach),
                     self.is_priority(other.approach),
                 ) {
-                    (true, false) => Ordering::Less,
-                    (false, true) => Ordering::Greater,
-                    (true, true) => tie_break_on(
-                        clock.traffic,
-                        me.approach,
-                        me.route,
-                        other.approach,
-                        other.route,
-                    ),
+                    (true, false) => (Ordering::Less, Precedence::PriorityRoad),
+                    (false, true) => (Ordering::Greater, Precedence::PriorityRoad),
+                    (true, true) => tie(),
                     (false, false) => by_arrival(),
                 }
             }
         };
-        order == Ordering::Greater
+        (order == Ordering::Greater).then_some(rule)
     }
+}
+
+/// The rule by which one vehicle goes before another ([`Control::precedence`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum Precedence {
+    /// It is past its line or cannot stop before it: it goes, whatever the rules say.
+    Committed,
+    /// It arrived at its line (stopped, at a stop sign) before the other, by more than
+    /// the tie window.
+    EarlierArrival,
+    /// It comes from the priority hand: the right under right-hand traffic, the left
+    /// under left-hand traffic.
+    PriorityHand,
+    /// The other turns across its path from the opposite approach (a left turn under
+    /// right-hand traffic, a right turn under left-hand traffic).
+    OncomingTraffic,
+    /// It is on the priority road and the other is not.
+    PriorityRoad,
+    /// Nothing else decided: the fixed order of approaches, clockwise from north.
+    ApproachOrder,
 }
 
 /// Tie-break between two vehicles that arrived together: `Less` if `a` goes first.
@@ -313,24 +331,35 @@ pub fn tie_break_on(
     b: Approach,
     rb: Route,
 ) -> Ordering {
+    tie_rule(traffic, a, ra, b, rb).0
+}
+
+/// [`tie_break_on`] with the rule that decided it.
+fn tie_rule(
+    traffic: TrafficSide,
+    a: Approach,
+    ra: Route,
+    b: Approach,
+    rb: Route,
+) -> (Ordering, Precedence) {
     let (priority_hand, far_turn): (fn(Approach) -> Approach, Route) = match traffic {
         TrafficSide::Right => (Approach::right_hand, Route::Left),
         TrafficSide::Left => (Approach::left_hand, Route::Right),
     };
     if b == priority_hand(a) {
-        return Ordering::Greater;
+        return (Ordering::Greater, Precedence::PriorityHand);
     }
     if a == priority_hand(b) {
-        return Ordering::Less;
+        return (Ordering::Less, Precedence::PriorityHand);
     }
     if b == a.opposite() {
         match (ra == far_turn, rb == far_turn) {
-            (true, false) => return Ordering::Greater,
-            (false, true) => return Ordering::Less,
+            (true, false) => return (Ordering::Greater, Precedence::OncomingTraffic),
+            (false, true) => return (Ordering::Less, Precedence::OncomingTraffic),
             _ => {}
         }
     }
-    a.index().cmp(&b.index())
+    (a.index().cmp(&b.index()), Precedence::ApproachOrder)
 }
 
 #[cfg(test)]

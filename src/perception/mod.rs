@@ -3,4 +3,4 @@
 
 mod objects;
 
-pub use objects::ObjectPerception;
+pub use objects::{ObjectPerception, SeenTracks};

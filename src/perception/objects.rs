@@ -109,6 +109,18 @@ pub struct ObjectPerception {
     tracks: HashMap<u64, TrackMemory>,
     ego: EgoMemory,
     ego_body: EgoVehicle,
+    seen: SeenTracks,
+}
+
+/// Whose track the last observation read into each of its views: the vehicle it shows on
+/// each other approach, and a pedestrian on each of the ego's crosswalks, by the track ids
+/// the frame gave (the caller's, for an upstream object list).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SeenTracks {
+    /// Per vehicle slot of the observation.
+    pub vehicles: [Option<u64>; VEHICLE_SLOTS],
+    /// Per crosswalk of the observation (the ego's road's, then its exit road's).
+    pub crosswalks: [Option<u64>; 2],
 }
 
 /// Walking towards the road faster than this (m/s), a person in a crosswalk's kerb margin
@@ -139,6 +151,7 @@ impl ObjectPerception {
             tracks: HashMap::new(),
             ego: EgoMemory::default(),
             ego_body: EgoVehicle::default(),
+            seen: SeenTracks::default(),
         }
     }
 
@@ -173,6 +186,11 @@ impl ObjectPerception {
         self.ego.arrival
     }
 
+    /// Whose tracks the last observation shows, per view.
+    pub fn seen_tracks(&self) -> &SeenTracks {
+        &self.seen
+    }
+
     /// Vehicle tracks remembered.
     pub fn tracks(&self) -> usize {
         self.tracks.len()
@@ -198,6 +216,7 @@ impl ObjectPerception {
         model: &RowModel,
     ) -> RowObservation {
         let ego = self.observe_ego(t, ego, model);
+        self.seen = SeenTracks::default();
         let Some(list) = list else {
             return RowObservation {
                 ego,
@@ -254,6 +273,7 @@ impl ObjectPerception {
                 && best[slot].is_none_or(|(p, _)| progress > p)
             {
                 best[slot] = Some((progress, view));
+                self.seen.vehicles[slot] = Some(o.id);
             }
         }
         self.forget_tracks(t);
@@ -366,18 +386,21 @@ impl ObjectPerception {
         v * towards >= KERB_STEPPING_OFF
     }
 
-    fn observe_crosswalks(&self, list: &ObjectList, model: &RowModel) -> [CrosswalkView; 2] {
+    fn observe_crosswalks(&mut self, list: &ObjectList, model: &RowModel) -> [CrosswalkView; 2] {
         let roads = [
             model.context.ego_approach,
             model.context.ego_route.exit(model.context.ego_approach),
         ];
+        let mut k = 0;
         roads.map(|road| {
-            let occupied = list.objects.iter().any(|o| {
+            let walker = list.objects.iter().find(|o| {
                 o.class.crosses_on_foot()
                     && self.map.on_crosswalk((o.x, o.y), road)
                     && self.crossing(o, road)
             });
-            if occupied {
+            self.seen.crosswalks[k] = walker.map(|o| o.id);
+            k += 1;
+            if walker.is_some() {
                 CrosswalkView::Occupied
             } else if list.occluded_crosswalks.contains(&road) {
                 CrosswalkView::Occluded

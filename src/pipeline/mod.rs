@@ -7,16 +7,18 @@
 //! alone, in the same way in both. `planners.rs` is the registry of the planners a session
 //! may run ([`PlannerKind`], [`build_planner`]); [`SessionDefaults`] is what every session starts from.
 
+mod explain;
 mod planners;
 mod plausibility;
 
+pub use explain::{DecisionRule, Explanation, StepView, explain};
 pub use planners::{PlannerKind, PlannerSettings, QmdpCache, build_planner};
 pub use plausibility::{Implausibility, PlausibilityCheck, PlausibilityLimits};
 
 use crate::belief::{BeliefError, ParticleFilter, ParticleFilterConfig, WeightedStates};
 use crate::fusion::{SensorFusion, SensorFusionConfig};
 use crate::intersection::zones::LINE;
-use crate::perception::ObjectPerception;
+use crate::perception::{ObjectPerception, SeenTracks};
 use crate::planners::{Decision, Interrupt, PlanError, Planner};
 use crate::pomdp::right_of_way::{RowAction, RowConfig, RowModel, RowObservation, RowState};
 use crate::rng::{SimRng, child_rng, derive_seed};
@@ -122,6 +124,10 @@ pub struct StepResult {
     /// What the safety check found: a veto of the planner's GO, or the time gap of the GO
     /// it let through.
     pub safety: SafetyVerdict,
+    /// Whose tracks the observation showed, per view (the intents' track ids).
+    pub seen: SeenTracks,
+    /// What decided the action: the rule, the road user and the time gap.
+    pub explanation: Explanation,
 }
 
 /// What every session starts from, in the suite and in the service alike: the model's
@@ -330,6 +336,11 @@ impl SessionPipeline {
         obs
     }
 
+    /// Whose tracks the last perceived frame showed, per view of its observation.
+    pub fn seen_tracks(&self) -> &SeenTracks {
+        self.perception.seen_tracks()
+    }
+
     /// The session's fusion and tracks.
     pub fn fusion(&self) -> &SensorFusion {
         &self.fusion
@@ -456,6 +467,18 @@ impl SessionPipeline {
                 d.confidence_basis = crate::planners::ConfidenceBasis::OracleMass;
             }
         }
+        let seen = *self.perception.seen_tracks();
+        let explanation = explain(
+            &StepView {
+                model: &self.model,
+                obs,
+                seen: &seen,
+                action,
+                decision: decision.as_ref(),
+                safety: &safety,
+            },
+            fallback.as_ref().map(|f| f.to_string()),
+        );
         let plan_s = start.elapsed().as_secs_f64();
         self.commit(action);
         Ok(StepResult {
@@ -465,6 +488,8 @@ impl SessionPipeline {
             update,
             plan_s,
             safety,
+            seen,
+            explanation,
         })
     }
 

@@ -23,11 +23,11 @@ use super::{
     StopReason, oracle_confidence,
 };
 use crate::belief::Belief;
-use crate::intersection::zones::{EXITING, IN_BOX};
-use crate::intersection::{Claim, Control, Intent, OrderClock, Route};
+use crate::intersection::Intent;
+use crate::intersection::zones::IN_BOX;
 use crate::pomdp::right_of_way::{
-    CrosswalkView, Cue, Order, RowAction, RowModel, RowObservation, RowState, VEHICLE_SLOTS,
-    VehicleView,
+    CrosswalkView, RowAction, RowModel, RowObservation, RowState, VEHICLE_SLOTS, VehicleView,
+    observed_precedence, route_of,
 };
 use serde::Serialize;
 use std::time::Instant;
@@ -74,75 +74,6 @@ impl Default for FsmPlanner {
     }
 }
 
-fn route_of(cue: Cue) -> Route {
-    match cue {
-        Cue::None => Route::Straight,
-        Cue::Left => Route::Left,
-        Cue::Right => Route::Right,
-    }
-}
-
-/// Whether the vehicle seen in slot `k` goes before the ego, by the FSM's reading.
-fn has_precedence(model: &RowModel, obs: &RowObservation, k: usize) -> bool {
-    let VehicleView::Seen {
-        zone, cue, order, ..
-    } = obs.vehicles[k]
-    else {
-        return false;
-    };
-    let (ea, er) = (model.context.ego_approach, model.context.ego_route);
-    let (va, vr) = (model.slot_approach(k), route_of(cue));
-    if model.conflicts().conflict(ea, er, va, vr).is_none()
-        || zone <= EXITING
-        || obs.ego.zone <= IN_BOX
-    {
-        return false;
-    }
-    // The arrivals as the observation orders them: relative, or, before both have
-    // arrived, the zones left to the line (first come, first served by distance).
-    let (other_arrival, ego_arrival) = match order {
-        Order::Earlier => (-1.0, 0.0),
-        Order::Later => (1.0, 0.0),
-        Order::Tie => (0.0, 0.0),
-        Order::Unknown => (zone as f64, obs.ego.zone.max(0) as f64),
-    };
-    let claim = |approach, route, committed, arrival| Claim {
-        approach,
-        route,
-        committed,
-        arrival,
-    };
-    let mut clock = OrderClock {
-        now: 0.0,
-        tie_window: 0.5,
-        horizon: 4.0,
-        standoff: false,
-        traffic: model.layout().traffic(),
-    };
-    let control = model.context.control;
-    if control == Control::RightBeforeLeft {
-        // Everyone seen and the ego, by the zones left to their lines.
-        let mut waiting = vec![claim(ea, er, false, obs.ego.zone.max(0) as f64)];
-        for (j, view) in obs.vehicles.iter().enumerate() {
-            if let VehicleView::Seen { zone, cue, .. } = *view {
-                let committed = zone <= IN_BOX;
-                waiting.push(claim(
-                    model.slot_approach(j),
-                    route_of(cue),
-                    committed,
-                    zone as f64,
-                ));
-            }
-        }
-        clock.standoff = control.standoff(&waiting, &clock, model.conflicts());
-    }
-    control.yields(
-        &claim(ea, er, false, ego_arrival),
-        &claim(va, vr, zone == IN_BOX, other_arrival),
-        &clock,
-    )
-}
-
 impl FsmPlanner {
     /// The phase after the last decision.
     pub fn phase(&self) -> FsmPhase {
@@ -158,7 +89,7 @@ impl FsmPlanner {
             FsmPhase::WaitingForPedestrian
         } else if model.must_stop(model.context.ego_approach) && !obs.ego.stopped_once {
             FsmPhase::StoppingAtSign
-        } else if (0..VEHICLE_SLOTS).any(|k| has_precedence(model, obs, k)) {
+        } else if (0..VEHICLE_SLOTS).any(|k| observed_precedence(model, obs, k).is_some()) {
             FsmPhase::WaitingForRightOfWay
         } else {
             FsmPhase::Proceeding
@@ -177,7 +108,8 @@ impl FsmPlanner {
                     .conflicts()
                     .conflict(ea, er, model.slot_approach(k), route)
                     .is_some();
-                let yields = conflicts && zone > IN_BOX && !has_precedence(model, obs, k);
+                let yields =
+                    conflicts && zone > IN_BOX && observed_precedence(model, obs, k).is_none();
                 let intent = if yields {
                     Intent::Yield
                 } else {

@@ -44,7 +44,7 @@ const ALIGNED: f64 = 0.5;
 const CLEAR_DIRECTION: f64 = 3.0;
 
 /// What the check found at one frame.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct SafetyVerdict {
     /// Set when the planner's GO is turned down.
     pub veto: Option<Veto>,
@@ -52,6 +52,22 @@ pub struct SafetyVerdict {
     /// seconds (`None`: nobody was tested, or the GO commits nothing yet: the next
     /// decision can still take it back).
     pub accepted_gap_s: Option<f64>,
+    /// Each road user it tested with its smallest time gap, were the ego to go now,
+    /// whatever the action (empty: the check is off, or the ego is committed). The
+    /// decision's explanation reads it; it decides nothing.
+    pub gaps: Vec<TestedGap>,
+}
+
+/// One tested road user's (or phantom's) smallest time gap: its earliest entry to a
+/// conflict area less the ego's exit from it, were the ego to go now.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TestedGap {
+    /// Who.
+    pub threat: Threat,
+    /// Which area gave the smallest gap.
+    pub area: AreaName,
+    /// The gap, seconds (negative: it can be there while the ego is).
+    pub gap_s: f64,
 }
 
 /// The session's safety check.
@@ -97,6 +113,26 @@ struct Reach {
     threat: Threat,
     area: AreaName,
     gap_s: f64,
+}
+
+/// Each threat's smallest gap among `reaches`, in the order threats first appear.
+fn smallest_per_threat(reaches: &[Reach]) -> Vec<TestedGap> {
+    let mut gaps: Vec<TestedGap> = Vec::new();
+    for r in reaches {
+        match gaps.iter_mut().find(|g| g.threat == r.threat) {
+            Some(g) if r.gap_s < g.gap_s => {
+                g.area = r.area;
+                g.gap_s = r.gap_s;
+            }
+            Some(_) => {}
+            None => gaps.push(TestedGap {
+                threat: r.threat,
+                area: r.area,
+                gap_s: r.gap_s,
+            }),
+        }
+    }
+    gaps
 }
 
 impl SafetyCheck {
@@ -161,7 +197,7 @@ impl SafetyCheck {
         let past_line = ego_s >= 0.0
             || (speed >= STOPPED_SPEED && ego_s + speed * self.limits.reaction_s >= -0.3);
         let enters = action == RowAction::Go || (action == RowAction::Yield && past_line);
-        if !self.limits.enabled || !enters {
+        if !self.limits.enabled {
             return SafetyVerdict::default();
         }
         // Unable to stop before the first conflict area with traffic ahead (the driver
@@ -202,10 +238,13 @@ impl SafetyCheck {
         for a in &scene.occluded {
             self.phantom_reaches(scene, *a, &ego, &mut reaches);
         }
+        let gaps = smallest_per_threat(&reaches);
         let worst = reaches
             .into_iter()
             .min_by(|a, b| a.gap_s.total_cmp(&b.gap_s));
-        match worst {
+        let verdict = match worst {
+            // Only an action that enters is judged.
+            _ if !enters => SafetyVerdict::default(),
             // Nothing is committed yet: no veto, and no gap accepted.
             _ if revisable => SafetyVerdict::default(),
             Some(r) if r.gap_s < self.limits.exit_margin_s => {
@@ -223,15 +262,16 @@ impl SafetyCheck {
                         area: r.area,
                         gap_s: r.gap_s,
                     }),
-                    accepted_gap_s: None,
+                    ..SafetyVerdict::default()
                 }
             }
             Some(r) => SafetyVerdict {
-                veto: None,
                 accepted_gap_s: Some(r.gap_s),
+                ..SafetyVerdict::default()
             },
             None => SafetyVerdict::default(),
-        }
+        };
+        SafetyVerdict { gaps, ..verdict }
     }
 
     /// Updates the memory with `scene` and returns the road users to test: the scene's,

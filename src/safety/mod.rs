@@ -25,7 +25,7 @@ mod corridor;
 mod kinematics;
 mod scene;
 
-pub use check::{SafetyCheck, SafetyVerdict};
+pub use check::{SafetyCheck, SafetyVerdict, TestedGap};
 pub use corridor::{ConflictArea, CrosswalkArea, EgoCorridor};
 pub use kinematics::{GoProfile, time_to_cover};
 pub use scene::{RoadUser, SafetyScene};

@@ -3,7 +3,8 @@
 //! protobuf messages.
 
 use crate::intersection::{Approach, Control, Intent, JunctionSpec, Route};
-use crate::pipeline::{PlannerKind, SessionPipeline, StepResult};
+use crate::perception::SeenTracks;
+use crate::pipeline::{Explanation, PlannerKind, SessionPipeline, StepResult};
 use crate::planners::{IntentMarginal, intent_marginals};
 use crate::pomdp::right_of_way::{RowAction, RowModel, VEHICLE_SLOTS};
 use crate::safety::{SafetySettings, Threat, Veto};
@@ -153,6 +154,10 @@ pub struct RoadUserIntent {
     pub proceed: f64,
     /// Probability of turning across the driver's path first.
     pub turn_across: f64,
+    /// The track id of the road user the frame shows there (absent where the belief holds
+    /// one that the frame does not show).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub track_id: Option<u64>,
 }
 
 impl RoadUserIntent {
@@ -256,6 +261,9 @@ pub struct DecisionOut {
     /// (session setting `backlog`).
     #[serde(default)]
     pub frames_skipped: u64,
+    /// What decided it: the rule, the road user by its track id, and the time gap.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub explanation: Option<Explanation>,
 }
 
 /// Why the safety check vetoed the planner: who can reach which conflict area of the ego's
@@ -317,8 +325,9 @@ pub struct ClosedSession {
 
 impl RoadUserIntent {
     /// The road user in slot `m.subject` of `model`, from the belief's intent marginal
-    /// (`None` where the marginal is not over the three intents).
-    pub fn of(model: &RowModel, m: &IntentMarginal) -> Option<Self> {
+    /// (`None` where the marginal is not over the three intents), with the track the frame
+    /// showed there.
+    pub fn of(model: &RowModel, m: &IntentMarginal, seen: &SeenTracks) -> Option<Self> {
         if m.subject >= VEHICLE_SLOTS || m.probabilities.len() != Intent::ALL.len() {
             return None;
         }
@@ -328,6 +337,7 @@ impl RoadUserIntent {
             yield_: m.probabilities[Intent::Yield as usize],
             proceed: m.probabilities[Intent::Proceed as usize],
             turn_across: m.probabilities[Intent::Turn as usize],
+            track_id: seen.vehicles[m.subject],
         })
     }
 }
@@ -339,19 +349,21 @@ impl BeliefSummary {
         let filter = pipeline.belief()?;
         let particles = filter.particles();
         let model = pipeline.model();
+        let seen = pipeline.seen_tracks();
         let marginals = intent_marginals(model, particles);
         let road_users = (0..VEHICLE_SLOTS)
             .map(|k| {
                 marginals
                     .iter()
                     .find(|m| m.subject == k)
-                    .and_then(|m| RoadUserIntent::of(model, m))
+                    .and_then(|m| RoadUserIntent::of(model, m, seen))
                     .unwrap_or(RoadUserIntent {
                         approach: model.slot_approach(k),
                         presence: 0.0,
                         yield_: 0.0,
                         proceed: 0.0,
                         turn_across: 0.0,
+                        track_id: seen.vehicles[k],
                     })
             })
             .collect();
@@ -403,15 +415,16 @@ impl DecisionOut {
                 intents: d
                     .intents
                     .iter()
-                    .filter_map(|m| RoadUserIntent::of(pipeline.model(), m))
+                    .filter_map(|m| RoadUserIntent::of(pipeline.model(), m, &step.seen))
                     .collect(),
                 reason: match &step.safety.veto {
                     Some(veto) => format!("{}: {veto}", pipeline.kind().title()),
                     None => format!(
-                        "{} recommends {} with confidence {:.2}",
+                        "{} recommends {} with confidence {:.2}: {}",
                         pipeline.kind().title(),
                         d.action.label(),
-                        d.confidence
+                        d.confidence,
+                        step.explanation.text
                     ),
                 },
                 degraded: false,
@@ -420,6 +433,7 @@ impl DecisionOut {
                 safety_override: step.safety.veto.is_some(),
                 safety: step.safety.veto.as_ref().map(SafetyOverride::of),
                 frames_skipped: 0,
+                explanation: Some(step.explanation.clone()),
             },
             (_, fallback) => DecisionOut::fallback(
                 index,
@@ -441,13 +455,14 @@ impl DecisionOut {
             confidence: 0.0,
             action_values: Vec::new(),
             intents: Vec::new(),
-            reason,
+            reason: reason.clone(),
             degraded: true,
             timings,
             simulations: 0,
             safety_override: false,
             safety: None,
             frames_skipped: 0,
+            explanation: Some(Explanation::fallback(reason)),
         }
     }
 }

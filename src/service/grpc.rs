@@ -13,7 +13,7 @@ use super::routing::{self, SESSION_HEADER};
 use crate::intersection::{
     Approach, ArmControl, ArmSpec, Control, JunctionSpec, MapFrame, Route, TrafficSide,
 };
-use crate::pipeline::PlannerKind;
+use crate::pipeline::{DecisionRule, Explanation, PlannerKind};
 use crate::pomdp::right_of_way::RowAction;
 use crate::safety::SafetySettings;
 use crate::sensors::{
@@ -520,7 +520,75 @@ fn intent_to(i: &RoadUserIntent) -> pb::RoadUserIntent {
         r#yield: i.yield_,
         proceed: i.proceed,
         turn_across: i.turn_across,
+        track_id: i.track_id,
     }
+}
+
+/// The rules of an explanation and their wire values.
+const DECISION_RULES: [(DecisionRule, pb::DecisionRule); 15] = [
+    (DecisionRule::Clear, pb::DecisionRule::Clear),
+    (DecisionRule::EgoInJunction, pb::DecisionRule::EgoInJunction),
+    (
+        DecisionRule::PedestrianOnCrosswalk,
+        pb::DecisionRule::PedestrianOnCrosswalk,
+    ),
+    (DecisionRule::StopSign, pb::DecisionRule::StopSign),
+    (
+        DecisionRule::VehicleInJunction,
+        pb::DecisionRule::VehicleInJunction,
+    ),
+    (
+        DecisionRule::EarlierArrival,
+        pb::DecisionRule::EarlierArrival,
+    ),
+    (
+        DecisionRule::PrecedenceToTheRight,
+        pb::DecisionRule::PrecedenceToTheRight,
+    ),
+    (
+        DecisionRule::OncomingTraffic,
+        pb::DecisionRule::OncomingTraffic,
+    ),
+    (DecisionRule::PriorityRoad, pb::DecisionRule::PriorityRoad),
+    (DecisionRule::ApproachOrder, pb::DecisionRule::ApproachOrder),
+    (DecisionRule::Occlusion, pb::DecisionRule::Occlusion),
+    (
+        DecisionRule::UncertainIntent,
+        pb::DecisionRule::UncertainIntent,
+    ),
+    (DecisionRule::Caution, pb::DecisionRule::Caution),
+    (DecisionRule::SafetyCheck, pb::DecisionRule::SafetyCheck),
+    (DecisionRule::Fallback, pb::DecisionRule::Fallback),
+];
+
+fn explanation_to(e: &Explanation) -> pb::Explanation {
+    let rule = DECISION_RULES
+        .iter()
+        .find(|(r, _)| *r == e.rule)
+        .map_or(pb::DecisionRule::Unspecified, |(_, w)| *w);
+    pb::Explanation {
+        rule: rule as i32,
+        track_id: e.track_id,
+        approach: e.approach.map_or(0, approach_to),
+        time_gap_s: e.time_gap_s,
+        probability: e.probability,
+        text: e.text.clone(),
+    }
+}
+
+fn explanation_from(e: &pb::Explanation) -> Option<Explanation> {
+    let rule = DECISION_RULES
+        .iter()
+        .find(|(_, w)| *w as i32 == e.rule)
+        .map(|(r, _)| *r)?;
+    Some(Explanation {
+        rule,
+        track_id: e.track_id,
+        approach: approach_from(e.approach, "").ok(),
+        time_gap_s: e.time_gap_s,
+        probability: e.probability,
+        text: e.text.clone(),
+    })
 }
 
 /// A decision to the wire.
@@ -550,6 +618,7 @@ pub fn decision_to(d: &DecisionOut) -> pb::Decision {
         }),
         simulations: d.simulations,
         safety_override: d.safety_override,
+        explanation: d.explanation.as_ref().map(explanation_to),
         safety: d.safety.as_ref().map(|s| pb::SafetyOverride {
             planner_action: action_to(s.planner_action),
             track_id: s.track_id,
@@ -1041,6 +1110,7 @@ pub fn decision_from(d: &pb::Decision) -> Option<DecisionOut> {
                     yield_: i.r#yield,
                     proceed: i.proceed,
                     turn_across: i.turn_across,
+                    track_id: i.track_id,
                 })
             })
             .collect::<Option<_>>()?,
@@ -1067,5 +1137,9 @@ pub fn decision_from(d: &pb::Decision) -> Option<DecisionOut> {
             None => None,
         },
         frames_skipped: d.frames_skipped,
+        explanation: match &d.explanation {
+            Some(e) => Some(explanation_from(e)?),
+            None => None,
+        },
     })
 }

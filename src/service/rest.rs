@@ -11,6 +11,7 @@ use super::core::DecisionService;
 use super::error::ServiceError;
 use super::request_metrics::{RequestMetricsLayer, Transport};
 use super::routing::{self, SESSION_HEADER};
+use crate::pipeline::{DecisionRule, Explanation};
 use crate::sensors::Frame;
 use axum::extract::rejection::JsonRejection;
 use axum::extract::{DefaultBodyLimit, Extension, Path, State};
@@ -288,6 +289,8 @@ async fn metrics(State(core): Core) -> impl IntoResponse {
         BeliefSummary,
         RoadUserIntent,
         DecisionOut,
+        Explanation,
+        DecisionRule,
         ActionValueOut,
         StageTimings,
         PlannerInfo,

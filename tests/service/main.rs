@@ -6,6 +6,7 @@ mod bodies;
 mod common;
 mod equivalence;
 mod errors;
+mod explanations;
 mod faults;
 mod grpc;
 mod junctions;

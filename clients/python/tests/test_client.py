@@ -212,6 +212,33 @@ def test_every_rule_set_over_both_transports(server: tuple[str, str]) -> None:
     assert actions["right_before_left"] == "YIELD"
 
 
+def test_decisions_explain_themselves_over_both_transports(server: tuple[str, str]) -> None:
+    """The car stopped at the east line goes first under right before left: both clients
+    give the rule, the caller's track id and the time gap, and key the intent by it."""
+    request, _ = read_recording(RECORDING)
+    track = 4_000_000_017
+    frames: list[Any] = [
+        {"timestamp_s": float(t),
+         "ego": {"x": 1.75, "y": -10.25, "speed": 0.0, "heading": 1.5707963},
+         "objects": {"objects": [{"id": track, "class": "car", "x": 10.25, "y": 1.75,
+                                  "heading": 3.1415927}]}}
+        for t in range(3)]
+    r: Any = dict(request, planner="fsm",
+                  context=dict(request["context"], control="right_before_left",
+                               ego_approach="south"))
+    with GrpcClient(server[0]) as g, RestClient(server[1]) as rest:
+        a, b = g.create_session(r), rest.create_session(r)
+        for f in frames:
+            by_grpc, by_rest = g.decide(a.session_id, f), rest.decide(b.session_id, f)
+        for d in (by_grpc, by_rest):
+            assert d.action == "YIELD" and d.explanation is not None
+            e = d.explanation
+            assert (e.rule, e.track_id, e.approach) == ("precedence_to_the_right", track, "east")
+            assert e.time_gap_s is not None and f"vehicle {track}" in d.reason
+            assert any(i.track_id == track and i.approach == "east" for i in d.intents)
+        assert by_grpc.explanation == by_rest.explanation
+
+
 def test_a_described_junction_over_both_transports(server: tuple[str, str]) -> None:
     """A T junction (priority road north-south, yield sign on the east stem) reaches the
     service whole over gRPC and REST, and the FSM on the stem waits for a car on the

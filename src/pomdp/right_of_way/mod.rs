@@ -15,6 +15,8 @@
 //!   full state onto them.
 //! * [`OracleRollout`], [`MajorityOraclePolicy`] and [`ClearingUpperBound`]
 //!   (`policies.rs`): the problem knowledge POMCP and DESPOT are handed.
+//! * [`observed_precedence`] (`precedence.rs`): who goes first by the rules, read from one
+//!   observation.
 
 mod action;
 mod components;
@@ -22,6 +24,7 @@ mod dynamics;
 mod model;
 mod observation;
 mod policies;
+mod precedence;
 mod state;
 
 pub use action::RowAction;
@@ -29,4 +32,5 @@ pub use components::{ComponentKind, ComponentModel, RowDecomposition};
 pub use model::{DynamicsConfig, NoiseConfig, RewardConfig, RowConfig, RowContext, RowModel};
 pub use observation::{CrosswalkView, Cue, Order, RowObservation, VehicleView};
 pub use policies::{ClearingUpperBound, MajorityOraclePolicy, OracleRollout};
+pub use precedence::{observed_precedence, route_of};
 pub use state::{Agent, Other, RowState, VEHICLE_SLOTS};

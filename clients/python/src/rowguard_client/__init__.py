@@ -25,8 +25,8 @@ from .grpc_client import GrpcClient
 from .rest import RestClient
 from .resume import DEFAULT_HISTORY, AsyncResumingSession, ResumingSession, new_session_id
 from .rowguard.v1 import rowguard_pb2 as pb
-from .types import (ActionValue, BeliefSummary, ClosedSession, Decision, Frame, Intent,
-                    PlannerInfo, SafetyOverride, Session, SessionRequest, Settings,
+from .types import (ActionValue, BeliefSummary, ClosedSession, Decision, Explanation, Frame,
+                    Intent, PlannerInfo, SafetyOverride, Session, SessionRequest, Settings,
                     StageTimings)
 
 __version__ = "1.0.0"
@@ -39,7 +39,8 @@ __all__ = [
     "ResourceExhausted", "DeadlineExceeded",
     "Unavailable", "Unauthenticated", "Internal",
     "ActionValue", "BeliefSummary", "ClosedSession", "Decision", "Frame", "Intent",
-    "PlannerInfo", "SafetyOverride", "Session", "SessionRequest", "Settings", "StageTimings",
+    "Explanation", "PlannerInfo", "SafetyOverride", "Session", "SessionRequest", "Settings",
+    "StageTimings",
 ]
 
 

@@ -15,7 +15,8 @@ __all__ = [
     "Action", "EgoState", "TrackedObject", "ObjectList", "PointField", "LidarBatch",
     "CameraBox", "CameraFrame", "Frame", "EgoVehicle", "Arm", "MapFrame", "Junction",
     "IntersectionContext", "SafetySettings", "SessionSettings", "SessionRequest",
-    "ActionValue", "Intent", "StageTimings", "SafetyOverride", "Decision", "BeliefSummary",
+    "ActionValue", "Intent", "StageTimings", "SafetyOverride", "Explanation", "Decision",
+    "BeliefSummary",
     "Settings", "Session", "PlannerInfo", "ClosedSession",
 ]
 
@@ -194,6 +195,10 @@ def _opt_float(v: Any) -> float | None:
     return None if v is None else float(v)
 
 
+def _opt_int(v: Any) -> int | None:
+    return None if v is None else int(v)
+
+
 @dataclass(frozen=True)
 class ActionValue:
     """The planner's value of one action (None where it does not value it)."""
@@ -214,11 +219,15 @@ class Intent:
     yield_: float
     proceed: float
     turn_across: float
+    # The track id of the road user the frame shows there (None: the belief holds one the
+    # frame does not show).
+    track_id: int | None = None
 
     @classmethod
     def from_json(cls, d: Mapping[str, Any]) -> Intent:
         return cls(str(d["approach"]), float(d.get("presence", 0)), float(d.get("yield", 0)),
-                   float(d.get("proceed", 0)), float(d.get("turn_across", 0)))
+                   float(d.get("proceed", 0)), float(d.get("turn_across", 0)),
+                   _opt_int(d.get("track_id")))
 
 
 @dataclass(frozen=True)
@@ -255,6 +264,25 @@ class SafetyOverride:
 
 
 @dataclass(frozen=True)
+class Explanation:
+    """What decided a decision: the rule (`earlier_arrival`, `pedestrian_on_crosswalk`,
+    ... docs/API.md "Explanations"), the road user by the frame's track id, the approach
+    the rule is about, and the time gap where one applies."""
+    rule: str
+    track_id: int | None
+    approach: str | None
+    time_gap_s: float | None
+    probability: float | None
+    text: str
+
+    @classmethod
+    def from_json(cls, d: Mapping[str, Any]) -> Explanation:
+        return cls(str(d["rule"]), _opt_int(d.get("track_id")), d.get("approach"),
+                   _opt_float(d.get("time_gap_s")), _opt_float(d.get("probability")),
+                   str(d.get("text", "")))
+
+
+@dataclass(frozen=True)
 class Decision:
     """The service's answer to one frame."""
     frame_index: int
@@ -274,6 +302,8 @@ class Decision:
     # Frames of the session skipped since the last decision, the newest having won
     # (settings' backlog "latest").
     frames_skipped: int = 0
+    # What decided it (None from a server that does not say).
+    explanation: Explanation | None = None
 
     @classmethod
     def from_json(cls, d: Mapping[str, Any]) -> Decision:
@@ -291,6 +321,8 @@ class Decision:
             safety_override=bool(d.get("safety_override", False)),
             safety=None if safety is None else SafetyOverride.from_json(safety),
             frames_skipped=int(d.get("frames_skipped", 0)),
+            explanation=None if d.get("explanation") is None
+            else Explanation.from_json(d["explanation"]),
         )
 
 
