@@ -52,6 +52,7 @@
 
 pub mod belief;
 pub mod eval;
+pub mod fonts;
 pub mod fusion;
 pub mod intersection;
 pub mod perception;

@@ -63,7 +63,7 @@ enum Command {
     /// and write table.md, results.json, steps.csv and the figures to the output folder.
     Suite(SuiteArgs),
     /// Serve decisions: gRPC (default :50051) and REST (default :8080) over one core.
-    Serve(ServeArgs),
+    Serve(Box<ServeArgs>),
     /// Measure fusion (RQ1: position and velocity errors and NEES of camera-only,
     /// lidar-only and fused estimates) and interpretation (RQ2: arrival order, pedestrians,
     /// occlusion and route cues against the true state) on the synthetic sensors.
@@ -128,16 +128,35 @@ enum Command {
         /// Also write the report as JSON to this path.
         #[arg(long, value_name = "PATH")]
         json: Option<PathBuf>,
+        /// Also draw the recorded scene of frames to PNG in this directory
+        /// (`frame-<index>.png`).
+        #[arg(long, value_name = "DIR")]
+        png: Option<PathBuf>,
+        /// The frames `--png` draws, by index (`3,17,40`; default every frame).
+        #[arg(long, value_name = "LIST", value_delimiter = ',', requires = "png")]
+        frames: Vec<u64>,
     },
+}
+
+/// Where `rowguard replay` draws pictures: the directory, and which frames.
+struct Pictures {
+    dir: Option<PathBuf>,
+    frames: Vec<u64>,
 }
 
 fn run_replay(
     file: &std::path::Path,
     planner: Option<PlannerKind>,
     json: Option<PathBuf>,
+    pictures: Pictures,
 ) -> Result<ExitCode> {
-    use rowguard::service::recording::{Recording, replay};
+    use rowguard::service::recording::{Recording, draw_frames, replay};
     let recording = Recording::read(file)?;
+    if let Some(dir) = &pictures.dir {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let written = draw_frames(&recording, &pictures.frames, dir)?;
+        say!("{} picture(s) in {}", written.len(), dir.display());
+    }
     let report = replay(&recording, planner)?;
     let header = recording.header();
     say!(
@@ -409,6 +428,18 @@ struct ServeArgs {
     /// directory (docs/RECORDING.md; limits in `[core.recording]`).
     #[arg(long, env = "ROWGUARD_RECORD_DIR", value_name = "DIR")]
     record_dir: Option<PathBuf>,
+    /// Serve one session's scene live over the Foxglove WebSocket protocol at this
+    /// `HOST:PORT` (open it in Foxglove: "Open connection", `ws://HOST:PORT`).
+    #[arg(long, env = "ROWGUARD_FOXGLOVE_ADDR", value_name = "HOST:PORT")]
+    foxglove_addr: Option<String>,
+    /// The session the live scene follows (default: the newest session opened).
+    #[arg(
+        long,
+        env = "ROWGUARD_FOXGLOVE_SESSION",
+        value_name = "ID",
+        requires = "foxglove_addr"
+    )]
+    foxglove_session: Option<String>,
     /// PEM certificate chain: serve gRPC and REST over TLS (with `--tls-key`).
     #[arg(
         long,
@@ -487,6 +518,12 @@ fn serve_config(args: ServeArgs) -> Result<ServeConfig> {
     }
     if let Some(dir) = args.record_dir {
         c.core.recording.dir = Some(dir);
+    }
+    if let Some(addr) = args.foxglove_addr {
+        c.foxglove.addr = Some(addr);
+    }
+    if let Some(id) = args.foxglove_session {
+        c.foxglove.session = Some(id);
     }
     if let (Some(cert), Some(key)) = (args.tls_cert, args.tls_key) {
         c.tls = Some(rowguard::service::TlsSettings { cert, key });
@@ -771,7 +808,7 @@ fn run() -> Result<ExitCode> {
     let cli = Cli::parse();
     match cli.command {
         Command::Suite(args) => run_suite(args),
-        Command::Serve(args) => run_serve(args),
+        Command::Serve(args) => run_serve(*args),
         Command::FusionReport {
             seed,
             scenarios,
@@ -789,7 +826,9 @@ fn run() -> Result<ExitCode> {
             file,
             planner,
             json,
-        } => run_replay(&file, planner, json),
+            png,
+            frames,
+        } => run_replay(&file, planner, json, Pictures { dir: png, frames }),
         Command::Validate {
             quick,
             json,

@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 /// Each top-level module of `src/` and the modules it may import from.
 const MAY_IMPORT: &[(&str, &[&str])] = &[
     ("rng", &[]),
+    ("fonts", &[]),
     ("intersection", &[]),
     ("sensors", &["intersection", "rng"]),
     ("pomdp", &["intersection", "rng"]),
@@ -33,6 +34,7 @@ const MAY_IMPORT: &[(&str, &[&str])] = &[
     (
         "service",
         &[
+            "fonts",
             "pipeline",
             "safety",
             "fusion",
@@ -52,6 +54,7 @@ const MAY_IMPORT: &[(&str, &[&str])] = &[
     (
         "eval",
         &[
+            "fonts",
             "service",
             "sim",
             "pipeline",

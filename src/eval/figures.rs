@@ -25,9 +25,7 @@ use crate::intersection::Layout;
 use crate::pomdp::right_of_way::RowAction;
 use plotters::coord::Shift;
 use plotters::prelude::*;
-use plotters::style::FontStyle;
 use std::path::{Path, PathBuf};
-use std::sync::OnceLock;
 
 /// Errors in drawing figures.
 #[derive(Debug, thiserror::Error)]
@@ -49,36 +47,6 @@ pub struct Written {
     pub files: Vec<PathBuf>,
     /// Set when the PNGs were skipped.
     pub png_skipped: Option<String>,
-}
-
-const FONT_PATHS: [&str; 3] = [
-    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
-    "/usr/share/fonts/TTF/DejaVuSans.ttf",
-    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
-];
-
-/// Registers a font for bitmap text once; `Err` says why none could be.
-fn font() -> Result<(), String> {
-    static FONT: OnceLock<Result<(), String>> = OnceLock::new();
-    FONT.get_or_init(|| {
-        let candidates: Vec<String> = std::env::var("ROWGUARD_FONT")
-            .into_iter()
-            .chain(FONT_PATHS.iter().map(|s| s.to_string()))
-            .collect();
-        for path in &candidates {
-            if let Ok(bytes) = std::fs::read(path) {
-                let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
-                if plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).is_ok() {
-                    return Ok(());
-                }
-            }
-        }
-        Err(format!(
-            "no TrueType font found (tried ROWGUARD_FONT and {})",
-            FONT_PATHS.join(", ")
-        ))
-    })
-    .clone()
 }
 
 const COLORS: [RGBColor; 5] = [
@@ -887,7 +855,7 @@ macro_rules! both {
 pub fn write_all(run: &SuiteRun, report: &SuiteReport, dir: &Path) -> Result<Written, FigureError> {
     let planners = planners_in(run);
     let mut written = Written {
-        png_skipped: font().err(),
+        png_skipped: crate::fonts::register().err(),
         ..Written::default()
     };
     both!(written, dir, "radar", (900, 760), |root| radar(
@@ -1040,7 +1008,7 @@ pub fn write_load_sweep(
     caption: &str,
 ) -> Result<Written, FigureError> {
     let mut written = Written {
-        png_skipped: font().err(),
+        png_skipped: crate::fonts::register().err(),
         ..Written::default()
     };
     both!(written, dir, "load_sweep", (1200, 520), |root| load_sweep(

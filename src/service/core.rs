@@ -11,9 +11,11 @@ use super::api::{
 use super::clients::Caller;
 use super::error::ServiceError;
 use super::limits::FrameRateLimit;
+use super::live_scene::{LiveScene, LiveView};
 use super::metrics::{ClientLabels, DecisionLabels, PlannerLabels, STAGES, ServiceMetrics};
 use super::recording::{Event, FORMAT, Recorder, SessionHeader, SessionRecording, StepRecord};
 use super::routing;
+use super::scene::SceneBuilder;
 use super::scheduler::FairScheduler;
 use super::settings::{self, CoreConfig};
 use super::telemetry::TraceId;
@@ -208,6 +210,8 @@ struct Session {
     load: Arc<LoadGauge>,
     /// Where the session is recorded, if it asked to be (set once it is open).
     recording: std::sync::OnceLock<Arc<SessionRecording>>,
+    /// Its scene for the live viewer, when the server serves one.
+    live: Option<LiveView>,
 }
 
 impl Session {
@@ -298,6 +302,8 @@ struct FrameJob {
     dropped_points: prometheus_client::metrics::counter::Counter,
     /// Where the frame and what the session kept of it are recorded.
     recording: Option<Arc<SessionRecording>>,
+    /// Where the answer is shown live.
+    live: Option<LiveView>,
 }
 
 impl FrameJob {
@@ -336,6 +342,9 @@ impl FrameJob {
         } else {
             decided
         });
+        if let (Some(v), Some(Ok(d))) = (&self.live, &state.last_answer) {
+            v.scene.show(&v.session_id, &v.builder, &self.frame, d);
+        }
         if let Some(r) = self.recording {
             let step = StepRecord {
                 frame_index: self.index,
@@ -376,6 +385,8 @@ pub struct DecisionService {
     warming: Arc<std::sync::atomic::AtomicUsize>,
     /// The recorder, when the server has a recording directory.
     recorder: Option<Recorder>,
+    /// The live scene, when the server serves one (set once, at the start).
+    live_scene: std::sync::OnceLock<Arc<LiveScene>>,
 }
 
 fn ms(seconds: f64) -> f64 {
@@ -449,6 +460,7 @@ impl DecisionService {
         };
         Ok(DecisionService {
             recorder,
+            live_scene: std::sync::OnceLock::new(),
             warming,
             conflicts,
             defaults,
@@ -460,6 +472,29 @@ impl DecisionService {
             metrics,
             accepting: AtomicBool::new(true),
             client_load: Mutex::new(HashMap::new()),
+        })
+    }
+
+    /// Serves the scene of one session live on `scene` (the server sets it at its start;
+    /// a second is ignored).
+    pub fn show_live(&self, scene: Arc<LiveScene>) {
+        let _ = self.live_scene.set(scene);
+    }
+
+    /// The live scene's scene builder for a session opened with `pipeline`, when there
+    /// is a live scene; the session becomes the followed one unless one was named.
+    fn live_view(
+        &self,
+        id: &str,
+        pipeline: &SessionPipeline,
+        ego: crate::sensors::EgoVehicle,
+    ) -> Option<LiveView> {
+        let scene = self.live_scene.get()?.clone();
+        scene.opened(id);
+        Some(LiveView {
+            builder: Arc::new(SceneBuilder::new(pipeline.model().layout(), ego)),
+            scene,
+            session_id: id.into(),
         })
     }
 
@@ -657,6 +692,7 @@ impl DecisionService {
         let id = request
             .session_id
             .unwrap_or_else(|| format!("{:032x}", rand::rng().random::<u128>()));
+        let live = self.live_view(&id, &pipeline, c.ego_vehicle);
         let state = SessionState {
             pipeline,
             frames: 0,
@@ -686,6 +722,7 @@ impl DecisionService {
             skipped: AtomicU64::new(0),
             load: self.load_of(caller),
             recording: std::sync::OnceLock::new(),
+            live,
         });
         {
             // The limits again, with the insertion: a burst of creations must not pass
@@ -1091,6 +1128,7 @@ impl DecisionService {
             interrupt: interrupt.clone(),
             dropped_points: self.metrics.lidar_points_dropped.clone(),
             recording: session.recording.get().cloned(),
+            live: session.live.clone(),
         };
         let (state, snapshot, job_span) = (
             session.state.clone(),

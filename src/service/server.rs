@@ -7,6 +7,7 @@ use super::connections::{BufferBudget, ConnectionGate, ConnectionLimits};
 use super::core::DecisionService;
 use super::error::ServiceError;
 use super::grpc::GrpcService;
+use super::live_scene::{LiveScene, LiveSceneConfig, LiveSceneError};
 use super::proto::decision_service_server::DecisionServiceServer;
 use super::request_metrics::{RequestMetricsLayer, Transport};
 use super::rest;
@@ -67,6 +68,9 @@ pub struct ServeConfig {
     pub clients: Vec<ClientToken>,
     /// Serve both transports over TLS with this certificate and key (none: plaintext).
     pub tls: Option<TlsSettings>,
+    /// Serve one session's scene live over the Foxglove WebSocket protocol
+    /// (`[foxglove]`, `--foxglove-addr`; docs/RECORDING.md "The scene").
+    pub foxglove: LiveSceneConfig,
 }
 
 impl Default for ServeConfig {
@@ -83,6 +87,7 @@ impl Default for ServeConfig {
             auth_token: None,
             clients: Vec::new(),
             tls: None,
+            foxglove: LiveSceneConfig::default(),
         }
     }
 }
@@ -118,6 +123,9 @@ pub enum ServerError {
     /// The TLS certificate or key is unusable.
     #[error(transparent)]
     Tls(#[from] TlsError),
+    /// The live scene's WebSocket server could not start.
+    #[error(transparent)]
+    LiveScene(#[from] LiveSceneError),
 }
 
 impl ServeConfig {
@@ -287,6 +295,8 @@ pub struct RunningServer {
     pub grpc_addr: SocketAddr,
     /// The REST address actually bound.
     pub http_addr: SocketAddr,
+    /// The live scene's WebSocket address, when it is served.
+    pub foxglove_addr: Option<SocketAddr>,
     /// The core both layers share.
     pub core: Arc<DecisionService>,
     shutdown: watch::Sender<bool>,
@@ -326,6 +336,12 @@ pub async fn start(config: ServeConfig) -> Result<RunningServer, ServerError> {
     )?);
     core.metrics()
         .create_client_series(auth.client_names().iter().map(String::as_str));
+    let live = LiveScene::start(&config.foxglove).await?.map(Arc::new);
+    let foxglove_addr = live.as_ref().map(|l| l.addr());
+    if let Some(live) = live {
+        tracing::info!(addr = %live.addr(), "live scene (Foxglove WebSocket) serving");
+        core.show_live(live);
+    }
     let grpc_listener = bind(&config.grpc_addr).await?;
     let http_listener = bind(&config.http_addr).await?;
     let local = |l: &TcpListener, addr: &str| {
@@ -380,6 +396,7 @@ pub async fn start(config: ServeConfig) -> Result<RunningServer, ServerError> {
     Ok(RunningServer {
         grpc_addr,
         http_addr,
+        foxglove_addr,
         core,
         shutdown,
         health,

@@ -227,6 +227,93 @@ async fn another_planner_replays_the_same_frames_and_names_where_it_disagrees() 
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_recording_carries_a_foxglove_scene_that_draws_to_png() {
+    use foxglove::messages::SceneUpdate;
+    let (server, dir) = recording_server("recording-scene").await;
+    let all = scenarios::suite(&GeneratorConfig::default(), SuiteSeed::Paper60, 60);
+    let config = SuiteConfig {
+        perception_path: PerceptionPath::Objects,
+        ..SuiteConfig::default()
+    };
+    let (id, sent) = over_grpc(&server, &all[3], PlannerKind::Fsm, &config).await;
+    server.shutdown().await;
+    let recording = finished_recording(&dir, &id);
+    // One scene per answer, in the junction frame; the junction comes with the first.
+    assert_eq!(recording.scenes.len(), recording.decisions.len());
+    let entity = |u: &SceneUpdate, id: &str| u.entities.iter().find(|e| e.id == id).cloned();
+    let first = &recording.scenes[0].1;
+    let junction = entity(first, "junction").expect("the junction in the first scene");
+    assert!(
+        junction.lines.len() >= 4 * 5,
+        "{} lines",
+        junction.lines.len()
+    );
+    assert!(
+        recording.scenes[1..]
+            .iter()
+            .all(|(_, u)| entity(u, "junction").is_none())
+    );
+    let mut labelled = 0;
+    for (index, update) in &recording.scenes {
+        // A retry repeats its frame's answer: any answer to the frame.
+        let decision = recording
+            .decisions
+            .iter()
+            .find(|d| d.frame_index == *index)
+            .expect("the scene's answer");
+        let said = entity(update, "decision").expect("the decision");
+        let action = pb::Action::try_from(decision.action).unwrap().as_str_name();
+        assert!(said.texts[0].text.contains(&decision.reason), "{index}");
+        assert!(
+            said.texts[0]
+                .text
+                .starts_with(action.trim_start_matches("ACTION_"))
+        );
+        let frame = &recording.frames[index];
+        let users = entity(update, "road_users").expect("the road users");
+        let listed = frame.objects.as_ref().map_or(0, |l| l.objects.len());
+        assert_eq!((users.cubes.len(), users.texts.len()), (listed, listed));
+        // Each box is labelled with the caller's track id.
+        for (o, t) in frame
+            .objects
+            .iter()
+            .flat_map(|l| &l.objects)
+            .zip(&users.texts)
+        {
+            assert!(t.text.starts_with(&o.id.to_string()), "{}", t.text);
+            labelled += 1;
+        }
+    }
+    assert!(labelled > 0, "the scenario shows road users");
+    // The scene draws to PNG: every frame, or the ones chosen.
+    let pictures = dir.join("png");
+    std::fs::create_dir_all(&pictures).unwrap();
+    let chosen = [0, sent as u64 / 2, sent as u64 - 1];
+    let written = rowguard::service::recording::draw_frames(&recording, &chosen, &pictures);
+    match written {
+        Ok(files) => {
+            assert_eq!(files.len(), 3);
+            for f in &files {
+                let bytes = std::fs::read(f).unwrap();
+                assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{}", f.display());
+                assert!(
+                    bytes.len() > 10_000,
+                    "{}: {} bytes",
+                    f.display(),
+                    bytes.len()
+                );
+            }
+        }
+        // A machine without a TrueType font cannot write labels; nothing else may fail.
+        Err(rowguard::service::recording::PictureError::NoFont(why)) => eprintln!("{why}"),
+        Err(e) => panic!("{e}"),
+    }
+    let missing = rowguard::service::recording::draw_frames(&recording, &[9_999], &pictures);
+    assert!(missing.unwrap_err().to_string().contains("9999"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[tokio::test]
 async fn recording_without_a_directory_is_refused_naming_the_setting() {
     let server = common::start(CoreConfig::default()).await;

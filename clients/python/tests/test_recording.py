@@ -15,7 +15,7 @@ from conftest import RECORDING, serve, stop
 from rowguard_client import GrpcClient, read_recording
 
 TOPICS = {"/rowguard/session", "/rowguard/frame", "/rowguard/decision", "/rowguard/step",
-          "/rowguard/event"}
+          "/rowguard/event", "/rowguard/scene"}
 
 
 def finished(directory: pathlib.Path) -> pathlib.Path:
@@ -57,7 +57,7 @@ def test_every_channel_of_a_recording_decodes(tmp_path: pathlib.Path) -> None:
         assert summary is not None
         assert {c.topic for c in summary.channels.values()} == TOPICS
         for schema, channel, message, proto in reader.iter_decoded_messages(
-                topics=["/rowguard/frame", "/rowguard/decision"]):
+                topics=["/rowguard/frame", "/rowguard/decision", "/rowguard/scene"]):
             assert channel.message_encoding == "protobuf" and schema is not None
             decoded[channel.topic].append(proto)
         for _, channel, message in reader.iter_messages(
@@ -83,3 +83,9 @@ def test_every_channel_of_a_recording_decodes(tmp_path: pathlib.Path) -> None:
         metadata = list(make_reader(f).iter_metadata())
     assert [(m.name, m.metadata["complete"]) for m in metadata] == \
         [("rowguard.recording", "true")]
+    # One foxglove.SceneUpdate per answer, the junction in the first, each answer as text.
+    scenes = decoded["/rowguard/scene"]
+    assert len(scenes) == len(recorded)
+    assert any(e.id == "junction" and e.lines for e in scenes[0].entities)
+    said = [next(e for e in s.entities if e.id == "decision").texts[0].text for s in scenes]
+    assert all(any(d.reason in text for text in said) for d in recorded)

@@ -18,10 +18,12 @@
 //! last whole chunk) and `replay.rs` re-runs it through the same pipeline. docs/RECORDING.md
 //! is the user's guide.
 
+mod picture;
 mod reader;
 mod replay;
 mod writer;
 
+pub use picture::{PictureError, draw_frame, draw_frames};
 pub use reader::{Recording, RecordingReadError};
 pub use replay::{Disagreement, FrameComparison, ReplayError, ReplayReport, replay};
 pub use writer::{Recorder, RecorderMetrics, SessionRecording};
@@ -45,6 +47,8 @@ pub const DECISION_TOPIC: &str = "/rowguard/decision";
 pub const STEP_TOPIC: &str = "/rowguard/step";
 /// Topic of the events around frames.
 pub const EVENT_TOPIC: &str = "/rowguard/event";
+/// Topic of the scene, `foxglove.SceneUpdate` (one per decision; docs/RECORDING.md).
+pub const SCENE_TOPIC: &str = "/rowguard/scene";
 
 /// Where and how live sessions are recorded (`[core.recording]`; docs/RECORDING.md).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -3,12 +3,13 @@
 
 use super::writer::part_path;
 use super::{
-    DECISION_TOPIC, EVENT_TOPIC, Event, FORMAT, FRAME_TOPIC, SESSION_TOPIC, STEP_TOPIC,
-    SessionHeader, StepRecord,
+    DECISION_TOPIC, EVENT_TOPIC, Event, FORMAT, FRAME_TOPIC, SCENE_TOPIC, SESSION_TOPIC,
+    STEP_TOPIC, SessionHeader, StepRecord,
 };
 use crate::sensors::Frame;
 use crate::service::grpc::frame_from;
 use crate::service::proto as pb;
+use foxglove::messages::SceneUpdate;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -46,6 +47,8 @@ pub struct Recording {
     pub steps: BTreeMap<u64, StepRecord>,
     /// Events, in the order written.
     pub events: Vec<Event>,
+    /// The scene of each answer, `(frame index, update)`, in the order written.
+    pub scenes: Vec<(u64, SceneUpdate)>,
     /// The files read, part 0 first.
     pub parts: Vec<PathBuf>,
     /// Parts that ended without their summary (a crash, or the server killed): read up to
@@ -148,6 +151,11 @@ impl Recording {
                     let step: StepRecord =
                         serde_json::from_slice(data).map_err(|e| bad(STEP_TOPIC, &e))?;
                     self.steps.insert(step.frame_index, step);
+                }
+                SCENE_TOPIC => {
+                    let update = <SceneUpdate as prost::Message>::decode(data)
+                        .map_err(|e| bad(SCENE_TOPIC, &e))?;
+                    self.scenes.push((u64::from(message.sequence), update));
                 }
                 EVENT_TOPIC => {
                     let event: Event =

@@ -10,12 +10,13 @@
 
 use super::{
     ChunkCompression, DECISION_TOPIC, EVENT_TOPIC, Event, FRAME_TOPIC, RecordingConfig,
-    SESSION_TOPIC, STEP_TOPIC, SessionHeader, StepRecord,
+    SCENE_TOPIC, SESSION_TOPIC, STEP_TOPIC, SessionHeader, StepRecord,
 };
 use crate::sensors::Frame;
 use crate::service::api::DecisionOut;
 use crate::service::grpc::{decision_to, frame_to};
 use crate::service::proto::FILE_DESCRIPTOR_SET;
+use crate::service::scene::{SceneBuilder, SceneFrame};
 use prometheus_client::metrics::counter::Counter;
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
@@ -199,7 +200,23 @@ struct Channels {
     decision: u16,
     step: u16,
     event: u16,
+    scene: u16,
 }
+
+/// What the file's scene channel needs: the session's builder, the last frames recorded
+/// and the answers still waiting for theirs (an answer may reach the writer before its
+/// frame, which the planning thread records after answering), and whether this part has
+/// had the junction yet.
+#[derive(Default)]
+struct SceneState {
+    builder: Option<SceneBuilder>,
+    frames: std::collections::VecDeque<(u64, SceneFrame)>,
+    waiting: Vec<DecisionOut>,
+    junction_sent: bool,
+}
+
+/// Frames, and answers waiting for their frame, that the scene keeps.
+const SCENE_KEPT: usize = 8;
 
 /// One session's file being written.
 struct OpenFile {
@@ -215,6 +232,7 @@ struct OpenFile {
     /// Drops already noted in the file.
     noted: u64,
     sequence: u32,
+    scene: SceneState,
 }
 
 /// The path of part `part` of the recording whose part 0 is `<base>.mcap`.
@@ -283,7 +301,21 @@ impl OpenFile {
                 .map_err(mcap_error)?,
             step: json(&mut mcap, STEP_TOPIC).map_err(mcap_error)?,
             event: json(&mut mcap, EVENT_TOPIC).map_err(mcap_error)?,
+            scene: {
+                use foxglove::Encode;
+                let schema = foxglove::messages::SceneUpdate::get_schema()
+                    .ok_or_else(|| std::io::Error::other("no SceneUpdate schema"))?;
+                let id = mcap
+                    .add_schema(&schema.name, &schema.encoding, &schema.data)
+                    .map_err(mcap_error)?;
+                mcap.add_channel(id, SCENE_TOPIC, "protobuf", &none)
+                    .map_err(mcap_error)?
+            },
         };
+        // A context the session was opened with is valid; the scene is skipped otherwise.
+        let builder = crate::service::core::junction_of(&header.context)
+            .ok()
+            .map(|layout| SceneBuilder::new(&layout, header.context.ego_vehicle));
         let mut open = OpenFile {
             header,
             base,
@@ -294,6 +326,10 @@ impl OpenFile {
             shared: None,
             noted: 0,
             sequence: 0,
+            scene: SceneState {
+                builder,
+                ..SceneState::default()
+            },
         };
         let data = serde_json::to_vec(&open.header).map_err(std::io::Error::other)?;
         open.write(session, None, 0, &data)?;
@@ -352,6 +388,7 @@ impl OpenFile {
                 mut frame,
                 step,
             } => {
+                let shown = SceneFrame::of(&frame);
                 // The lidar bytes move into the message instead of being copied.
                 let points: Vec<Vec<u8>> = frame
                     .lidar
@@ -369,15 +406,62 @@ impl OpenFile {
                     ns(frame.timestamp_s),
                     &data,
                 )?;
-                self.json(self.channels.step, ns(step.timestamp_s), &step)
+                self.json(self.channels.step, ns(step.timestamp_s), &step)?;
+                self.scene_frame(index, shown)
             }
             Command::Decision(d) => {
                 let data = decision_to(&d).encode_to_vec();
-                self.write(self.channels.decision, Some(d.frame_index), 0, &data)
+                self.write(self.channels.decision, Some(d.frame_index), 0, &data)?;
+                if self.scene.frames.iter().any(|(k, _)| *k == d.frame_index) {
+                    self.scene_of(&d)
+                } else {
+                    if self.scene.waiting.len() >= SCENE_KEPT {
+                        self.scene.waiting.remove(0);
+                    }
+                    self.scene.waiting.push(*d);
+                    Ok(())
+                }
             }
             Command::Event(e) => self.json(self.channels.event, 0, &e),
             Command::Open(..) | Command::Close | Command::Finish(_) => Ok(()),
         }
+    }
+
+    /// Keeps frame `index` for the scene, and writes the scenes of the answers that
+    /// waited for it.
+    fn scene_frame(&mut self, index: u64, frame: SceneFrame) -> std::io::Result<()> {
+        if self.scene.builder.is_none() {
+            return Ok(());
+        }
+        if self.scene.frames.len() >= SCENE_KEPT {
+            self.scene.frames.pop_front();
+        }
+        self.scene.frames.push_back((index, frame));
+        let (ready, waiting): (Vec<_>, Vec<_>) = std::mem::take(&mut self.scene.waiting)
+            .into_iter()
+            .partition(|d| d.frame_index == index);
+        self.scene.waiting = waiting;
+        for d in ready {
+            self.scene_of(&d)?;
+        }
+        Ok(())
+    }
+
+    /// Writes the scene of decision `d` on its frame.
+    fn scene_of(&mut self, d: &DecisionOut) -> std::io::Result<()> {
+        use foxglove::Encode;
+        let Some(builder) = &self.scene.builder else {
+            return Ok(());
+        };
+        let Some((_, frame)) = self.scene.frames.iter().find(|(k, _)| *k == d.frame_index) else {
+            return Ok(());
+        };
+        let update = builder.update(frame, d, !self.scene.junction_sent);
+        let publish = (frame.timestamp_s.max(0.0) * 1e9) as u64;
+        let mut data = Vec::with_capacity(update.encoded_len().unwrap_or(1024));
+        update.encode(&mut data).map_err(std::io::Error::other)?;
+        self.scene.junction_sent = true;
+        self.write(self.channels.scene, Some(d.frame_index), publish, &data)
     }
 
     /// Notes in the file any records dropped since the last note.
@@ -542,6 +626,7 @@ impl Writer {
             return;
         };
         let (base, shared, noted) = (file.base.clone(), file.shared.clone(), file.noted);
+        let (frames, waiting) = (file.scene.frames.clone(), file.scene.waiting.clone());
         let mut header = file.header.clone();
         header.part += 1;
         let path = file.path.clone();
@@ -553,6 +638,7 @@ impl Writer {
             Ok(mut next) => {
                 next.shared = shared;
                 next.noted = noted;
+                (next.scene.frames, next.scene.waiting) = (frames, waiting);
                 self.files.insert(key, next);
             }
             Err(e) => self.failed("creating the next part", &part_path(&base, header.part), &e),
