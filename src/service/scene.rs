@@ -8,7 +8,7 @@
 //! update of a file or a live connection. The recorder and the live WebSocket server
 //! build the same messages here.
 
-use crate::intersection::Layout;
+use crate::intersection::{Layout, WireName};
 use crate::sensors::{EgoState, EgoVehicle, Frame, ObjectClass, TrackedObject};
 use crate::service::api::DecisionOut;
 use foxglove::messages::{
@@ -238,7 +238,7 @@ impl SceneBuilder {
                 .iter()
                 .map(|x| foxglove::messages::KeyValuePair {
                     key: "rule".into(),
-                    value: format!("{:?}", x.rule),
+                    value: x.rule.wire_name(),
                 })
                 .collect(),
             ..entity("decision", t)
