@@ -157,18 +157,30 @@ fn proxy_config(replicas: &[Replica], grpc: u16, http: u16) -> String {
     c
 }
 
-async fn wait_ready(url: &str) {
+/// How long a replica may take to report ready. Three replicas warm up at once (each
+/// solves the QMDP tables), which took 31-33 s on a 2-core machine on 2026-12-18: the
+/// bound is a guard against a replica that never comes up, not a benchmark.
+const READY_WITHIN: Duration = Duration::from_secs(180);
+
+/// Waits until `url` answers 200, failing at once if `process` (when given) has exited.
+async fn wait_ready(url: &str, mut process: Option<&mut Process>) {
     service::install_crypto_provider();
     let http = reqwest::Client::new();
-    for _ in 0..600 {
+    let started = Instant::now();
+    while started.elapsed() < READY_WITHIN {
         if let Ok(r) = http.get(url).send().await
             && r.status().is_success()
         {
             return;
         }
+        if let Some(p) = process.as_mut()
+            && let Ok(Some(status)) = p.0.try_wait()
+        {
+            panic!("{url}: the replica exited with {status} before it was ready (see its log)");
+        }
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
-    panic!("{url} never became ready");
+    panic!("{url} never became ready within {READY_WITHIN:?}");
 }
 
 async fn connection(transport: Transport, target: String) -> Connection {
@@ -304,9 +316,10 @@ async fn sessions_survive_a_killed_and_a_drained_replica_behind_nginx() {
     reference.shutdown().await;
 
     // Three replicas and the proxy.
-    let replicas: Vec<Replica> = (1..=3).map(|n| start_replica(&dir, n)).collect();
-    for r in &replicas {
-        wait_ready(&format!("http://127.0.0.1:{}/readyz", r.http)).await;
+    let mut replicas: Vec<Replica> = (1..=3).map(|n| start_replica(&dir, n)).collect();
+    for r in &mut replicas {
+        let url = format!("http://127.0.0.1:{}/readyz", r.http);
+        wait_ready(&url, Some(&mut r.process)).await;
     }
     let (proxy_grpc, proxy_http) = (free_port(), free_port());
     std::fs::write(
@@ -327,7 +340,7 @@ async fn sessions_survive_a_killed_and_a_drained_replica_behind_nginx() {
             .spawn()
             .expect("nginx starts"),
     );
-    wait_ready(&format!("http://127.0.0.1:{proxy_http}/readyz")).await;
+    wait_ready(&format!("http://127.0.0.1:{proxy_http}/readyz"), None).await;
     let grpc = connection(Transport::Grpc, format!("http://127.0.0.1:{proxy_grpc}")).await;
     let rest = connection(Transport::Rest, format!("http://127.0.0.1:{proxy_http}")).await;
 
