@@ -693,16 +693,10 @@ fn draw_junction<DB: DrawingBackend>(
     half: f64,
 ) -> DrawResult<DB> {
     let road = RGBColor(228, 228, 228);
-    for arm in layout.arms() {
-        let (lo, hi) = (-arm.outbound_width(), arm.inbound_width());
-        let far = half * 1.5;
+    let markings = layout.markings(half * 1.5);
+    for m in &markings {
         chart.draw_series(std::iter::once(Polygon::new(
-            vec![
-                arm.point(arm.box_edge, lo),
-                arm.point(far, lo),
-                arm.point(far, hi),
-                arm.point(arm.box_edge, hi),
-            ],
+            m.road.to_vec(),
             road.filled(),
         )))?;
     }
@@ -710,26 +704,17 @@ fn draw_junction<DB: DrawingBackend>(
         layout.box_polygon().to_vec(),
         RGBColor(214, 214, 214).filled(),
     )))?;
-    for arm in layout.arms() {
-        if let Some((near, far)) = arm.crosswalk {
-            let (lo, hi) = arm.crossing_span();
-            let mut outline = vec![
-                arm.point(near, lo),
-                arm.point(far, lo),
-                arm.point(far, hi),
-                arm.point(near, hi),
-            ];
-            outline.push(outline[0]);
+    for m in &markings {
+        if let Some(outline) = m.crosswalk {
+            let mut closed = outline.to_vec();
+            closed.push(outline[0]);
             chart.draw_series(std::iter::once(PathElement::new(
-                outline,
+                closed,
                 RGBColor(100, 170, 100).stroke_width(1),
             )))?;
         }
         chart.draw_series(std::iter::once(PathElement::new(
-            vec![
-                arm.point(arm.stop_line, 0.0),
-                arm.point(arm.stop_line, arm.inbound_width()),
-            ],
+            m.stop_line.to_vec(),
             RGBColor(200, 50, 50).stroke_width(3),
         )))?;
     }

@@ -43,65 +43,27 @@ pub fn junction_svg(layout: &Layout, title: &str) -> String {
     );
     out.push_str("<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n");
     // Roads: from the box's edge out, across their outbound and inbound lanes.
-    for arm in layout.arms() {
-        let (lo, hi) = (-arm.outbound_width(), arm.inbound_width());
-        polygon(
-            &mut out,
-            &[
-                arm.point(arm.box_edge, lo),
-                arm.point(HALF * 1.5, lo),
-                arm.point(HALF * 1.5, hi),
-                arm.point(arm.box_edge, hi),
-            ],
-            r##"fill="#e4e4e4""##,
-        );
+    let markings = layout.markings(HALF * 1.5);
+    for m in &markings {
+        polygon(&mut out, &m.road, r##"fill="#e4e4e4""##);
     }
     polygon(&mut out, layout.box_polygon(), r##"fill="#d6d6d6""##);
-    for arm in layout.arms() {
+    for (arm, m) in layout.arms().zip(&markings) {
         // Lane markings: the centre line and the lines between lanes.
-        line(
-            &mut out,
-            arm.point(arm.stop_line, 0.0),
-            arm.point(HALF * 1.5, 0.0),
-            r##"stroke="#fff" stroke-width="2""##,
-        );
-        for k in 1..arm.lanes_in {
-            let a = k as f64 * arm.lane_width_in;
-            line(
-                &mut out,
-                arm.point(arm.stop_line, a),
-                arm.point(HALF * 1.5, a),
-                r##"stroke="#fff" stroke-dasharray="6,6""##,
-            );
+        let [a, b] = m.centre;
+        line(&mut out, a, b, r##"stroke="#fff" stroke-width="2""##);
+        for &[a, b] in &m.lane_lines {
+            line(&mut out, a, b, r##"stroke="#fff" stroke-dasharray="6,6""##);
         }
-        for k in 1..arm.lanes_out {
-            let a = -(k as f64) * arm.lane_width_out;
-            line(
-                &mut out,
-                arm.point(arm.box_edge, a),
-                arm.point(HALF * 1.5, a),
-                r##"stroke="#fff" stroke-dasharray="6,6""##,
-            );
-        }
-        if let Some((near, far)) = arm.crosswalk {
-            let (lo, hi) = arm.crossing_span();
+        if let Some(outline) = &m.crosswalk {
             polygon(
                 &mut out,
-                &[
-                    arm.point(near, lo),
-                    arm.point(far, lo),
-                    arm.point(far, hi),
-                    arm.point(near, hi),
-                ],
+                outline,
                 r##"fill="none" stroke="#6a6" stroke-width="1.5" stroke-dasharray="3,2""##,
             );
         }
-        line(
-            &mut out,
-            arm.point(arm.stop_line, 0.0),
-            arm.point(arm.stop_line, arm.inbound_width()),
-            r##"stroke="#c33" stroke-width="3""##,
-        );
+        let [a, b] = m.stop_line;
+        line(&mut out, a, b, r##"stroke="#c33" stroke-width="3""##);
         let (tx, ty) = px(arm.point(HALF - 8.0, arm.inbound_width() + 2.0));
         let sign = arm
             .control

@@ -10,6 +10,7 @@ mod figure;
 mod intent;
 mod layout;
 mod map;
+mod markings;
 mod paths;
 mod rules;
 pub mod zones;
@@ -22,6 +23,7 @@ pub use layout::{
     MapFrame, TrafficSide,
 };
 pub use map::{IntersectionMap, Location};
+pub use markings::ArmMarkings;
 pub use paths::{CONFLICT_DISTANCE, ConflictPoint, ConflictTable, Path, STEP, conflict};
 pub use rules::{
     Claim, Control, OrderClock, Precedence, TIE_WINDOW, WireName, tie_break, tie_break_on,

@@ -145,32 +145,18 @@ impl SceneBuilder {
     pub fn new(layout: &Layout, ego: EgoVehicle) -> Self {
         let edge = rgba(0.35, 0.35, 0.35, 1.0);
         let mut junction = vec![line(layout.box_polygon(), 0.1, edge, true)];
-        for arm in layout.arms() {
-            let (lo, hi) = (-arm.outbound_width(), arm.inbound_width());
-            for across in [lo, hi] {
-                let ends = [
-                    arm.point(arm.box_edge, across),
-                    arm.point(ROAD_LENGTH, across),
-                ];
-                junction.push(line(&ends, 0.15, edge, false));
+        for m in layout.markings(ROAD_LENGTH) {
+            for kerb in &m.kerbs {
+                junction.push(line(kerb, 0.15, edge, false));
             }
-            let centre = [arm.point(arm.box_edge, 0.0), arm.point(ROAD_LENGTH, 0.0)];
-            junction.push(line(&centre, 0.1, rgba(0.9, 0.75, 0.1, 1.0), false));
-            if let Some((near, far)) = arm.crosswalk {
-                let (a, b) = arm.crossing_span();
-                let outline = [
-                    arm.point(near, a),
-                    arm.point(far, a),
-                    arm.point(far, b),
-                    arm.point(near, b),
-                ];
-                junction.push(line(&outline, 0.1, rgba(0.3, 0.65, 0.3, 1.0), true));
+            junction.push(line(&m.centre, 0.1, rgba(0.9, 0.75, 0.1, 1.0), false));
+            for lane in &m.lane_lines {
+                junction.push(line(lane, 0.05, rgba(0.6, 0.6, 0.6, 1.0), false));
             }
-            let stop = [
-                arm.point(arm.stop_line, 0.0),
-                arm.point(arm.stop_line, arm.inbound_width()),
-            ];
-            junction.push(line(&stop, 0.3, rgba(0.8, 0.2, 0.2, 1.0), false));
+            if let Some(outline) = &m.crosswalk {
+                junction.push(line(outline, 0.1, rgba(0.3, 0.65, 0.3, 1.0), true));
+            }
+            junction.push(line(&m.stop_line, 0.3, rgba(0.8, 0.2, 0.2, 1.0), false));
         }
         SceneBuilder { junction, ego }
     }
