@@ -65,23 +65,29 @@ impl LiveScene {
             .rsplit_once(':')
             .and_then(|(h, p)| Some((h.trim_matches(['[', ']']), p.parse::<u16>().ok()?)))
             .ok_or_else(|| LiveSceneError::Address(addr.clone()))?;
+        // A host given by name is resolved here, so that `addr` names what was bound.
+        let ip = tokio::net::lookup_host((host, port))
+            .await
+            .ok()
+            .and_then(|mut found| found.next())
+            .map(|a| a.ip())
+            .ok_or_else(|| LiveSceneError::Start {
+                addr: addr.clone(),
+                message: format!("{host} does not resolve to an address"),
+            })?;
         let context = foxglove::Context::new();
         let channel = context.channel_builder(SCENE_TOPIC).build::<SceneUpdate>();
         let server = foxglove::WebSocketServer::new()
             .name(concat!("rowguard ", env!("CARGO_PKG_VERSION")))
             .context(&context)
-            .bind(host, port)
+            .bind(ip.to_string(), port)
             .start()
             .await
             .map_err(|e| LiveSceneError::Start {
                 addr: addr.clone(),
                 message: e.to_string(),
             })?;
-        let bound = format!("{host}:{}", server.port());
-        let addr = bound
-            .parse()
-            .or_else(|_| format!("127.0.0.1:{}", server.port()).parse())
-            .map_err(|_| LiveSceneError::Address(bound))?;
+        let addr = SocketAddr::new(ip, server.port());
         Ok(Some(LiveScene {
             channel,
             followed: Mutex::new(config.session.clone()),
@@ -134,4 +140,40 @@ pub struct LiveView {
     pub builder: Arc<SceneBuilder>,
     /// The session's id.
     pub session_id: Arc<str>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn config(addr: &str) -> LiveSceneConfig {
+        LiveSceneConfig {
+            addr: Some(addr.into()),
+            session: None,
+        }
+    }
+
+    #[tokio::test]
+    async fn a_host_by_name_is_reported_as_the_address_bound() {
+        let live = LiveScene::start(&config("localhost:0"))
+            .await
+            .unwrap()
+            .expect("an address was given");
+        assert!(live.addr().ip().is_loopback(), "{}", live.addr());
+        assert_ne!(live.addr().port(), 0);
+        // The server is there: a TCP connection to the reported address is accepted.
+        tokio::net::TcpStream::connect(live.addr()).await.unwrap();
+    }
+
+    #[tokio::test]
+    async fn an_address_that_is_not_one_is_refused_by_name() {
+        let e = LiveScene::start(&config("8765")).await.err().unwrap();
+        assert!(e.to_string().contains("expected HOST:PORT"), "{e}");
+        assert!(
+            LiveScene::start(&LiveSceneConfig::default())
+                .await
+                .unwrap()
+                .is_none()
+        );
+    }
 }

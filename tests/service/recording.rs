@@ -305,8 +305,16 @@ async fn the_recording_carries_a_foxglove_scene_that_draws_to_png() {
                 );
             }
         }
-        // A machine without a TrueType font cannot write labels; nothing else may fail.
-        Err(rowguard::service::recording::PictureError::NoFont(why)) => eprintln!("{why}"),
+        // Only a machine without a TrueType font (`.ci/run` installs DejaVu) may fail,
+        // for want of labels; nothing else may.
+        Err(rowguard::service::recording::PictureError::NoFont(why)) => {
+            let dejavu = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";
+            assert!(
+                !std::path::Path::new(dejavu).exists(),
+                "{dejavu} is there: {why}"
+            );
+            eprintln!("{why}");
+        }
         Err(e) => panic!("{e}"),
     }
     let missing = rowguard::service::recording::draw_frames(&recording, &[9_999], &pictures);
