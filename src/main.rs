@@ -136,6 +136,17 @@ enum Command {
         #[arg(long, value_name = "LIST", value_delimiter = ',', requires = "png")]
         frames: Vec<u64>,
     },
+    /// Decide a session's frames in-process, as a server would, without sockets: JSON
+    /// lines in (the session request, then one frame per line, as `record` writes them),
+    /// one decision per line out (the REST answer). Exits 2 naming the line it refused.
+    Decide {
+        /// The JSON lines (`-`: standard input).
+        #[arg(value_name = "FILE.jsonl")]
+        file: PathBuf,
+        /// Write the decisions here (default: standard output).
+        #[arg(long, value_name = "PATH")]
+        out: Option<PathBuf>,
+    },
 }
 
 /// Where `rowguard replay` draws pictures: the directory, and which frames.
@@ -360,6 +371,58 @@ fn run_record(
         scenario.describe(),
         out.display()
     );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `rowguard decide`: the frames of a JSON-lines session through an in-process core (no
+/// warm-up, no frame-rate limit: the frames come as fast as they are read).
+fn run_decide(file: &std::path::Path, out: Option<&std::path::Path>) -> Result<ExitCode> {
+    use rowguard::sensors::Frame;
+    use rowguard::service::{Caller, CoreConfig, CreateSession, DecisionService};
+    let text = if file == std::path::Path::new("-") {
+        std::io::read_to_string(std::io::stdin()).context("reading standard input")?
+    } else {
+        std::fs::read_to_string(file).with_context(|| format!("reading {}", file.display()))?
+    };
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty());
+    let (_, first) = lines
+        .next()
+        .context("the file is empty: its first line is the session request")?;
+    let request: CreateSession =
+        serde_json::from_str(first).context("line 1: not a session request")?;
+    let core = DecisionService::new(CoreConfig {
+        warm_up: false,
+        frame_rate_hz: 0.0,
+        ..CoreConfig::default()
+    })?;
+    let caller = Caller::anonymous();
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
+    let decisions = runtime.block_on(async {
+        let session = core.create_session(&caller, request).await?;
+        let mut decisions = Vec::new();
+        for (n, line) in lines {
+            let frame: Frame = serde_json::from_str(line)
+                .with_context(|| format!("line {}: not a frame", n + 1))?;
+            let d = core
+                .decide(&caller, &session.session_id, frame)
+                .await
+                .with_context(|| format!("line {}: the frame was refused", n + 1))?;
+            decisions.push(serde_json::to_string(&d)?);
+        }
+        anyhow::Ok(decisions)
+    })?;
+    let body = decisions.join("\n") + "\n";
+    match out {
+        Some(path) => {
+            std::fs::write(path, body).with_context(|| format!("writing {}", path.display()))?
+        }
+        None => say!("{}", body.trim_end()),
+    }
     Ok(ExitCode::SUCCESS)
 }
 
@@ -829,6 +892,7 @@ fn run() -> Result<ExitCode> {
             png,
             frames,
         } => run_replay(&file, planner, json, Pictures { dir: png, frames }),
+        Command::Decide { file, out } => run_decide(&file, out.as_deref()),
         Command::Validate {
             quick,
             json,

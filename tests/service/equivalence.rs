@@ -249,3 +249,75 @@ async fn varied_junctions_are_decided_as_the_suite_does() {
     }
     server.shutdown().await;
 }
+
+/// `rowguard decide`, the in-process run of a recording's frames without a server, answers
+/// what a server answers over REST for the same frames, bit for bit (timings aside), and a
+/// line it cannot read is refused by its number.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn rowguard_decide_answers_as_the_server_does() {
+    let scenario = &scenarios::suite(&GeneratorConfig::default(), SuiteSeed::Paper60, 2)[1];
+    let config = SuiteConfig {
+        perception_path: PerceptionPath::Objects,
+        ..SuiteConfig::default()
+    };
+    let mut req = request(scenario, PlannerKind::Qmdp);
+    req.settings.backlog = rowguard::service::Backlog::Queue;
+    let frames = ClosedLoop::oracle_frames(scenario, &config);
+    let dir = std::env::temp_dir().join(format!("rowguard-decide-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let lines: Vec<String> = std::iter::once(serde_json::to_string(&req).unwrap())
+        .chain(frames.iter().map(|f| serde_json::to_string(f).unwrap()))
+        .collect();
+    let input = dir.join("frames.jsonl");
+    std::fs::write(&input, lines.join("\n")).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_rowguard"))
+        .args(["decide", &input.to_string_lossy()])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let without_timings = |mut v: serde_json::Value| {
+        v.as_object_mut().unwrap().remove("timings");
+        v
+    };
+    let in_process: Vec<serde_json::Value> = String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| without_timings(serde_json::from_str(l).unwrap()))
+        .collect();
+    assert_eq!(in_process.len(), frames.len());
+
+    let server = common::start(CoreConfig::default()).await;
+    let (http, base) = (reqwest::Client::new(), common::rest(&server));
+    let id = common::open_rest_as(&http, &base, None, &req).await;
+    let mut served = Vec::new();
+    for f in &frames {
+        let url = format!("{base}/v1/sessions/{id}/frames");
+        served.push(without_timings(common::post_json(&http, url, f).await));
+    }
+    server.shutdown().await;
+    assert_eq!(in_process, served);
+    assert!(
+        in_process
+            .iter()
+            .any(|d| d["action"] != in_process[0]["action"])
+    );
+
+    // A frame that is not one: exit 2, naming its line.
+    std::fs::write(
+        &input,
+        format!("{}\n{}\n{{\"timestamp_s\": 1", lines[0], lines[1]),
+    )
+    .unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_rowguard"))
+        .args(["decide", &input.to_string_lossy()])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("line 3: not a frame"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
