@@ -143,9 +143,15 @@ class GrpcClient:
     def decide(self, session_id: str, frame: Frame, *,
                timeout: float | None = None) -> Decision:
         """Decides on one JSON frame."""
+        return decision_from_proto(self.decide_message(session_id, frame, timeout=timeout))
+
+    def decide_message(self, session_id: str, frame: Frame, *,
+                       timeout: float | None = None) -> pb.Decision:
+        """`decide`, with the answer as the protobuf message it came in (to record it)."""
         request = pb.DecideRequest(session_id=session_id, frame=_convert.frame_to_proto(frame))
         r = self._call("Decide", request, pb.DecideResponse.FromString, timeout, session_id)
-        return decision_from_proto(r.decision)
+        decision: pb.Decision = r.decision
+        return decision
 
     def drive(self, session_id: str, frames: Iterable[Frame], *,
               timeout: float | None = None) -> Iterator[Decision]:
