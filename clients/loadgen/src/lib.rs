@@ -83,6 +83,9 @@ pub struct LoadConfig {
     /// Ask the server to record every session (`settings.record`; the server needs
     /// `--record-dir`).
     pub record: bool,
+    /// Frames per second of scenario time each session sends (1, 2, 5 or 10; the suite's
+    /// `--frame-rate`): 10 gives a perception stack's pace and ten times the frames.
+    pub frame_rate: u32,
 }
 
 /// What every session of a run asks for beyond its scenario's request.
@@ -108,6 +111,7 @@ impl LoadConfig {
             duration: None,
             deadline_ms: None,
             record: false,
+            frame_rate: 1,
             progress: false,
             auth_token: None,
             tls_ca: None,
@@ -573,12 +577,19 @@ pub async fn run(config: LoadConfig) -> Result<LoadReport, LoadError> {
             "need at least one planner, one scenario and a concurrency of 1".into(),
         ));
     }
+    if ![1, 2, 5, 10].contains(&config.frame_rate) {
+        return Err(LoadError::Config(format!(
+            "frame rate {} Hz: one of 1, 2, 5 or 10",
+            config.frame_rate
+        )));
+    }
     let target = config.target.trim_end_matches('/').to_string();
     let client = connect(&config, &target).await?;
-    let suite_config = SuiteConfig {
+    let mut suite_config = SuiteConfig {
         perception_path: PerceptionPath::Objects,
         ..SuiteConfig::default()
     };
+    suite_config.sim.decision_interval = 1.0 / f64::from(config.frame_rate);
     let list = scenarios::suite(&GeneratorConfig::default(), config.seed, config.scenarios);
     let references = list
         .iter()

@@ -57,6 +57,11 @@ struct Args {
     /// `--record-dir`).
     #[arg(long)]
     record: bool,
+    /// Frames per second of scenario time each session sends: 1, 2, 5 or 10 (10 is a
+    /// perception stack's pace, with ten times the frames per session). Unpaced, a session
+    /// may pass the server's frame-rate limit (`serve --frame-rate-hz`, 200 by default).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=10))]
+    frame_rate: u32,
     /// Write the report as JSON here.
     #[arg(long, value_name = "PATH")]
     json: Option<PathBuf>,
@@ -125,6 +130,7 @@ fn main() -> Result<()> {
         duration: args.duration.map(Duration::from_secs_f64),
         deadline_ms: args.deadline_ms,
         record: args.record,
+        frame_rate: args.frame_rate,
         progress: !args.no_progress,
         auth_token,
         tls_ca: args.tls_ca,

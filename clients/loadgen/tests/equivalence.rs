@@ -84,3 +84,70 @@ async fn the_load_client_scores_as_the_suite_does() {
     }
     server.shutdown().await;
 }
+
+/// `--frame-rate 10`: the sessions send ten frames a second of scenario time, and score as
+/// `rowguard suite --frame-rate 10` does; a rate the suite has no step for is refused.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn at_ten_frames_a_second_the_load_client_scores_as_the_suite_does() {
+    // The FSM: no planner solve to wait for on a cold server.
+    let n = 10;
+    let planners = vec![PlannerKind::Fsm];
+    let columns: Vec<Column> = planners.iter().map(|&k| k.into()).collect();
+    let mut config = SuiteConfig {
+        perception_path: PerceptionPath::Objects,
+        ..SuiteConfig::default()
+    };
+    config.sim.decision_interval = 0.1;
+    let list = scenarios::suite(&GeneratorConfig::default(), SuiteSeed::Paper60, n);
+    let local = suite::run_suite("paper60", list, &columns, &config, 2, &|| {}).unwrap();
+    let expected = report::summarise(&local);
+    let server = service::start(ServeConfig {
+        grpc_addr: "127.0.0.1:0".into(),
+        http_addr: "127.0.0.1:0".into(),
+        // Unpaced 10 Hz sessions pass the default 200 frames a second per session; no
+        // warm-up (its QMDP solves would hold the planning threads the FSM needs).
+        core: CoreConfig {
+            frame_rate_hz: 0.0,
+            warm_up: false,
+            ..CoreConfig::default()
+        },
+        ..ServeConfig::default()
+    })
+    .await
+    .unwrap();
+    let target = format!("http://{}", server.grpc_addr);
+    let at = |frame_rate| LoadConfig {
+        scenarios: n,
+        planners: planners.clone(),
+        concurrency: 4,
+        deadline_ms: Some(1_000.0),
+        frame_rate,
+        ..LoadConfig::new(target.clone(), Transport::Grpc)
+    };
+    let got = run(at(10)).await.unwrap();
+    assert!(got.errors.is_empty(), "{:?}", got.errors);
+    assert_eq!(got.deadline_misses, 0);
+    let frames: usize = local.records.iter().map(|r| r.steps.len()).sum();
+    assert_eq!(got.decisions as usize, frames);
+    let once = run(at(1)).await.unwrap();
+    assert!(
+        got.decisions > 5 * once.decisions,
+        "{} frames at 10 Hz, {} at 1 Hz",
+        got.decisions,
+        once.decisions
+    );
+    for p in &planners {
+        let name = p.name();
+        assert_eq!(
+            quality(&got.quality.planners[name].all),
+            quality(&expected.planners[name].all),
+            "{name}"
+        );
+    }
+    let refused = run(at(3)).await.unwrap_err();
+    assert!(
+        refused.to_string().contains("one of 1, 2, 5 or 10"),
+        "{refused}"
+    );
+    server.shutdown().await;
+}
