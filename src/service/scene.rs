@@ -211,11 +211,16 @@ impl SceneBuilder {
             }
             users.texts.push(text(o.x, o.y, 1.0, label));
         }
+        // The action and confidence, then what decided it (the reason less its opening,
+        // which says the action and confidence again).
+        let why = decision
+            .explanation
+            .as_ref()
+            .map_or(decision.reason.as_str(), |x| x.text.as_str());
         let words = format!(
-            "{} {:.2}\n{}",
+            "{} {:.2}\n{why}",
             decision.action.label(),
-            decision.confidence,
-            decision.reason
+            decision.confidence
         );
         let said = SceneEntity {
             texts: vec![text(cx, cy - 6.0, 1.4, words)],

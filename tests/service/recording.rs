@@ -264,7 +264,10 @@ async fn the_recording_carries_a_foxglove_scene_that_draws_to_png() {
             .expect("the scene's answer");
         let said = entity(update, "decision").expect("the decision");
         let action = pb::Action::try_from(decision.action).unwrap().as_str_name();
-        assert!(said.texts[0].text.contains(&decision.reason), "{index}");
+        // What decided it, as the explanation says it (the reason ends with the same).
+        let why = &decision.explanation.as_ref().expect("explained").text;
+        assert!(!why.is_empty() && decision.reason.ends_with(why.as_str()));
+        assert!(said.texts[0].text.ends_with(why.as_str()), "{index}");
         assert!(
             said.texts[0]
                 .text

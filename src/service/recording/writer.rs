@@ -233,7 +233,13 @@ struct OpenFile {
     noted: u64,
     sequence: u32,
     scene: SceneState,
+    /// The buffer each message is encoded into before it is written (kept between
+    /// messages: no allocation per message).
+    scratch: Vec<u8>,
 }
+
+/// A scratch buffer grown past this by a large message (a lidar batch) is let go.
+const SCRATCH_KEPT: usize = 64 * 1024;
 
 /// The path of part `part` of the recording whose part 0 is `<base>.mcap`.
 pub(super) fn part_path(base: &Path, part: u32) -> PathBuf {
@@ -286,7 +292,10 @@ impl OpenFile {
                 ChunkCompression::Zstd => Some(mcap::Compression::Zstd),
                 ChunkCompression::None => None,
             })
-            .chunk_size(None);
+            .chunk_size(None)
+            // An LZ4 chunk carries the LZ4 frame's own content checksum, which its reader
+            // checks; the chunk CRC would check the same bytes twice.
+            .calculate_chunk_crcs(compression != ChunkCompression::Lz4);
         let mut mcap = options.create(BufWriter::new(file)).map_err(mcap_error)?;
         let none = BTreeMap::new();
         let json = |mcap: &mut mcap::Writer<_>, topic| mcap.add_channel(0, topic, "json", &none);
@@ -330,6 +339,7 @@ impl OpenFile {
                 builder,
                 ..SceneState::default()
             },
+            scratch: Vec::new(),
         };
         let data = serde_json::to_vec(&open.header).map_err(std::io::Error::other)?;
         open.write(session, None, 0, &data)?;
@@ -363,18 +373,48 @@ impl OpenFile {
             .map_err(mcap_error)
     }
 
+    /// Writes the message `encode` puts into the scratch buffer.
+    fn write_encoded(
+        &mut self,
+        channel: u16,
+        sequence: Option<u64>,
+        publish_ns: u64,
+        encode: impl FnOnce(&mut Vec<u8>) -> std::io::Result<()>,
+    ) -> std::io::Result<()> {
+        let mut buf = std::mem::take(&mut self.scratch);
+        buf.clear();
+        let written =
+            encode(&mut buf).and_then(|()| self.write(channel, sequence, publish_ns, &buf));
+        if buf.capacity() <= SCRATCH_KEPT {
+            self.scratch = buf;
+        }
+        written
+    }
+
+    fn protobuf(
+        &mut self,
+        channel: u16,
+        sequence: Option<u64>,
+        publish_ns: u64,
+        message: &impl prost::Message,
+    ) -> std::io::Result<()> {
+        self.write_encoded(channel, sequence, publish_ns, |buf| {
+            message.encode(buf).map_err(std::io::Error::other)
+        })
+    }
+
     fn json(
         &mut self,
         channel: u16,
         publish_ns: u64,
         value: &impl serde::Serialize,
     ) -> std::io::Result<()> {
-        let data = serde_json::to_vec(value).map_err(std::io::Error::other)?;
-        self.write(channel, None, publish_ns, &data)
+        self.write_encoded(channel, None, publish_ns, |buf| {
+            serde_json::to_writer(buf, value).map_err(std::io::Error::other)
+        })
     }
 
     fn record(&mut self, command: Command) -> std::io::Result<()> {
-        use prost::Message;
         let ns = |s: f64| {
             if s.is_finite() && s > 0.0 {
                 (s * 1e9) as u64
@@ -399,19 +439,18 @@ impl OpenFile {
                 for (batch, data) in message.lidar.iter_mut().zip(points) {
                     batch.data = data;
                 }
-                let data = message.encode_to_vec();
-                self.write(
+                self.protobuf(
                     self.channels.frame,
                     Some(index),
                     ns(frame.timestamp_s),
-                    &data,
+                    &message,
                 )?;
                 self.json(self.channels.step, ns(step.timestamp_s), &step)?;
                 self.scene_frame(index, shown)
             }
             Command::Decision(d) => {
-                let data = decision_to(&d).encode_to_vec();
-                self.write(self.channels.decision, Some(d.frame_index), 0, &data)?;
+                let message = decision_to(&d);
+                self.protobuf(self.channels.decision, Some(d.frame_index), 0, &message)?;
                 if self.scene.frames.iter().any(|(k, _)| *k == d.frame_index) {
                     self.scene_of(&d)
                 } else {
@@ -458,10 +497,10 @@ impl OpenFile {
         };
         let update = builder.update(frame, d, !self.scene.junction_sent);
         let publish = (frame.timestamp_s.max(0.0) * 1e9) as u64;
-        let mut data = Vec::with_capacity(update.encoded_len().unwrap_or(1024));
-        update.encode(&mut data).map_err(std::io::Error::other)?;
         self.scene.junction_sent = true;
-        self.write(self.channels.scene, Some(d.frame_index), publish, &data)
+        self.write_encoded(self.channels.scene, Some(d.frame_index), publish, |buf| {
+            update.encode(buf).map_err(std::io::Error::other)
+        })
     }
 
     /// Notes in the file any records dropped since the last note.
