@@ -8,16 +8,8 @@ set -euo pipefail
 out=${1:-out/recording-cost}
 reps=${2:-3}
 seconds=${3:-8}
-mkdir -p "$out"
-rm -rf "$out/recordings"
-taskset -c 0 target/release/rowguard serve --grpc-addr 127.0.0.1:21051 --http-addr 127.0.0.1:21080 \
-  --warm-up true --admit-below 0 --record-dir "$out/recordings" >"$out/server.log" 2>&1 &
-server=$!
-trap 'kill $server 2>/dev/null || true' EXIT
-until curl -sf http://127.0.0.1:21080/readyz >/dev/null; do
-  kill -0 $server 2>/dev/null || { cat "$out/server.log" >&2; exit 1; }
-  sleep 0.5
-done
+. "$(dirname "$0")/recording_server.sh"
+start_recording_server 21051 21080
 printf 'planner recorded rep decisions/s p50_ms p99_ms misses\n'
 for rep in $(seq 1 "$reps"); do
   for planner in fsm qmdp pomcp despot; do

@@ -12,16 +12,8 @@ set -euo pipefail
 out=${1:-out/recording-cpu}
 seconds=${2:-8}
 rate=${3:-1}
-mkdir -p "$out"
-rm -rf "$out/recordings"
-taskset -c 0 target/release/rowguard serve --grpc-addr 127.0.0.1:21151 --http-addr 127.0.0.1:21180 \
-  --warm-up true --admit-below 0 --frame-rate-hz 0 --record-dir "$out/recordings" >"$out/server.log" 2>&1 &
-server=$!
-trap 'kill $server 2>/dev/null || true' EXIT
-until curl -sf http://127.0.0.1:21180/readyz >/dev/null; do
-  kill -0 $server 2>/dev/null || { cat "$out/server.log" >&2; exit 1; }
-  sleep 0.5
-done
+. "$(dirname "$0")/recording_server.sh"
+start_recording_server 21151 21180
 # Clock ticks of the writer thread and of the server: "writer total".
 ticks() {
   python3 - "$server" <<'EOF'
