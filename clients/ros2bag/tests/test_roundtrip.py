@@ -5,6 +5,7 @@ through a real server over gRPC, gives the decisions of the in-process run
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 import pathlib
@@ -44,6 +45,13 @@ def in_process(tmp: pathlib.Path, request: dict[str, Any], frames: list[Frame]) 
     rowguard("decide", str(src), "--out", str(tmp / "reference-decisions.jsonl"))
     lines = (tmp / "reference-decisions.jsonl").read_text().splitlines()
     return [Decision.from_json(json.loads(line)) for line in lines]
+
+
+def comparable(d: Decision) -> Decision:
+    """A decision less its wall-clock timings and its explanation's time gap."""
+    e = d.explanation
+    return dataclasses.replace(
+        d, timings=None, explanation=e and dataclasses.replace(e, time_gap_s=None))
 
 
 def junction_file(request: dict[str, Any]) -> Any:
@@ -98,15 +106,16 @@ def test_a_bag_gives_the_decisions_of_the_in_process_run(
     with GrpcClient(grpc_target) as client:
         played = play(client, read, junction.session_request())
     got = played.decisions
-    assert [d.frame_index for d in got] == [d.frame_index for d in expected]
-    assert [d.action for d in got] == [d.action for d in expected]
+    # Field for field the in-process decisions, timings aside; the time gap, computed from
+    # positions that went through the map frame and back, to within 1e-6 s.
+    assert len(got) == len(expected)
     for g, e in zip(got, expected):
-        assert g.confidence == pytest.approx(e.confidence, abs=1e-6), g.frame_index
+        assert comparable(g) == comparable(e), g.frame_index
         assert g.explanation is not None and e.explanation is not None
-        assert (g.explanation.rule, g.explanation.track_id) == \
-            (e.explanation.rule, e.explanation.track_id)
-        assert [(i.approach, i.track_id) for i in g.intents] == \
-            [(i.approach, i.track_id) for i in e.intents]
+        gaps = (g.explanation.time_gap_s, e.explanation.time_gap_s)
+        assert (gaps[0] is None) == (gaps[1] is None), g.frame_index
+        if gaps[0] is not None and gaps[1] is not None:
+            assert gaps[0] == pytest.approx(gaps[1], abs=1e-6), g.frame_index
     # The scenario is not trivial: the decisions change and name road users.
     assert len({d.action for d in got}) > 1
     assert any(d.explanation and d.explanation.track_id is not None for d in got)
