@@ -88,4 +88,6 @@ def test_every_channel_of_a_recording_decodes(tmp_path: pathlib.Path) -> None:
     assert len(scenes) == len(recorded)
     assert any(e.id == "junction" and e.lines for e in scenes[0].entities)
     said = [next(e for e in s.entities if e.id == "decision").texts[0].text for s in scenes]
-    assert all(any(d.reason in text for text in said) for d in recorded)
+    # What decided each answer, as its explanation says it (the reason ends with the same).
+    assert all(d.explanation.text and d.reason.endswith(d.explanation.text) for d in recorded)
+    assert all(any(d.explanation.text in text for text in said) for d in recorded)
