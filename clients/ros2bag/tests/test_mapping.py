@@ -3,16 +3,19 @@ message and the field (docs/ROS2.md)."""
 from __future__ import annotations
 
 import base64
+import json
 import math
 import pathlib
 import struct
+import subprocess
+import sys
 from typing import Any
 
 import numpy as np
 import pytest
 from rosbags.rosbag2 import Writer
 
-from conftest import rowguard
+from conftest import RECORDING, rowguard
 from rowguard_client import GrpcClient, read_recording
 from rowguard_ros2bag import (BagError, ConfigError, MappingError, parse, play, read_frames,
                               write_bag)
@@ -173,11 +176,6 @@ def test_a_point_cloud_bag_is_fused_by_the_service(grpc_target: str,
 
 def test_the_command_line_synthesises_and_plays_a_bag(grpc_target: str,
                                                       tmp_path: pathlib.Path) -> None:
-    import json
-    import subprocess
-    import sys
-
-    from conftest import RECORDING
     junction = tmp_path / "junction.yaml"
     junction.write_text("origin: {x: 500.0, y: -20.0, yaw_deg: -90.0}\n"
                         "context: {control: all_way_stop, ego_approach: south, "

@@ -8,6 +8,7 @@ is what of a frame survives the trip; a frame's camera boxes cannot be written a
 """
 from __future__ import annotations
 
+import base64
 import math
 import pathlib
 from typing import Any, Iterable
@@ -156,7 +157,6 @@ class Messages:
                                objects=[self.object(msgtype, dict(o)) for o in listed])
 
     def cloud(self, stamp: int, batch: dict[str, Any]) -> Any:
-        import base64
         t = self.t
         data = batch["data"]
         raw = base64.b64decode(data) if isinstance(data, str) else bytes(data)
