@@ -752,12 +752,6 @@ fn run_suite(args: SuiteArgs) -> Result<ExitCode> {
             args.pomcp_exploration
         );
     }
-    if 10 % args.frame_rate != 0 {
-        anyhow::bail!(
-            "--frame-rate must divide the simulator's 10 Hz (1, 2, 5 or 10), got {}",
-            args.frame_rate
-        );
-    }
     let mut planners = args.planners.clone();
     planners.sort();
     planners.dedup();
@@ -793,7 +787,10 @@ fn run_suite(args: SuiteArgs) -> Result<ExitCode> {
     config.session.planners.despot.budget = Budget::simulations(args.despot_trials);
     config.session.filter.particles = args.particles as usize;
     config.session.safety.enabled = !args.no_safety;
-    config.sim.decision_interval = 1.0 / args.frame_rate as f64;
+    config.sim = config
+        .sim
+        .at_frame_rate(args.frame_rate)
+        .context("--frame-rate")?;
     if args.suite != SuiteKind::Paper {
         // Long enough to tell a deadlock from a slow queue: the target is that whatever
         // the oracle clears within 40 s is cleared within 60 s.

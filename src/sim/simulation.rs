@@ -41,6 +41,24 @@ impl Default for SimConfig {
     }
 }
 
+/// A whole-hertz frame rate the closed loop cannot run at: its 10 Hz step allows 1, 2, 5
+/// or 10 frames a second.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("frame rate {0} Hz: the simulator's 10 Hz step allows 1, 2, 5 or 10")]
+pub struct UnsupportedFrameRate(pub u64);
+
+impl SimConfig {
+    /// These settings deciding `hz` times a second (a frame every `10 / hz` steps); the
+    /// one rule for the suite's and the load client's `--frame-rate`.
+    pub fn at_frame_rate(mut self, hz: u64) -> Result<Self, UnsupportedFrameRate> {
+        if hz == 0 || 10 % hz != 0 {
+            return Err(UnsupportedFrameRate(hz));
+        }
+        self.decision_interval = 1.0 / hz as f64;
+        Ok(self)
+    }
+}
+
 /// A running scenario.
 #[derive(Clone, Debug)]
 pub struct Simulation {
@@ -179,6 +197,21 @@ impl Simulation {
 mod tests {
     use super::*;
     use crate::sim::scenario::{GeneratorConfig, generate};
+
+    /// The divisors of 10 Hz set the interval; any other rate, 0 included, is refused.
+    #[test]
+    fn a_frame_rate_must_divide_the_ten_hertz_step() {
+        for hz in [1, 2, 5, 10] {
+            let config = SimConfig::default().at_frame_rate(hz).unwrap();
+            assert_eq!(config.decision_interval, 1.0 / hz as f64);
+        }
+        for hz in [0, 3, 4, 20, u64::MAX] {
+            assert_eq!(
+                SimConfig::default().at_frame_rate(hz),
+                Err(UnsupportedFrameRate(hz))
+            );
+        }
+    }
 
     /// With the ego always told GO and nobody else around, it crosses without incident.
     #[test]

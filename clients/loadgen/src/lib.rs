@@ -18,6 +18,7 @@ use rowguard::intersection::Intent;
 use rowguard::pipeline::PlannerKind;
 use rowguard::service::DecisionOut;
 use rowguard::service::proto::decision_service_client::DecisionServiceClient;
+use rowguard::sim::SimConfig;
 use rowguard::sim::scenario::{self as scenarios, GeneratorConfig, Scenario, SuiteSeed};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -577,19 +578,16 @@ pub async fn run(config: LoadConfig) -> Result<LoadReport, LoadError> {
             "need at least one planner, one scenario and a concurrency of 1".into(),
         ));
     }
-    if ![1, 2, 5, 10].contains(&config.frame_rate) {
-        return Err(LoadError::Config(format!(
-            "frame rate {} Hz: one of 1, 2, 5 or 10",
-            config.frame_rate
-        )));
-    }
+    let sim = SimConfig::default()
+        .at_frame_rate(u64::from(config.frame_rate))
+        .map_err(|e| LoadError::Config(e.to_string()))?;
     let target = config.target.trim_end_matches('/').to_string();
     let client = connect(&config, &target).await?;
-    let mut suite_config = SuiteConfig {
+    let suite_config = SuiteConfig {
         perception_path: PerceptionPath::Objects,
+        sim,
         ..SuiteConfig::default()
     };
-    suite_config.sim.decision_interval = 1.0 / f64::from(config.frame_rate);
     let list = scenarios::suite(&GeneratorConfig::default(), config.seed, config.scenarios);
     let references = list
         .iter()

@@ -146,7 +146,7 @@ async fn at_ten_frames_a_second_the_load_client_scores_as_the_suite_does() {
     }
     let refused = run(at(3)).await.unwrap_err();
     assert!(
-        refused.to_string().contains("one of 1, 2, 5 or 10"),
+        refused.to_string().contains("allows 1, 2, 5 or 10"),
         "{refused}"
     );
     server.shutdown().await;
