@@ -24,11 +24,6 @@ from rowguard_client.types import EgoState, Frame
 #: The stamp of a bag's first frame: 2026-01-01T00:00:00Z (ROS time is Unix time).
 EPOCH_NS = 1_767_225_600 * 1_000_000_000
 
-#: Body sizes a stack fills in for a class (docs/API.md "Classes").
-SIZES = {"car": (4.5, 1.8), "vehicle": (4.5, 1.8), "truck": (10.0, 2.5), "bus": (12.0, 2.55),
-         "motorcycle": (2.2, 0.8), "bicycle": (1.8, 0.6), "cyclist": (1.8, 0.6),
-         "pedestrian": (0.5, 0.5), "unknown": (4.5, 1.8)}
-
 #: Autoware's topics for the tracker's and the predictor's objects, and the ego.
 TOPICS = {TRACKED_OBJECTS: "/perception/object_recognition/tracking/objects",
           PREDICTED_OBJECTS: "/perception/object_recognition/objects",
@@ -118,7 +113,6 @@ class Messages:
     def object(self, msgtype: str, o: dict[str, Any]) -> Any:
         t = self.t
         v3 = t["geometry_msgs/msg/Vector3"]
-        length, width = SIZES.get(o["class"], SIZES["unknown"])
         h = o.get("heading", 0.0)
         # The object's twist in its own frame, x along its heading.
         c, s = math.cos(h), math.sin(h)
@@ -133,7 +127,9 @@ class Messages:
             int(o["id"]).to_bytes(8, "big") + b"rowguard", dtype=np.uint8))
         shape = t["autoware_perception_msgs/msg/Shape"](
             type=0, footprint=t["geometry_msgs/msg/Polygon"](points=[]),
-            dimensions=v3(x=o.get("length", length), y=o.get("width", width), z=1.5))
+            # A size the recording leaves to the class default goes as 0, which the mapping
+            # reads back as left out (docs/ROS2.md): the service fills in its own default.
+            dimensions=v3(x=o.get("length", 0.0), y=o.get("width", 0.0), z=1.5))
         classes = [t["autoware_perception_msgs/msg/ObjectClassification"](
             label=LABELS.get(o["class"], 0), probability=1.0)]
         if msgtype == TRACKED_OBJECTS:
