@@ -15,6 +15,7 @@ use foxglove::messages::{
     Color, CubePrimitive, Duration, LinePrimitive, Point3, Pose, Quaternion, SceneEntity,
     SceneUpdate, TextPrimitive, Timestamp, Vector3, line_primitive,
 };
+use std::fmt::Write as _;
 
 /// The frame id every entity is in.
 pub const FRAME_ID: &str = "junction";
@@ -202,12 +203,17 @@ impl SceneBuilder {
             users
                 .cubes
                 .push(cube(o.x, o.y, o.heading, o.size(), class_color(o.class)));
-            let mut label = format!("{} {:?}", o.id, o.class).to_lowercase();
+            // One string written in place (the writer thread builds one per road user
+            // per answer).
+            let mut label = String::with_capacity(64);
+            let _ = write!(label, "{} {:?}", o.id, o.class);
+            label.make_ascii_lowercase();
             if let Some(i) = decision.intents.iter().find(|i| i.track_id == Some(o.id)) {
-                label.push_str(&format!(
+                let _ = write!(
+                    label,
                     "\nyield {:.2} proceed {:.2} turn {:.2}",
                     i.yield_, i.proceed, i.turn_across
-                ));
+                );
             }
             users.texts.push(text(o.x, o.y, 1.0, label));
         }
