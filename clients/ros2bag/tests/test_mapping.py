@@ -26,7 +26,8 @@ from rowguard_ros2bag.synth import TOPICS, Messages
 CONTEXT = {"control": "all_way_stop", "ego_approach": "south", "ego_route": "straight"}
 JUNCTION = parse({"origin": {"x": 100.0, "y": 200.0, "yaw_deg": 30.0}, "context": CONTEXT})
 CAR = {"id": 7, "class": "vehicle", "x": -1.75, "y": 30.0, "vx": 0.0, "vy": -8.0,
-       "heading": -math.pi / 2, "covariance": [0.04, 0.0, 0.0, 1.0]}
+       "heading": -math.pi / 2, "covariance": [0.04, 0.0, 0.0, 1.0], "length": 4.6,
+       "width": 1.9}
 
 
 def tracked(o: dict[str, Any] = CAR) -> Any:
@@ -36,7 +37,12 @@ def tracked(o: dict[str, Any] = CAR) -> Any:
 def test_an_object_keeps_its_id_class_body_and_velocity_in_the_map_frame() -> None:
     got = mapping.tracked_object(tracked(), "test")
     assert got["id"] == 7 and got["class"] == "car"
-    assert (got["length"], got["width"]) == (4.5, 1.8)
+    assert (got["length"], got["width"]) == (4.6, 1.9)
+    # An object the recording gives no size is written with zero dimensions, read back as
+    # none given: the service applies its class default.
+    unsized = mapping.tracked_object(
+        tracked({k: v for k, v in CAR.items() if k not in ("length", "width")}), "test")
+    assert "length" not in unsized and "width" not in unsized
     # The map is the junction turned 30 degrees: the velocity turns with it.
     yaw = math.radians(30.0)
     want = (8.0 * math.sin(yaw), -8.0 * math.cos(yaw))
