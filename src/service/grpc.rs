@@ -9,6 +9,7 @@ use super::clients::Caller;
 use super::core::DecisionService;
 use super::error::ServiceError;
 use super::proto as pb;
+use super::recording::StepRecord;
 use super::routing::{self, SESSION_HEADER};
 use crate::intersection::{
     Approach, ArmControl, ArmSpec, Control, JunctionSpec, MapFrame, Route, TrafficSide,
@@ -524,6 +525,17 @@ fn intent_to(i: &RoadUserIntent) -> pb::RoadUserIntent {
     }
 }
 
+fn intent_from(i: &pb::RoadUserIntent, field: &str) -> Result<RoadUserIntent, Status> {
+    Ok(RoadUserIntent {
+        approach: approach_from(i.approach, field)?,
+        presence: i.presence,
+        yield_: i.r#yield,
+        proceed: i.proceed,
+        turn_across: i.turn_across,
+        track_id: i.track_id,
+    })
+}
+
 /// The rules of an explanation and their wire values.
 const DECISION_RULES: [(DecisionRule, pb::DecisionRule); 15] = [
     (DecisionRule::Clear, pb::DecisionRule::Clear),
@@ -639,6 +651,47 @@ fn belief_to(b: &BeliefSummary) -> pb::BeliefSummary {
         road_users: b.road_users.iter().map(intent_to).collect(),
         last_action: action_to(b.last_action),
     }
+}
+
+/// A recording's step record on its protobuf channel.
+pub(crate) fn step_to(s: &StepRecord) -> pb::RecordedStep {
+    pb::RecordedStep {
+        frame_index: s.frame_index,
+        timestamp_s: s.timestamp_s,
+        committed_fallback: s.committed_fallback,
+        fallback: action_to(s.fallback),
+        search_cut: s.search_cut,
+        belief: s.belief.as_ref().map(belief_to),
+    }
+}
+
+/// A step record read back from a recording; an error names the field it cannot use.
+pub(crate) fn step_from(s: &pb::RecordedStep) -> Result<StepRecord, Status> {
+    let action = |v: i32, field: &str| {
+        action_from(v).ok_or_else(|| invalid(field, format!("unknown action {v}")))
+    };
+    let belief = match &s.belief {
+        Some(b) => Some(BeliefSummary {
+            particles: b.particles,
+            effective_sample_size: b.effective_sample_size,
+            slippery: b.slippery,
+            road_users: b
+                .road_users
+                .iter()
+                .map(|i| intent_from(i, "belief.road_users.approach"))
+                .collect::<Result<_, Status>>()?,
+            last_action: action(b.last_action, "belief.last_action")?,
+        }),
+        None => None,
+    };
+    Ok(StepRecord {
+        frame_index: s.frame_index,
+        timestamp_s: s.timestamp_s,
+        committed_fallback: s.committed_fallback,
+        fallback: action(s.fallback, "fallback")?,
+        search_cut: s.search_cut,
+        belief,
+    })
 }
 
 fn session_to(s: &SessionInfo) -> pb::Session {
@@ -1103,16 +1156,7 @@ pub fn decision_from(d: &pb::Decision) -> Option<DecisionOut> {
         intents: d
             .intents
             .iter()
-            .map(|i| {
-                Some(RoadUserIntent {
-                    approach: approach(i.approach)?,
-                    presence: i.presence,
-                    yield_: i.r#yield,
-                    proceed: i.proceed,
-                    turn_across: i.turn_across,
-                    track_id: i.track_id,
-                })
-            })
+            .map(|i| intent_from(i, "intents.approach").ok())
             .collect::<Option<_>>()?,
         reason: d.reason.clone(),
         degraded: d.degraded,

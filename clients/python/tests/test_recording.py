@@ -57,16 +57,17 @@ def test_every_channel_of_a_recording_decodes(tmp_path: pathlib.Path) -> None:
         assert summary is not None
         assert {c.topic for c in summary.channels.values()} == TOPICS
         for schema, channel, message, proto in reader.iter_decoded_messages(
-                topics=["/rowguard/frame", "/rowguard/decision", "/rowguard/scene"]):
+                topics=["/rowguard/frame", "/rowguard/decision", "/rowguard/step",
+                        "/rowguard/scene"]):
             assert channel.message_encoding == "protobuf" and schema is not None
             decoded[channel.topic].append(proto)
         for _, channel, message in reader.iter_messages(
-                topics=["/rowguard/session", "/rowguard/step", "/rowguard/event"]):
+                topics=["/rowguard/session", "/rowguard/event"]):
             assert channel.message_encoding == "json"
             decoded[channel.topic].append(json.loads(message.data))
     assert all(decoded[t] for t in TOPICS), {t: len(v) for t, v in decoded.items()}
     (header,) = decoded["/rowguard/session"]
-    assert header["format"] == "rowguard-recording/1"
+    assert header["format"] == "rowguard-recording/2"
     assert header["session_id"] == session.session_id and header["planner"] == "qmdp"
     assert [f.timestamp_s for f in decoded["/rowguard/frame"]] == \
         [f["timestamp_s"] for f in frames]
@@ -74,9 +75,9 @@ def test_every_channel_of_a_recording_decodes(tmp_path: pathlib.Path) -> None:
     assert len(recorded) == len(answers) + 1
     assert [d.frame_index for d in recorded[:-1]] == [a.frame_index for a in answers]
     assert [d.confidence for d in recorded[:-1]] == [a.confidence for a in answers]
-    assert [s["frame_index"] for s in decoded["/rowguard/step"]] == \
+    assert [s.frame_index for s in decoded["/rowguard/step"]] == \
         [a.frame_index for a in answers]
-    assert all(s["belief"]["particles"] > 0 for s in decoded["/rowguard/step"])
+    assert all(s.belief.particles > 0 for s in decoded["/rowguard/step"])
     assert {"kind": "retried", "timestamp_s": frames[-1]["timestamp_s"]} in \
         decoded["/rowguard/event"]
     with open(path, "rb") as f:

@@ -21,6 +21,7 @@
 mod picture;
 mod reader;
 mod replay;
+mod schema;
 mod writer;
 
 pub use picture::{PictureError, draw_frame, draw_frames};
@@ -34,8 +35,12 @@ use crate::pomdp::right_of_way::RowAction;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
-/// The format name and version every recording's header carries.
-pub const FORMAT: &str = "rowguard-recording/1";
+/// The format name and version every recording's header carries. Version 2 keeps the
+/// step records as protobuf (`rowguard.v1.RecordedStep`); version 1 kept them as JSON.
+pub const FORMAT: &str = "rowguard-recording/2";
+
+/// The formats this build reads: its own and version 1.
+pub const FORMATS_READ: [&str; 2] = [FORMAT, "rowguard-recording/1"];
 
 /// Topic of the session header.
 pub const SESSION_TOPIC: &str = "/rowguard/session";

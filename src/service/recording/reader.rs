@@ -3,11 +3,11 @@
 
 use super::writer::part_path;
 use super::{
-    DECISION_TOPIC, EVENT_TOPIC, Event, FORMAT, FRAME_TOPIC, SCENE_TOPIC, SESSION_TOPIC,
+    DECISION_TOPIC, EVENT_TOPIC, Event, FORMATS_READ, FRAME_TOPIC, SCENE_TOPIC, SESSION_TOPIC,
     STEP_TOPIC, SessionHeader, StepRecord,
 };
 use crate::sensors::Frame;
-use crate::service::grpc::frame_from;
+use crate::service::grpc::{frame_from, step_from};
 use crate::service::proto as pb;
 use foxglove::messages::SceneUpdate;
 use std::collections::BTreeMap;
@@ -120,10 +120,11 @@ impl Recording {
                 SESSION_TOPIC => {
                     let header: SessionHeader =
                         serde_json::from_slice(data).map_err(|e| bad(SESSION_TOPIC, &e))?;
-                    if header.format != FORMAT {
+                    if !FORMATS_READ.contains(&header.format.as_str()) {
                         return Err(format(format!(
-                            "format {:?}, this build reads {FORMAT:?}",
-                            header.format
+                            "format {:?}, this build reads {}",
+                            header.format,
+                            FORMATS_READ.join(" and ")
                         )));
                     }
                     if header.part != part {
@@ -148,8 +149,14 @@ impl Recording {
                     self.decisions.push(d);
                 }
                 STEP_TOPIC => {
-                    let step: StepRecord =
-                        serde_json::from_slice(data).map_err(|e| bad(STEP_TOPIC, &e))?;
+                    // JSON in the recordings made before the step had a protobuf schema.
+                    let step: StepRecord = if message.channel.message_encoding == "json" {
+                        serde_json::from_slice(data).map_err(|e| bad(STEP_TOPIC, &e))?
+                    } else {
+                        let step = <pb::RecordedStep as prost::Message>::decode(data)
+                            .map_err(|e| bad(STEP_TOPIC, &e))?;
+                        step_from(&step).map_err(|e| bad(STEP_TOPIC, &e.message()))?
+                    };
                     self.steps.insert(step.frame_index, step);
                 }
                 SCENE_TOPIC => {

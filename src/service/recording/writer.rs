@@ -8,15 +8,16 @@
 //! any file past `max_file_mib` and removes the directory's oldest finished files past
 //! `max_dir_mib`.
 
+use super::schema::{decision_schema, frame_schema, step_schema};
 use super::{
     ChunkCompression, DECISION_TOPIC, EVENT_TOPIC, Event, FRAME_TOPIC, RecordingConfig,
     SCENE_TOPIC, SESSION_TOPIC, STEP_TOPIC, SessionHeader, StepRecord,
 };
 use crate::sensors::Frame;
 use crate::service::api::DecisionOut;
-use crate::service::grpc::{decision_to, frame_to};
-use crate::service::proto::FILE_DESCRIPTOR_SET;
+use crate::service::grpc::{decision_to, frame_to, step_to};
 use crate::service::scene::{SceneBuilder, SceneFrame};
+use mcap::write::NoSeek;
 use prometheus_client::metrics::counter::Counter;
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
@@ -26,6 +27,15 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, TrySendError};
 use std::time::{Duration, Instant, SystemTime};
+
+/// The most a chunk holds before it is ended, uncompressed bytes (one LZ4 block).
+const CHUNK_BYTES: u64 = 64 << 10;
+/// The buffer between a file's writer and the system: a short session's file whole.
+const OUTPUT_BUFFER: usize = 32 << 10;
+
+/// Where a file's records go: its buffer, with the position counted instead of asked
+/// of the system.
+type Output = NoSeek<BufWriter<File>>;
 
 /// How often the writer takes what the queue holds.
 const BATCH: Duration = Duration::from_millis(20);
@@ -86,7 +96,7 @@ impl Recorder {
             max_file_bytes: config.max_file_mib.saturating_mul(1 << 20),
             max_dir_bytes: config.max_dir_mib.saturating_mul(1 << 20),
             interval: Duration::from_secs_f64(config.flush_interval_s),
-            compression: config.compression,
+            options: write_options(config.compression),
             files: HashMap::new(),
             finished_bytes: None,
             metrics: metrics.clone(),
@@ -224,7 +234,7 @@ struct OpenFile {
     /// The path of part 0 without `.mcap`; part k is `<base>.<k>.mcap`.
     base: PathBuf,
     path: PathBuf,
-    mcap: mcap::Writer<BufWriter<File>>,
+    mcap: mcap::Writer<Output>,
     /// A second handle on the file, for its length.
     file: File,
     channels: Channels,
@@ -253,22 +263,29 @@ pub(super) fn part_path(base: &Path, part: u32) -> PathBuf {
     }
 }
 
-/// The schema the protobuf channels carry: the descriptor set of `proto/` without its
-/// source comments (9 KB instead of 32, written into every file twice).
-fn schema_data() -> &'static [u8] {
-    static SCHEMA: std::sync::OnceLock<Vec<u8>> = std::sync::OnceLock::new();
-    SCHEMA.get_or_init(|| {
-        use prost::Message;
-        match prost_types::FileDescriptorSet::decode(FILE_DESCRIPTOR_SET) {
-            Ok(mut set) => {
-                for file in &mut set.file {
-                    file.source_code_info = None;
-                }
-                set.encode_to_vec()
-            }
-            Err(_) => FILE_DESCRIPTOR_SET.to_vec(),
-        }
-    })
+/// How the recorder writes every file: chunked, compressed as `compression` says, by the
+/// writer thread alone.
+fn write_options(compression: ChunkCompression) -> mcap::WriteOptions {
+    mcap::WriteOptions::new()
+        .profile("rowguard")
+        .library(concat!("rowguard ", env!("CARGO_PKG_VERSION")))
+        .compression(match compression {
+            ChunkCompression::Lz4 => Some(mcap::Compression::Lz4),
+            ChunkCompression::Zstd => Some(mcap::Compression::Zstd),
+            ChunkCompression::None => None,
+        })
+        // zstd would otherwise compress on a thread per physical core, beside the
+        // planning pool.
+        .compression_threads(0)
+        // A chunk is made in memory and written whole: a chunk written in place is
+        // patched by seeking back, and each seek of a buffered file empties its buffer
+        // (25 `lseek`s and 22 `write`s for a short session's file, measured). It ends at
+        // the flush interval or at `CHUNK_BYTES`, which bounds the memory it holds.
+        .disable_seeking(true)
+        .chunk_size(Some(CHUNK_BYTES))
+        // An LZ4 chunk carries the LZ4 frame's own content checksum, which its reader
+        // checks; the chunk CRC would check the same bytes twice.
+        .calculate_chunk_crcs(compression != ChunkCompression::Lz4)
 }
 
 fn mcap_error(e: mcap::McapError) -> std::io::Error {
@@ -279,36 +296,37 @@ impl OpenFile {
     fn create(
         base: PathBuf,
         header: SessionHeader,
-        compression: ChunkCompression,
+        options: &mcap::WriteOptions,
     ) -> std::io::Result<Self> {
         let path = part_path(&base, header.part);
         let file = File::options().write(true).create_new(true).open(&path)?;
         let second = file.try_clone()?;
-        let options = mcap::WriteOptions::new()
-            .profile("rowguard")
-            .library(concat!("rowguard ", env!("CARGO_PKG_VERSION")))
-            .compression(match compression {
-                ChunkCompression::Lz4 => Some(mcap::Compression::Lz4),
-                ChunkCompression::Zstd => Some(mcap::Compression::Zstd),
-                ChunkCompression::None => None,
-            })
-            .chunk_size(None)
-            // An LZ4 chunk carries the LZ4 frame's own content checksum, which its reader
-            // checks; the chunk CRC would check the same bytes twice.
-            .calculate_chunk_crcs(compression != ChunkCompression::Lz4);
-        let mut mcap = options.create(BufWriter::new(file)).map_err(mcap_error)?;
+        let output = NoSeek::new(BufWriter::with_capacity(OUTPUT_BUFFER, file));
+        let mut mcap = options.clone().create(output).map_err(mcap_error)?;
         let none = BTreeMap::new();
         let json = |mcap: &mut mcap::Writer<_>, topic| mcap.add_channel(0, topic, "json", &none);
-        let proto = |mcap: &mut mcap::Writer<_>, name, topic| {
-            let schema = mcap.add_schema(name, "protobuf", schema_data())?;
+        let proto = |mcap: &mut mcap::Writer<_>, name, data, topic| {
+            let schema = mcap.add_schema(name, "protobuf", data)?;
             mcap.add_channel(schema, topic, "protobuf", &none)
         };
         let session = json(&mut mcap, SESSION_TOPIC).map_err(mcap_error)?;
         let channels = Channels {
-            frame: proto(&mut mcap, "rowguard.v1.Frame", FRAME_TOPIC).map_err(mcap_error)?,
-            decision: proto(&mut mcap, "rowguard.v1.Decision", DECISION_TOPIC)
+            frame: proto(&mut mcap, "rowguard.v1.Frame", frame_schema(), FRAME_TOPIC)
                 .map_err(mcap_error)?,
-            step: json(&mut mcap, STEP_TOPIC).map_err(mcap_error)?,
+            decision: proto(
+                &mut mcap,
+                "rowguard.v1.Decision",
+                decision_schema(),
+                DECISION_TOPIC,
+            )
+            .map_err(mcap_error)?,
+            step: proto(
+                &mut mcap,
+                "rowguard.v1.RecordedStep",
+                step_schema(),
+                STEP_TOPIC,
+            )
+            .map_err(mcap_error)?,
             event: json(&mut mcap, EVENT_TOPIC).map_err(mcap_error)?,
             scene: {
                 use foxglove::Encode;
@@ -445,7 +463,12 @@ impl OpenFile {
                     ns(frame.timestamp_s),
                     &message,
                 )?;
-                self.json(self.channels.step, ns(step.timestamp_s), &step)?;
+                self.protobuf(
+                    self.channels.step,
+                    None,
+                    ns(step.timestamp_s),
+                    &step_to(&step),
+                )?;
                 self.scene_frame(index, shown)
             }
             Command::Decision(d) => {
@@ -540,7 +563,8 @@ struct Writer {
     max_file_bytes: u64,
     max_dir_bytes: u64,
     interval: Duration,
-    compression: ChunkCompression,
+    /// How every file is written (made once: making it reads `/proc/cpuinfo`).
+    options: mcap::WriteOptions,
     files: HashMap<u64, OpenFile>,
     /// The bytes of the directory's finished files as far as the writer knows (counted
     /// when it finishes one; `None` until the directory is first listed), so that it is
@@ -595,7 +619,7 @@ impl Writer {
             Command::Open(header, shared) => {
                 let stamp = header.opened_unix_ms;
                 let base = self.dir.join(format!("{}-{stamp}", header.session_id));
-                match OpenFile::create(base.clone(), *header, self.compression) {
+                match OpenFile::create(base.clone(), *header, &self.options) {
                     Ok(mut file) => {
                         file.shared = Some(shared);
                         self.files.insert(key, file);
@@ -673,7 +697,7 @@ impl Writer {
             Ok(len) => self.finished(len),
             Err(e) => self.failed("finishing a part", &path, &e),
         }
-        match OpenFile::create(base.clone(), header.clone(), self.compression) {
+        match OpenFile::create(base.clone(), header.clone(), &self.options) {
             Ok(mut next) => {
                 next.shared = shared;
                 next.noted = noted;
@@ -805,6 +829,44 @@ mod tests {
             search_cut: false,
             belief: None,
         }
+    }
+
+    /// A version 1 recording, whose step records are JSON, still reads: its steps
+    /// come back as they were written.
+    #[test]
+    fn a_first_version_recording_with_json_steps_still_reads() {
+        let dir = scratch("v1");
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("v1-1.mcap");
+        let mut mcap = mcap::Writer::new(BufWriter::new(File::create(&path).unwrap())).unwrap();
+        let none = BTreeMap::new();
+        let session = mcap.add_channel(0, SESSION_TOPIC, "json", &none).unwrap();
+        let steps = mcap.add_channel(0, STEP_TOPIC, "json", &none).unwrap();
+        let old = SessionHeader {
+            format: "rowguard-recording/1".into(),
+            ..header("v1", 1)
+        };
+        let mut written = vec![step(0), step(1)];
+        written[1].search_cut = true;
+        let mut put = |channel, sequence, data: Vec<u8>| {
+            let header = mcap::records::MessageHeader {
+                channel_id: channel,
+                sequence,
+                log_time: 0,
+                publish_time: 0,
+            };
+            mcap.write_to_known_channel(&header, &data).unwrap();
+        };
+        put(session, 0, serde_json::to_vec(&old).unwrap());
+        for s in &written {
+            put(steps, s.frame_index as u32, serde_json::to_vec(s).unwrap());
+        }
+        mcap.finish().unwrap();
+        drop(mcap);
+        let read = Recording::read(&path).unwrap();
+        assert_eq!(read.header().format, "rowguard-recording/1");
+        assert_eq!(read.steps.into_values().collect::<Vec<_>>(), written);
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     fn config(dir: &Path) -> RecordingConfig {
