@@ -55,6 +55,18 @@ enum Command {
         /// Worker threads (default: all cores).
         #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=1024))]
         jobs: Option<u64>,
+        /// Simulations (POMCP) or trials (DESPOT) per decision, for every case.
+        #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=1_000_000_000))]
+        simulations: Option<u64>,
+        /// Wall-clock seconds per decision for every case, as the C++ DESPOT's `-t`, in
+        /// place of the trial budget (which `--simulations` restores as a cap). Such a run
+        /// depends on the machine's speed: it is not the same twice.
+        #[arg(long, value_name = "S", value_parser = seconds_per_move)]
+        time_per_move: Option<std::time::Duration>,
+        /// Search depth of POMCP and DESPOT, for every case (default 40 on Tiger, 90 on
+        /// RockSample).
+        #[arg(long, value_name = "D", value_parser = clap::value_parser!(u64).range(1..=100_000))]
+        depth: Option<u64>,
         /// Hide the progress bar.
         #[arg(long)]
         no_progress: bool,
@@ -745,6 +757,17 @@ fn parse_rule_set(name: &str) -> Result<Control, String> {
     })
 }
 
+/// `--time-per-move`: a finite number of seconds in (0, 3600].
+fn seconds_per_move(text: &str) -> Result<std::time::Duration, String> {
+    match text.parse::<f64>() {
+        Ok(s) if s.is_finite() && s > 0.0 && s <= 3600.0 => {
+            Ok(std::time::Duration::from_secs_f64(s))
+        }
+        Ok(s) => Err(format!("{s} s is not in (0, 3600]")),
+        Err(e) => Err(format!("{text:?} is not a number of seconds: {e}")),
+    }
+}
+
 fn run_suite(args: SuiteArgs) -> Result<ExitCode> {
     if !(args.pomcp_exploration.is_finite() && args.pomcp_exploration >= 0.0) {
         anyhow::bail!(
@@ -897,6 +920,9 @@ fn run() -> Result<ExitCode> {
             only,
             seed,
             jobs,
+            simulations,
+            time_per_move,
+            depth,
             no_progress,
         } => {
             let mut options = ValidateOptions {
@@ -904,6 +930,9 @@ fn run() -> Result<ExitCode> {
                 episodes: episodes.map(|n| n as usize),
                 filter: only,
                 seed,
+                simulations,
+                time_per_move,
+                depth: depth.map(|d| d as usize),
                 ..ValidateOptions::default()
             };
             if let Some(j) = jobs {

@@ -99,3 +99,78 @@ fn zero_episodes_is_refused_by_the_parser() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--episodes"));
 }
+
+/// The JSON report's first row of a quick run of `case` with `extra` flags.
+fn report_row(case: &str, extra: &[&str]) -> serde_json::Value {
+    let dir = std::env::temp_dir().join(format!(
+        "rowguard-validate-{}-{}",
+        case.replace('/', "-"),
+        std::process::id()
+    ));
+    std::fs::create_dir_all(&dir).unwrap();
+    let json = dir.join("report.json");
+    let out = rowguard()
+        .args(["validate", "--quick", "--only", case, "--episodes", "2"])
+        .args(["--no-progress", "--json"])
+        .arg(&json)
+        .args(extra)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.code().is_some_and(|c| c <= 1),
+        "stderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+    report["results"][0].clone()
+}
+
+#[test]
+fn simulations_and_depth_from_the_command_line_replace_the_cases_own() {
+    let own = report_row("tiger/pomcp", &[]);
+    let row = report_row("tiger/pomcp", &["--simulations", "37", "--depth", "3"]);
+    assert_eq!(row["effort"]["simulations"], 37);
+    assert_eq!(row["effort"]["depth"], 3);
+    assert!(row["effort"]["time_per_move_s"].is_null());
+    // POMCP runs exactly its simulation budget each decision (none is cut short here).
+    assert_eq!(row["simulations_per_step"].as_f64(), Some(37.0));
+    assert_ne!(own["effort"]["simulations"], 37);
+    assert_ne!(own["simulations_per_step"], row["simulations_per_step"]);
+}
+
+#[test]
+fn a_time_per_move_replaces_the_trial_budget() {
+    let row = report_row("tiger/despot", &["--time-per-move", "0.005"]);
+    assert_eq!(row["effort"]["time_per_move_s"].as_f64(), Some(0.005));
+    assert!(row["effort"]["simulations"].is_null(), "{row}");
+    assert!(
+        row["simulations_per_step"].as_f64().unwrap() >= 1.0,
+        "{row}"
+    );
+    // With a cap as well, the cap holds.
+    let capped = report_row(
+        "tiger/despot",
+        &["--time-per-move", "5", "--simulations", "4"],
+    );
+    assert_eq!(capped["effort"]["simulations"], 4);
+    assert!(
+        capped["simulations_per_step"].as_f64().unwrap() <= 4.0,
+        "{capped}"
+    );
+}
+
+#[test]
+fn an_absurd_time_per_move_is_refused_naming_the_flag() {
+    for bad in ["0", "-1", "nan", "inf", "1e9", "soon"] {
+        let out = rowguard()
+            .args(["validate", "--only", "tiger/qmdp"])
+            .arg(format!("--time-per-move={bad}"))
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2), "{bad}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains("--time-per-move"), "{bad}: {err}");
+    }
+}

@@ -1,8 +1,10 @@
 //! The validation cases: each reference problem, the solver that runs on it, the
 //! published value it is judged against and how, and the effort of a full and a quick run.
 
+use crate::planners::Budget;
 use crate::pomdp::rocksample::RockSample;
 use serde::Serialize;
+use std::time::Duration;
 
 /// The reference problems.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -95,10 +97,27 @@ pub struct Reference {
 pub struct Effort {
     /// Episodes.
     pub episodes: usize,
-    /// Simulations (POMCP) or trials (DESPOT) per decision.
-    pub simulations: u64,
+    /// Simulations (POMCP) or trials (DESPOT) per decision; `None` under a wall-clock
+    /// budget alone.
+    pub simulations: Option<u64>,
+    /// Wall-clock seconds per decision (`--time-per-move`); `None` in the cases'
+    /// own budgets, which are counted so that a run is the same under a seed.
+    pub time_per_move_s: Option<f64>,
+    /// Search depth of POMCP and DESPOT (`--depth`); `None`: the problem's (40 on Tiger,
+    /// 90 on RockSample).
+    pub depth: Option<usize>,
     /// Extra allowance below (and above, for two-sided checks) the reference.
     pub slack: f64,
+}
+
+impl Effort {
+    /// The search budget of one decision.
+    pub fn budget(&self) -> Budget {
+        Budget {
+            simulations: self.simulations,
+            deadline: self.time_per_move_s.map(Duration::from_secs_f64),
+        }
+    }
 }
 
 /// One planner on one problem.
@@ -146,7 +165,9 @@ pub fn cases() -> Vec<Case> {
 fn effort(episodes: usize, simulations: u64, slack: f64) -> Effort {
     Effort {
         episodes,
-        simulations,
+        simulations: Some(simulations),
+        time_per_move_s: None,
+        depth: None,
         slack,
     }
 }

@@ -6,8 +6,8 @@ use super::cases::{Case, Check, Effort, Problem, Solver};
 use super::{CaseResult, ValidateError, ValidateOptions};
 use crate::belief::DiscreteBelief;
 use crate::planners::{
-    Budget, DespotConfig, DespotPlanner, MdpUpperBound, PlanError, Planner, PomcpConfig,
-    PomcpPlanner, QmdpConfig, QmdpPlanner, ValueIteration, ValueIterationConfig,
+    DespotConfig, DespotPlanner, MdpUpperBound, PlanError, Planner, PomcpConfig, PomcpPlanner,
+    QmdpConfig, QmdpPlanner, ValueIteration, ValueIterationConfig,
 };
 use crate::pomdp::rocksample::{
     NearestGoodRockPolicy, RockSamplePreferredActions, RockSampleUpperBound,
@@ -184,14 +184,14 @@ fn summarise(case: &Case, effort: Effort, episodes: &[Episode]) -> CaseResult {
 
 /// POMCP exploration constants per problem: about the spread of returns (Silver & Veness
 /// set `c = R_hi − R_lo`; smaller works better with preferred-action priors).
-fn pomcp_config(problem: Problem, simulations: u64, seed: u64) -> PomcpConfig {
+fn pomcp_config(problem: Problem, effort: &Effort, seed: u64) -> PomcpConfig {
     let (max_depth, exploration, prior_value) = match problem {
         Problem::Tiger => (40, 110.0, 0.0),
         _ => (90, 5.0, 10.0),
     };
     PomcpConfig {
-        budget: Budget::simulations(simulations),
-        max_depth,
+        budget: effort.budget(),
+        max_depth: effort.depth.unwrap_or(max_depth),
         exploration,
         prior_value,
         reuse_tree: true,
@@ -200,15 +200,15 @@ fn pomcp_config(problem: Problem, simulations: u64, seed: u64) -> PomcpConfig {
     }
 }
 
-fn despot_config(problem: Problem, trials: u64, seed: u64) -> DespotConfig {
+fn despot_config(problem: Problem, effort: &Effort, seed: u64) -> DespotConfig {
     let max_depth = match problem {
         Problem::Tiger => 40,
         _ => 90,
     };
     DespotConfig {
-        budget: Budget::simulations(trials),
+        budget: effort.budget(),
         scenarios: 500,
-        max_depth,
+        max_depth: effort.depth.unwrap_or(max_depth),
         lambda: 0.01,
         seed,
         ..DespotConfig::default()
@@ -221,10 +221,7 @@ pub fn run_case(
     options: &ValidateOptions,
     progress: &indicatif::ProgressBar,
 ) -> Result<CaseResult, ValidateError> {
-    let mut effort = if options.quick { case.quick } else { case.full };
-    if let Some(n) = options.episodes {
-        effort.episodes = n;
-    }
+    let effort = options.effort(case);
     let runner = EpisodeRunner {
         episodes: effort.episodes,
         horizon: case.horizon,
@@ -237,8 +234,8 @@ pub fn run_case(
         source,
     };
     let episodes = match case.problem {
-        Problem::Tiger => tiger_episodes(case.planner, effort.simulations, &runner),
-        p => rocksample_episodes(p, case.planner, effort.simulations, &runner),
+        Problem::Tiger => tiger_episodes(case.planner, &effort, &runner),
+        p => rocksample_episodes(p, case.planner, &effort, &runner),
     }
     .map_err(|e| match e {
         ValidateError::Plan { source, .. } => wrap(source),
@@ -247,14 +244,14 @@ pub fn run_case(
     Ok(summarise(case, effort, &episodes))
 }
 
-/// Tiger's episodes under `solver`, with `sims` simulations or trials a decision.
+/// Tiger's episodes under `solver`, with the budget and depth of `effort`.
 fn tiger_episodes(
     solver: Solver,
-    sims: u64,
+    effort: &Effort,
     runner: &EpisodeRunner<'_>,
 ) -> Result<Vec<Episode>, ValidateError> {
     let t = Tiger::default();
-    let config = |s| pomcp_config(Problem::Tiger, sims, s);
+    let config = |s| pomcp_config(Problem::Tiger, effort, s);
     match solver {
         Solver::Qmdp => {
             let qmdp = QmdpPlanner::new(&t, QmdpConfig::default()).map_err(plan_error)?;
@@ -266,7 +263,7 @@ fn tiger_episodes(
         Solver::PomcpUniform => runner.run(&t, |s| PomcpPlanner::new(&t, config(s))),
         Solver::Despot => runner.run(&t, |s| {
             DespotPlanner::new(
-                despot_config(Problem::Tiger, sims, s),
+                despot_config(Problem::Tiger, effort, s),
                 BlindPolicy(TigerAction::Listen),
                 TrivialUpperBound,
             )
@@ -279,14 +276,14 @@ fn tiger_episodes(
 fn rocksample_episodes(
     problem: Problem,
     solver: Solver,
-    sims: u64,
+    effort: &Effort,
     runner: &EpisodeRunner<'_>,
 ) -> Result<Vec<Episode>, ValidateError> {
     let rs = problem.rocksample();
-    let pomcp = |s| pomcp_config(problem, sims, s);
+    let pomcp = |s| pomcp_config(problem, effort, s);
     let despot = |s| DespotConfig {
         seed: s,
-        ..despot_config(problem, sims, 0)
+        ..despot_config(problem, effort, 0)
     };
     match solver {
         Solver::Qmdp => {

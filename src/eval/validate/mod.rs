@@ -54,6 +54,14 @@ pub struct ValidateOptions {
     pub seed: u64,
     /// Worker threads for episodes.
     pub jobs: usize,
+    /// Simulations (POMCP) or trials (DESPOT) per decision for every case, instead of
+    /// the case's own.
+    pub simulations: Option<u64>,
+    /// A wall-clock budget per decision for every case, as the C++ DESPOT's `-t`: it
+    /// replaces the case's trial budget (`simulations`, if given, caps it as well).
+    pub time_per_move: Option<std::time::Duration>,
+    /// The search depth of POMCP and DESPOT for every case.
+    pub depth: Option<usize>,
 }
 
 impl Default for ValidateOptions {
@@ -64,7 +72,31 @@ impl Default for ValidateOptions {
             filter: None,
             seed: 2026,
             jobs: std::thread::available_parallelism().map_or(1, |n| n.get()),
+            simulations: None,
+            time_per_move: None,
+            depth: None,
         }
+    }
+}
+
+impl ValidateOptions {
+    /// The effort `case` runs with under these options: its full or quick one, with
+    /// the episodes and budgets given here in place of its own.
+    pub fn effort(&self, case: &Case) -> Effort {
+        let mut effort = if self.quick { case.quick } else { case.full };
+        if let Some(n) = self.episodes {
+            effort.episodes = n;
+        }
+        if let Some(t) = self.time_per_move {
+            effort.time_per_move_s = Some(t.as_secs_f64());
+            effort.simulations = self.simulations;
+        } else if let Some(n) = self.simulations {
+            effort.simulations = Some(n);
+        }
+        if self.depth.is_some() {
+            effort.depth = self.depth;
+        }
+        effort
     }
 }
 
@@ -184,8 +216,7 @@ pub fn run(
     let chosen = selected_cases(options)?;
     let mut results = Vec::new();
     for case in &chosen {
-        let effort = if options.quick { case.quick } else { case.full };
-        let n = options.episodes.unwrap_or(effort.episodes) as u64;
+        let n = options.effort(case).episodes as u64;
         let bar = if show_progress {
             indicatif::ProgressBar::new(n)
         } else {
