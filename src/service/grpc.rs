@@ -667,30 +667,35 @@ pub(crate) fn step_to(s: &StepRecord) -> pb::RecordedStep {
 
 /// A step record read back from a recording; an error names the field it cannot use.
 pub(crate) fn step_from(s: &pb::RecordedStep) -> Result<StepRecord, Status> {
-    let action = |v: i32, field: &str| {
-        action_from(v).ok_or_else(|| invalid(field, format!("unknown action {v}")))
-    };
-    let belief = match &s.belief {
-        Some(b) => Some(BeliefSummary {
-            particles: b.particles,
-            effective_sample_size: b.effective_sample_size,
-            slippery: b.slippery,
-            road_users: b
-                .road_users
-                .iter()
-                .map(|i| intent_from(i, "belief.road_users.approach"))
-                .collect::<Result<_, Status>>()?,
-            last_action: action(b.last_action, "belief.last_action")?,
-        }),
-        None => None,
-    };
+    let fallback = action_from(s.fallback)
+        .ok_or_else(|| invalid("fallback", format!("unknown action {}", s.fallback)))?;
     Ok(StepRecord {
         frame_index: s.frame_index,
         timestamp_s: s.timestamp_s,
         committed_fallback: s.committed_fallback,
-        fallback: action(s.fallback, "fallback")?,
+        fallback,
         search_cut: s.search_cut,
-        belief,
+        belief: s.belief.as_ref().map(belief_from).transpose()?,
+    })
+}
+
+/// A belief summary from the wire, the inverse of [`belief_to`].
+fn belief_from(b: &pb::BeliefSummary) -> Result<BeliefSummary, Status> {
+    Ok(BeliefSummary {
+        particles: b.particles,
+        effective_sample_size: b.effective_sample_size,
+        slippery: b.slippery,
+        road_users: b
+            .road_users
+            .iter()
+            .map(|i| intent_from(i, "belief.road_users.approach"))
+            .collect::<Result<_, Status>>()?,
+        last_action: action_from(b.last_action).ok_or_else(|| {
+            invalid(
+                "belief.last_action",
+                format!("unknown action {}", b.last_action),
+            )
+        })?,
     })
 }
 

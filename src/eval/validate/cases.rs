@@ -100,9 +100,11 @@ pub struct Effort {
     /// Simulations (POMCP) or trials (DESPOT) per decision; `None` under a wall-clock
     /// budget alone.
     pub simulations: Option<u64>,
-    /// Wall-clock seconds per decision (`--time-per-move`); `None` in the cases'
-    /// own budgets, which are counted so that a run is the same under a seed.
-    pub time_per_move_s: Option<f64>,
+    /// Wall-clock time per decision (`--time-per-move`; seconds in the report); `None`
+    /// in the cases' own budgets, which are counted so that a run is the same under a
+    /// seed.
+    #[serde(rename = "time_per_move_s", serialize_with = "as_seconds")]
+    pub time_per_move: Option<Duration>,
     /// Search depth of POMCP and DESPOT (`--depth`); `None`: the problem's (40 on Tiger,
     /// 90 on RockSample).
     pub depth: Option<usize>,
@@ -115,9 +117,13 @@ impl Effort {
     pub fn budget(&self) -> Budget {
         Budget {
             simulations: self.simulations,
-            deadline: self.time_per_move_s.map(Duration::from_secs_f64),
+            deadline: self.time_per_move,
         }
     }
+}
+
+fn as_seconds<S: serde::Serializer>(d: &Option<Duration>, s: S) -> Result<S::Ok, S::Error> {
+    d.map(|d| d.as_secs_f64()).serialize(s)
 }
 
 /// One planner on one problem.
@@ -166,7 +172,7 @@ fn effort(episodes: usize, simulations: u64, slack: f64) -> Effort {
     Effort {
         episodes,
         simulations: Some(simulations),
-        time_per_move_s: None,
+        time_per_move: None,
         depth: None,
         slack,
     }

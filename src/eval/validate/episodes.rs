@@ -321,6 +321,28 @@ mod tests {
     use super::*;
     use crate::eval::validate::cases;
 
+    /// The effort's budget and depth reach both searches' settings; without a depth
+    /// each keeps its problem's.
+    #[test]
+    fn the_effort_sets_the_budget_and_depth_of_both_searches() {
+        let effort = Effort {
+            simulations: None,
+            time_per_move: Some(std::time::Duration::from_millis(7)),
+            depth: Some(3),
+            ..cases()[0].quick
+        };
+        let budget = effort.budget();
+        assert_eq!(budget.simulations, None);
+        assert_eq!(budget.deadline, Some(std::time::Duration::from_millis(7)));
+        let p = pomcp_config(Problem::Tiger, &effort, 1);
+        let d = despot_config(Problem::RockSample7x8, &effort, 1);
+        assert_eq!((p.budget, p.max_depth), (budget, 3));
+        assert_eq!((d.budget, d.max_depth), (budget, 3));
+        let own = cases()[0].full;
+        assert_eq!(despot_config(Problem::RockSample7x8, &own, 1).max_depth, 90);
+        assert_eq!(pomcp_config(Problem::Tiger, &own, 1).max_depth, 40);
+    }
+
     #[test]
     fn judging_uses_combined_standard_errors() {
         let case = cases()

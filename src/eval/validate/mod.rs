@@ -88,7 +88,7 @@ impl ValidateOptions {
             effort.episodes = n;
         }
         if let Some(t) = self.time_per_move {
-            effort.time_per_move_s = Some(t.as_secs_f64());
+            effort.time_per_move = Some(t);
             effort.simulations = self.simulations;
         } else if let Some(n) = self.simulations {
             effort.simulations = Some(n);

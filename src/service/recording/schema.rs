@@ -9,22 +9,38 @@ use prost_types::{DescriptorProto, FileDescriptorSet};
 use std::collections::BTreeSet;
 use std::sync::OnceLock;
 
-/// The schema of the frame channel, `rowguard.v1.Frame`.
-pub(super) fn frame_schema() -> &'static [u8] {
-    static SCHEMA: OnceLock<Vec<u8>> = OnceLock::new();
-    SCHEMA.get_or_init(|| schema_for(FILE_DESCRIPTOR_SET, "rowguard.v1.Frame"))
+/// A recorded protobuf message: its full name and the schema that decodes it.
+pub(super) struct Schema {
+    /// Package and name, `rowguard.v1.Frame`.
+    pub name: &'static str,
+    /// The cut descriptor set.
+    pub data: Vec<u8>,
 }
 
-/// The schema of the decision channel, `rowguard.v1.Decision`.
-pub(super) fn decision_schema() -> &'static [u8] {
-    static SCHEMA: OnceLock<Vec<u8>> = OnceLock::new();
-    SCHEMA.get_or_init(|| schema_for(FILE_DESCRIPTOR_SET, "rowguard.v1.Decision"))
+/// The schemas of the frame, decision and step channels.
+pub(super) struct Schemas {
+    /// `rowguard.v1.Frame`.
+    pub frame: Schema,
+    /// `rowguard.v1.Decision`.
+    pub decision: Schema,
+    /// `rowguard.v1.RecordedStep`.
+    pub step: Schema,
 }
 
-/// The schema of the step channel, `rowguard.v1.RecordedStep`.
-pub(super) fn step_schema() -> &'static [u8] {
-    static SCHEMA: OnceLock<Vec<u8>> = OnceLock::new();
-    SCHEMA.get_or_init(|| schema_for(FILE_DESCRIPTOR_SET, "rowguard.v1.RecordedStep"))
+/// The recorded messages' schemas, cut once per process.
+pub(super) fn schemas() -> &'static Schemas {
+    static SCHEMAS: OnceLock<Schemas> = OnceLock::new();
+    SCHEMAS.get_or_init(|| {
+        let cut = |name| Schema {
+            name,
+            data: schema_for(FILE_DESCRIPTOR_SET, name),
+        };
+        Schemas {
+            frame: cut("rowguard.v1.Frame"),
+            decision: cut("rowguard.v1.Decision"),
+            step: cut("rowguard.v1.RecordedStep"),
+        }
+    })
 }
 
 /// The encoded descriptor set `set` cut down to what decodes the message `full_name`
@@ -48,26 +64,18 @@ fn schema_for(set: &[u8], full_name: &str) -> Vec<u8> {
 /// The top-level messages and enums of `set` (as `.package.Name`) that `root` reaches
 /// through its fields, its nested messages' fields included, `root` among them.
 fn reachable(set: &FileDescriptorSet, root: &str) -> BTreeSet<String> {
-    let mut messages = Vec::new();
-    let mut top = BTreeSet::new();
-    for file in &set.file {
-        let package = file.package();
-        for m in &file.message_type {
-            let name = format!(".{package}.{}", m.name());
-            top.insert(name.clone());
-            messages.push((name, m));
-        }
-        for e in &file.enum_type {
-            top.insert(format!(".{package}.{}", e.name()));
-        }
-    }
-    // A nested type `.p.Outer.Inner` is kept by keeping `.p.Outer`.
-    let owner = |type_name: &str| {
-        top.iter()
-            .filter(|t| type_name == t.as_str() || type_name.starts_with(&format!("{t}.")))
-            .max_by_key(|t| t.len())
-            .cloned()
-    };
+    let top = defined(set);
+    let messages: Vec<(String, &DescriptorProto)> = set
+        .file
+        .iter()
+        .flat_map(|f| {
+            let package = f.package();
+            f.message_type
+                .iter()
+                .map(move |m| (format!(".{package}.{}", m.name()), m))
+        })
+        .collect();
+    let owner = |type_name: &str| owner(&top, type_name).cloned();
     let mut kept = BTreeSet::new();
     let mut pending: Vec<String> = owner(root).into_iter().collect();
     while let Some(name) = pending.pop() {
@@ -81,6 +89,37 @@ fn reachable(set: &FileDescriptorSet, root: &str) -> BTreeSet<String> {
         }
     }
     kept
+}
+
+/// The top-level messages and enums `set` defines, as `.package.Name`.
+fn defined(set: &FileDescriptorSet) -> BTreeSet<String> {
+    let mut names = BTreeSet::new();
+    for file in &set.file {
+        let package = file.package();
+        names.extend(
+            file.message_type
+                .iter()
+                .map(|m| format!(".{package}.{}", m.name())),
+        );
+        names.extend(
+            file.enum_type
+                .iter()
+                .map(|e| format!(".{package}.{}", e.name())),
+        );
+    }
+    names
+}
+
+/// The name in `top` that defines `type_name`: itself, or for a nested type
+/// `.p.Outer.Inner` the top-level `.p.Outer` that holds it.
+fn owner<'a>(top: &'a BTreeSet<String>, type_name: &str) -> Option<&'a String> {
+    top.iter()
+        .filter(|t| {
+            type_name
+                .strip_prefix(t.as_str())
+                .is_some_and(|rest| rest.is_empty() || rest.starts_with('.'))
+        })
+        .max_by_key(|t| t.len())
 }
 
 /// Every type name the fields of `message` and of its nested messages refer to.
@@ -108,28 +147,13 @@ mod tests {
     /// Every name a message of the cut set refers to is defined in it, so that a reader
     /// builds its decoder from it alone.
     fn closed(set: &FileDescriptorSet) {
-        let mut defined = Vec::new();
-        for file in &set.file {
-            let package = file.package();
-            defined.extend(
-                file.message_type
-                    .iter()
-                    .map(|m| format!(".{package}.{}", m.name())),
-            );
-            defined.extend(
-                file.enum_type
-                    .iter()
-                    .map(|e| format!(".{package}.{}", e.name())),
-            );
-        }
+        let top = defined(set);
         for m in set.file.iter().flat_map(|f| &f.message_type) {
             let mut types = Vec::new();
             field_types(m, &mut types);
             for t in types {
                 assert!(
-                    defined
-                        .iter()
-                        .any(|k| t == k.as_str() || t.starts_with(&format!("{k}."))),
+                    owner(&top, t).is_some(),
                     "{} refers to {t}, which the cut set lacks",
                     m.name()
                 );
@@ -140,11 +164,14 @@ mod tests {
     #[test]
     fn each_schema_holds_its_message_and_what_it_reaches_and_nothing_else() {
         let full = decoded(FILE_DESCRIPTOR_SET);
-        for (bytes, root, absent) in [
-            (frame_schema(), "Frame", "Decision"),
-            (decision_schema(), "Decision", "Frame"),
-            (step_schema(), "RecordedStep", "Decision"),
+        let all = schemas();
+        for (schema, root, absent) in [
+            (&all.frame, "Frame", "Decision"),
+            (&all.decision, "Decision", "Frame"),
+            (&all.step, "RecordedStep", "Decision"),
         ] {
+            assert_eq!(schema.name, format!("rowguard.v1.{root}"));
+            let bytes = schema.data.as_slice();
             let set = decoded(bytes);
             closed(&set);
             let names: Vec<&str> = set.file[0].message_type.iter().map(|m| m.name()).collect();

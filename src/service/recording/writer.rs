@@ -8,7 +8,7 @@
 //! any file past `max_file_mib` and removes the directory's oldest finished files past
 //! `max_dir_mib`.
 
-use super::schema::{decision_schema, frame_schema, step_schema};
+use super::schema::{Schema, schemas};
 use super::{
     ChunkCompression, DECISION_TOPIC, EVENT_TOPIC, Event, FRAME_TOPIC, RecordingConfig,
     SCENE_TOPIC, SESSION_TOPIC, STEP_TOPIC, SessionHeader, StepRecord,
@@ -305,28 +305,16 @@ impl OpenFile {
         let mut mcap = options.clone().create(output).map_err(mcap_error)?;
         let none = BTreeMap::new();
         let json = |mcap: &mut mcap::Writer<_>, topic| mcap.add_channel(0, topic, "json", &none);
-        let proto = |mcap: &mut mcap::Writer<_>, name, data, topic| {
-            let schema = mcap.add_schema(name, "protobuf", data)?;
-            mcap.add_channel(schema, topic, "protobuf", &none)
+        let proto = |mcap: &mut mcap::Writer<_>, schema: &Schema, topic| {
+            let id = mcap.add_schema(schema.name, "protobuf", &schema.data)?;
+            mcap.add_channel(id, topic, "protobuf", &none)
         };
+        let schemas = schemas();
         let session = json(&mut mcap, SESSION_TOPIC).map_err(mcap_error)?;
         let channels = Channels {
-            frame: proto(&mut mcap, "rowguard.v1.Frame", frame_schema(), FRAME_TOPIC)
-                .map_err(mcap_error)?,
-            decision: proto(
-                &mut mcap,
-                "rowguard.v1.Decision",
-                decision_schema(),
-                DECISION_TOPIC,
-            )
-            .map_err(mcap_error)?,
-            step: proto(
-                &mut mcap,
-                "rowguard.v1.RecordedStep",
-                step_schema(),
-                STEP_TOPIC,
-            )
-            .map_err(mcap_error)?,
+            frame: proto(&mut mcap, &schemas.frame, FRAME_TOPIC).map_err(mcap_error)?,
+            decision: proto(&mut mcap, &schemas.decision, DECISION_TOPIC).map_err(mcap_error)?,
+            step: proto(&mut mcap, &schemas.step, STEP_TOPIC).map_err(mcap_error)?,
             event: json(&mut mcap, EVENT_TOPIC).map_err(mcap_error)?,
             scene: {
                 use foxglove::Encode;
