@@ -68,36 +68,31 @@ impl ValueIteration {
                 config.tolerance
             )));
         }
+        if n >= SuccessorTable::NONE as usize {
+            return Err(PlanError::InvalidConfig(format!(
+                "the model has {n} states; value iteration indexes them in 32 bits"
+            )));
+        }
         let gamma = model.discount();
-        // Transition table in compressed rows: row (s, a) holds its successors.
-        let mut offsets = Vec::with_capacity(n * na + 1);
-        let mut targets: Vec<u32> = Vec::new();
-        let mut probs: Vec<f64> = Vec::new();
+        // Row (s, a) of the table holds the successors of s under a.
+        let mut table = SuccessorTable::with_rows(n * na);
         let mut rewards = Vec::with_capacity(n * na);
         let mut terminal = vec![false; n];
         let mut buf = Vec::new();
-        offsets.push(0u32);
         for (s, is_terminal) in terminal.iter_mut().enumerate() {
             *is_terminal = model.is_terminal(&model.state(s));
             for &a in actions {
                 let mut reward = 0.0;
+                buf.clear();
                 if !*is_terminal {
-                    buf.clear();
                     reward = model.transitions_and_reward(s, a, &mut buf);
-                    for &(sp, p) in &buf {
-                        targets.push(sp as u32);
-                        probs.push(p);
-                    }
                 }
+                table.push_row(&buf);
                 rewards.push(reward);
-                offsets.push(targets.len() as u32);
             }
         }
-        let backup = |v: &[f64], row: usize| -> f64 {
-            let (lo, hi) = (offsets[row] as usize, offsets[row + 1] as usize);
-            let future: f64 = (lo..hi).map(|k| probs[k] * v[targets[k] as usize]).sum();
-            rewards[row] + gamma * future
-        };
+        let backup =
+            |v: &[f64], row: usize| -> f64 { rewards[row] + gamma * table.expected(v, row) };
         let mut v = vec![0.0; n];
         let factor = if gamma < 1.0 {
             gamma / (1.0 - gamma)
@@ -124,7 +119,11 @@ impl ValueIteration {
                 break;
             }
         }
-        let q = (0..n * na).map(|row| backup(&v, row)).collect();
+        // Q in place of the rewards it is built from: one table less at the peak.
+        let mut q = rewards;
+        for (row, q) in q.iter_mut().enumerate() {
+            *q += gamma * table.expected(&v, row);
+        }
         Ok(ValueIteration {
             q,
             v,
@@ -133,6 +132,11 @@ impl ValueIteration {
             converged: error_bound < config.tolerance,
             error_bound,
         })
+    }
+
+    /// The optimal values `V*`, by state index, without the Q table.
+    pub fn into_values(self) -> Vec<f64> {
+        self.v
     }
 
     /// Number of states solved.
@@ -153,6 +157,88 @@ impl ValueIteration {
     /// All Q values of `state`, in action order.
     pub fn q_row(&self, state: usize) -> &[f64] {
         &self.q[state * self.actions..(state + 1) * self.actions]
+    }
+}
+
+/// The transition table by row `(s, a)`: one successor per row while every row is
+/// deterministic (RockSample's all are), rows of (successor, probability) once one is not.
+/// Either gives the same expected values, bit for bit.
+enum SuccessorTable {
+    /// Each row's only successor, reached with probability 1, or `NONE` if it has none.
+    Deterministic(Vec<u32>),
+    /// Row `r`'s successors are `targets[offsets[r]..offsets[r + 1]]`, with `probs`.
+    Rows {
+        offsets: Vec<u32>,
+        targets: Vec<u32>,
+        probs: Vec<f64>,
+    },
+}
+
+impl SuccessorTable {
+    /// A row without successors (a terminal state's).
+    const NONE: u32 = u32::MAX;
+
+    fn with_rows(rows: usize) -> Self {
+        SuccessorTable::Deterministic(Vec::with_capacity(rows))
+    }
+
+    /// Appends the next row.
+    fn push_row(&mut self, row: &[(usize, f64)]) {
+        if let SuccessorTable::Deterministic(only) = self {
+            match row {
+                [] => return only.push(Self::NONE),
+                [(sp, p)] if *p == 1.0 => return only.push(*sp as u32),
+                _ => *self = Self::rows_from(std::mem::take(only)),
+            }
+        }
+        if let SuccessorTable::Rows {
+            offsets,
+            targets,
+            probs,
+        } = self
+        {
+            targets.extend(row.iter().map(|&(sp, _)| sp as u32));
+            probs.extend(row.iter().map(|&(_, p)| p));
+            offsets.push(targets.len() as u32);
+        }
+    }
+
+    /// The general form of a deterministic table.
+    fn rows_from(only: Vec<u32>) -> Self {
+        let mut offsets = Vec::with_capacity(only.capacity() + 1);
+        let mut targets = Vec::with_capacity(only.len());
+        offsets.push(0);
+        for sp in only {
+            if sp != Self::NONE {
+                targets.push(sp);
+            }
+            offsets.push(targets.len() as u32);
+        }
+        let probs = vec![1.0; targets.len()];
+        SuccessorTable::Rows {
+            offsets,
+            targets,
+            probs,
+        }
+    }
+
+    /// `Σ_s' T(s' | row) · v(s')`.
+    fn expected(&self, v: &[f64], row: usize) -> f64 {
+        match self {
+            SuccessorTable::Deterministic(only) => match only[row] {
+                // What a sum of no terms gives, as the general form's does.
+                Self::NONE => -0.0,
+                sp => v[sp as usize],
+            },
+            SuccessorTable::Rows {
+                offsets,
+                targets,
+                probs,
+            } => {
+                let (lo, hi) = (offsets[row] as usize, offsets[row + 1] as usize);
+                (lo..hi).map(|k| probs[k] * v[targets[k] as usize]).sum()
+            }
+        }
     }
 }
 
@@ -183,6 +269,39 @@ mod tests {
             exited: false,
         });
         assert!((vi.value(s) - 10.0 * 0.95f64.powi(6)).abs() < 1e-6);
+    }
+
+    #[test]
+    fn a_table_that_turns_general_gives_the_same_expectations() {
+        let rows: [&[(usize, f64)]; 5] = [
+            &[],
+            &[(3, 1.0)],
+            &[(0, 1.0)],
+            &[(1, 0.25), (2, 0.75)],
+            &[(2, 1.0)],
+        ];
+        let mut table = SuccessorTable::with_rows(rows.len());
+        let mut general = SuccessorTable::rows_from(Vec::new());
+        for (i, row) in rows.iter().enumerate() {
+            table.push_row(row);
+            general.push_row(row);
+            let deterministic = matches!(table, SuccessorTable::Deterministic(_));
+            assert_eq!(deterministic, i < 3, "row {i}");
+        }
+        let v = [1.5, -2.0, 0.1, 7.0];
+        let want: [f64; 5] = [-0.0, 7.0, 1.5, 0.25 * -2.0 + 0.75 * 0.1, 0.1];
+        for (row, want) in want.iter().enumerate() {
+            assert_eq!(
+                table.expected(&v, row).to_bits(),
+                want.to_bits(),
+                "row {row}"
+            );
+            assert_eq!(
+                general.expected(&v, row).to_bits(),
+                want.to_bits(),
+                "row {row}"
+            );
+        }
     }
 
     #[test]

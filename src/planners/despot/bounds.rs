@@ -13,21 +13,24 @@ use crate::pomdp::{DefaultPolicy, EnumerablePomdp, Pomdp, TrivialUpperBound, Upp
 /// The fully observable MDP value `V*_MDP(s)`, from value iteration.
 #[derive(Clone, Debug)]
 pub struct MdpUpperBound {
-    solution: ValueIteration,
+    /// `V*` by state index (the Q table is dropped: a bound reads values only).
+    values: Vec<f64>,
 }
 
 impl MdpUpperBound {
-    /// Wraps a solved MDP.
+    /// The bound of a solved MDP.
     pub fn new(solution: ValueIteration) -> Self {
-        MdpUpperBound { solution }
+        MdpUpperBound {
+            values: solution.into_values(),
+        }
     }
 }
 
 impl<M: EnumerablePomdp> UpperBound<M> for MdpUpperBound {
     fn value(&self, model: &M, state: &M::State) -> f64 {
         let i = model.state_index(state);
-        if i < self.solution.num_states() {
-            self.solution.value(i)
+        if let Some(&v) = self.values.get(i) {
+            v
         } else {
             TrivialUpperBound.value(model, state)
         }

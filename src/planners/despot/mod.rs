@@ -28,7 +28,7 @@ use rand::Rng;
 use scenarios::{ScenarioStreams, step_and_group};
 use serde::{Deserialize, Serialize};
 use std::time::Duration;
-use tree::{ActionNode, BeliefNode, DespotTree, UNEXPANDED};
+use tree::{ActionNode, BeliefNode, DespotTree, IdRun, UNEXPANDED};
 
 /// Settings of [`DespotPlanner`]; the defaults are the paper's (32 scenarios, depth 4, a
 /// 50 ms deadline) with Ye et al.'s λ and ξ.
@@ -132,6 +132,10 @@ struct Search<'a, M: Pomdp, L, U> {
     config: &'a DespotConfig,
     streams: ScenarioStreams,
     tree: DespotTree<M::State>,
+    /// The root's scenarios until the root is expanded (then they are in the tree).
+    root: Vec<(u32, M::State)>,
+    /// Scratch: a scenario's place in the list of the node being read.
+    position: Vec<u32>,
     depth_reached: usize,
 }
 
@@ -158,19 +162,28 @@ impl<M: Pomdp, L: DefaultPolicy<M>, U: UpperBound<M>> Search<'_, M, L, U> {
         (lower, upper, lower, upper)
     }
 
+    /// Adds a belief node reached by `scenarios` (in this order) and values it. `shared`
+    /// is the parent's run of ids where `scenarios` are the parent's, in its order.
     fn new_node(
         &mut self,
-        scenarios: Vec<(u32, M::State)>,
+        scenarios: &[(u32, M::State)],
+        shared: Option<IdRun>,
         parent: u32,
         parent_action: u32,
         depth: usize,
     ) -> u32 {
-        let (l0, mu, lower0, upper) = self.initial_bounds(&scenarios, depth);
+        let (l0, mu, lower0, upper) = self.initial_bounds(scenarios, depth);
+        let ids = match shared {
+            Some(run) => run,
+            None => self.tree.ids.push(scenarios.iter().map(|(id, _)| *id)),
+        };
         self.tree.beliefs.push(BeliefNode {
-            scenarios,
+            ids,
+            // At most `K`, which the settings keep within u32.
+            id_count: scenarios.len() as u32,
             parent,
             parent_action,
-            depth,
+            depth: depth as u32,
             first_action: UNEXPANDED,
             l0,
             l: l0,
@@ -183,27 +196,53 @@ impl<M: Pomdp, L: DefaultPolicy<M>, U: UpperBound<M>> Search<'_, M, L, U> {
         (self.tree.beliefs.len() - 1) as u32
     }
 
+    /// The scenarios of unexpanded node `b` with their states: the root's as sampled, any
+    /// other's stepped again from its (expanded) parent's under the action between them.
+    fn scenarios_of(&mut self, b: u32) -> Vec<(u32, M::State)> {
+        if b == 0 {
+            return std::mem::take(&mut self.root);
+        }
+        let node = &self.tree.beliefs[b as usize];
+        let parent = &self.tree.beliefs[node.parent as usize];
+        let action =
+            self.model.actions()[node.parent_action as usize - parent.first_action as usize];
+        let depth = parent.depth as usize;
+        let from = self.tree.states_of_expanded(node.parent);
+        for (i, (id, _)) in from.iter().enumerate() {
+            self.position[*id as usize] = i as u32;
+        }
+        self.tree
+            .ids_of(b)
+            .iter()
+            .map(|&id| {
+                let state = &from[self.position[id as usize] as usize].1;
+                let step = self
+                    .model
+                    .step(state, action, &mut self.streams.rng(id, depth));
+                (id, step.next)
+            })
+            .collect()
+    }
+
     fn expand(&mut self, b: u32) {
         let k = self.config.scenarios as f64;
-        let depth = self.tree.beliefs[b as usize].depth;
+        let depth = self.tree.beliefs[b as usize].depth as usize;
+        let count = self.tree.beliefs[b as usize].id_count as f64;
         let discount = self.model.discount().powi(depth as i32);
         let first = self.tree.actions.len() as u32;
-        let scenarios = std::mem::take(&mut self.tree.beliefs[b as usize].scenarios);
-        let live: Vec<(u32, M::State)> = scenarios
-            .iter()
-            .filter(|(_, s)| !self.model.is_terminal(s))
-            .cloned()
-            .collect();
+        let mut live = self.scenarios_of(b);
+        live.retain(|(_, s)| !self.model.is_terminal(s));
         let mut buffer = live.clone();
         for &action in self.model.actions() {
             buffer.clone_from(&live);
             let (rewards, groups) =
                 step_and_group(self.model, &self.streams, action, &mut buffer, depth);
             let reward = discount * rewards / k;
-            let rho = reward - self.config.lambda * scenarios.len() as f64 / k;
+            let rho = reward - self.config.lambda * count / k;
             let ba = self.tree.actions.len() as u32;
             self.tree.actions.push(ActionNode {
-                children: Vec::with_capacity(groups.len()),
+                first_child: self.tree.beliefs.len() as u32,
+                child_count: groups.len() as u32,
                 rho,
                 reward,
                 mu: 0.0,
@@ -212,24 +251,23 @@ impl<M: Pomdp, L: DefaultPolicy<M>, U: UpperBound<M>> Search<'_, M, L, U> {
                 upper: 0.0,
                 visits: 0,
             });
+            // A step that kept every scenario in one group leaves them in their order.
+            let keeps_all = groups.len() == 1 && groups[0].len() == count as usize;
+            let shared = keeps_all.then_some(self.tree.beliefs[b as usize].ids);
             for g in groups {
-                let child = self.new_node(buffer[g].to_vec(), b, ba, depth + 1);
-                self.tree.actions[ba as usize].children.push(child);
+                self.new_node(&buffer[g], shared, b, ba, depth + 1);
             }
             self.tree.refresh_action(ba as usize);
         }
-        let node = &mut self.tree.beliefs[b as usize];
-        node.scenarios = scenarios;
-        node.first_action = first;
+        self.tree.beliefs[b as usize].first_action = first;
+        self.tree.expanded.push(live);
     }
 
     fn excess_uncertainty(&self, b: u32) -> f64 {
         let n = &self.tree.beliefs[b as usize];
         let root = &self.tree.beliefs[0];
         (n.mu - n.l)
-            - n.scenarios.len() as f64 / self.config.scenarios as f64
-                * self.config.xi
-                * (root.mu - root.l)
+            - n.id_count as f64 / self.config.scenarios as f64 * self.config.xi * (root.mu - root.l)
     }
 
     /// The ancestor of `b` (below the root) whose subtree no longer pays for its size, if
@@ -269,7 +307,7 @@ impl<M: Pomdp, L: DefaultPolicy<M>, U: UpperBound<M>> Search<'_, M, L, U> {
         let mut b = 0u32;
         loop {
             let node = &self.tree.beliefs[b as usize];
-            if node.depth > self.config.max_depth
+            if node.depth as usize > self.config.max_depth
                 || self.excess_uncertainty(b) <= 0.0
                 || self.prune(b)
             {
@@ -283,16 +321,16 @@ impl<M: Pomdp, L: DefaultPolicy<M>, U: UpperBound<M>> Search<'_, M, L, U> {
                 argmax(range.clone().map(|a| self.tree.actions[a].mu)).expect("actions exist");
             let ba = range.start + best;
             self.tree.actions[ba].visits += 1;
-            let children = &self.tree.actions[ba].children;
-            let Some(next) =
-                argmax(children.iter().map(|&c| self.excess_uncertainty(c))).map(|i| children[i])
+            let children = self.tree.actions[ba].children();
+            let Some(next) = argmax(children.clone().map(|c| self.excess_uncertainty(c)))
+                .map(|i| children.start + i as u32)
             else {
                 // Every scenario ended: the action has no children to refine.
                 break;
             };
             b = next;
         }
-        if self.tree.beliefs[b as usize].depth > self.config.max_depth {
+        if self.tree.beliefs[b as usize].depth as usize > self.config.max_depth {
             self.tree.make_default(b);
         }
         b
@@ -334,14 +372,13 @@ where
             upper: &self.upper,
             config: &self.config,
             streams: ScenarioStreams::new(self.rng.next_u64(), k),
-            tree: DespotTree {
-                beliefs: Vec::new(),
-                actions: Vec::new(),
-                num_actions: actions.len(),
-            },
+            tree: DespotTree::new(actions.len(), k),
+            root: Vec::new(),
+            position: vec![0; k],
             depth_reached: 0,
         };
-        search.new_node(scenarios, 0, u32::MAX, 0);
+        search.new_node(&scenarios, None, 0, u32::MAX, 0);
+        search.root = scenarios;
         let stop = loop {
             let root = &search.tree.beliefs[0];
             if root.mu - root.l <= self.config.gap && root.first_action != UNEXPANDED {
@@ -454,6 +491,64 @@ mod tests {
         let c = planner(200, 7).plan(&t, &b).unwrap();
         assert_eq!(a.action_values, c.action_values);
         assert_eq!(a.stats.tree_nodes, c.stats.tree_nodes);
+    }
+
+    #[test]
+    fn a_leaf_stepped_again_has_the_states_it_was_valued_with() {
+        use crate::pomdp::rocksample::{NearestGoodRockPolicy, RockSample, RockSampleUpperBound};
+        let rs = RockSample::new(7, 8).unwrap();
+        let k = 64;
+        let config = DespotConfig {
+            scenarios: k,
+            max_depth: 30,
+            ..Default::default()
+        };
+        let belief = DiscreteBelief::initial(&rs).unwrap();
+        let mut rng = rng_from_seed(3);
+        let scenarios: Vec<_> = (0..k as u32)
+            .map(|i| (i, belief.sample(&mut rng)))
+            .collect();
+        let mut search = Search {
+            model: &rs,
+            lower: &NearestGoodRockPolicy,
+            upper: &RockSampleUpperBound,
+            config: &config,
+            streams: ScenarioStreams::new(5, k),
+            tree: DespotTree::new(rs.actions().len(), k),
+            root: Vec::new(),
+            position: vec![0; k],
+            depth_reached: 0,
+        };
+        search.new_node(&scenarios, None, 0, u32::MAX, 0);
+        search.root = scenarios;
+        for _ in 0..40 {
+            let leaf = search.explore();
+            search.tree.backup(leaf);
+        }
+        let (mut leaves, mut shared) = (0, 0);
+        for b in 1..search.tree.beliefs.len() as u32 {
+            let node = search.tree.beliefs[b as usize].clone();
+            let parent = &search.tree.beliefs[node.parent as usize];
+            shared += usize::from(parent.ids == node.ids);
+            if node.first_action != UNEXPANDED {
+                let ids: Vec<u32> = search
+                    .tree
+                    .states_of_expanded(b)
+                    .iter()
+                    .map(|p| p.0)
+                    .collect();
+                assert_eq!(ids, search.tree.ids_of(b));
+                continue;
+            }
+            let states = search.scenarios_of(b);
+            let ids: Vec<u32> = states.iter().map(|p| p.0).collect();
+            assert_eq!(ids, search.tree.ids_of(b), "node {b}");
+            let (_, _, lower0, _) = search.initial_bounds(&states, node.depth as usize);
+            assert_eq!(lower0.to_bits(), node.lower0.to_bits(), "node {b}");
+            leaves += 1;
+        }
+        assert!(leaves > 100, "{leaves} leaves checked");
+        assert!(shared > 10, "{shared} nodes share their parent's ids");
     }
 
     #[test]
