@@ -10,7 +10,7 @@ use crate::planners::{
     QmdpConfig, QmdpPlanner, ValueIteration, ValueIterationConfig,
 };
 use crate::pomdp::rocksample::{
-    NearestGoodRockPolicy, RockSamplePreferredActions, RockSampleUpperBound,
+    NearestGoodRockPolicy, RockSampleMdpBound, RockSamplePreferredActions,
 };
 use crate::pomdp::tiger::{Tiger, TigerAction, TigerCountingRollout};
 use crate::pomdp::{BlindPolicy, EnumerablePomdp, TrivialUpperBound};
@@ -271,8 +271,8 @@ fn tiger_episodes(
     }
 }
 
-/// RockSample's episodes under `solver`; DESPOT's upper bound is the exact MDP value where
-/// value iteration fits, else the C++ code's UB2.
+/// RockSample's episodes under `solver`; DESPOT's upper bound is the exact MDP value: by
+/// value iteration where it fits, else by the program over rock subsets.
 fn rocksample_episodes(
     problem: Problem,
     solver: Solver,
@@ -302,9 +302,17 @@ fn rocksample_episodes(
                 DespotPlanner::new(despot(s), NearestGoodRockPolicy, &mdp)
             })
         }
-        Solver::Despot => runner.run(&rs, |s| {
-            DespotPlanner::new(despot(s), NearestGoodRockPolicy, RockSampleUpperBound)
-        }),
+        Solver::Despot => {
+            let mdp = RockSampleMdpBound::new(&rs).map_err(|e| {
+                plan_error(PlanError::InvalidConfig(format!(
+                    "the MDP upper bound of {}: {e}",
+                    problem.name()
+                )))
+            })?;
+            runner.run(&rs, |s| {
+                DespotPlanner::new(despot(s), NearestGoodRockPolicy, &mdp)
+            })
+        }
     }
 }
 

@@ -128,7 +128,8 @@ mod tests {
         ClearingUpperBound, ComponentKind, ComponentModel, RowConfig, RowContext, RowModel,
     };
     use crate::pomdp::rocksample::{
-        Cell, NearestGoodRockPolicy, RockSample, RockSampleUpperBound, RockState,
+        Cell, NearestGoodRockPolicy, RockSample, RockSampleMdpBound, RockSampleUpperBound,
+        RockState,
     };
     use crate::pomdp::tiger::{Tiger, TigerAction, TigerState};
     use crate::rng::rng_from_seed;
@@ -177,6 +178,39 @@ mod tests {
                 mdp.value(i)
             );
         }
+    }
+
+    #[test]
+    fn the_rock_subset_program_is_the_mdp_value() {
+        for (size, rocks) in [(7, 8), (5, 7), (6, 4)] {
+            let rs = RockSample::new(size, rocks).unwrap();
+            let mdp = ValueIteration::solve(&rs, &ValueIterationConfig::default()).unwrap();
+            let dp = RockSampleMdpBound::new(&rs).unwrap();
+            for i in 0..rs.num_states() {
+                let s = rs.state(i);
+                let v = dp.value(&rs, &s);
+                assert!(
+                    (v - mdp.value(i)).abs() < 1e-5,
+                    "RS({size},{rocks}) state {i}: {v} against value iteration's {}",
+                    mdp.value(i)
+                );
+                assert!(v <= RockSampleUpperBound.value(&rs, &s) + 1e-9, "state {i}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_rock_subset_program_refuses_what_it_cannot_hold_and_other_layouts() {
+        let big = RockSample::new(20, RockSampleMdpBound::MAX_ROCKS + 1).unwrap();
+        assert!(RockSampleMdpBound::new(&big).is_err());
+        let dp = RockSampleMdpBound::new(&RockSample::new(7, 8).unwrap()).unwrap();
+        let other = RockSample::new(11, 11).unwrap();
+        let s = other.state(12_345);
+        assert_eq!(
+            dp.value(&other, &s),
+            RockSampleUpperBound.value(&other, &s),
+            "another layout gets the loose bound, not an index into this one's table"
+        );
     }
 
     #[test]

@@ -18,7 +18,8 @@
 mod policies;
 
 pub use policies::{
-    NearestGoodRockPolicy, RockKnowledge, RockSamplePreferredActions, RockSampleUpperBound,
+    NearestGoodRockPolicy, RockKnowledge, RockSampleMdpBound, RockSamplePreferredActions,
+    RockSampleUpperBound,
 };
 
 use super::{EnumerablePomdp, ObservationModel, Pomdp, Step};

@@ -2,7 +2,7 @@
 //! upper bound and default policy of the C++ DESPOT code, and the POMCP preferred-action
 //! prior of Silver & Veness (2010).
 
-use super::{Cell, MAX_ROCKS, RockAction, RockObservation, RockSample, RockState};
+use super::{Cell, MAX_ROCKS, RockAction, RockObservation, RockSample, RockSampleError, RockState};
 
 use crate::pomdp::{ActionPreference, DefaultPolicy, RolloutPolicy, UpperBound};
 
@@ -26,6 +26,82 @@ impl UpperBound<RockSample> for RockSampleUpperBound {
             }
         }
         v + 10.0 * g.powi(model.size - state.rover.x - 1)
+    }
+}
+
+/// The exact value of RockSample's fully observable MDP, `V*_MDP(s)`, without value
+/// iteration. With the rocks known, the best plan walks to some of the good rocks in some
+/// order, samples each, and walks off the east edge. So, with `G` the good rocks and `p` the
+/// rover's cell, `V*(p, G) = max(10·γ^(n−1−x), max over r in G of γ^d(p,r)·(10 +
+/// γ·V*(r, G − r)))`: a dynamic program over rocks and subsets of good rocks, held as one
+/// table of `k·2^k` values (the C++ DESPOT's `MDP` bound computes the same). It gives what
+/// [`crate::planners::MdpUpperBound`] gives, on grids too large for value iteration
+/// (RockSample(15,15) has 7.4 M states).
+#[derive(Clone, Debug)]
+pub struct RockSampleMdpBound {
+    /// `V*` at rock `r`'s cell with good rocks `G`: entry `G·k + r`.
+    at_rock: Vec<f64>,
+    rocks: Vec<Cell>,
+    size: i32,
+}
+
+impl RockSampleMdpBound {
+    /// The most rocks the table is built for (16 rocks: 8 MiB).
+    pub const MAX_ROCKS: usize = 16;
+
+    /// The table of `model`; refused beyond [`Self::MAX_ROCKS`] rocks.
+    pub fn new(model: &RockSample) -> Result<Self, RockSampleError> {
+        let k = model.rocks.len();
+        if k > Self::MAX_ROCKS {
+            return Err(RockSampleError::TooManyRocks {
+                rocks: k,
+                size: model.size as usize,
+                max: Self::MAX_ROCKS,
+            });
+        }
+        let mut bound = RockSampleMdpBound {
+            at_rock: vec![0.0; k << k],
+            rocks: model.rocks.clone(),
+            size: model.size,
+        };
+        // `G − r` is below `G` as a number, so increasing `G` finds it computed.
+        for good in 0..1u32 << k {
+            for r in 0..k {
+                let v = bound.best(model.discount, model.rocks[r], good);
+                bound.at_rock[good as usize * k + r] = v;
+            }
+        }
+        Ok(bound)
+    }
+
+    /// `V*(from, good)` from the values at the rocks of the subsets of `good`.
+    fn best(&self, discount: f64, from: Cell, good: u32) -> f64 {
+        let k = self.rocks.len();
+        let mut v = 10.0 * discount.powi(self.size - from.x - 1);
+        let mut rest = good;
+        while rest != 0 {
+            let r = rest.trailing_zeros() as usize;
+            rest &= rest - 1;
+            let at = self.rocks[r];
+            let d = (at.x - from.x).abs() + (at.y - from.y).abs();
+            let after = self.at_rock[(good & !(1 << r)) as usize * k + r];
+            v = v.max(discount.powi(d) * (10.0 + discount * after));
+        }
+        v
+    }
+}
+
+impl UpperBound<RockSample> for RockSampleMdpBound {
+    fn value(&self, model: &RockSample, state: &RockState) -> f64 {
+        if state.exited {
+            return 0.0;
+        }
+        if model.rocks != self.rocks || model.size != self.size {
+            // Built for another layout: the loose bound is still a bound.
+            return RockSampleUpperBound.value(model, state);
+        }
+        let all = (1u64 << self.rocks.len()) - 1;
+        self.best(model.discount, state.rover, state.good & all as u32)
     }
 }
 
