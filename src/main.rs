@@ -71,6 +71,11 @@ enum Command {
         /// Tiger, 5 on RockSample).
         #[arg(long, value_name = "C", value_parser = exploration_constant)]
         pomcp_exploration: Option<f64>,
+        /// The prior mean value POMCP gives the actions its rollout policy prefers, beside
+        /// their 10 prior visits, for every POMCP case (default 0 on Tiger, 10 on
+        /// RockSample; the C++ POMCP's `SmartTreeValue` is 1).
+        #[arg(long, value_name = "V", value_parser = prior_value)]
+        pomcp_prior_value: Option<f64>,
         /// Hide the progress bar.
         #[arg(long)]
         no_progress: bool,
@@ -693,8 +698,8 @@ struct SuiteArgs {
     /// POMCP search depth (paper: 6).
     #[arg(long, default_value_t = 6, value_parser = clap::value_parser!(u64).range(1..=200))]
     pomcp_depth: u64,
-    /// POMCP UCB exploration constant.
-    #[arg(long, default_value_t = 8.0)]
+    /// POMCP UCB exploration constant (`[0, 1e6]`).
+    #[arg(long, default_value_t = 8.0, value_parser = exploration_constant)]
     pomcp_exploration: f64,
     /// DESPOT scenarios K (paper: 32).
     #[arg(long, default_value_t = 32, value_parser = clap::value_parser!(u64).range(1..=100_000))]
@@ -780,13 +785,15 @@ fn exploration_constant(text: &str) -> Result<f64, String> {
     }
 }
 
-fn run_suite(args: SuiteArgs) -> Result<ExitCode> {
-    if !(args.pomcp_exploration.is_finite() && args.pomcp_exploration >= 0.0) {
-        anyhow::bail!(
-            "--pomcp-exploration must be a finite non-negative number, got {}",
-            args.pomcp_exploration
-        );
+fn prior_value(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(v) if v.is_finite() && (-1e6..=1e6).contains(&v) => Ok(v),
+        Ok(v) => Err(format!("{v} is not in [-1e6, 1e6]")),
+        Err(e) => Err(format!("{text:?} is not a number: {e}")),
     }
+}
+
+fn run_suite(args: SuiteArgs) -> Result<ExitCode> {
     let mut planners = args.planners.clone();
     planners.sort();
     planners.dedup();
@@ -936,6 +943,7 @@ fn run() -> Result<ExitCode> {
             time_per_move,
             depth,
             pomcp_exploration,
+            pomcp_prior_value,
             no_progress,
         } => {
             let mut options = ValidateOptions {
@@ -947,6 +955,7 @@ fn run() -> Result<ExitCode> {
                 time_per_move,
                 depth: depth.map(|d| d as usize),
                 exploration: pomcp_exploration,
+                prior_value: pomcp_prior_value,
                 ..ValidateOptions::default()
             };
             if let Some(j) = jobs {

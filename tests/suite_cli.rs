@@ -149,3 +149,19 @@ fn bad_arguments_are_refused_with_a_reason() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("neither \"paper60\" nor a number"));
 }
+
+/// The suite's exploration constant is checked as validate's is: by the parser, before
+/// any scenario runs, with the usage code and the flag named.
+#[test]
+fn an_absurd_exploration_constant_is_refused_before_the_suite_runs() {
+    for bad in ["-1", "nan", "inf", "1e9", "wide"] {
+        let out = Command::new(env!("CARGO_BIN_EXE_rowguard"))
+            .args(["suite", "--planners", "pomcp"])
+            .arg(format!("--pomcp-exploration={bad}"))
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2), "{bad}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains("--pomcp-exploration"), "{bad}: {err}");
+    }
+}

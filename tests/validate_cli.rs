@@ -213,6 +213,23 @@ fn an_absurd_exploration_constant_is_refused_naming_the_flag() {
 }
 
 #[test]
+fn a_prior_value_from_the_command_line_is_recorded() {
+    let own = report_row("tiger/pomcp", &[]);
+    let row = report_row("tiger/pomcp", &["--pomcp-prior-value=-2.5"]);
+    assert!(own["effort"]["prior_value"].is_null(), "{own}");
+    assert_eq!(row["effort"]["prior_value"].as_f64(), Some(-2.5));
+    // (That the case's POMCP gets it is `the_effort_sets_pomcps_prior_value`.)
+}
+
+#[test]
+fn an_absurd_prior_value_is_refused_naming_the_flag() {
+    refused_naming_the_flag(
+        "--pomcp-prior-value",
+        &["nan", "-inf", "1e9", "-1e7", "ten"],
+    );
+}
+
+#[test]
 fn an_absurd_time_per_move_is_refused_naming_the_flag() {
     refused_naming_the_flag("--time-per-move", &["0", "-1", "nan", "inf", "1e9", "soon"]);
 }

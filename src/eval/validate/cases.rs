@@ -111,6 +111,9 @@ pub struct Effort {
     /// POMCP's exploration constant (`--pomcp-exploration`); `None`: the problem's (110
     /// on Tiger, 5 on RockSample).
     pub exploration: Option<f64>,
+    /// POMCP's prior value for preferred actions (`--pomcp-prior-value`); `None`: the
+    /// problem's (0 on Tiger, 10 on RockSample).
+    pub prior_value: Option<f64>,
     /// Extra allowance below (and above, for two-sided checks) the reference.
     pub slack: f64,
 }
@@ -178,6 +181,7 @@ fn effort(episodes: usize, simulations: u64, slack: f64) -> Effort {
         time_per_move: None,
         depth: None,
         exploration: None,
+        prior_value: None,
         slack,
     }
 }

@@ -199,7 +199,7 @@ fn pomcp_config(problem: Problem, effort: &Effort, seed: u64) -> PomcpConfig {
         budget: effort.budget(),
         max_depth: effort.depth.unwrap_or(max_depth),
         exploration: effort.exploration.unwrap_or(exploration),
-        prior_value,
+        prior_value: effort.prior_value.unwrap_or(prior_value),
         reuse_tree: true,
         seed,
         ..PomcpConfig::default()
@@ -373,6 +373,34 @@ mod tests {
         };
         for p in [Problem::Tiger, Problem::RockSample11x11] {
             assert_eq!(pomcp_config(p, &effort, 1).exploration, 12.5);
+        }
+    }
+
+    /// So does a prior value for the preferred actions: Tiger's 0 and RockSample's 10
+    /// give way to it, and nothing else in the configuration moves.
+    #[test]
+    fn the_effort_sets_pomcps_prior_value() {
+        let own = cases()[0].full;
+        assert_eq!(pomcp_config(Problem::Tiger, &own, 1).prior_value, 0.0);
+        assert_eq!(
+            pomcp_config(Problem::RockSample7x8, &own, 1).prior_value,
+            10.0
+        );
+        let effort = Effort {
+            prior_value: Some(1.0),
+            ..own
+        };
+        for p in [Problem::Tiger, Problem::RockSample7x8] {
+            let before = pomcp_config(p, &own, 1);
+            let after = pomcp_config(p, &effort, 1);
+            assert_eq!(after.prior_value, 1.0);
+            assert_eq!(
+                PomcpConfig {
+                    prior_value: before.prior_value,
+                    ..after
+                },
+                before
+            );
         }
     }
 

@@ -65,6 +65,9 @@ pub struct ValidateOptions {
     /// POMCP's UCB1 exploration constant `c` for every POMCP case, instead of the
     /// problem's.
     pub exploration: Option<f64>,
+    /// POMCP's prior value for preferred actions in every POMCP case, instead of the
+    /// problem's.
+    pub prior_value: Option<f64>,
 }
 
 impl Default for ValidateOptions {
@@ -79,6 +82,7 @@ impl Default for ValidateOptions {
             time_per_move: None,
             depth: None,
             exploration: None,
+            prior_value: None,
         }
     }
 }
@@ -102,6 +106,9 @@ impl ValidateOptions {
         }
         if self.exploration.is_some() {
             effort.exploration = self.exploration;
+        }
+        if self.prior_value.is_some() {
+            effort.prior_value = self.prior_value;
         }
         effort
     }
