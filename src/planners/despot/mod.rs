@@ -326,13 +326,11 @@ impl<M: Pomdp, L: DefaultPolicy<M>, U: UpperBound<M>> Search<'_, M, L, U> {
                 .map(|i| children.start + i as u32)
             else {
                 // Every scenario ends under the action with the best upper bound, so its
-                // bounds are exact. When this is the root, the root's own bounds must show
-                // it, or it keeps its initial gap and every later trial stops here having
-                // done nothing, to the end of the budget (issue 22). Below the root the same
-                // happens; see docs/PLANNERS.md, "Trials that do nothing".
-                if b == 0 {
-                    self.tree.refresh_belief(b);
-                }
+                // bounds are exact. The node's own must show it, or, when it was expanded
+                // in this trial, it keeps its initial gap and every later trial that
+                // reaches it stops here having done nothing (issue 22; docs/PLANNERS.md,
+                // "Trials that do nothing").
+                self.tree.refresh_belief(b);
                 break;
             };
             b = next;
@@ -558,23 +556,21 @@ mod tests {
         assert!(shared > 10, "{shared} nodes share their parent's ids");
     }
 
-    /// At the east edge, with every rock bad but one far rock good in a tenth of the
-    /// states, leaving is the best action even by the upper bound, and it ends every
-    /// scenario. The first trial shows that the root's gap is closed, and the search stops
-    /// there instead of spending its budget on trials that stop at the root.
-    #[test]
-    fn a_best_action_that_ends_every_scenario_closes_the_gap() {
+    /// DESPOT on RockSample(7,8) with the rover at `(x, 3)`, every rock bad but one far rock
+    /// good in a tenth of the states: from the east edge (x = 6), leaving is the best action
+    /// even by the upper bound, and it ends every scenario. Up to 1000 trials.
+    fn plan_near_the_east_edge(x: i32) -> Decision<crate::pomdp::rocksample::RockAction> {
         use crate::belief::WeightedStates;
         use crate::pomdp::rocksample::{
-            Cell, NearestGoodRockPolicy, RockAction, RockSample, RockSampleMdpBound, RockState,
+            Cell, NearestGoodRockPolicy, RockSample, RockSampleMdpBound, RockState,
         };
         let rs = RockSample::new(7, 8).unwrap();
         let at = |good| RockState {
-            rover: Cell { x: 6, y: 3 },
+            rover: Cell { x, y: 3 },
             good,
             exited: false,
         };
-        // Rock 7 lies at (1, 6), 8 moves away.
+        // Rock 7 lies at (1, 6), 8 moves from the east edge.
         let belief =
             WeightedStates::from_weighted(vec![at(1 << 7), at(0)], vec![0.1, 0.9]).unwrap();
         let bound = RockSampleMdpBound::new(&rs).unwrap();
@@ -586,10 +582,28 @@ mod tests {
             ..Default::default()
         };
         let mut p = DespotPlanner::new(config, NearestGoodRockPolicy, &bound).unwrap();
-        let d = p.plan(&rs, &belief).unwrap();
-        assert_eq!(d.action, RockAction::East);
+        p.plan(&rs, &belief).unwrap()
+    }
+
+    /// At the root: the first trial shows that the root's gap is closed, and the search
+    /// stops there instead of spending its budget on trials that stop at the root.
+    #[test]
+    fn a_best_action_that_ends_every_scenario_closes_the_gap() {
+        let d = plan_near_the_east_edge(6);
+        assert_eq!(d.action, crate::pomdp::rocksample::RockAction::East);
         assert_eq!(d.stats.stop, StopReason::Converged, "{:?}", d.stats);
         assert_eq!(d.stats.simulations, 1, "{:?}", d.stats);
+    }
+
+    /// One move from the edge, the node after East is such a node, expanded by the first
+    /// trial. Unless its own gap closes there, every later trial stops at it having done
+    /// nothing and the root never converges: all 1000 trials run.
+    #[test]
+    fn a_node_below_the_root_whose_best_action_ends_every_scenario_closes_its_gap() {
+        let d = plan_near_the_east_edge(5);
+        assert_eq!(d.action, crate::pomdp::rocksample::RockAction::East);
+        assert_eq!(d.stats.stop, StopReason::Converged, "{:?}", d.stats);
+        assert!(d.stats.simulations <= 2, "{:?}", d.stats);
     }
 
     #[test]
