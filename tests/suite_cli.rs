@@ -4,6 +4,9 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+#[path = "support/cli.rs"]
+mod cli;
+
 fn run_suite(out: &Path, seed: &str) -> serde_json::Value {
     let status = Command::new(env!("CARGO_BIN_EXE_rowguard"))
         .args([
@@ -154,14 +157,9 @@ fn bad_arguments_are_refused_with_a_reason() {
 /// any scenario runs, with the usage code and the flag named.
 #[test]
 fn an_absurd_exploration_constant_is_refused_before_the_suite_runs() {
-    for bad in ["-1", "nan", "inf", "1e9", "wide"] {
-        let out = Command::new(env!("CARGO_BIN_EXE_rowguard"))
-            .args(["suite", "--planners", "pomcp"])
-            .arg(format!("--pomcp-exploration={bad}"))
-            .output()
-            .unwrap();
-        assert_eq!(out.status.code(), Some(2), "{bad}");
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert!(err.contains("--pomcp-exploration"), "{bad}: {err}");
-    }
+    cli::refused_naming_the_flag(
+        &["suite", "--planners", "pomcp"],
+        "--pomcp-exploration",
+        &["-1", "nan", "inf", "1e9", "wide"],
+    );
 }

@@ -3,6 +3,9 @@
 
 use std::process::Command;
 
+#[path = "support/cli.rs"]
+mod cli;
+
 fn rowguard() -> Command {
     Command::new(env!("CARGO_BIN_EXE_rowguard"))
 }
@@ -193,18 +196,9 @@ fn an_exploration_constant_from_the_command_line_is_recorded() {
     // (That the case's POMCP gets it is `the_effort_sets_pomcps_exploration_constant`.)
 }
 
-/// Each of `bad` given to `flag` exits with the usage code, 2, and a message naming the flag.
+/// Each of `bad` given to `flag` of `validate` is refused with the usage code, naming it.
 fn refused_naming_the_flag(flag: &str, bad: &[&str]) {
-    for bad in bad {
-        let out = rowguard()
-            .args(["validate", "--only", "tiger/pomcp"])
-            .arg(format!("{flag}={bad}"))
-            .output()
-            .unwrap();
-        assert_eq!(out.status.code(), Some(2), "{flag}={bad}");
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert!(err.contains(flag), "{flag}={bad}: {err}");
-    }
+    cli::refused_naming_the_flag(&["validate", "--only", "tiger/pomcp"], flag, bad);
 }
 
 #[test]
