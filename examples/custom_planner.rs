@@ -65,6 +65,7 @@ impl<M: Pomdp> Planner<M> for GreedyPlanner {
                 tree_nodes: 0,
                 elapsed: start.elapsed(),
                 stop: StopReason::SimulationBudget,
+                bound_gap: None,
             },
         })
     }

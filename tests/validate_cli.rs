@@ -206,6 +206,20 @@ fn an_absurd_exploration_constant_is_refused_naming_the_flag() {
     refused_naming_the_flag("--pomcp-exploration", &["-1", "nan", "inf", "1e9", "wide"]);
 }
 
+/// DESPOT's rows carry its root bound gap, over all steps and after each episode's first
+/// decision; POMCP, which has no bounds, carries none.
+#[test]
+fn despot_reports_its_root_bound_gap() {
+    let despot = report_row("tiger/despot", &[]);
+    let per_step = despot["bound_gap_per_step"].as_f64().unwrap();
+    let first = despot["first_bound_gap"].as_f64().unwrap();
+    assert!(per_step.is_finite() && per_step >= 0.0, "{despot}");
+    assert!(first.is_finite() && first >= 0.0, "{despot}");
+    let pomcp = report_row("tiger/pomcp", &[]);
+    assert!(pomcp["bound_gap_per_step"].is_null(), "{pomcp}");
+    assert!(pomcp["first_bound_gap"].is_null(), "{pomcp}");
+}
+
 #[test]
 fn a_prior_value_from_the_command_line_is_recorded() {
     let own = report_row("tiger/pomcp", &[]);

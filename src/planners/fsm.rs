@@ -165,6 +165,7 @@ impl Planner<RowModel> for FsmPlanner {
                 tree_nodes: 0,
                 elapsed: start.elapsed(),
                 stop: StopReason::Converged,
+                bound_gap: None,
             },
         })
     }

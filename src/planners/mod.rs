@@ -189,6 +189,10 @@ pub struct SearchStats {
     pub elapsed: Duration,
     /// Why the search stopped.
     pub stop: StopReason,
+    /// DESPOT: the root's upper minus lower bound when the search stopped (unregularised,
+    /// the gap the C++ DESPOT reports); `None` for planners without bounds.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bound_gap: Option<f64>,
 }
 
 /// The estimated value of one action at the root.

@@ -151,6 +151,7 @@ fn belief_q_decision<M: Pomdp>(
         tree_nodes: 0,
         elapsed: clock.elapsed(),
         stop,
+        bound_gap: None,
     };
     Ok(Decision::reported(
         model,

@@ -31,6 +31,10 @@ struct Episode {
     simulations: u64,
     /// Search-tree nodes at the end of each decision, summed over the steps.
     tree_nodes: u64,
+    /// DESPOT's root bound gap at the end of each decision, summed over the steps.
+    bound_gap: Option<f64>,
+    /// DESPOT's root bound gap at the end of the first decision (from the initial belief).
+    first_bound_gap: Option<f64>,
 }
 
 /// Runs one episode of `planner` on `model` with the exact belief.
@@ -79,6 +83,10 @@ where
         out.plan_seconds += decision.stats.elapsed.as_secs_f64();
         out.simulations += decision.stats.simulations;
         out.tree_nodes += decision.stats.tree_nodes as u64;
+        if let Some(gap) = decision.stats.bound_gap {
+            *out.bound_gap.get_or_insert(0.0) += gap;
+            out.first_bound_gap.get_or_insert(gap);
+        }
     }
     Ok(out)
 }
@@ -163,6 +171,8 @@ fn summarise(case: &Case, effort: Effort, episodes: &[Episode]) -> CaseResult {
     let sims: u64 = episodes.iter().map(|e| e.simulations).sum();
     let nodes: u64 = episodes.iter().map(|e| e.tree_nodes).sum();
     let per_step = |x: f64| if steps == 0 { 0.0 } else { x / steps as f64 };
+    let gaps: Option<f64> = episodes.iter().map(|e| e.bound_gap).sum();
+    let first_gaps: Option<f64> = episodes.iter().map(|e| e.first_bound_gap).sum();
     let combined =
         2.0 * (std_error.powi(2) + case.reference.std_error.unwrap_or(0.0).powi(2)).sqrt();
     let passed = match case.check {
@@ -183,6 +193,8 @@ fn summarise(case: &Case, effort: Effort, episodes: &[Episode]) -> CaseResult {
         ms_per_step: per_step(secs * 1e3),
         simulations_per_step: per_step(sims as f64),
         tree_nodes_per_step: per_step(nodes as f64),
+        bound_gap_per_step: gaps.map(per_step),
+        first_bound_gap: first_gaps.map(|g| g / episodes.len().max(1) as f64),
         episode_returns: episodes.iter().map(|e| e.expected_return).collect(),
         passed,
     }
@@ -419,6 +431,8 @@ mod tests {
             plan_seconds: 0.0,
             simulations: 1,
             tree_nodes: 0,
+            bound_gap: None,
+            first_bound_gap: None,
         };
         // Mean 20.0, zero spread: 20.0 + 2·0.21 < 20.71, fails.
         let r = summarise(case, effort, &[ep(20.0), ep(20.0)]);

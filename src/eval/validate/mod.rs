@@ -141,6 +141,12 @@ pub struct CaseResult {
     pub simulations_per_step: f64,
     /// Mean search-tree nodes at the end of a decision (0 for QMDP).
     pub tree_nodes_per_step: f64,
+    /// DESPOT: the mean root bound gap (upper minus lower) at the end of a decision;
+    /// `None` for planners without bounds.
+    pub bound_gap_per_step: Option<f64>,
+    /// DESPOT: the mean root bound gap at the end of each episode's first decision, which
+    /// starts from the same initial belief: the gap left after the budget's trials.
+    pub first_bound_gap: Option<f64>,
     /// Each episode's judged return, in episode order: episode `i` has the same seed in
     /// every run of the case under one `--seed`, so two settings can be compared pair by
     /// pair.

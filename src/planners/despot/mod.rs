@@ -426,6 +426,7 @@ where
             tree_nodes: search.tree.len(),
             elapsed: clock.elapsed(),
             stop,
+            bound_gap: Some(search.tree.beliefs[0].upper - search.tree.beliefs[0].lower),
         };
         Ok(Decision::reported(
             model,
@@ -593,6 +594,37 @@ mod tests {
         assert_eq!(d.action, crate::pomdp::rocksample::RockAction::East);
         assert_eq!(d.stats.stop, StopReason::Converged, "{:?}", d.stats);
         assert_eq!(d.stats.simulations, 1, "{:?}", d.stats);
+        assert!(
+            d.stats.bound_gap.is_some_and(|g| g.abs() < 1e-9),
+            "{:?}",
+            d.stats
+        );
+    }
+
+    /// The root's bound gap is reported, and more trials on the same scenarios only
+    /// narrow it: each trial tightens bounds, never loosens them.
+    #[test]
+    fn the_reported_root_gap_narrows_with_trials() {
+        use crate::pomdp::rocksample::{NearestGoodRockPolicy, RockSample, RockSampleMdpBound};
+        let rs = RockSample::new(7, 8).unwrap();
+        let belief = DiscreteBelief::initial(&rs).unwrap();
+        let bound = RockSampleMdpBound::new(&rs).unwrap();
+        let gap = |trials| {
+            let config = DespotConfig {
+                budget: Budget::simulations(trials),
+                scenarios: 100,
+                max_depth: 90,
+                seed: 4,
+                ..Default::default()
+            };
+            let mut p = DespotPlanner::new(config, NearestGoodRockPolicy, &bound).unwrap();
+            let d = p.plan(&rs, &belief).unwrap();
+            assert_eq!(d.stats.stop, StopReason::SimulationBudget, "{:?}", d.stats);
+            d.stats.bound_gap.unwrap()
+        };
+        let (few, more) = (gap(5), gap(200));
+        assert!(few > 0.0 && more > 0.0, "{few} {more}");
+        assert!(more < few, "{few} after 5 trials, {more} after 200");
     }
 
     /// One move from the edge, the node after East is such a node, expanded by the first

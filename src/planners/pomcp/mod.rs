@@ -358,6 +358,7 @@ impl<M: Pomdp, P: RolloutPolicy<M>> Planner<M> for PomcpPlanner<M, P> {
             tree_nodes: self.tree.len(),
             elapsed: clock.elapsed(),
             stop,
+            bound_gap: None,
         };
         Ok(Decision::reported(
             model,
