@@ -601,8 +601,9 @@ mod tests {
         );
     }
 
-    /// The root's bound gap is reported, and more trials on the same scenarios only
-    /// narrow it: each trial tightens bounds, never loosens them.
+    /// The root's bound gap is reported, and more trials on the same scenarios narrow it:
+    /// with a consistent upper bound (the MDP value) and the default policy's exact value,
+    /// expanding a node can only tighten its parent's bounds.
     #[test]
     fn the_reported_root_gap_narrows_with_trials() {
         use crate::pomdp::rocksample::{NearestGoodRockPolicy, RockSample, RockSampleMdpBound};
