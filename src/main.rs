@@ -777,20 +777,23 @@ fn seconds_per_move(text: &str) -> Result<std::time::Duration, String> {
     }
 }
 
-fn exploration_constant(text: &str) -> Result<f64, String> {
+/// A finite number in `[lo, hi]`, for the command line's real-valued settings.
+fn number_in(text: &str, lo: f64, hi: f64) -> Result<f64, String> {
     match text.parse::<f64>() {
-        Ok(c) if c.is_finite() && (0.0..=1e6).contains(&c) => Ok(c),
-        Ok(c) => Err(format!("{c} is not in [0, 1e6]")),
+        Ok(x) if x.is_finite() && (lo..=hi).contains(&x) => Ok(x),
+        Ok(x) => Err(format!("{x} is not in [{lo}, {hi}]")),
         Err(e) => Err(format!("{text:?} is not a number: {e}")),
     }
 }
 
+/// `--pomcp-exploration`: UCB1's constant, in `[0, 1e6]`.
+fn exploration_constant(text: &str) -> Result<f64, String> {
+    number_in(text, 0.0, 1e6)
+}
+
+/// `--pomcp-prior-value`: the prior value of preferred actions, in `[-1e6, 1e6]`.
 fn prior_value(text: &str) -> Result<f64, String> {
-    match text.parse::<f64>() {
-        Ok(v) if v.is_finite() && (-1e6..=1e6).contains(&v) => Ok(v),
-        Ok(v) => Err(format!("{v} is not in [-1e6, 1e6]")),
-        Err(e) => Err(format!("{text:?} is not a number: {e}")),
-    }
+    number_in(text, -1e6, 1e6)
 }
 
 fn run_suite(args: SuiteArgs) -> Result<ExitCode> {

@@ -193,7 +193,7 @@ fn an_exploration_constant_from_the_command_line_is_recorded() {
     let row = report_row("tiger/pomcp", &["--pomcp-exploration", "0"]);
     assert!(own["effort"]["exploration"].is_null(), "{own}");
     assert_eq!(row["effort"]["exploration"].as_f64(), Some(0.0));
-    // (That the case's POMCP gets it is `the_effort_sets_pomcps_exploration_constant`.)
+    // (That the case's POMCP gets it is `the_effort_sets_pomcps_constants`.)
 }
 
 /// Each of `bad` given to `flag` of `validate` is refused with the usage code, naming it.
@@ -226,7 +226,7 @@ fn a_prior_value_from_the_command_line_is_recorded() {
     let row = report_row("tiger/pomcp", &["--pomcp-prior-value=-2.5"]);
     assert!(own["effort"]["prior_value"].is_null(), "{own}");
     assert_eq!(row["effort"]["prior_value"].as_f64(), Some(-2.5));
-    // (That the case's POMCP gets it is `the_effort_sets_pomcps_prior_value`.)
+    // (That the case's POMCP gets it is `the_effort_sets_pomcps_constants`.)
 }
 
 #[test]

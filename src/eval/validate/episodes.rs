@@ -369,50 +369,32 @@ mod tests {
         assert_eq!(pomcp_config(Problem::Tiger, &own, 1).max_depth, 40);
     }
 
-    /// An exploration constant from the command line reaches POMCP on every problem;
-    /// without one each problem keeps its own.
+    /// An exploration constant and a prior value from the command line reach POMCP on
+    /// every problem, and nothing else in its configuration moves; without them each
+    /// problem keeps its own (c 110 and prior 0 on Tiger, 5 and 10 on RockSample).
     #[test]
-    fn the_effort_sets_pomcps_exploration_constant() {
+    fn the_effort_sets_pomcps_constants() {
         let own = cases()[0].full;
-        assert_eq!(pomcp_config(Problem::Tiger, &own, 1).exploration, 110.0);
-        assert_eq!(
-            pomcp_config(Problem::RockSample7x8, &own, 1).exploration,
-            5.0
-        );
         let effort = Effort {
             exploration: Some(12.5),
-            ..own
-        };
-        for p in [Problem::Tiger, Problem::RockSample11x11] {
-            assert_eq!(pomcp_config(p, &effort, 1).exploration, 12.5);
-        }
-    }
-
-    /// So does a prior value for the preferred actions: Tiger's 0 and RockSample's 10
-    /// give way to it, and nothing else in the configuration moves.
-    #[test]
-    fn the_effort_sets_pomcps_prior_value() {
-        let own = cases()[0].full;
-        assert_eq!(pomcp_config(Problem::Tiger, &own, 1).prior_value, 0.0);
-        assert_eq!(
-            pomcp_config(Problem::RockSample7x8, &own, 1).prior_value,
-            10.0
-        );
-        let effort = Effort {
             prior_value: Some(1.0),
             ..own
         };
-        for p in [Problem::Tiger, Problem::RockSample7x8] {
+        for (p, c, v) in [
+            (Problem::Tiger, 110.0, 0.0),
+            (Problem::RockSample7x8, 5.0, 10.0),
+            (Problem::RockSample11x11, 5.0, 10.0),
+        ] {
             let before = pomcp_config(p, &own, 1);
+            assert_eq!((before.exploration, before.prior_value), (c, v), "{p:?}");
             let after = pomcp_config(p, &effort, 1);
-            assert_eq!(after.prior_value, 1.0);
-            assert_eq!(
-                PomcpConfig {
-                    prior_value: before.prior_value,
-                    ..after
-                },
-                before
-            );
+            assert_eq!((after.exploration, after.prior_value), (12.5, 1.0), "{p:?}");
+            let unchanged = PomcpConfig {
+                exploration: before.exploration,
+                prior_value: before.prior_value,
+                ..after
+            };
+            assert_eq!(unchanged, before, "{p:?}");
         }
     }
 

@@ -557,15 +557,32 @@ mod tests {
         assert!(shared > 10, "{shared} nodes share their parent's ids");
     }
 
-    /// DESPOT on RockSample(7,8) with the rover at `(x, 3)`, every rock bad but one far rock
-    /// good in a tenth of the states: from the east edge (x = 6), leaving is the best action
-    /// even by the upper bound, and it ends every scenario. Up to 1000 trials.
+    /// DESPOT as the RockSample validation cases run it (K = 100 here, depth 90, the
+    /// nearest-good-rock policy, the exact MDP bound) on RockSample(7,8), one decision.
+    fn plan_on_rocksample(
+        belief: &dyn Belief<crate::pomdp::rocksample::RockState>,
+        trials: u64,
+    ) -> Decision<crate::pomdp::rocksample::RockAction> {
+        use crate::pomdp::rocksample::{NearestGoodRockPolicy, RockSample, RockSampleMdpBound};
+        let rs = RockSample::new(7, 8).unwrap();
+        let bound = RockSampleMdpBound::new(&rs).unwrap();
+        let config = DespotConfig {
+            budget: Budget::simulations(trials),
+            scenarios: 100,
+            max_depth: 90,
+            seed: 4,
+            ..Default::default()
+        };
+        let mut p = DespotPlanner::new(config, NearestGoodRockPolicy, &bound).unwrap();
+        p.plan(&rs, belief).unwrap()
+    }
+
+    /// The rover at `(x, 3)`, every rock bad but one far rock good in a tenth of the
+    /// states: from the east edge (x = 6), leaving is the best action even by the upper
+    /// bound, and it ends every scenario. Up to 1000 trials.
     fn plan_near_the_east_edge(x: i32) -> Decision<crate::pomdp::rocksample::RockAction> {
         use crate::belief::WeightedStates;
-        use crate::pomdp::rocksample::{
-            Cell, NearestGoodRockPolicy, RockSample, RockSampleMdpBound, RockState,
-        };
-        let rs = RockSample::new(7, 8).unwrap();
+        use crate::pomdp::rocksample::{Cell, RockState};
         let at = |good| RockState {
             rover: Cell { x, y: 3 },
             good,
@@ -574,16 +591,7 @@ mod tests {
         // Rock 7 lies at (1, 6), 8 moves from the east edge.
         let belief =
             WeightedStates::from_weighted(vec![at(1 << 7), at(0)], vec![0.1, 0.9]).unwrap();
-        let bound = RockSampleMdpBound::new(&rs).unwrap();
-        let config = DespotConfig {
-            budget: Budget::simulations(1_000),
-            scenarios: 100,
-            max_depth: 90,
-            seed: 4,
-            ..Default::default()
-        };
-        let mut p = DespotPlanner::new(config, NearestGoodRockPolicy, &bound).unwrap();
-        p.plan(&rs, &belief).unwrap()
+        plan_on_rocksample(&belief, 1_000)
     }
 
     /// At the root: the first trial shows that the root's gap is closed, and the search
@@ -606,20 +614,10 @@ mod tests {
     /// expanding a node can only tighten its parent's bounds.
     #[test]
     fn the_reported_root_gap_narrows_with_trials() {
-        use crate::pomdp::rocksample::{NearestGoodRockPolicy, RockSample, RockSampleMdpBound};
-        let rs = RockSample::new(7, 8).unwrap();
+        let rs = crate::pomdp::rocksample::RockSample::new(7, 8).unwrap();
         let belief = DiscreteBelief::initial(&rs).unwrap();
-        let bound = RockSampleMdpBound::new(&rs).unwrap();
         let gap = |trials| {
-            let config = DespotConfig {
-                budget: Budget::simulations(trials),
-                scenarios: 100,
-                max_depth: 90,
-                seed: 4,
-                ..Default::default()
-            };
-            let mut p = DespotPlanner::new(config, NearestGoodRockPolicy, &bound).unwrap();
-            let d = p.plan(&rs, &belief).unwrap();
+            let d = plan_on_rocksample(&belief, trials);
             assert_eq!(d.stats.stop, StopReason::SimulationBudget, "{:?}", d.stats);
             d.stats.bound_gap.unwrap()
         };
