@@ -11,7 +11,7 @@
 //! its band. What the list says it could not see stays marked as occluded; a frame with no
 //! object list is a dropout.
 
-use crate::intersection::zones::{CLEARED, FAR, approaching};
+use crate::intersection::zones::{CLEARED, FAR, IN_BOX, LINE, approaching};
 use crate::intersection::{
     ARRIVAL_ZONE, Approach, IntersectionMap, Layout, Location, STOPPED_SPEED, TIE_WINDOW,
 };
@@ -29,6 +29,9 @@ struct TrackMemory {
     approach: Approach,
     /// `(time, speed)` of the frames of the last two cue windows, oldest first.
     speeds: VecDeque<(f64, f64)>,
+    /// `(time, arc length)` of its front on its inbound lane, over the last
+    /// [`STANDING_MEMORY_S`], oldest first.
+    places: VecDeque<(f64, f64)>,
     /// When it arrived at its line, seconds.
     arrival: Option<f64>,
     /// When it was last listed, seconds.
@@ -93,6 +96,43 @@ impl TrackMemory {
 /// Whether a vehicle moves is judged over this long, seconds.
 const MOTION_WINDOW_S: f64 = 0.5;
 
+/// Whether a vehicle stands at its line is judged from how far it went over at least this
+/// long, seconds: a tracker's velocity of a standing car is noisy (a fused track of a car
+/// at rest often reads 1-3 m/s), its place much less so.
+const STANDING_WINDOW_S: f64 = 1.5;
+
+/// How long the places of a track are remembered, seconds.
+const STANDING_MEMORY_S: f64 = 3.0;
+
+/// Below this mean speed over [`STANDING_WINDOW_S`] a vehicle stands, m/s: a car pulling
+/// away at 2 m/s² has gone 2.25 m after 1.5 s.
+const STANDING_SPEED: f64 = 0.5;
+
+impl TrackMemory {
+    /// Remembers where its front is at `t` (on its inbound lane at arc length `s`), then
+    /// whether it stands: from its progress since the latest place at least
+    /// [`STANDING_WINDOW_S`] old, or, with none that old, from its smoothed speed.
+    fn standing(&mut self, t: f64, s: f64) -> bool {
+        while self
+            .places
+            .front()
+            .is_some_and(|(seen, _)| t - seen > STANDING_MEMORY_S + 1e-6)
+        {
+            self.places.pop_front();
+        }
+        self.places.push_back((t, s));
+        match self
+            .places
+            .iter()
+            .rev()
+            .find(|(seen, _)| t - seen >= STANDING_WINDOW_S - 0.05)
+        {
+            Some((seen, then)) => (s - then).abs() < STANDING_SPEED * (t - seen),
+            None => self.smoothed_speed(t) < STOPPED_SPEED,
+        }
+    }
+}
+
 /// What the stage remembers of the ego.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 struct EgoMemory {
@@ -126,6 +166,12 @@ pub struct SeenTracks {
 /// Walking towards the road faster than this (m/s), a person in a crosswalk's kerb margin
 /// is crossing.
 const KERB_STEPPING_OFF: f64 = 0.5;
+
+/// A vehicle standing with its front up to this far past its stop line (metres) is
+/// waiting at the line, not in the box: drivers stop a little over the line, and a fused
+/// body's front is often placed a metre or so beyond where it is. Read as in the box, it
+/// would be committed, and whoever must yield to it would wait for ever.
+const STANDING_OVERRUN: f64 = ARRIVAL_ZONE;
 
 /// Braking harder than this (m/s²) while approaching counts as decelerating.
 const BRAKING: f64 = -0.5;
@@ -335,6 +381,7 @@ impl ObjectPerception {
         let memory = self.tracks.entry(o.id).or_insert(TrackMemory {
             approach,
             speeds: VecDeque::new(),
+            places: VecDeque::new(),
             arrival: None,
             last_seen: t,
         });
@@ -349,6 +396,17 @@ impl ObjectPerception {
             .map
             .body_zone(location, centre, half)
             .filter(|z| *z != CLEARED)?;
+        let zone = match location {
+            Location::Inbound { s, .. } => {
+                let standing = memory.standing(t, s);
+                if zone == IN_BOX && s < STANDING_OVERRUN && standing {
+                    LINE
+                } else {
+                    zone
+                }
+            }
+            _ => zone,
+        };
         let (progress, approaching) = match location {
             Location::Inbound { s, .. } => (s, moving && approaching(s)),
             Location::Box => (100.0, false),
@@ -593,10 +651,19 @@ mod tests {
                 None,
                 Some(LINE),
             ),
+            // Standing with its front 0.4 m over the line, it waits there (see
+            // a_car_standing_a_little_over_its_line_waits_there); 1.9 m over, it is in.
+            (
+                "a cyclist a little over its line",
+                ObjectClass::Bicycle,
+                8.0,
+                None,
+                Some(LINE),
+            ),
             (
                 "a cyclist nosing in",
                 ObjectClass::Bicycle,
-                8.0,
+                6.5,
                 None,
                 Some(IN_BOX),
             ),
@@ -611,6 +678,41 @@ mod tests {
         for (name, class, x, length, want) in cases {
             assert_eq!(zone(view(from_east(class, x, length))), want, "{name}");
         }
+    }
+
+    #[test]
+    fn a_car_standing_a_little_over_its_line_waits_there() {
+        // From the east, the stop line at x = 7.5 and a 4.5 m car: its front is `over`
+        // metres past the line with its centre at 7.5 - over + 2.25. Its tracked velocity
+        // is noise of 1.5 m/s, as a fused track of a car at rest often reads; it moves
+        // `speed` m/s in truth, seen one frame a second for four seconds.
+        let seen = |over: f64, speed: f64| {
+            let track: Vec<TrackedObject> = (0..4)
+                .map(|k| {
+                    let mut o = from_east(ObjectClass::Car, 9.75 - over - speed * k as f64, None);
+                    o.vx = if k % 2 == 0 { 1.5 } else { -1.5 };
+                    o
+                })
+                .collect();
+            zone(view_after(&track))
+        };
+        assert_eq!(seen(0.3, 0.0), Some(LINE), "standing 0.3 m over");
+        assert_eq!(seen(1.4, 0.0), Some(LINE), "standing 1.4 m over");
+        // Farther in, it is in the box whether it stands or not.
+        assert_eq!(seen(1.6, 0.0), Some(IN_BOX), "standing 1.6 m over");
+        // Rolling in at 1 m/s, its front 1.3 m over at the last frame: it has gone 2 m
+        // in two seconds, and is in the box.
+        assert_eq!(seen(-1.7, 1.0), Some(IN_BOX), "rolling in");
+        // The same place on the first frame it is seen: no place to compare, so its
+        // speed decides.
+        assert_eq!(
+            zone(view(from_east(ObjectClass::Car, 9.75 - 0.3, None))),
+            Some(LINE),
+            "at rest"
+        );
+        let mut moving = from_east(ObjectClass::Car, 9.75 - 0.3, None);
+        moving.vx = -2.0;
+        assert_eq!(zone(view(moving)), Some(IN_BOX), "first seen moving");
     }
 
     #[test]

@@ -2,7 +2,7 @@
 //! vehicles an observation shows, as the FSM and the decision's explanation read them.
 
 use super::{Cue, Order, RowModel, RowObservation, VehicleView};
-use crate::intersection::zones::{EXITING, IN_BOX};
+use crate::intersection::zones::{EXITING, IN_BOX, LINE};
 use crate::intersection::{Claim, Control, OrderClock, Precedence, Route};
 
 /// The route a turn signal shows (none: straight on).
@@ -18,7 +18,11 @@ pub fn route_of(cue: Cue) -> Route {
 /// the FSM reads it (`None`: it does not, or nothing is seen there).
 pub fn observed_precedence(model: &RowModel, obs: &RowObservation, k: usize) -> Option<Precedence> {
     let VehicleView::Seen {
-        zone, cue, order, ..
+        zone,
+        cue,
+        order,
+        moving,
+        ..
     } = obs.vehicles[k]
     else {
         return None;
@@ -32,11 +36,14 @@ pub fn observed_precedence(model: &RowModel, obs: &RowObservation, k: usize) -> 
         return None;
     }
     // The arrivals as the observation orders them: relative, or, before both have
-    // arrived, the zones left to the line (first come, first served by distance).
+    // arrived, the zones left to the line (first come, first served by distance). A
+    // vehicle standing at its line while the ego has yet to arrive came first, though
+    // the ego's front is in the line zone too.
     let (other_arrival, ego_arrival) = match order {
         Order::Earlier => (-1.0, 0.0),
         Order::Later => (1.0, 0.0),
         Order::Tie => (0.0, 0.0),
+        Order::Unknown if zone == LINE && !moving && obs.ego.arrival.is_none() => (-1.0, 0.0),
         Order::Unknown => (zone as f64, obs.ego.zone.max(0) as f64),
     };
     let claim = |approach, route, committed, arrival| Claim {
