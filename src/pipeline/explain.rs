@@ -454,6 +454,49 @@ mod tests {
     }
 
     #[test]
+    fn a_car_standing_a_little_over_its_line_came_first_not_in_the_junction() {
+        // First come, first served: the east car stands with its front 0.6 m over its
+        // line from 0 s; the ego rolls into its own line zone and has not stopped yet.
+        let rule = |over: f64| {
+            // The planner's own reading, without the check's veto of its YIELD creep.
+            let mut defaults = SessionDefaults::default();
+            defaults.safety.enabled = false;
+            let model = RowModel::new(
+                RowContext {
+                    control: Control::Uncontrolled,
+                    ego_approach: Approach::South,
+                    ego_route: Route::Straight,
+                },
+                RowConfig::default(),
+            );
+            let mut p =
+                SessionPipeline::new(PlannerKind::Fsm, model, 3, &defaults, &QmdpCache::default())
+                    .unwrap();
+            let mut r = None;
+            for t in 0..5 {
+                let mut f = frame(t as f64, vec![car(41, (9.75 - over, 1.75), 0.0)]);
+                f.ego.y = -22.75 + 3.0 * t as f64;
+                f.ego.speed = 3.0 - 0.375 * t as f64;
+                let obs = p.perceive(&f);
+                r = Some(p.step(&obs, f.timestamp_s).unwrap());
+            }
+            let r = r.unwrap();
+            assert_eq!(
+                r.action,
+                RowAction::Yield,
+                "{over} m over: {:?}",
+                r.explanation
+            );
+            r.explanation.rule
+        };
+        // Its front 1 m short of the line and moving, the ego has not arrived; the car
+        // has, and goes first.
+        assert_eq!(rule(0.6), DecisionRule::EarlierArrival);
+        // 2 m over, it is in the junction.
+        assert_eq!(rule(2.0), DecisionRule::VehicleInJunction);
+    }
+
+    #[test]
     fn a_pedestrian_on_the_crosswalk_and_an_unserved_stop_sign_are_named() {
         let walker = object(77, ObjectClass::Pedestrian, (0.0, -5.0), 1.2);
         let e = explained(Control::Uncontrolled, |_| vec![walker.clone()]);
