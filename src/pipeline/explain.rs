@@ -338,6 +338,11 @@ mod tests {
     use std::f64::consts::{FRAC_PI_2, PI};
 
     fn pipeline(control: Control) -> SessionPipeline {
+        pipeline_with(control, &SessionDefaults::default())
+    }
+
+    /// An FSM session under `control` for the ego from the south going straight.
+    fn pipeline_with(control: Control, defaults: &SessionDefaults) -> SessionPipeline {
         let model = RowModel::new(
             RowContext {
                 control,
@@ -346,14 +351,7 @@ mod tests {
             },
             RowConfig::default(),
         );
-        SessionPipeline::new(
-            PlannerKind::Fsm,
-            model,
-            3,
-            &SessionDefaults::default(),
-            &QmdpCache::default(),
-        )
-        .unwrap()
+        SessionPipeline::new(PlannerKind::Fsm, model, 3, defaults, &QmdpCache::default()).unwrap()
     }
 
     /// The ego stopped with its front 0.5 m short of the south line, and `objects`.
@@ -461,17 +459,7 @@ mod tests {
             // The planner's own reading, without the check's veto of its YIELD creep.
             let mut defaults = SessionDefaults::default();
             defaults.safety.enabled = false;
-            let model = RowModel::new(
-                RowContext {
-                    control: Control::Uncontrolled,
-                    ego_approach: Approach::South,
-                    ego_route: Route::Straight,
-                },
-                RowConfig::default(),
-            );
-            let mut p =
-                SessionPipeline::new(PlannerKind::Fsm, model, 3, &defaults, &QmdpCache::default())
-                    .unwrap();
+            let mut p = pipeline_with(Control::Uncontrolled, &defaults);
             let mut r = None;
             for t in 0..5 {
                 let mut f = frame(t as f64, vec![car(41, (9.75 - over, 1.75), 0.0)]);
