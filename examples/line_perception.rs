@@ -27,11 +27,14 @@ fn main() -> anyhow::Result<()> {
     };
     let seed: SuiteSeed = seed.parse().map_err(anyhow::Error::msg)?;
     let count: usize = count.parse().context("COUNT is a number of scenarios")?;
-    let mut config = SuiteConfig::default();
-    config.perception_path = match args.get(2).map(String::as_str) {
+    let perception_path = match args.get(2).map(String::as_str) {
         None | Some("sensors") => PerceptionPath::Sensors,
         Some("objects") => PerceptionPath::Objects,
         Some(other) => bail!("perception path {other:?} is neither sensors nor objects"),
+    };
+    let config = SuiteConfig {
+        perception_path,
+        ..SuiteConfig::default()
     };
     let cache = QmdpCache::default();
     let mut views: BTreeMap<String, usize> = BTreeMap::new();
