@@ -1,7 +1,12 @@
-//! How the perception stage reads vehicles that stand at their stop line: over a suite's
-//! scenarios, run under the FSM, every decision at which another vehicle stands with its
-//! front within 1.5 m short of its line (and alone on its approach) counts the view its
-//! approach got: the zone and motion the observation says, or occluded, absent, dropout.
+//! How the perception stage reads vehicles at their stop line, over a suite's scenarios
+//! run under the FSM:
+//!
+//! - every decision at which another vehicle stands with its front within 1.5 m short of
+//!   its line (and alone on its approach) counts the view its approach got: the zone and
+//!   motion the observation says, or occluded, absent, dropout;
+//! - each vehicle's arrival time as perception recorded it, against the simulator's, and
+//!   the arrival order against the ego's that the observation gave, against the order of
+//!   the simulator's times (the first decision at which both are known).
 //!
 //! ```sh
 //! cargo run --release --example line_perception -- 2026 300            # sensors path
@@ -14,8 +19,9 @@
 use anyhow::{Context, bail};
 use rowguard::eval::suite::{PerceptionPath, SuiteConfig, scenario_model};
 use rowguard::eval::{ClosedLoop, DecisionRecord, ego_vehicle};
+use rowguard::intersection::TIE_WINDOW;
 use rowguard::pipeline::{PlannerKind, QmdpCache, SessionPipeline};
-use rowguard::pomdp::right_of_way::VehicleView;
+use rowguard::pomdp::right_of_way::{Order, VehicleView};
 use rowguard::sim::scenario::{self, GeneratorConfig, SuiteSeed};
 use std::collections::BTreeMap;
 use std::sync::Arc;
@@ -38,7 +44,11 @@ fn main() -> anyhow::Result<()> {
     };
     let cache = QmdpCache::default();
     let mut views: BTreeMap<String, usize> = BTreeMap::new();
-    for sc in &scenario::suite(&GeneratorConfig::default(), seed, count) {
+    let mut arrivals = Arrivals::default();
+    for (index, sc) in scenario::suite(&GeneratorConfig::default(), seed, count)
+        .iter()
+        .enumerate()
+    {
         let mut run = ClosedLoop::new(sc, &config);
         let conflicts = Arc::new(run.world().conflicts.clone());
         let model = scenario_model(sc, &config.session.model, conflicts);
@@ -49,6 +59,7 @@ fn main() -> anyhow::Result<()> {
             let obs = pipeline.perceive(&run.frame());
             let step = pipeline.step(&obs, run.world().time)?;
             let world = run.world();
+            arrivals.record(index, &pipeline, &obs, world);
             for v in world.vehicles.iter().skip(1) {
                 let Some(k) = pipeline.model().slot_of(v.approach) else {
                     continue;
@@ -84,5 +95,112 @@ fn main() -> anyhow::Result<()> {
             100.0 * *n as f64 / total.max(1) as f64
         );
     }
+    arrivals.print();
     Ok(())
+}
+
+/// Perceived arrival times and orders against the simulator's, once per vehicle.
+#[derive(Default)]
+struct Arrivals {
+    /// Perceived minus true arrival of the ego, seconds, per scenario.
+    ego: BTreeMap<usize, f64>,
+    /// Perceived minus true arrival of another vehicle that stopped at its line, per
+    /// (scenario, vehicle id).
+    stopping: BTreeMap<(usize, usize), f64>,
+    /// The same for one that drove through without stopping.
+    rolling: BTreeMap<(usize, usize), f64>,
+    /// (true order, perceived order) per (scenario, vehicle id).
+    orders: BTreeMap<(usize, usize), (Order, Order)>,
+}
+
+impl Arrivals {
+    fn record(
+        &mut self,
+        index: usize,
+        pipeline: &SessionPipeline,
+        obs: &rowguard::pomdp::right_of_way::RowObservation,
+        world: &rowguard::sim::World,
+    ) {
+        let perception = pipeline.perception();
+        let ego_true = world.vehicles[0].arrived_at;
+        if let (Some(p), Some(t)) = (perception.ego_arrival(), ego_true) {
+            self.ego.entry(index).or_insert(p - t);
+        }
+        for v in world.vehicles.iter().skip(1) {
+            let Some(k) = pipeline.model().slot_of(v.approach) else {
+                continue;
+            };
+            let alone = world
+                .vehicles
+                .iter()
+                .skip(1)
+                .filter(|u| u.approach == v.approach && !u.cleared())
+                .count()
+                == 1;
+            let (Some(track), Some(t), false) = (
+                pipeline.seen_tracks().vehicles[k],
+                v.arrived_at,
+                !alone || obs.dropout,
+            ) else {
+                continue;
+            };
+            let Some(p) = perception.arrival_of(track) else {
+                continue;
+            };
+            let errors = if v.stopped_at_line {
+                &mut self.stopping
+            } else {
+                &mut self.rolling
+            };
+            errors.entry((index, v.id)).or_insert(p - t);
+            if let (VehicleView::Seen { order, .. }, Some(_)) = (obs.vehicles[k], ego_true)
+                && order != Order::Unknown
+            {
+                let truth = Order::between_times(Some(t), ego_true, TIE_WINDOW);
+                self.orders.entry((index, v.id)).or_insert((truth, order));
+            }
+        }
+    }
+
+    fn print(&self) {
+        println!();
+        println!("arrival time, perceived - true (s) | n | mean | mean abs | p10 | p50 | p90");
+        let ego: Vec<f64> = self.ego.values().copied().collect();
+        let stopping: Vec<f64> = self.stopping.values().copied().collect();
+        let rolling: Vec<f64> = self.rolling.values().copied().collect();
+        for (who, mut e) in [
+            ("ego", ego),
+            ("others, stopped at the line", stopping),
+            ("others, drove through", rolling),
+        ] {
+            e.sort_by(f64::total_cmp);
+            let n = e.len().max(1) as f64;
+            let at = |q: f64| e.get(((e.len() as f64 - 1.0) * q).round() as usize);
+            println!(
+                "{who:34} | {} | {:+.2} | {:.2} | {:+.2} | {:+.2} | {:+.2}",
+                e.len(),
+                e.iter().sum::<f64>() / n,
+                e.iter().map(|x| x.abs()).sum::<f64>() / n,
+                at(0.1).copied().unwrap_or(f64::NAN),
+                at(0.5).copied().unwrap_or(f64::NAN),
+                at(0.9).copied().unwrap_or(f64::NAN),
+            );
+        }
+        println!();
+        println!("arrival order, true -> perceived | vehicles | share");
+        let mut pairs: BTreeMap<String, usize> = BTreeMap::new();
+        for (truth, seen) in self.orders.values() {
+            *pairs.entry(format!("{truth:?} -> {seen:?}")).or_default() += 1;
+        }
+        let total = self.orders.len().max(1) as f64;
+        for (pair, n) in &pairs {
+            println!("{pair:32} | {n:6} | {:5.1} %", 100.0 * *n as f64 / total);
+        }
+        let agree = self.orders.values().filter(|(a, b)| a == b).count();
+        println!(
+            "{:32} | {agree:6} | {:5.1} %",
+            "agree",
+            100.0 * agree as f64 / total
+        );
+    }
 }

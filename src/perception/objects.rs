@@ -27,15 +27,21 @@ use std::collections::{HashMap, VecDeque};
 #[derive(Clone, Debug, PartialEq)]
 struct TrackMemory {
     approach: Approach,
-    /// `(time, speed)` of the frames of the last two cue windows, oldest first.
-    speeds: VecDeque<(f64, f64)>,
-    /// `(time, arc length)` of its front on its inbound lane, over the last
-    /// [`STANDING_MEMORY_S`], oldest first.
-    places: VecDeque<(f64, f64)>,
+    /// Its frames over the last [`HISTORY_S`], oldest first.
+    history: VecDeque<Sample>,
     /// When it arrived at its line, seconds.
     arrival: Option<f64>,
     /// When it was last listed, seconds.
     last_seen: f64,
+}
+
+/// One frame of a body's motion: when, its speed, and where its front was on its inbound
+/// lane (arc length; `None` past the lane, in the box or beyond).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Sample {
+    t: f64,
+    speed: f64,
+    s: Option<f64>,
 }
 
 /// A track not listed for this long is forgotten, seconds (its arrival time with it).
@@ -49,50 +55,6 @@ pub const MAX_TRACKS: usize = 1024;
 /// change over 0.1 s is mostly noise at 10 Hz.
 const CUE_WINDOW_S: f64 = 1.0;
 
-impl TrackMemory {
-    /// The acceleration over the last cue window: the change of the smoothed speed since
-    /// the latest frame at least a window old (the oldest remembered if none is), then
-    /// remembers this frame.
-    fn accel(&mut self, t: f64, speed: f64) -> f64 {
-        let reference = self
-            .speeds
-            .iter()
-            .rev()
-            .find(|(seen, _)| t - seen >= CUE_WINDOW_S - 0.05)
-            .or(self.speeds.front())
-            .map(|(seen, _)| *seen);
-        self.speeds.push_back((t, speed));
-        let accel = match reference {
-            Some(seen) if t - seen > 1e-6 => {
-                (self.smoothed_speed(t) - self.smoothed_speed(seen)) / (t - seen)
-            }
-            _ => 0.0,
-        };
-        // Forget what no later window can need.
-        while self
-            .speeds
-            .front()
-            .is_some_and(|(seen, _)| t - seen > 2.0 * CUE_WINDOW_S + 1e-6)
-        {
-            self.speeds.pop_front();
-        }
-        accel
-    }
-
-    /// The mean speed of the frames of the [`MOTION_WINDOW_S`] up to `t` (the frame at `t`
-    /// included): whether a vehicle moves, and how its speed changes, are read from it, so
-    /// that one noisy frame at a high frame rate does not stop, start or brake it (at 1 Hz
-    /// no earlier frame is that recent).
-    fn smoothed_speed(&self, t: f64) -> f64 {
-        let (sum, n) = self
-            .speeds
-            .iter()
-            .filter(|(seen, _)| *seen <= t + 1e-9 && t - seen < MOTION_WINDOW_S)
-            .fold((0.0, 0usize), |(sum, n), (_, v)| (sum + v, n + 1));
-        sum / n.max(1) as f64
-    }
-}
-
 /// Whether a vehicle moves is judged over this long, seconds.
 const MOTION_WINDOW_S: f64 = 0.5;
 
@@ -101,34 +63,80 @@ const MOTION_WINDOW_S: f64 = 0.5;
 /// at rest often reads 1-3 m/s), its place much less so.
 const STANDING_WINDOW_S: f64 = 1.5;
 
-/// How long the places of a track are remembered, seconds.
-const STANDING_MEMORY_S: f64 = 3.0;
+/// How long the frames of a track are remembered, seconds: the standing window's and two
+/// cue windows' worth at any frame rate.
+const HISTORY_S: f64 = 3.0;
 
 /// Below this mean speed over [`STANDING_WINDOW_S`] a vehicle stands, m/s: a car pulling
 /// away at 2 m/s² has gone 2.25 m after 1.5 s.
 const STANDING_SPEED: f64 = 0.5;
 
 impl TrackMemory {
-    /// Remembers where its front is at `t` (on its inbound lane at arc length `s`), then
-    /// whether it stands: from its progress since the latest place at least
-    /// [`STANDING_WINDOW_S`] old, or, with none that old, from its smoothed speed.
-    fn standing(&mut self, t: f64, s: f64) -> bool {
-        while self
-            .places
-            .front()
-            .is_some_and(|(seen, _)| t - seen > STANDING_MEMORY_S + 1e-6)
-        {
-            self.places.pop_front();
+    /// Remembers a frame, first forgetting those more than [`HISTORY_S`] older than the
+    /// last one: after a gap in a track's frames, the frames before the gap are kept for
+    /// this one, so that the cue window spans the gap.
+    fn remember(&mut self, sample: Sample) {
+        if let Some(last) = self.history.back().map(|s| s.t) {
+            while self
+                .history
+                .front()
+                .is_some_and(|old| last - old.t > HISTORY_S + 1e-6)
+            {
+                self.history.pop_front();
+            }
         }
-        self.places.push_back((t, s));
-        match self
-            .places
+        self.history.push_back(sample);
+    }
+
+    /// The latest remembered frame at least `age` seconds before `t` that `keep` accepts.
+    fn latest_before(&self, t: f64, age: f64, keep: impl Fn(&Sample) -> bool) -> Option<Sample> {
+        self.history
             .iter()
             .rev()
-            .find(|(seen, _)| t - seen >= STANDING_WINDOW_S - 0.05)
-        {
-            Some((seen, then)) => (s - then).abs() < STANDING_SPEED * (t - seen),
-            None => self.smoothed_speed(t) < STOPPED_SPEED,
+            .find(|old| t - old.t >= age - 0.05 && keep(old))
+            .copied()
+    }
+
+    /// The acceleration over the last cue window up to the latest frame, at `t`: the
+    /// change of the smoothed speed since the latest frame at least a window old (the
+    /// oldest remembered if none is).
+    fn accel(&self, t: f64) -> f64 {
+        let reference = self
+            .latest_before(t, CUE_WINDOW_S, |_| true)
+            .or(self.history.front().copied());
+        match reference {
+            Some(old) if t - old.t > 1e-6 => {
+                (self.smoothed_speed(t) - self.smoothed_speed(old.t)) / (t - old.t)
+            }
+            _ => 0.0,
+        }
+    }
+
+    /// The mean speed of the frames of the [`MOTION_WINDOW_S`] up to `t` (the frame at `t`
+    /// included): whether a vehicle moves, and how its speed changes, are read from it, so
+    /// that one noisy frame at a high frame rate does not stop, start or brake it (at 1 Hz
+    /// no earlier frame is that recent).
+    fn smoothed_speed(&self, t: f64) -> f64 {
+        let (sum, n) = self
+            .history
+            .iter()
+            .filter(|old| old.t <= t + 1e-9 && t - old.t < MOTION_WINDOW_S)
+            .fold((0.0, 0usize), |(sum, n), old| (sum + old.speed, n + 1));
+        sum / n.max(1) as f64
+    }
+
+    /// Whether it stands at `t`, its front at arc length `s` of its inbound lane: from its
+    /// progress since the latest place at least [`STANDING_WINDOW_S`] old, or, with none
+    /// that old, from its smoothed speed.
+    fn standing(&self, t: f64, s: f64) -> bool {
+        let recent = |old: &Sample| old.s.is_some() && t - old.t <= HISTORY_S + 1e-6;
+        match self.latest_before(t, STANDING_WINDOW_S, recent) {
+            Some(Sample {
+                t: seen,
+                s: Some(then),
+                ..
+            }) => (s - then).abs() < STANDING_SPEED * (t - seen),
+            _ => self.smoothed_speed(t) < STOPPED_SPEED,
         }
     }
 }
@@ -377,16 +385,23 @@ impl ObjectPerception {
             return None;
         }
         let slot = model.slot_of(approach)?;
-        let speed = o.speed();
         let memory = self.tracks.entry(o.id).or_insert(TrackMemory {
             approach,
-            speeds: VecDeque::new(),
-            places: VecDeque::new(),
+            history: VecDeque::new(),
             arrival: None,
             last_seen: t,
         });
         memory.last_seen = t;
-        let accel = memory.accel(t, speed);
+        let now = Sample {
+            t,
+            speed: o.speed(),
+            s: match location {
+                Location::Inbound { s, .. } => Some(s),
+                _ => None,
+            },
+        };
+        memory.remember(now);
+        let accel = memory.accel(t);
         let moving = memory.smoothed_speed(t) >= STOPPED_SPEED;
         if memory.arrival.is_none() && arrived(location, moving) {
             memory.arrival = Some(t);

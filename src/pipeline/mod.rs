@@ -341,6 +341,11 @@ impl SessionPipeline {
         self.perception.seen_tracks()
     }
 
+    /// The session's perception stage: what it remembers of each track (arrival times).
+    pub fn perception(&self) -> &ObjectPerception {
+        &self.perception
+    }
+
     /// The session's fusion and tracks.
     pub fn fusion(&self) -> &SensorFusion {
         &self.fusion

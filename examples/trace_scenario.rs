@@ -1,0 +1,99 @@
+//! One scenario of a suite, decision by decision, under the FSM: what the simulator's
+//! vehicles did (place, speed, arrival), what the observation showed of each approach
+//! (zone, motion, order, the perceived arrival of its track), what the ego was told and
+//! why. For tracing a deadlock or a collision that a suite run reports.
+//!
+//! ```sh
+//! cargo run --release --example trace_scenario -- 2026 501            # sensors path
+//! cargo run --release --example trace_scenario -- 2026 501 objects    # object lists
+//! ```
+
+use anyhow::{Context, bail};
+use rowguard::eval::suite::{PerceptionPath, SuiteConfig, scenario_model};
+use rowguard::eval::{ClosedLoop, DecisionRecord, ego_vehicle};
+use rowguard::pipeline::{PlannerKind, QmdpCache, SessionPipeline};
+use rowguard::pomdp::right_of_way::VehicleView;
+use rowguard::sim::scenario::{self, GeneratorConfig, SuiteSeed};
+use std::sync::Arc;
+
+fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let (Some(seed), Some(index)) = (args.first(), args.get(1)) else {
+        bail!("usage: trace_scenario SEED INDEX [sensors|objects]");
+    };
+    let seed: SuiteSeed = seed.parse().map_err(anyhow::Error::msg)?;
+    let index: usize = index.parse().context("INDEX is a scenario's number")?;
+    let perception_path = match args.get(2).map(String::as_str) {
+        None | Some("sensors") => PerceptionPath::Sensors,
+        Some("objects") => PerceptionPath::Objects,
+        Some(other) => bail!("perception path {other:?} is neither sensors nor objects"),
+    };
+    let config = SuiteConfig {
+        perception_path,
+        ..SuiteConfig::default()
+    };
+    let scenarios = scenario::suite(&GeneratorConfig::default(), seed, index + 1);
+    let sc = scenarios.last().context("no such scenario")?;
+    println!("scenario {index}: {}", sc.describe());
+    let cache = QmdpCache::default();
+    let mut run = ClosedLoop::new(sc, &config);
+    let conflicts = Arc::new(run.world().conflicts.clone());
+    let model = scenario_model(sc, &config.session.model, conflicts);
+    let mut pipeline =
+        SessionPipeline::new(PlannerKind::Fsm, model, sc.seed, &config.session, &cache)?
+            .with_ego_vehicle(ego_vehicle());
+    let time = |t: Option<f64>| t.map_or("-".to_string(), |t| format!("{t:.2}"));
+    while run.next_decision() {
+        let obs = pipeline.perceive(&run.frame());
+        let step = pipeline.step(&obs, run.world().time)?;
+        let world = run.world();
+        let ego = &world.vehicles[0];
+        println!(
+            "t {:5.1} | ego s {:6.1} v {:4.1} arrived {} (seen {}) | {:?}{} | {}",
+            world.time,
+            ego.s,
+            ego.v,
+            time(ego.arrived_at),
+            time(pipeline.perception().ego_arrival()),
+            step.action,
+            if step.safety.veto.is_some() {
+                " (check)"
+            } else {
+                ""
+            },
+            step.explanation.text,
+        );
+        for v in world.vehicles.iter().skip(1).filter(|v| !v.cleared()) {
+            let slot = pipeline.model().slot_of(v.approach);
+            let view = match slot.map(|k| (obs.vehicles[k], pipeline.seen_tracks().vehicles[k])) {
+                _ if obs.dropout => "dropout".to_string(),
+                Some((
+                    VehicleView::Seen {
+                        zone,
+                        moving,
+                        order,
+                        ..
+                    },
+                    track,
+                )) => format!(
+                    "zone {zone:2} moving {moving:5} {order:?} (track {}, arrived {})",
+                    track.map_or("-".to_string(), |id| id.to_string()),
+                    time(track.and_then(|id| pipeline.perception().arrival_of(id)))
+                ),
+                Some((view, _)) => format!("{view:?}"),
+                None => "no slot".to_string(),
+            };
+            println!(
+                "        #{} {:?} {:?}: s {:6.1} v {:4.1} arrived {} | {view}",
+                v.id,
+                v.approach,
+                v.route,
+                v.s,
+                v.v,
+                time(v.arrived_at),
+            );
+        }
+        run.apply(DecisionRecord::of_step(&step), &|_| None);
+    }
+    Ok(())
+}
