@@ -11,7 +11,10 @@
 //! ```sh
 //! cargo run --release --example line_perception -- 2026 300            # sensors path
 //! cargo run --release --example line_perception -- 2026 300 objects    # object lists
+//! cargo run --release --example line_perception -- 2026 300 sensors interpolate
 //! ```
+//!
+//! `interpolate` turns on `PerceptionSettings::interpolate_arrivals` (docs/MODEL.md).
 //!
 //! docs/RESULTS.md ("Standing at the line") records its output before and after the
 //! perception stage read such vehicles from their place rather than their velocity.
@@ -29,7 +32,7 @@ use std::sync::Arc;
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let (Some(seed), Some(count)) = (args.first(), args.get(1)) else {
-        bail!("usage: line_perception SEED COUNT [sensors|objects]");
+        bail!("usage: line_perception SEED COUNT [sensors|objects] [interpolate]");
     };
     let seed: SuiteSeed = seed.parse().map_err(anyhow::Error::msg)?;
     let count: usize = count.parse().context("COUNT is a number of scenarios")?;
@@ -38,9 +41,14 @@ fn main() -> anyhow::Result<()> {
         Some("objects") => PerceptionPath::Objects,
         Some(other) => bail!("perception path {other:?} is neither sensors nor objects"),
     };
-    let config = SuiteConfig {
+    let mut config = SuiteConfig {
         perception_path,
         ..SuiteConfig::default()
+    };
+    config.session.perception.interpolate_arrivals = match args.get(3).map(String::as_str) {
+        None => false,
+        Some("interpolate") => true,
+        Some(other) => bail!("{other:?}: the fourth argument is `interpolate` or nothing"),
     };
     let cache = QmdpCache::default();
     let mut views: BTreeMap<String, usize> = BTreeMap::new();

@@ -1,12 +1,17 @@
-//! One scenario of a suite, decision by decision, under the FSM: what the simulator's
+//! One scenario of a suite, decision by decision, under one planner (the FSM unless
+//! named): what the simulator's
 //! vehicles did (place, speed, arrival), what the observation showed of each approach
 //! (zone, motion, order, the perceived arrival of its track), what the ego was told and
 //! why. For tracing a deadlock or a collision that a suite run reports.
 //!
 //! ```sh
-//! cargo run --release --example trace_scenario -- 2026 501            # sensors path
-//! cargo run --release --example trace_scenario -- 2026 501 objects    # object lists
+//! cargo run --release --example trace_scenario -- 2026 1000 501            # sensors path
+//! cargo run --release --example trace_scenario -- 2026 1000 501 objects    # object lists
+//! cargo run --release --example trace_scenario -- 2026 1000 501 sensors pomcp
 //! ```
+//!
+//! COUNT is the suite's size (`rowguard suite --scenarios`): a suite's adversarial third
+//! comes first, so scenario INDEX is the same one only in a suite of the same size.
 
 use anyhow::{Context, bail};
 use rowguard::eval::suite::{PerceptionPath, SuiteConfig, scenario_model};
@@ -18,30 +23,36 @@ use std::sync::Arc;
 
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let (Some(seed), Some(index)) = (args.first(), args.get(1)) else {
-        bail!("usage: trace_scenario SEED INDEX [sensors|objects]");
+    let (Some(seed), Some(count), Some(index)) = (args.first(), args.get(1), args.get(2)) else {
+        bail!("usage: trace_scenario SEED COUNT INDEX [sensors|objects] [fsm|qmdp|pomcp|despot]");
     };
     let seed: SuiteSeed = seed.parse().map_err(anyhow::Error::msg)?;
+    let count: usize = count.parse().context("COUNT is a number of scenarios")?;
     let index: usize = index.parse().context("INDEX is a scenario's number")?;
-    let perception_path = match args.get(2).map(String::as_str) {
+    let perception_path = match args.get(3).map(String::as_str) {
         None | Some("sensors") => PerceptionPath::Sensors,
         Some("objects") => PerceptionPath::Objects,
         Some(other) => bail!("perception path {other:?} is neither sensors nor objects"),
+    };
+    let planner: PlannerKind = match args.get(4) {
+        Some(name) => name.parse().map_err(anyhow::Error::msg)?,
+        None => PlannerKind::Fsm,
     };
     let config = SuiteConfig {
         perception_path,
         ..SuiteConfig::default()
     };
-    let scenarios = scenario::suite(&GeneratorConfig::default(), seed, index + 1);
-    let sc = scenarios.last().context("no such scenario")?;
-    println!("scenario {index}: {}", sc.describe());
+    let scenarios = scenario::suite(&GeneratorConfig::default(), seed, count);
+    let sc = scenarios
+        .get(index)
+        .context("no such scenario in a suite that size")?;
+    println!("scenario {index}, {}: {}", planner.name(), sc.describe());
     let cache = QmdpCache::default();
     let mut run = ClosedLoop::new(sc, &config);
     let conflicts = Arc::new(run.world().conflicts.clone());
     let model = scenario_model(sc, &config.session.model, conflicts);
-    let mut pipeline =
-        SessionPipeline::new(PlannerKind::Fsm, model, sc.seed, &config.session, &cache)?
-            .with_ego_vehicle(ego_vehicle());
+    let mut pipeline = SessionPipeline::new(planner, model, sc.seed, &config.session, &cache)?
+        .with_ego_vehicle(ego_vehicle());
     let time = |t: Option<f64>| t.map_or("-".to_string(), |t| format!("{t:.2}"));
     while run.next_decision() {
         let obs = pipeline.perceive(&run.frame());

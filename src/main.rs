@@ -739,6 +739,13 @@ struct SuiteArgs {
     /// what the check changes; docs/SAFETY.md).
     #[arg(long)]
     no_safety: bool,
+    /// Place arrivals between frames (research: docs/MODEL.md).
+    #[arg(long)]
+    interpolate_arrivals: bool,
+    /// Read a vehicle that stands through its turn as letting the ego go (research:
+    /// docs/MODEL.md).
+    #[arg(long)]
+    standing_yields: bool,
     /// Skip the figures.
     #[arg(long)]
     no_figures: bool,
@@ -832,6 +839,8 @@ fn run_suite(args: SuiteArgs) -> Result<ExitCode> {
     config.session.planners.despot.budget = Budget::simulations(args.despot_trials);
     config.session.filter.particles = args.particles as usize;
     config.session.safety.enabled = !args.no_safety;
+    config.session.perception.interpolate_arrivals = args.interpolate_arrivals;
+    config.session.perception.standing_yields = args.standing_yields;
     config.sim = config
         .sim
         .at_frame_rate(args.frame_rate)

@@ -62,6 +62,7 @@ fn on_path(
         width: 1.8,
         arrival: None,
         may_not_comply: false,
+        yielding: false,
     }
 }
 
@@ -163,6 +164,51 @@ fn a_stopped_car_that_starts_moving_vetoes_go() {
 }
 
 #[test]
+fn a_car_perception_reads_as_yielding_its_turn_loses_its_priority_but_not_if_it_moves_off() {
+    let t = table();
+    // From the right, at its line before the ego (all-way stop), its tracked speed
+    // noisy at 0.6 m/s: by speed it never stood still, so its patience never ran out.
+    let car = |speed: f64, yielding: bool| RoadUser {
+        arrival: Some(1.0),
+        yielding,
+        ..on_path(&t, 5, (Approach::East, Route::Straight), -2.55, speed, CAR)
+    };
+    let verdict = |speed: f64, yielding: bool| {
+        let mut c = check(&t, Control::AllWayStop);
+        (0..8)
+            .map(|k| {
+                let time = 2.0 + k as f64;
+                c.check(
+                    &scene(
+                        time,
+                        ego(&t, -0.3, 0.0),
+                        Some(2.0),
+                        vec![car(speed, yielding)],
+                    ),
+                    RowAction::Go,
+                )
+            })
+            .last()
+            .expect("verdicts")
+    };
+    let held = verdict(0.6, false);
+    assert_eq!(
+        held.veto.expect("priority holds").threat,
+        Threat::Vehicle { track_id: 5 }
+    );
+    assert!(
+        verdict(0.6, true).veto.is_none(),
+        "it is letting the ego go"
+    );
+    // Read as yielding, but moving off at 1.5 m/s: it is tested again.
+    let off = verdict(1.5, true);
+    assert_eq!(
+        off.veto.expect("moving off").threat,
+        Threat::Vehicle { track_id: 5 }
+    );
+}
+
+#[test]
 fn a_truck_whose_rear_still_occupies_the_box_vetoes_go() {
     let t = table();
     let mut c = check(&t, Control::Uncontrolled);
@@ -226,6 +272,7 @@ fn pedestrian(id: u64, across_east: f64, speed: f64) -> RoadUser {
         width: 0.5,
         arrival: None,
         may_not_comply: false,
+        yielding: false,
     }
 }
 

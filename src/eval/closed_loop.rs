@@ -42,6 +42,7 @@ pub fn truth_scene(world: &World) -> SafetyScene {
                 width: v.width(),
                 arrival: v.arrived_at.filter(|_| !stop || v.stopped_at_line),
                 may_not_comply: v.stop_runner,
+                yielding: false,
             }
         })
         .collect();
@@ -60,6 +61,7 @@ pub fn truth_scene(world: &World) -> SafetyScene {
             width: 0.5,
             arrival: None,
             may_not_comply: false,
+            yielding: false,
         });
     }
     SafetyScene {

@@ -3,4 +3,4 @@
 
 mod objects;
 
-pub use objects::{ObjectPerception, SeenTracks};
+pub use objects::{ObjectPerception, PerceptionSettings, SeenTracks};

@@ -21,7 +21,22 @@ use crate::pomdp::right_of_way::{
 use crate::sensors::{
     EgoState, EgoVehicle, Frame, ObjectList, RoadSurface, TrackedObject, TurnSignal,
 };
+use serde::{Deserialize, Serialize};
 use std::collections::{HashMap, VecDeque};
+
+/// Readings of the perception stage that are measured but not the default yet, for
+/// research (docs/MODEL.md, "Arrival times between frames and standing through a turn").
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PerceptionSettings {
+    /// Place each arrival between the two frames it fell between (where the front crossed
+    /// the line, or came to rest), not at the later frame's time.
+    pub interpolate_arrivals: bool,
+    /// Read a vehicle that has held its line for the safety check's patience time, while
+    /// the ego waited at its own and nobody was in the box or on a crosswalk, as letting
+    /// the ego go: the FSM and the safety check no longer give it its turn.
+    pub standing_yields: bool,
+}
 
 /// What the stage remembers of one vehicle track.
 #[derive(Clone, Debug, PartialEq)]
@@ -31,6 +46,11 @@ struct TrackMemory {
     history: VecDeque<Sample>,
     /// When it arrived at its line, seconds.
     arrival: Option<f64>,
+    /// Since when it has kept to its line (arrived, and not placed past
+    /// [`STANDING_OVERRUN`] on two frames in a row since), seconds.
+    held_since: Option<f64>,
+    /// Whether its last frame placed its front past [`STANDING_OVERRUN`] (or in the box).
+    past_line: bool,
     /// When it was last listed, seconds.
     last_seen: f64,
 }
@@ -71,6 +91,10 @@ const HISTORY_S: f64 = 3.0;
 /// away at 2 m/s² has gone 2.25 m after 1.5 s.
 const STANDING_SPEED: f64 = 0.5;
 
+/// An arrival is placed between two frames at most this far apart, seconds; after a
+/// longer gap it is the later frame's time.
+const ARRIVAL_INTERPOLATION_S: f64 = 2.0;
+
 impl TrackMemory {
     /// Remembers a frame, first forgetting those more than [`HISTORY_S`] older than the
     /// last one: after a gap in a track's frames, the frames before the gap are kept for
@@ -86,6 +110,11 @@ impl TrackMemory {
             }
         }
         self.history.push_back(sample);
+    }
+
+    /// The frame before the latest, if any.
+    fn previous(&self) -> Option<Sample> {
+        self.history.iter().rev().nth(1).copied()
     }
 
     /// The latest remembered frame at least `age` seconds before `t` that `keep` accepts.
@@ -147,6 +176,10 @@ struct EgoMemory {
     stopped_once: bool,
     /// When the ego arrived at its line, seconds.
     arrival: Option<f64>,
+    /// Its last frame.
+    last: Option<Sample>,
+    /// Whether it stands at its line now.
+    waiting: bool,
 }
 
 /// The perception stage of one session.
@@ -154,10 +187,14 @@ struct EgoMemory {
 pub struct ObjectPerception {
     map: IntersectionMap,
     step_seconds: f64,
+    settings: PerceptionSettings,
+    patience_s: f64,
     tracks: HashMap<u64, TrackMemory>,
     ego: EgoMemory,
     ego_body: EgoVehicle,
     seen: SeenTracks,
+    /// The tracks the last observation read as letting the ego go.
+    yielding: Vec<u64>,
 }
 
 /// Whose track the last observation read into each of its views: the vehicle it shows on
@@ -181,6 +218,11 @@ const KERB_STEPPING_OFF: f64 = 0.5;
 /// would be committed, and whoever must yield to it would wait for ever.
 const STANDING_OVERRUN: f64 = ARRIVAL_ZONE;
 
+/// How long a vehicle holds its line while the ego waits at its own before it is read as
+/// letting the ego go, seconds, unless the session sets it: the safety check's default,
+/// and the time the simulator's drivers wait before they break a standoff.
+const DEFAULT_PATIENCE_S: f64 = 3.0;
+
 /// Braking harder than this (m/s²) while approaching counts as decelerating.
 const BRAKING: f64 = -0.5;
 
@@ -190,6 +232,39 @@ fn arrived(location: Location, moving: bool) -> bool {
         Location::Box | Location::Outbound { .. } => true,
         Location::Off => false,
     }
+}
+
+/// When a body that has arrived by the frame `now` (and had not by the frame `before`)
+/// reached its line, between the two frames: where its front crossed the line, or,
+/// stopped short of it, when it came to rest braking evenly from its speed `before`.
+/// Frames come once a decision interval, so the frame time
+/// alone would be up to an interval late, and two arrivals 0.8 s apart could read a whole
+/// interval apart: no longer a tie.
+fn arrival_time(before: Option<Sample>, now: Sample) -> f64 {
+    let Some(Sample {
+        t: t0,
+        speed: v0,
+        s: Some(s0),
+    }) = before
+    else {
+        return now.t;
+    };
+    let dt = now.t - t0;
+    if !(dt > 0.0 && dt <= ARRIVAL_INTERPOLATION_S) {
+        return now.t;
+    }
+    let after = match now.s {
+        // Crossed the line.
+        Some(s1) if s1 >= 0.0 && s0 < 0.0 => -s0 / (s1 - s0),
+        // Stopped short of it: at rest after covering the distance at half its speed.
+        Some(s1) if s1 > s0 && v0 > 0.0 => 2.0 * (s1 - s0) / v0,
+        // Already standing where it stands now.
+        Some(_) => 0.0,
+        // In the box: the line is behind it.
+        None if s0 < 0.0 && v0 > 0.0 => -s0 / v0,
+        None => dt,
+    };
+    t0 + after.clamp(0.0, dt)
 }
 
 impl ObjectPerception {
@@ -202,11 +277,27 @@ impl ObjectPerception {
             } else {
                 1.0
             },
+            settings: PerceptionSettings::default(),
+            patience_s: DEFAULT_PATIENCE_S,
             tracks: HashMap::new(),
             ego: EgoMemory::default(),
             ego_body: EgoVehicle::default(),
             seen: SeenTracks::default(),
+            yielding: Vec::new(),
         }
+    }
+
+    /// The stage with `settings`; with [`PerceptionSettings::standing_yields`] it reads
+    /// a vehicle as yielding its turn once it has held its line for `patience_s` while the
+    /// ego waited at its own (the safety check's
+    /// [`crate::safety::SafetyLimits::patience_s`]; a value that is not a positive number
+    /// keeps the default).
+    pub fn with_settings(mut self, settings: &PerceptionSettings, patience_s: f64) -> Self {
+        self.settings = settings.clone();
+        if patience_s.is_finite() && patience_s > 0.0 {
+            self.patience_s = patience_s;
+        }
+        self
     }
 
     /// The stage for an ego of body `ego` (its size and the point its positions give).
@@ -271,6 +362,7 @@ impl ObjectPerception {
     ) -> RowObservation {
         let ego = self.observe_ego(t, ego, model);
         self.seen = SeenTracks::default();
+        self.yielding.clear();
         let Some(list) = list else {
             return RowObservation {
                 ego,
@@ -302,9 +394,27 @@ impl ObjectPerception {
         {
             self.ego.stopped_once = true;
         }
+        self.ego.waiting = matches!(location, Location::Inbound { s, approach }
+            if approach == model.context.ego_approach && s > -ARRIVAL_ZONE && s < STANDING_OVERRUN)
+            && !moving;
+        let now = Sample {
+            t,
+            speed: ego.speed,
+            s: match location {
+                Location::Inbound { s, approach } if approach == model.context.ego_approach => {
+                    Some(s)
+                }
+                _ => None,
+            },
+        };
         if self.ego.arrival.is_none() && arrived(location, moving) {
-            self.ego.arrival = Some(t);
+            self.ego.arrival = Some(if self.settings.interpolate_arrivals {
+                arrival_time(self.ego.last, now)
+            } else {
+                t
+            });
         }
+        self.ego.last = Some(now);
         Agent {
             zone: self.ego_zone(ego),
             moving,
@@ -331,6 +441,28 @@ impl ObjectPerception {
             }
         }
         self.forget_tracks(t);
+        // A vehicle standing at its line is letting the ego go only where nobody else can
+        // be what it waits for.
+        let busy = best
+            .iter()
+            .flatten()
+            .any(|(_, view)| matches!(view, VehicleView::Seen { zone, .. } if *zone == IN_BOX))
+            || list.objects.iter().any(|o| {
+                o.class.crosses_on_foot()
+                    && Approach::ALL
+                        .iter()
+                        .any(|&road| self.map.on_crosswalk((o.x, o.y), road))
+            });
+        self.yielding.clear();
+        for (k, entry) in best.iter_mut().enumerate() {
+            if let Some((_, VehicleView::Seen { yielding, .. })) = entry {
+                if busy {
+                    *yielding = false;
+                } else if *yielding {
+                    self.yielding.extend(self.seen.vehicles[k]);
+                }
+            }
+        }
         let mut vehicles = [VehicleView::Absent; VEHICLE_SLOTS];
         for (k, v) in vehicles.iter_mut().enumerate() {
             *v = match best[k] {
@@ -344,6 +476,24 @@ impl ObjectPerception {
             };
         }
         vehicles
+    }
+
+    /// Whether a vehicle that has kept to its line since `held_since` has done so for the
+    /// patience time while the ego waited at its own line.
+    fn held_for_patience(&self, held_since: Option<f64>, t: f64) -> bool {
+        match (held_since, self.ego.arrival) {
+            (Some(held), Some(ego)) if self.ego.waiting && self.settings.standing_yields => {
+                t - held.max(ego) >= self.patience_s - 1e-9
+            }
+            _ => false,
+        }
+    }
+
+    /// Whether vehicle track `id` was read, in the last observation, as letting the ego
+    /// go: it has held its line for the patience time while the ego waited at its own,
+    /// with nobody in the box or on a crosswalk (whom it could be waiting for).
+    pub fn yielding(&self, id: u64) -> bool {
+        self.yielding.contains(&id)
     }
 
     /// Drops the tracks unseen for [`TRACK_MEMORY_S`], then, past [`MAX_TRACKS`], the
@@ -389,6 +539,8 @@ impl ObjectPerception {
             approach,
             history: VecDeque::new(),
             arrival: None,
+            held_since: None,
+            past_line: false,
             last_seen: t,
         });
         memory.last_seen = t;
@@ -404,9 +556,23 @@ impl ObjectPerception {
         let accel = memory.accel(t);
         let moving = memory.smoothed_speed(t) >= STOPPED_SPEED;
         if memory.arrival.is_none() && arrived(location, moving) {
-            memory.arrival = Some(t);
+            memory.arrival = Some(if self.settings.interpolate_arrivals {
+                arrival_time(memory.previous(), now)
+            } else {
+                t
+            });
         }
         let arrival = memory.arrival;
+        // One frame placed past the line is as likely noise (a fused or listed front is
+        // often a metre or more off); two in a row, it has gone.
+        let at_line = matches!(location, Location::Inbound { s, .. } if s < STANDING_OVERRUN);
+        memory.held_since = match (arrival, at_line, memory.past_line) {
+            (None, _, _) | (_, false, true) => None,
+            (Some(_), true, _) => memory.held_since.or(Some(t)),
+            (Some(_), false, false) => memory.held_since,
+        };
+        memory.past_line = !at_line;
+        let held_since = memory.held_since;
         let zone = self
             .map
             .body_zone(location, centre, half)
@@ -438,6 +604,7 @@ impl ObjectPerception {
                 TurnSignal::Off | TurnSignal::Unknown => Cue::None,
             },
             order: Order::between_times(arrival, self.ego.arrival, TIE_WINDOW),
+            yielding: zone >= LINE && self.held_for_patience(held_since, t),
         };
         Some((slot, progress, view))
     }
@@ -832,6 +999,122 @@ mod tests {
         ] {
             assert_eq!(order_of(other), want, "the other arrives at {other} s");
         }
+    }
+
+    /// The stage with the research readings `settings`.
+    fn with(settings: PerceptionSettings) -> ObjectPerception {
+        ObjectPerception::new(&Layout::default(), 1.0).with_settings(&settings, 3.0)
+    }
+
+    /// The ego from the south, standing at its line from 3 s on, driving up before.
+    fn ego_stopping_at(t: f64) -> EgoState {
+        EgoState {
+            x: 1.75,
+            y: if t >= 3.0 { -10.25 } else { -12.0 },
+            speed: if t >= 3.0 { 0.0 } else { 5.0 },
+            heading: std::f64::consts::FRAC_PI_2,
+        }
+    }
+
+    #[test]
+    fn arrivals_are_placed_between_frames_when_asked() {
+        // Frames at 1 Hz. The ego, at 5 m/s at 2 s, is at rest at its line 1.75 m on at
+        // 3 s: braking evenly, it stopped at 2.7 s. The car
+        // from the east, its front 4 m short of its line at 2 s at 8 m/s, is in the box at
+        // 3 s: it crossed at 2.5 s.
+        let arrivals = |interpolate_arrivals: bool| {
+            let mut p = with(PerceptionSettings {
+                interpolate_arrivals,
+                ..PerceptionSettings::default()
+            });
+            for t in [0.0, 1.0, 2.0, 3.0] {
+                let mut car = from_east(ObjectClass::Car, 13.75 - 8.0 * (t - 2.0), None);
+                car.vx = -8.0;
+                let list = ObjectList {
+                    objects: vec![car],
+                    ..ObjectList::default()
+                };
+                p.observe_list(t, &ego_stopping_at(t), Some(&list), &model());
+            }
+            (p.ego_arrival(), p.arrival_of(3))
+        };
+        let (ego, car) = arrivals(true);
+        assert!(ego.is_some_and(|a| (a - 2.7).abs() < 1e-6), "ego {ego:?}");
+        assert!(car.is_some_and(|a| (a - 2.5).abs() < 1e-6), "car {car:?}");
+        assert_eq!(arrivals(false), (Some(3.0), Some(3.0)));
+    }
+
+    #[test]
+    fn a_car_standing_through_its_turn_is_read_as_yielding_when_asked() {
+        // The car from the east stands at its line from 0 s, the ego at its own from 3 s:
+        // the car came first. `hitch`: the frame at which something else happens.
+        let m = model();
+        let layout = Layout::default();
+        let map = IntersectionMap::new(&layout);
+        let walker = (-200..200)
+            .flat_map(|i| (-200..200).map(move |j| (i as f64 * 0.1, j as f64 * 0.1)))
+            .find(|p| map.on_crosswalk(*p, Approach::North))
+            .expect("a point on the north crosswalk");
+        let yielding = |standing_yields: bool, hitch: &dyn Fn(f64, &mut ObjectList)| {
+            let mut p = with(PerceptionSettings {
+                standing_yields,
+                ..PerceptionSettings::default()
+            });
+            (0..10)
+                .map(|k| {
+                    let t = k as f64;
+                    let mut list = ObjectList {
+                        objects: vec![from_east(ObjectClass::Car, 10.5, None)],
+                        ..ObjectList::default()
+                    };
+                    hitch(t, &mut list);
+                    let obs = p.observe_list(t, &ego_stopping_at(t), Some(&list), &m);
+                    match obs.vehicles[m.slot_of(Approach::East).expect("a slot")] {
+                        VehicleView::Seen {
+                            yielding, order, ..
+                        } => {
+                            assert_eq!(yielding, p.yielding(3), "at {t} s");
+                            assert!(t < 3.0 || order == Order::Earlier, "at {t} s");
+                            yielding
+                        }
+                        other => panic!("the car is seen at {t} s, not {other:?}"),
+                    }
+                })
+                .collect::<Vec<bool>>()
+        };
+        let quiet = |_: f64, _: &mut ObjectList| {};
+        // Three seconds after the ego arrived, and not before.
+        let from = |k: usize| (0..10).map(|i| i >= k).collect::<Vec<bool>>();
+        assert_eq!(yielding(true, &quiet), from(6));
+        assert_eq!(yielding(false, &quiet), vec![false; 10]);
+        // Placed past its line on one frame, it still holds it; on two in a row, it went,
+        // and its patience starts again when it is back.
+        let placed_past = |frames: &'static [f64]| {
+            move |t: f64, list: &mut ObjectList| {
+                if frames.contains(&t) {
+                    list.objects[0].x = 7.0;
+                }
+            }
+        };
+        assert_eq!(yielding(true, &placed_past(&[4.0])), {
+            let mut want = from(6);
+            want[4] = false;
+            want
+        });
+        assert_eq!(yielding(true, &placed_past(&[4.0, 5.0])), from(9));
+        // Someone on a crosswalk may be whom it waits for.
+        let pedestrian = |t: f64, list: &mut ObjectList| {
+            if t >= 7.0 {
+                let mut person = from_east(ObjectClass::Pedestrian, walker.0, None);
+                person.id = 40;
+                person.y = walker.1;
+                list.objects.push(person);
+            }
+        };
+        assert_eq!(
+            yielding(true, &pedestrian),
+            (0..10).map(|i| i == 6).collect::<Vec<bool>>()
+        );
     }
 
     #[test]

@@ -485,6 +485,28 @@ mod tests {
     }
 
     #[test]
+    fn a_car_standing_through_its_turn_lets_the_ego_go_when_asked() {
+        // Uncontrolled: the ego and the east car stand at their lines from 0 s, a tie the
+        // car on the right wins; it does not go. With the check on.
+        let actions = |standing_yields: bool| {
+            let mut defaults = SessionDefaults::default();
+            defaults.perception.standing_yields = standing_yields;
+            let mut p = pipeline_with(Control::Uncontrolled, &defaults);
+            (0..6)
+                .map(|t| {
+                    let f = frame(t as f64, vec![car(41, (10.25, 1.75), 0.0)]);
+                    let obs = p.perceive(&f);
+                    p.step(&obs, f.timestamp_s).unwrap().action
+                })
+                .collect::<Vec<RowAction>>()
+        };
+        let (y, g) = (RowAction::Yield, RowAction::Go);
+        // After the patience time (3 s) it is letting the ego go.
+        assert_eq!(actions(true), vec![y, y, y, g, g, g]);
+        assert_eq!(actions(false), vec![y; 6]);
+    }
+
+    #[test]
     fn a_pedestrian_on_the_crosswalk_and_an_unserved_stop_sign_are_named() {
         let walker = object(77, ObjectClass::Pedestrian, (0.0, -5.0), 1.2);
         let e = explained(Control::Uncontrolled, |_| vec![walker.clone()]);

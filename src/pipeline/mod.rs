@@ -18,7 +18,7 @@ pub use plausibility::{Implausibility, PlausibilityCheck, PlausibilityLimits};
 use crate::belief::{BeliefError, ParticleFilter, ParticleFilterConfig, WeightedStates};
 use crate::fusion::{SensorFusion, SensorFusionConfig};
 use crate::intersection::zones::LINE;
-use crate::perception::{ObjectPerception, SeenTracks};
+use crate::perception::{ObjectPerception, PerceptionSettings, SeenTracks};
 use crate::planners::{Decision, Interrupt, PlanError, Planner};
 use crate::pomdp::right_of_way::{RowAction, RowConfig, RowModel, RowObservation, RowState};
 use crate::rng::{SimRng, child_rng, derive_seed};
@@ -155,6 +155,9 @@ pub struct SessionDefaults {
     /// The safety check under every planner.
     #[serde(default)]
     pub safety: SafetyLimits,
+    /// Perception's readings under research (off by default).
+    #[serde(default)]
+    pub perception: PerceptionSettings,
 }
 
 fn default_staleness() -> f64 {
@@ -175,6 +178,7 @@ impl Default for SessionDefaults {
             staleness_s: DEFAULT_STALENESS_S,
             plausibility: PlausibilityLimits::default(),
             safety: SafetyLimits::default(),
+            perception: PerceptionSettings::default(),
         }
     }
 }
@@ -242,7 +246,8 @@ impl SessionPipeline {
                 defaults.plausibility.clone(),
             ),
             implausible: None,
-            perception: ObjectPerception::new(layout, model.config.step_seconds),
+            perception: ObjectPerception::new(layout, model.config.step_seconds)
+                .with_settings(&defaults.perception, defaults.safety.patience_s),
             fusion: SensorFusion::new(layout, defaults.fusion.clone()),
             model,
             planner,
@@ -331,7 +336,7 @@ impl SessionPipeline {
             frame.timestamp_s,
             (frame.ego, perception.ego_arrival()),
             list.as_ref(),
-            |id| perception.arrival_of(id),
+            |id| (perception.arrival_of(id), perception.yielding(id)),
         ));
         obs
     }

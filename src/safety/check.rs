@@ -295,6 +295,8 @@ impl SafetyCheck {
                         u.position.0 + u.velocity.0 * dt,
                         u.position.1 + u.velocity.1 * dt,
                     ),
+                    // Unseen, it is not known to be standing through its turn.
+                    yielding: false,
                     ..*u
                 });
             }
@@ -525,10 +527,13 @@ impl SafetyCheck {
         out: &mut Vec<Reach>,
     ) {
         let l = &self.limits;
-        let waited = self
-            .still_since
-            .get(&user.id)
-            .is_some_and(|since| scene.time - since >= l.patience_s);
+        // Stood still for the patience time by its speed, or, where a tracker's velocity
+        // of a standing car is too noisy for that, held its line by its place.
+        let waited = user.yielding
+            || self
+                .still_since
+                .get(&user.id)
+                .is_some_and(|since| scene.time - since >= l.patience_s);
         let ego_waits = scene.ego.speed < STOPPED_SPEED;
         let slowing = self.slowing(user.id, user.speed());
         for (path, s, v) in self.placements(user) {

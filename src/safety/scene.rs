@@ -27,6 +27,9 @@ pub struct RoadUser {
     /// Whether it may ignore the right of way (the belief cannot rule it out, or the
     /// simulator's truth says so).
     pub may_not_comply: bool,
+    /// Whether perception reads it as letting the ego go: it has held its line for the
+    /// patience time while the ego waited at its own, and nobody else is in the way.
+    pub yielding: bool,
 }
 
 impl RoadUser {
@@ -58,12 +61,13 @@ pub struct SafetyScene {
 
 impl SafetyScene {
     /// The scene of an object list (`None`: a dropout) at time `time`, the ego's arrival
-    /// at its line `ego_arrival`, each user's from `arrival_of(track id)`.
+    /// at its line `ego_arrival`, and what perception remembers of each user,
+    /// `memory_of(track id)`: its arrival, and whether it is letting the ego go.
     pub fn of_list(
         time: f64,
         (ego, ego_arrival): (EgoState, Option<f64>),
         list: Option<&ObjectList>,
-        arrival_of: impl Fn(u64) -> Option<f64>,
+        memory_of: impl Fn(u64) -> (Option<f64>, bool),
     ) -> Self {
         let Some(list) = list else {
             return SafetyScene {
@@ -81,6 +85,7 @@ impl SafetyScene {
             .iter()
             .map(|o| {
                 let (length, width) = o.size();
+                let (arrival, yielding) = memory_of(o.id);
                 RoadUser {
                     id: o.id,
                     class: o.class,
@@ -89,8 +94,9 @@ impl SafetyScene {
                     heading: o.heading,
                     length,
                     width,
-                    arrival: arrival_of(o.id),
+                    arrival,
                     may_not_comply: false,
+                    yielding,
                 }
             })
             .collect();

@@ -683,6 +683,7 @@ impl RowModel {
             decelerating,
             cue,
             order,
+            yielding: false,
         }
     }
 }

@@ -121,6 +121,10 @@ pub enum VehicleView {
         cue: Cue,
         /// Its arrival relative to the ego's.
         order: Order,
+        /// It has held its line for the patience time while the ego waited at its own:
+        /// whatever its order, it is letting the ego go (perception's reading; the model
+        /// neither draws nor weighs it).
+        yielding: bool,
     },
 }
 
@@ -224,6 +228,7 @@ fn vehicle_likelihood(
                 decelerating,
                 cue,
                 order,
+                ..
             },
             Some(o),
         ) => {

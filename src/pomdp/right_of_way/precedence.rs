@@ -22,11 +22,16 @@ pub fn observed_precedence(model: &RowModel, obs: &RowObservation, k: usize) -> 
         cue,
         order,
         moving,
+        yielding,
         ..
     } = obs.vehicles[k]
     else {
         return None;
     };
+    // It has had its turn and stood through it: it is letting the ego go.
+    if yielding {
+        return None;
+    }
     let (ea, er) = (model.context.ego_approach, model.context.ego_route);
     let (va, vr) = (model.slot_approach(k), route_of(cue));
     if model.conflicts().conflict(ea, er, va, vr).is_none()

@@ -135,12 +135,14 @@ impl IdealPerception {
             } else {
                 rng.random_bool(noise.braking_elsewhere)
             };
+            // Arrivals are exact here: nobody's turn is misread, so none is waived.
             obs.vehicles[k] = VehicleView::Seen {
                 zone,
                 moving,
                 decelerating,
                 cue,
                 order,
+                yielding: false,
             };
         }
         let roads = [
