@@ -68,18 +68,8 @@ fn main() -> anyhow::Result<()> {
             let step = pipeline.step(&obs, run.world().time)?;
             let world = run.world();
             arrivals.record(index, &pipeline, &obs, world);
-            for v in world.vehicles.iter().skip(1) {
-                let Some(k) = pipeline.model().slot_of(v.approach) else {
-                    continue;
-                };
-                let alone = world
-                    .vehicles
-                    .iter()
-                    .skip(1)
-                    .filter(|u| u.approach == v.approach && !u.cleared())
-                    .count()
-                    == 1;
-                if !alone || !(-1.5..0.0).contains(&v.s) || v.v > 0.05 {
+            for (k, v) in lone_vehicles(&pipeline, world) {
+                if !(-1.5..0.0).contains(&v.s) || v.v > 0.05 {
                     continue;
                 }
                 let view = match obs.vehicles[k] {
@@ -105,6 +95,23 @@ fn main() -> anyhow::Result<()> {
     }
     arrivals.print();
     Ok(())
+}
+
+/// The other vehicles alone on their approach (so that the approach's view is theirs),
+/// with the observation slot of the approach.
+fn lone_vehicles<'a>(
+    pipeline: &'a SessionPipeline,
+    world: &'a rowguard::sim::World,
+) -> impl Iterator<Item = (usize, &'a rowguard::sim::Vehicle)> + 'a {
+    world.vehicles.iter().skip(1).filter_map(move |v| {
+        let k = pipeline.model().slot_of(v.approach)?;
+        let others = world.vehicles.iter().skip(1);
+        let alone = others
+            .filter(|u| u.approach == v.approach && !u.cleared())
+            .count()
+            == 1;
+        alone.then_some((k, v))
+    })
 }
 
 /// Perceived arrival times and orders against the simulator's, once per vehicle.
@@ -134,21 +141,11 @@ impl Arrivals {
         if let (Some(p), Some(t)) = (perception.ego_arrival(), ego_true) {
             self.ego.entry(index).or_insert(p - t);
         }
-        for v in world.vehicles.iter().skip(1) {
-            let Some(k) = pipeline.model().slot_of(v.approach) else {
-                continue;
-            };
-            let alone = world
-                .vehicles
-                .iter()
-                .skip(1)
-                .filter(|u| u.approach == v.approach && !u.cleared())
-                .count()
-                == 1;
+        for (k, v) in lone_vehicles(pipeline, world) {
             let (Some(track), Some(t), false) = (
                 pipeline.seen_tracks().vehicles[k],
                 v.arrived_at,
-                !alone || obs.dropout,
+                obs.dropout,
             ) else {
                 continue;
             };
