@@ -237,9 +237,9 @@ fn arrived(location: Location, moving: bool) -> bool {
 /// When a body that has arrived by the frame `now` (and had not by the frame `before`)
 /// reached its line, between the two frames: where its front crossed the line, or,
 /// stopped short of it, when it came to rest braking evenly from its speed `before`.
-/// Frames come once a decision interval, so the frame time
-/// alone would be up to an interval late, and two arrivals 0.8 s apart could read a whole
-/// interval apart: no longer a tie.
+/// Frames come once a decision interval, so the frame time alone would be up to an
+/// interval late, and two arrivals 0.8 s apart could read a whole interval apart: no
+/// longer a tie.
 fn arrival_time(before: Option<Sample>, now: Sample) -> f64 {
     let Some(Sample {
         t: t0,
@@ -441,27 +441,8 @@ impl ObjectPerception {
             }
         }
         self.forget_tracks(t);
-        // A vehicle standing at its line is letting the ego go only where nobody else can
-        // be what it waits for.
-        let busy = best
-            .iter()
-            .flatten()
-            .any(|(_, view)| matches!(view, VehicleView::Seen { zone, .. } if *zone == IN_BOX))
-            || list.objects.iter().any(|o| {
-                o.class.crosses_on_foot()
-                    && Approach::ALL
-                        .iter()
-                        .any(|&road| self.map.on_crosswalk((o.x, o.y), road))
-            });
-        self.yielding.clear();
-        for (k, entry) in best.iter_mut().enumerate() {
-            if let Some((_, VehicleView::Seen { yielding, .. })) = entry {
-                if busy {
-                    *yielding = false;
-                } else if *yielding {
-                    self.yielding.extend(self.seen.vehicles[k]);
-                }
-            }
+        if self.settings.standing_yields {
+            self.keep_yielding_where_quiet(&mut best, list);
         }
         let mut vehicles = [VehicleView::Absent; VEHICLE_SLOTS];
         for (k, v) in vehicles.iter_mut().enumerate() {
@@ -476,6 +457,34 @@ impl ObjectPerception {
             };
         }
         vehicles
+    }
+
+    /// Keeps the views read as yielding only where nobody else can be what the vehicle
+    /// waits for (a vehicle in the box, someone on a crosswalk), and remembers their tracks.
+    fn keep_yielding_where_quiet(
+        &mut self,
+        best: &mut [Option<(f64, VehicleView)>; VEHICLE_SLOTS],
+        list: &ObjectList,
+    ) {
+        let busy = best
+            .iter()
+            .flatten()
+            .any(|(_, view)| matches!(view, VehicleView::Seen { zone, .. } if *zone == IN_BOX))
+            || list.objects.iter().any(|o| {
+                o.class.crosses_on_foot()
+                    && Approach::ALL
+                        .iter()
+                        .any(|&road| self.map.on_crosswalk((o.x, o.y), road))
+            });
+        for (k, entry) in best.iter_mut().enumerate() {
+            if let Some((_, VehicleView::Seen { yielding, .. })) = entry {
+                if busy {
+                    *yielding = false;
+                } else if *yielding {
+                    self.yielding.extend(self.seen.vehicles[k]);
+                }
+            }
+        }
     }
 
     /// Whether a vehicle that has kept to its line since `held_since` has done so for the
@@ -1019,9 +1028,8 @@ mod tests {
     #[test]
     fn arrivals_are_placed_between_frames_when_asked() {
         // Frames at 1 Hz. The ego, at 5 m/s at 2 s, is at rest at its line 1.75 m on at
-        // 3 s: braking evenly, it stopped at 2.7 s. The car
-        // from the east, its front 4 m short of its line at 2 s at 8 m/s, is in the box at
-        // 3 s: it crossed at 2.5 s.
+        // 3 s: braking evenly, it stopped at 2.7 s. The car from the east, its front 4 m
+        // short of its line at 2 s at 8 m/s, is in the box at 3 s: it crossed at 2.5 s.
         let arrivals = |interpolate_arrivals: bool| {
             let mut p = with(PerceptionSettings {
                 interpolate_arrivals,
