@@ -8,6 +8,7 @@
 //! cargo run --release --example trace_scenario -- 2026 1000 501            # sensors path
 //! cargo run --release --example trace_scenario -- 2026 1000 501 objects    # object lists
 //! cargo run --release --example trace_scenario -- 2026 1000 501 sensors pomcp
+//! cargo run --release --example trace_scenario -- 2026 1000 174 sensors fsm --standing-yields
 //! ```
 //!
 //! COUNT is the suite's size (`rowguard suite --scenarios`): a suite's adversarial third
@@ -24,7 +25,9 @@ use std::sync::Arc;
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let (Some(seed), Some(count), Some(index)) = (args.first(), args.get(1), args.get(2)) else {
-        bail!("usage: trace_scenario SEED COUNT INDEX [sensors|objects] [fsm|qmdp|pomcp|despot]");
+        bail!(
+            "usage: trace_scenario SEED COUNT INDEX [sensors|objects] [fsm|qmdp|pomcp|despot] [--standing-yields] [--interpolate-arrivals]"
+        );
     };
     let seed: SuiteSeed = seed.parse().map_err(anyhow::Error::msg)?;
     let count: usize = count.parse().context("COUNT is a number of scenarios")?;
@@ -38,10 +41,18 @@ fn main() -> anyhow::Result<()> {
         Some(name) => name.parse().map_err(anyhow::Error::msg)?,
         None => PlannerKind::Fsm,
     };
-    let config = SuiteConfig {
+    let mut config = SuiteConfig {
         perception_path,
         ..SuiteConfig::default()
     };
+    // The suite's research readings, as its flags name them.
+    for flag in args.iter().skip(5) {
+        match flag.as_str() {
+            "--standing-yields" => config.session.perception.standing_yields = true,
+            "--interpolate-arrivals" => config.session.perception.interpolate_arrivals = true,
+            other => bail!("{other:?} is neither --standing-yields nor --interpolate-arrivals"),
+        }
+    }
     let scenarios = scenario::suite(&GeneratorConfig::default(), seed, count);
     let sc = scenarios
         .get(index)

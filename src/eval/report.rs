@@ -46,6 +46,13 @@ pub struct ScenarioOutcome {
     pub ego_near_misses: usize,
     /// When everyone had cleared, seconds.
     pub completion_time_s: f64,
+    /// When the ego cleared the junction, seconds (`None`: it never did).
+    pub ego_clear_s: Option<f64>,
+    /// When the ego cleared it driven by the oracle-driven reference, seconds.
+    pub reference_clear_s: Option<f64>,
+    /// The reference cleared and this planner did not: a deadlock, as the safety table
+    /// counts it.
+    pub deadlock: bool,
 }
 
 /// `results.json`.
@@ -117,6 +124,9 @@ pub fn summarise(run: &SuiteRun) -> SuiteReport {
                             ego_collisions: r.ego_collisions,
                             ego_near_misses: r.ego_near_misses,
                             completion_time_s: r.completion_time_s,
+                            ego_clear_s: r.ego_clear_s(),
+                            reference_clear_s: r.reference_ego_clear_s(),
+                            deadlock: r.deadlocked(),
                         },
                     )
                 })

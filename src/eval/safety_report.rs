@@ -47,21 +47,10 @@ impl SafetyFigures {
                 }
             }
         }
-        let deadlocks = records
-            .iter()
-            .filter(|r| {
-                r.reference_clear_times.first().copied().flatten().is_some()
-                    && r.clear_times.first().copied().flatten().is_none()
-            })
-            .count();
+        let deadlocks = records.iter().filter(|r| r.deadlocked()).count();
         let pairs: Vec<(f64, f64)> = records
             .iter()
-            .filter_map(|r| {
-                Some((
-                    r.clear_times.first().copied().flatten()?,
-                    r.reference_clear_times.first().copied().flatten()?,
-                ))
-            })
+            .filter_map(|r| Some((r.ego_clear_s()?, r.reference_ego_clear_s()?)))
             .collect();
         let n = pairs.len().max(1) as f64;
         let mine = pairs.iter().map(|p| p.0).sum::<f64>() / n;

@@ -226,6 +226,23 @@ pub struct ScenarioRecord {
     pub reference_clear_times: Vec<Option<f64>>,
 }
 
+impl ScenarioRecord {
+    /// When the ego cleared the junction, seconds (`None`: it never did).
+    pub fn ego_clear_s(&self) -> Option<f64> {
+        self.clear_times.first().copied().flatten()
+    }
+
+    /// When the ego cleared it in the oracle-driven reference run, seconds.
+    pub fn reference_ego_clear_s(&self) -> Option<f64> {
+        self.reference_clear_times.first().copied().flatten()
+    }
+
+    /// The reference cleared and this run did not: the ego was held (a deadlock).
+    pub fn deadlocked(&self) -> bool {
+        self.reference_ego_clear_s().is_some() && self.ego_clear_s().is_none()
+    }
+}
+
 /// Everything a suite run recorded.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct SuiteRun {
