@@ -208,6 +208,110 @@ fn a_car_perception_reads_as_yielding_its_turn_loses_its_priority_but_not_if_it_
     );
 }
 
+/// A car from the right, at its line before the ego (all-way stop, the ego arrived at 2 s):
+/// seen at rest at 2 s, then with a tracker's noisy speed and place (0.4–0.9 m/s, ±0.4 m)
+/// while its place holds; from `moved` on, `shift` metres on along its path.
+fn noisy_standing_car(t: &ConflictTable, time: f64, moved: f64, shift: f64) -> RoadUser {
+    let k = (time - 2.0).round() as usize;
+    let speed = [0.0, 0.6, 0.9, 0.4, 0.7, 0.6, 0.8, 0.5][k.min(7)];
+    let jitter = [0.0, 0.4, -0.3, 0.2, -0.4, 0.3, -0.2, 0.4][k.min(7)];
+    let s = -2.55 + jitter + if time >= moved { shift } else { 0.0 };
+    RoadUser {
+        arrival: Some(1.0),
+        ..on_path(t, 5, (Approach::East, Route::Straight), s, speed, CAR)
+    }
+}
+
+#[test]
+fn a_priority_holder_that_holds_its_place_through_a_noisy_speed_waves_the_ego_through() {
+    let t = table();
+    // What the check says to GO at each frame from 2 s to `until`, the ego standing at its
+    // line and the car leaving its place at `moved`.
+    let verdicts = |until: f64, moved: f64| {
+        let mut c = check(&t, Control::AllWayStop);
+        (2..=until as usize)
+            .map(|k| {
+                let time = k as f64;
+                let car = noisy_standing_car(&t, time, moved, 2.0);
+                c.check(
+                    &scene(time, ego(&t, -0.3, 0.0), Some(2.0), vec![car]),
+                    RowAction::Go,
+                )
+            })
+            .collect::<Vec<_>>()
+    };
+    let v = verdicts(6.0, f64::INFINITY);
+    // Until it has held its place for the patience time (3 s) it keeps its priority.
+    for early in &v[..3] {
+        assert_eq!(
+            early.veto.expect("priority holds").threat,
+            Threat::Vehicle { track_id: 5 }
+        );
+    }
+    // Then it is waving the ego through, though its speed never read still again.
+    assert!(v[3].veto.is_none(), "{:?}", v[3].veto);
+    assert!(v[4].veto.is_none(), "{:?}", v[4].veto);
+    // Once it leaves its place (2 m on, at a noisy 0.5–0.8 m/s, too slow to read as
+    // moving off) its priority is back.
+    let v = verdicts(7.0, 6.0);
+    assert!(v[3].veto.is_none(), "{:?}", v[3].veto);
+    for late in &v[4..] {
+        assert_eq!(
+            late.veto.expect("it left its place").threat,
+            Threat::Vehicle { track_id: 5 }
+        );
+    }
+}
+
+#[test]
+fn the_wave_holds_while_the_ego_moves_off_on_it_but_not_for_an_ego_that_never_stopped() {
+    let t = table();
+    // The ego stands at its line from 2 s to 5 s, then moves off at 1 m/s, half a metre
+    // on, and is told GO at 6 s.
+    let ego_at = |time: f64| {
+        if time < 6.0 {
+            ego(&t, -0.3, 0.0)
+        } else {
+            ego(&t, 0.2, 1.0)
+        }
+    };
+    let at_six = |car: &dyn Fn(f64) -> RoadUser, ego_at: &dyn Fn(f64) -> EgoState| {
+        let mut c = check(&t, Control::AllWayStop);
+        (2..=6)
+            .map(|k| {
+                let time = k as f64;
+                c.check(
+                    &scene(time, ego_at(time), Some(2.0), vec![car(time)]),
+                    RowAction::Go,
+                )
+            })
+            .last()
+            .expect("verdicts")
+    };
+    let standing = |time: f64| noisy_standing_car(&t, time, f64::INFINITY, 0.0);
+    let v = at_six(&standing, &ego_at);
+    assert!(v.veto.is_none(), "the ego took the wave: {:?}", v.veto);
+    // The same ego, where the car never read at rest: no wave, and the GO is judged (not
+    // let through as one the next decision could take back).
+    let never_still = |time: f64| RoadUser {
+        velocity: (-0.6, 0.0),
+        ..noisy_standing_car(&t, time.max(3.0), f64::INFINITY, 0.0)
+    };
+    let v = at_six(&never_still, &ego_at);
+    assert_eq!(
+        v.veto.expect("priority holds").threat,
+        Threat::Vehicle { track_id: 5 }
+    );
+    // An ego that never stood at its line (rolling up to it at 1 m/s) has not been waved
+    // through, however long the car has stood.
+    let rolling = |time: f64| ego(&t, 0.2 - (6.0 - time), 1.0);
+    let v = at_six(&standing, &rolling);
+    assert_eq!(
+        v.veto.expect("priority holds").threat,
+        Threat::Vehicle { track_id: 5 }
+    );
+}
+
 #[test]
 fn a_truck_whose_rear_still_occupies_the_box_vetoes_go() {
     let t = table();

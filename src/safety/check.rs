@@ -6,8 +6,8 @@ use super::kinematics::{GoProfile, time_to_cover};
 use super::scene::{RoadUser, SafetyScene};
 use super::{AreaName, SafetyLimits, Threat, Veto};
 use crate::intersection::{
-    Approach, Claim, ConflictTable, Control, IntersectionMap, Layout, Location, OrderClock, Path,
-    Route, STOPPED_SPEED, TIE_WINDOW,
+    ARRIVAL_ZONE, Approach, Claim, ConflictTable, Control, IntersectionMap, Layout, Location,
+    OrderClock, Path, Route, STOPPED_SPEED, TIE_WINDOW,
 };
 use crate::pomdp::right_of_way::RowAction;
 use crate::sensors::EgoVehicle;
@@ -36,6 +36,16 @@ const COAST_S: f64 = 1.5;
 
 /// Speed above which a road user counts as moving, m/s.
 const MOVING: f64 = 1.0;
+/// A road user that stays within this of where it came to rest, metres, holds its place:
+/// a tracked position's noise, not a move (a fused velocity reads 0.5–3 m/s at rest).
+const HOLD_RADIUS: f64 = 1.5;
+
+/// Where a road user came to rest, and since when it has held that place.
+#[derive(Clone, Copy, Debug)]
+struct Hold {
+    at: (f64, f64),
+    since: f64,
+}
 /// A road user is placed on a path whose centre line is at most this far from its
 /// centre, metres, and that runs within 60° of its direction of travel.
 const ON_PATH: f64 = 2.0;
@@ -80,8 +90,10 @@ pub struct SafetyCheck {
     approach: Approach,
     route: Route,
     ego_body: EgoVehicle,
-    /// Track id → since when it has stood still, seconds.
-    still_since: HashMap<u64, f64>,
+    /// Track id → where it came to rest and since when it has held that place.
+    held: HashMap<u64, Hold>,
+    /// The last time the ego stood at (or past) its line, seconds.
+    ego_rested: Option<f64>,
     /// Track id → its `(time, speed)` over the last [`SLOWING_WINDOW_S`] and a frame.
     speeds: HashMap<u64, VecDeque<(f64, f64)>>,
     /// Per approach, when it was last seen and how far from the line it was clear then.
@@ -159,7 +171,8 @@ impl SafetyCheck {
             approach,
             route,
             ego_body,
-            still_since: HashMap::new(),
+            held: HashMap::new(),
+            ego_rested: None,
             speeds: HashMap::new(),
             seen: [None; 4],
             recent: HashMap::new(),
@@ -191,6 +204,9 @@ impl SafetyCheck {
     pub fn check(&mut self, scene: &SafetyScene, action: RowAction) -> SafetyVerdict {
         let users = self.remember(scene);
         let (ego_s, profile) = self.ego_on_path(scene);
+        if scene.ego.speed < STOPPED_SPEED && ego_s >= -ARRIVAL_ZONE {
+            self.ego_rested = Some(scene.time);
+        }
         // YIELD holds the ego at its line; where the driver, acting after the reaction
         // time, would already be past it, YIELD means clearing the box: a creep into it.
         let speed = scene.ego.speed.max(0.0);
@@ -337,14 +353,25 @@ impl SafetyCheck {
                 }),
             }
         }
-        let mut still = HashMap::with_capacity(scene.users.len());
+        // Held from the first frame it reads at rest for as long as it stays within
+        // HOLD_RADIUS of where it was then: by place, which a tracker's noisy velocity at
+        // rest does not reset.
+        let mut held = HashMap::with_capacity(scene.users.len());
         for u in &scene.users {
-            if u.speed() < STOPPED_SPEED {
-                let since = self.still_since.get(&u.id).copied().unwrap_or(t);
-                still.insert(u.id, since);
+            let hold = match self.held.get(&u.id) {
+                Some(h) if (u.position.0 - h.at.0).hypot(u.position.1 - h.at.1) <= HOLD_RADIUS => {
+                    Some(*h)
+                }
+                _ => (u.speed() < STOPPED_SPEED).then_some(Hold {
+                    at: u.position,
+                    since: t,
+                }),
+            };
+            if let Some(h) = hold {
+                held.insert(u.id, h);
             }
         }
-        self.still_since = still;
+        self.held = held;
         let mut speeds = HashMap::with_capacity(scene.users.len());
         for u in &scene.users {
             let mut history = self.speeds.remove(&u.id).unwrap_or_default();
@@ -527,14 +554,21 @@ impl SafetyCheck {
         out: &mut Vec<Reach>,
     ) {
         let l = &self.limits;
-        // Stood still for the patience time by its speed, or, where a tracker's velocity
-        // of a standing car is too noisy for that, held its line by its place.
-        let waited = user.yielding
-            || self
-                .still_since
-                .get(&user.id)
-                .is_some_and(|since| scene.time - since >= l.patience_s);
+        // It waves the ego through when it has held its place for the patience time while
+        // the ego stood at its line (perception's reading of a car standing through its
+        // turn, or the check's own by place), and for as long as it goes on holding it:
+        // the ego moving off on the wave does not take the wave back. One that moves off
+        // is tested again (`moving_off`, and its hold ends once it leaves its place).
+        let held_since = self
+            .held
+            .get(&user.id)
+            .map(|h| h.since)
+            .filter(|since| scene.time - since >= l.patience_s);
         let ego_waits = scene.ego.speed < STOPPED_SPEED;
+        let waved = (user.yielding && ego_waits)
+            || held_since.is_some_and(|since| {
+                ego_waits || self.ego_rested.is_some_and(|r| r - since >= l.patience_s)
+            });
         let slowing = self.slowing(user.id, user.speed());
         for (path, s, v) in self.placements(user) {
             let (front, rear) = (s + user.length / 2.0, s - user.length / 2.0);
@@ -543,7 +577,7 @@ impl SafetyCheck {
                 .unwrap_or_else(|| self.expected_arrival(scene, path.from, -front, v));
             let priority =
                 self.has_priority(scene.time, ego.arrival, (path.from, path.route), arrival)
-                    && !(waited && ego_waits);
+                    && !waved;
             let moving_off = front > -2.0 && v >= MOVING;
             let suspect =
                 (user.may_not_comply || scene.suspects.contains(&path.from)) && v >= MOVING;
