@@ -9,6 +9,7 @@
 //! cargo run --release --example trace_scenario -- 2026 1000 501 objects    # object lists
 //! cargo run --release --example trace_scenario -- 2026 1000 501 sensors pomcp
 //! cargo run --release --example trace_scenario -- 2026 1000 174 sensors fsm --standing-yields
+//! cargo run --release --example trace_scenario -- 2026 1000 901 sensors fsm --stress
 //! ```
 //!
 //! COUNT is the suite's size (`rowguard suite --scenarios`): a suite's adversarial third
@@ -20,13 +21,14 @@ use rowguard::eval::{ClosedLoop, DecisionRecord, ego_vehicle};
 use rowguard::pipeline::{PlannerKind, QmdpCache, SessionPipeline};
 use rowguard::pomdp::right_of_way::VehicleView;
 use rowguard::sim::scenario::{self, GeneratorConfig, SuiteSeed};
+use rowguard::sim::stress::stress_suite;
 use std::sync::Arc;
 
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let (Some(seed), Some(count), Some(index)) = (args.first(), args.get(1), args.get(2)) else {
         bail!(
-            "usage: trace_scenario SEED COUNT INDEX [sensors|objects] [fsm|qmdp|pomcp|despot] [--standing-yields] [--interpolate-arrivals]"
+            "usage: trace_scenario SEED COUNT INDEX [sensors|objects] [fsm|qmdp|pomcp|despot] [--stress] [--standing-yields] [--interpolate-arrivals] [--wave-by-place]"
         );
     };
     let seed: SuiteSeed = seed.parse().map_err(anyhow::Error::msg)?;
@@ -45,15 +47,28 @@ fn main() -> anyhow::Result<()> {
         perception_path,
         ..SuiteConfig::default()
     };
-    // The suite's research readings, as its flags name them.
+    // The suite's research readings, as its flags name them, and `--stress` for the
+    // stress suite (`rowguard suite --suite stress`, its 60 s cap).
+    let mut stress = false;
     for flag in args.iter().skip(5) {
         match flag.as_str() {
+            "--stress" => {
+                stress = true;
+                config.sim.time_cap = 60.0;
+            }
             "--standing-yields" => config.session.perception.standing_yields = true,
+            "--wave-by-place" => config.session.safety.wave_by_place = true,
             "--interpolate-arrivals" => config.session.perception.interpolate_arrivals = true,
-            other => bail!("{other:?} is neither --standing-yields nor --interpolate-arrivals"),
+            other => bail!(
+                "{other:?} is none of --stress, --standing-yields, --interpolate-arrivals, --wave-by-place"
+            ),
         }
     }
-    let scenarios = scenario::suite(&GeneratorConfig::default(), seed, count);
+    let scenarios = if stress {
+        stress_suite(&GeneratorConfig::default(), seed, count)
+    } else {
+        scenario::suite(&GeneratorConfig::default(), seed, count)
+    };
     let sc = scenarios
         .get(index)
         .context("no such scenario in a suite that size")?;

@@ -746,6 +746,10 @@ struct SuiteArgs {
     /// docs/MODEL.md).
     #[arg(long)]
     standing_yields: bool,
+    /// Research: the safety check reads a priority holder's standing by its place and keeps
+    /// its wave while the ego moves off on it (off by default; docs/RESULTS.md)
+    #[arg(long)]
+    wave_by_place: bool,
     /// Skip the figures.
     #[arg(long)]
     no_figures: bool,
@@ -841,6 +845,7 @@ fn run_suite(args: SuiteArgs) -> Result<ExitCode> {
     config.session.safety.enabled = !args.no_safety;
     config.session.perception.interpolate_arrivals = args.interpolate_arrivals;
     config.session.perception.standing_yields = args.standing_yields;
+    config.session.safety.wave_by_place = args.wave_by_place;
     config.sim = config
         .sim
         .at_frame_rate(args.frame_rate)

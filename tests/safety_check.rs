@@ -14,13 +14,26 @@ fn table() -> ConflictTable {
 
 /// A check for an ego from the south going straight.
 fn check(table: &ConflictTable, control: Control) -> SafetyCheck {
+    check_with(table, control, SafetyLimits::default())
+}
+
+/// The same with `limits`.
+fn check_with(table: &ConflictTable, control: Control, limits: SafetyLimits) -> SafetyCheck {
     SafetyCheck::new(
-        SafetyLimits::default(),
+        limits,
         table,
         control,
         (Approach::South, Route::Straight),
         EgoVehicle::default(),
     )
+}
+
+/// The limits with the research reading of a wave (`SafetyLimits::wave_by_place`).
+fn by_place() -> SafetyLimits {
+    SafetyLimits {
+        wave_by_place: true,
+        ..SafetyLimits::default()
+    }
 }
 
 /// The ego (a 4.5 m car, positions at its centre) with its front `front` metres past its
@@ -223,12 +236,12 @@ fn noisy_standing_car(t: &ConflictTable, time: f64, moved: f64, shift: f64) -> R
 }
 
 #[test]
-fn a_priority_holder_that_holds_its_place_through_a_noisy_speed_waves_the_ego_through() {
+fn by_place_a_priority_holder_that_holds_its_place_through_a_noisy_speed_waves_the_ego_through() {
     let t = table();
     // What the check says to GO at each frame from 2 s to `until`, the ego standing at its
     // line and the car leaving its place at `moved`.
-    let verdicts = |until: f64, moved: f64| {
-        let mut c = check(&t, Control::AllWayStop);
+    let verdicts_with = |limits: SafetyLimits, until: f64, moved: f64| {
+        let mut c = check_with(&t, Control::AllWayStop, limits);
         (2..=until as usize)
             .map(|k| {
                 let time = k as f64;
@@ -240,6 +253,14 @@ fn a_priority_holder_that_holds_its_place_through_a_noisy_speed_waves_the_ego_th
             })
             .collect::<Vec<_>>()
     };
+    let verdicts = |until: f64, moved: f64| verdicts_with(by_place(), until, moved);
+    // By default standing is read by speed, which this car's never is: no wave.
+    for v in verdicts_with(SafetyLimits::default(), 6.0, f64::INFINITY) {
+        assert_eq!(
+            v.veto.expect("priority holds").threat,
+            Threat::Vehicle { track_id: 5 }
+        );
+    }
     let v = verdicts(6.0, f64::INFINITY);
     // Until it has held its place for the patience time (3 s) it keeps its priority.
     for early in &v[..3] {
@@ -264,7 +285,7 @@ fn a_priority_holder_that_holds_its_place_through_a_noisy_speed_waves_the_ego_th
 }
 
 #[test]
-fn the_wave_holds_while_the_ego_moves_off_on_it_but_not_for_an_ego_that_never_stopped() {
+fn by_place_the_wave_holds_while_the_ego_moves_off_on_it_but_not_for_an_ego_that_never_stopped() {
     let t = table();
     // The ego stands at its line from 2 s to 5 s, then moves off at 1 m/s, half a metre
     // on, and is told GO at 6 s.
@@ -275,22 +296,42 @@ fn the_wave_holds_while_the_ego_moves_off_on_it_but_not_for_an_ego_that_never_st
             ego(&t, 0.2, 1.0)
         }
     };
+    let at_six_with =
+        |limits: SafetyLimits, car: &dyn Fn(f64) -> RoadUser, ego_at: &dyn Fn(f64) -> EgoState| {
+            let mut c = check_with(&t, Control::AllWayStop, limits);
+            (2..=6)
+                .map(|k| {
+                    let time = k as f64;
+                    c.check(
+                        &scene(time, ego_at(time), Some(2.0), vec![car(time)]),
+                        RowAction::Go,
+                    )
+                })
+                .last()
+                .expect("verdicts")
+        };
     let at_six = |car: &dyn Fn(f64) -> RoadUser, ego_at: &dyn Fn(f64) -> EgoState| {
-        let mut c = check(&t, Control::AllWayStop);
-        (2..=6)
-            .map(|k| {
-                let time = k as f64;
-                c.check(
-                    &scene(time, ego_at(time), Some(2.0), vec![car(time)]),
-                    RowAction::Go,
-                )
-            })
-            .last()
-            .expect("verdicts")
+        at_six_with(by_place(), car, ego_at)
     };
     let standing = |time: f64| noisy_standing_car(&t, time, f64::INFINITY, 0.0);
     let v = at_six(&standing, &ego_at);
     assert!(v.veto.is_none(), "the ego took the wave: {:?}", v.veto);
+    // By default the wave ends as the ego rolls, even from a car read at rest throughout.
+    let at_rest = |time: f64| RoadUser {
+        velocity: (0.0, 0.0),
+        ..standing(time)
+    };
+    let v = at_six_with(SafetyLimits::default(), &at_rest, &ego_at);
+    assert_eq!(
+        v.veto.expect("the wave is taken back").threat,
+        Threat::Vehicle { track_id: 5 }
+    );
+    assert!(
+        at_six_with(SafetyLimits::default(), &at_rest, &|_| ego(&t, -0.3, 0.0))
+            .veto
+            .is_none(),
+        "an ego still standing keeps the wave"
+    );
     // The same ego, where the car never read at rest: no wave, and the GO is judged (not
     // let through as one the next decision could take back).
     let never_still = |time: f64| RoadUser {

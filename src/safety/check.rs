@@ -353,15 +353,14 @@ impl SafetyCheck {
                 }),
             }
         }
-        // Held from the first frame it reads at rest for as long as it stays within
-        // HOLD_RADIUS of where it was then: by place, which a tracker's noisy velocity at
-        // rest does not reset.
+        // Held from the first frame it reads at rest for as long as it reads at rest (the
+        // default), or, with `wave_by_place`, for as long as it stays within HOLD_RADIUS
+        // of where it was then: by place, which a tracker's noisy velocity at rest does
+        // not reset.
         let mut held = HashMap::with_capacity(scene.users.len());
         for u in &scene.users {
             let hold = match self.held.get(&u.id) {
-                Some(h) if (u.position.0 - h.at.0).hypot(u.position.1 - h.at.1) <= HOLD_RADIUS => {
-                    Some(*h)
-                }
+                Some(h) if self.holds(h, u) => Some(*h),
                 _ => (u.speed() < STOPPED_SPEED).then_some(Hold {
                     at: u.position,
                     since: t,
@@ -509,6 +508,16 @@ impl SafetyCheck {
         })
     }
 
+    /// Whether `u` still holds the place of `hold`: within [`HOLD_RADIUS`] of it with
+    /// [`SafetyLimits::wave_by_place`], else (the default) read at rest again.
+    fn holds(&self, hold: &Hold, u: &RoadUser) -> bool {
+        if self.limits.wave_by_place {
+            (u.position.0 - hold.at.0).hypot(u.position.1 - hold.at.1) <= HOLD_RADIUS
+        } else {
+            u.speed() < STOPPED_SPEED
+        }
+    }
+
     /// Whether road user `id` is seen preparing to stop: crawling, or braking over the
     /// last window (one frame is not enough to tell).
     fn slowing(&self, id: u64, speed: f64) -> bool {
@@ -555,10 +564,11 @@ impl SafetyCheck {
     ) {
         let l = &self.limits;
         // It waves the ego through when it has held its place for the patience time while
-        // the ego stood at its line (perception's reading of a car standing through its
-        // turn, or the check's own by place), and for as long as it goes on holding it:
-        // the ego moving off on the wave does not take the wave back. One that moves off
-        // is tested again (`moving_off`, and its hold ends once it leaves its place).
+        // the ego stands (perception's reading of a car standing through its turn, or the
+        // check's own). With `wave_by_place` the wave also holds while the ego moves off
+        // on it, once the ego stood at its line after the patience time, for as long as
+        // the vehicle holds its place. One that moves off is tested again (`moving_off`,
+        // and its hold ends once it leaves its place).
         let held_since = self
             .held
             .get(&user.id)
@@ -567,7 +577,9 @@ impl SafetyCheck {
         let ego_waits = scene.ego.speed < STOPPED_SPEED;
         let waved = (user.yielding && ego_waits)
             || held_since.is_some_and(|since| {
-                ego_waits || self.ego_rested.is_some_and(|r| r - since >= l.patience_s)
+                ego_waits
+                    || (l.wave_by_place
+                        && self.ego_rested.is_some_and(|r| r - since >= l.patience_s))
             });
         let slowing = self.slowing(user.id, user.speed());
         for (path, s, v) in self.placements(user) {

@@ -9,9 +9,10 @@
 //!
 //! * anyone already in a conflict area, and anyone who cannot stop before it;
 //! * vehicles with priority over the ego under the rule set (an arrival before the ego's,
-//!   a priority road, the vehicle on the right), unless one has held its place at its line
-//!   for [`SafetyLimits::patience_s`] while the ego stood at its own: it is waving the ego
-//!   through, and goes on doing so while the ego moves off and it holds its place;
+//!   a priority road, the vehicle on the right), unless one has stood still at its line for
+//!   [`SafetyLimits::patience_s`] while the ego waits too: it is waving the ego through
+//!   ([`SafetyLimits::wave_by_place`] reads standing by place and keeps the wave while
+//!   the ego moves off on it);
 //! * vehicles whose compliance the belief cannot rule out, and vehicles at their line that
 //!   are moving off;
 //! * pedestrians on the road at, or stepping towards, the ego's crosswalks;
@@ -79,9 +80,14 @@ pub struct SafetyLimits {
     pub runner_threshold: f64,
     /// How far up an approach the sensors see when it is not occluded, metres. Default 50.
     pub visibility_m: f64,
-    /// A vehicle with priority that has held its place at its line this long while the ego
-    /// stood at its own is taken to be letting the ego go, seconds. Default 3.
+    /// A vehicle with priority that has stood at its line this long while the ego waits
+    /// too is taken to be letting the ego go, seconds. Default 3.
     pub patience_s: f64,
+    /// Research, off by default (`rowguard suite --wave-by-place`): a priority holder
+    /// stands while it stays within 1.5 m of where it came to rest, whatever its tracked
+    /// speed, and its wave holds while the ego moves off on it (docs/RESULTS.md, "Holding
+    /// a place, and taking the wave").
+    pub wave_by_place: bool,
 }
 
 impl Default for SafetyLimits {
@@ -105,6 +111,7 @@ impl Default for SafetyLimits {
             runner_threshold: 0.2,
             visibility_m: 50.0,
             patience_s: 3.0,
+            wave_by_place: false,
         }
     }
 }
