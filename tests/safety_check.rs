@@ -5,7 +5,9 @@
 use proptest::prelude::*;
 use rowguard::intersection::{Approach, ConflictTable, Control, Layout, Route};
 use rowguard::pomdp::right_of_way::RowAction;
-use rowguard::safety::{AreaName, RoadUser, SafetyCheck, SafetyLimits, SafetyScene, Threat};
+use rowguard::safety::{
+    AreaName, RoadUser, SafetyCheck, SafetyLimits, SafetyScene, SafetyVerdict, Threat,
+};
 use rowguard::sensors::{EgoState, EgoVehicle, ObjectClass};
 
 fn table() -> ConflictTable {
@@ -92,6 +94,22 @@ fn scene(time: f64, ego: EgoState, ego_arrival: Option<f64>, users: Vec<RoadUser
 }
 
 const CAR: (ObjectClass, f64) = (ObjectClass::Car, 4.5);
+
+/// What `c` says to GO at each whole second from 2 s to `until`, the ego having arrived at
+/// 2 s, with the ego and the road users that `frame` gives for each time.
+fn go_each_second(
+    c: &mut SafetyCheck,
+    until: usize,
+    frame: impl Fn(f64) -> (EgoState, Vec<RoadUser>),
+) -> Vec<SafetyVerdict> {
+    (2..=until)
+        .map(|k| {
+            let time = k as f64;
+            let (ego, users) = frame(time);
+            c.check(&scene(time, ego, Some(2.0), users), RowAction::Go)
+        })
+        .collect()
+}
 
 #[test]
 fn a_car_from_the_right_at_7_m_s_10_m_out_vetoes_go() {
@@ -188,21 +206,11 @@ fn a_car_perception_reads_as_yielding_its_turn_loses_its_priority_but_not_if_it_
     };
     let verdict = |speed: f64, yielding: bool| {
         let mut c = check(&t, Control::AllWayStop);
-        (0..8)
-            .map(|k| {
-                let time = 2.0 + k as f64;
-                c.check(
-                    &scene(
-                        time,
-                        ego(&t, -0.3, 0.0),
-                        Some(2.0),
-                        vec![car(speed, yielding)],
-                    ),
-                    RowAction::Go,
-                )
-            })
-            .last()
-            .expect("verdicts")
+        go_each_second(&mut c, 9, |_| {
+            (ego(&t, -0.3, 0.0), vec![car(speed, yielding)])
+        })
+        .pop()
+        .expect("verdicts")
     };
     let held = verdict(0.6, false);
     assert_eq!(
@@ -242,16 +250,10 @@ fn by_place_a_priority_holder_that_holds_its_place_through_a_noisy_speed_waves_t
     // line and the car leaving its place at `moved`.
     let verdicts_with = |limits: SafetyLimits, until: f64, moved: f64| {
         let mut c = check_with(&t, Control::AllWayStop, limits);
-        (2..=until as usize)
-            .map(|k| {
-                let time = k as f64;
-                let car = noisy_standing_car(&t, time, moved, 2.0);
-                c.check(
-                    &scene(time, ego(&t, -0.3, 0.0), Some(2.0), vec![car]),
-                    RowAction::Go,
-                )
-            })
-            .collect::<Vec<_>>()
+        go_each_second(&mut c, until as usize, |time| {
+            let car = noisy_standing_car(&t, time, moved, 2.0);
+            (ego(&t, -0.3, 0.0), vec![car])
+        })
     };
     let verdicts = |until: f64, moved: f64| verdicts_with(by_place(), until, moved);
     // By default standing is read by speed, which this car's never is: no wave.
@@ -299,15 +301,8 @@ fn by_place_the_wave_holds_while_the_ego_moves_off_on_it_but_not_for_an_ego_that
     let at_six_with =
         |limits: SafetyLimits, car: &dyn Fn(f64) -> RoadUser, ego_at: &dyn Fn(f64) -> EgoState| {
             let mut c = check_with(&t, Control::AllWayStop, limits);
-            (2..=6)
-                .map(|k| {
-                    let time = k as f64;
-                    c.check(
-                        &scene(time, ego_at(time), Some(2.0), vec![car(time)]),
-                        RowAction::Go,
-                    )
-                })
-                .last()
+            go_each_second(&mut c, 6, |time| (ego_at(time), vec![car(time)]))
+                .pop()
                 .expect("verdicts")
         };
     let at_six = |car: &dyn Fn(f64) -> RoadUser, ego_at: &dyn Fn(f64) -> EgoState| {
