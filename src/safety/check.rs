@@ -39,6 +39,12 @@ const MOVING: f64 = 1.0;
 /// A road user that stays within this of where it came to rest, metres, holds its place:
 /// a tracked position's noise, not a move (a fused velocity reads 0.5–3 m/s at rest).
 const HOLD_RADIUS: f64 = 1.5;
+/// A road user is placed on a path whose centre line is at most this far from its
+/// centre, metres, and that runs within 60° of its direction of travel.
+const ON_PATH: f64 = 2.0;
+const ALIGNED: f64 = 0.5;
+/// Speed above which a road user's velocity says which way it goes, m/s.
+const CLEAR_DIRECTION: f64 = 3.0;
 
 /// Where a road user came to rest, and since when it has held that place.
 #[derive(Clone, Copy, Debug)]
@@ -46,12 +52,6 @@ struct Hold {
     at: (f64, f64),
     since: f64,
 }
-/// A road user is placed on a path whose centre line is at most this far from its
-/// centre, metres, and that runs within 60° of its direction of travel.
-const ON_PATH: f64 = 2.0;
-const ALIGNED: f64 = 0.5;
-/// Speed above which a road user's velocity says which way it goes, m/s.
-const CLEAR_DIRECTION: f64 = 3.0;
 
 /// What the check found at one frame.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -92,7 +92,8 @@ pub struct SafetyCheck {
     ego_body: EgoVehicle,
     /// Track id → where it came to rest and since when it has held that place.
     held: HashMap<u64, Hold>,
-    /// The last time the ego stood at (or past) its line, seconds.
+    /// The last time the ego stood at (or past) its line, seconds (kept only with
+    /// [`SafetyLimits::wave_by_place`]).
     ego_rested: Option<f64>,
     /// Track id → its `(time, speed)` over the last [`SLOWING_WINDOW_S`] and a frame.
     speeds: HashMap<u64, VecDeque<(f64, f64)>>,
@@ -204,7 +205,8 @@ impl SafetyCheck {
     pub fn check(&mut self, scene: &SafetyScene, action: RowAction) -> SafetyVerdict {
         let users = self.remember(scene);
         let (ego_s, profile) = self.ego_on_path(scene);
-        if scene.ego.speed < STOPPED_SPEED && ego_s >= -ARRIVAL_ZONE {
+        // Only the research reading of a wave asks when the ego last stood at its line.
+        if self.limits.wave_by_place && scene.ego.speed < STOPPED_SPEED && ego_s >= -ARRIVAL_ZONE {
             self.ego_rested = Some(scene.time);
         }
         // YIELD holds the ego at its line; where the driver, acting after the reaction
