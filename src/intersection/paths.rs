@@ -12,6 +12,7 @@
 //! middle lane (rounding towards the centre line); each leaves by the matching lane.
 
 use super::{Approach, Layout, Route, TrafficSide};
+use std::sync::Arc;
 
 /// A path through the intersection, sampled every `STEP` metres.
 #[derive(Clone, Debug, PartialEq)]
@@ -20,7 +21,9 @@ pub struct Path {
     pub from: Approach,
     /// Its route.
     pub route: Route,
-    points: Vec<(f64, f64)>,
+    /// Shared by its clones: every session's safety corridor holds its junction's paths,
+    /// and a clone costs a count, not a copy.
+    points: Arc<[(f64, f64)]>,
     /// Arc length at which the path enters the box.
     pub box_entry: f64,
     /// Arc length at which it leaves the box.
@@ -186,7 +189,7 @@ impl Path {
         Path {
             from,
             route,
-            points: pts,
+            points: pts.into(),
             box_entry,
             box_exit,
             end,
@@ -387,6 +390,18 @@ impl ConflictTable {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_clone_shares_its_points() {
+        // Every session's safety corridor clones its junction's paths: a copy of each
+        // path's points per session was 12 KiB of an idle session.
+        let p = Path::new(&Layout::default(), Approach::South, Route::Left);
+        let q = p.clone();
+        assert_eq!(p, q);
+        assert!(std::ptr::eq(p.points(), q.points()));
+        let other = Path::new(&Layout::default(), Approach::South, Route::Left);
+        assert!(!std::ptr::eq(p.points(), other.points()));
+    }
 
     #[test]
     fn paths_start_at_the_stop_line_and_end_on_the_exit_road() {

@@ -125,7 +125,8 @@ impl<M: Pomdp, P: RolloutPolicy<M>> PomcpPlanner<M, P> {
     }
 
     /// The particles of the history node reached from the current root by `action` and
-    /// `observation`, if the last search created it.
+    /// `observation`, if the last search created it and the tree is kept
+    /// ([`PomcpConfig::reuse_tree`]; otherwise it is dropped once the search answers).
     pub fn particles_after(
         &self,
         model: &M,
@@ -360,14 +361,12 @@ impl<M: Pomdp, P: RolloutPolicy<M>> Planner<M> for PomcpPlanner<M, P> {
             stop,
             bound_gap: None,
         };
-        Ok(Decision::reported(
-            model,
-            belief,
-            values,
-            chosen,
-            visit_share,
-            stats,
-        ))
+        let decision = Decision::reported(model, belief, values, chosen, visit_share, stats);
+        // Without reuse nothing reads the tree again: an idle session does not keep it.
+        if !self.config.reuse_tree {
+            self.tree.clear();
+        }
+        Ok(decision)
     }
 
     fn advance(&mut self, model: &M, action: M::Action, observation: &M::Observation) {
@@ -449,9 +448,21 @@ mod tests {
     #[test]
     fn node_particles_follow_the_observation() {
         let t = Tiger::default();
-        let mut p = PomcpPlanner::new(&t, tiger_config(5_000)).unwrap();
+        let cfg = PomcpConfig {
+            reuse_tree: true,
+            ..tiger_config(5_000)
+        };
+        let mut p = PomcpPlanner::new(&t, cfg).unwrap();
         let b = DiscreteBelief::initial(&t).unwrap();
         p.plan(&t, &b).unwrap();
+        // Without reuse the tree is gone once the search has answered.
+        let mut dropped = PomcpPlanner::new(&t, tiger_config(5_000)).unwrap();
+        dropped.plan(&t, &b).unwrap();
+        assert!(
+            dropped
+                .particles_after(&t, TigerAction::Listen, &TigerObservation::HearLeft)
+                .is_none()
+        );
         let ps = p
             .particles_after(&t, TigerAction::Listen, &TigerObservation::HearLeft)
             .unwrap();
