@@ -349,50 +349,6 @@ fn by_place_the_wave_holds_while_the_ego_moves_off_on_it_but_not_for_an_ego_that
 }
 
 #[test]
-fn by_place_a_car_holding_the_line_of_a_one_lane_approach_hides_no_phantom_behind_it() {
-    let t = table();
-    // A car from the east that came first stands with its front `short` metres before its
-    // line from 2 s on, and hides its approach; the ego stands at its own line.
-    let verdicts_with = |limits: SafetyLimits, short: f64| {
-        let mut c = check_with(&t, Control::AllWayStop, limits);
-        (2..=6)
-            .map(|k| {
-                let time = k as f64;
-                let car = RoadUser {
-                    arrival: Some(1.0),
-                    ..on_path(
-                        &t,
-                        5,
-                        (Approach::East, Route::Straight),
-                        -short - 2.25,
-                        0.0,
-                        CAR,
-                    )
-                };
-                let mut s = scene(time, ego(&t, -0.3, 0.0), Some(2.0), vec![car]);
-                s.occluded = vec![Approach::East];
-                c.check(&s, RowAction::Go).veto.map(|v| v.threat)
-            })
-            .collect::<Vec<_>>()
-    };
-    let car = Some(Threat::Vehicle { track_id: 5 });
-    let phantom = Some(Threat::Phantom {
-        approach: Approach::East,
-    });
-    // Until it has stood for the patience time it has priority; then it waves the ego
-    // through, and with one inbound lane nothing unseen can come through it.
-    let v = verdicts_with(by_place(), 0.5);
-    assert!(v[..3].iter().all(|w| *w == car), "{v:?}");
-    assert_eq!(v[3..], [None, None], "{v:?}");
-    // Standing 10 m back it does not block the line: a vehicle could be there before it.
-    let v = verdicts_with(by_place(), 10.0);
-    assert_eq!(v[4], phantom, "{v:?}");
-    // By default the phantom stands behind it all the same.
-    let v = verdicts_with(SafetyLimits::default(), 0.5);
-    assert_eq!(v[4], phantom, "{v:?}");
-}
-
-#[test]
 fn a_truck_whose_rear_still_occupies_the_box_vetoes_go() {
     let t = table();
     let mut c = check(&t, Control::Uncontrolled);

@@ -45,9 +45,6 @@ const ON_PATH: f64 = 2.0;
 const ALIGNED: f64 = 0.5;
 /// Speed above which a road user's velocity says which way it goes, m/s.
 const CLEAR_DIRECTION: f64 = 3.0;
-/// A vehicle whose front is at most this short of its stop line stands at the line,
-/// metres.
-const AT_THE_LINE: f64 = 3.0;
 
 /// Where a road user came to rest, and since when it has held that place.
 #[derive(Clone, Copy, Debug)]
@@ -102,9 +99,6 @@ pub struct SafetyCheck {
     speeds: HashMap<u64, VecDeque<(f64, f64)>>,
     /// Per approach, when it was last seen and how far from the line it was clear then.
     seen: [Option<(f64, f64)>; 4],
-    /// Per approach, whether a vehicle holding its place at the line blocks its only
-    /// inbound lane (kept only with [`SafetyLimits::wave_by_place`]).
-    blocked: [bool; 4],
     /// Pedestrians (track ids) seen on the road at one of the ego's crosswalks.
     crossed: HashSet<u64>,
     /// Where pedestrians stand off the road at the ego's crosswalks, and since when.
@@ -182,7 +176,6 @@ impl SafetyCheck {
             ego_rested: None,
             speeds: HashMap::new(),
             seen: [None; 4],
-            blocked: [false; 4],
             recent: HashMap::new(),
             crossed: HashSet::new(),
             kerb: Vec::new(),
@@ -380,20 +373,6 @@ impl SafetyCheck {
             }
         }
         self.held = held;
-        // With `wave_by_place`, nothing unseen comes through a vehicle that holds its
-        // place at the line of a one-lane approach before that vehicle moves.
-        self.blocked = [false; 4];
-        if self.limits.wave_by_place {
-            for u in scene.users.iter().filter(|u| u.class.is_vehicle()) {
-                if let Location::Inbound { approach, s } = self.map.locate(u.position)
-                    && self.held.contains_key(&u.id)
-                    && self.layout().arm(approach).lanes_in == 1
-                    && s + u.length / 2.0 >= -AT_THE_LINE
-                {
-                    self.blocked[approach.index()] = true;
-                }
-            }
-        }
         let mut speeds = HashMap::with_capacity(scene.users.len());
         for u in &scene.users {
             let mut history = self.speeds.remove(&u.id).unwrap_or_default();
@@ -734,10 +713,7 @@ impl SafetyCheck {
         ego: &EgoNow,
         out: &mut Vec<Reach>,
     ) {
-        if approach == self.approach
-            || !self.layout().has(approach)
-            || self.blocked[approach.index()]
-        {
+        if approach == self.approach || !self.layout().has(approach) {
             return;
         }
         let l = &self.limits;

@@ -17,8 +17,7 @@
 //!   are moving off;
 //! * pedestrians on the road at, or stepping towards, the ego's crosswalks;
 //! * a phantom vehicle at the speed limit on every approach that cannot be seen, at the
-//!   edge of what was last seen clear, where it would have priority (with
-//!   `wave_by_place`, none behind a vehicle holding the line of a one-lane approach).
+//!   edge of what was last seen clear, where it would have priority.
 //!
 //! `corridor.rs` builds the conflict areas once per session, `kinematics.rs` the timing,
 //! `scene.rs` what the check sees, and `check.rs` the check and its memory.
@@ -86,9 +85,8 @@ pub struct SafetyLimits {
     pub patience_s: f64,
     /// Research, off by default (`rowguard suite --wave-by-place`): a priority holder
     /// stands while it stays within 1.5 m of where it came to rest, whatever its tracked
-    /// speed, its wave holds while the ego moves off on it, and no phantom comes through a
-    /// vehicle that holds its place at the line of a one-lane approach (docs/RESULTS.md,
-    /// "Holding a place, and taking the wave").
+    /// speed, and its wave holds while the ego moves off on it (docs/RESULTS.md, "Holding
+    /// a place, and taking the wave").
     pub wave_by_place: bool,
 }
 
