@@ -64,20 +64,12 @@ fn frame(t: usize) -> Frame {
             heading: std::f64::consts::FRAC_PI_2,
         },
         objects: Some(ObjectList {
-            objects: vec![TrackedObject {
-                id: 1,
-                class: ObjectClass::Car,
-                x: 25.0 - 4.0 * t,
-                y: 1.75,
-                vx: -4.0,
-                vy: 0.0,
-                heading: std::f64::consts::PI,
-                covariance: Vec::new(),
-                turn_signal: Default::default(),
-                length: None,
-                width: None,
-                existence_probability: None,
-            }],
+            objects: vec![TrackedObject::moving(
+                1,
+                ObjectClass::Car,
+                (25.0 - 4.0 * t, 1.75),
+                (-4.0, 0.0),
+            )],
             ..ObjectList::default()
         }),
         ..Frame::default()

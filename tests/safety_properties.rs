@@ -73,19 +73,8 @@ fn frame(t: f64, y: f64, speed: f64, data: &Data) -> Frame {
             objects: v
                 .iter()
                 .enumerate()
-                .map(|(k, &(x, y, vx, vy))| TrackedObject {
-                    id: k as u64 + 1,
-                    class: ObjectClass::Car,
-                    x,
-                    y,
-                    vx,
-                    vy,
-                    heading: vy.atan2(vx),
-                    covariance: Vec::new(),
-                    turn_signal: Default::default(),
-                    length: None,
-                    width: None,
-                    existence_probability: None,
+                .map(|(k, &(x, y, vx, vy))| {
+                    TrackedObject::moving(k as u64 + 1, ObjectClass::Car, (x, y), (vx, vy))
                 })
                 .collect(),
             ..ObjectList::default()

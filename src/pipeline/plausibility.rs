@@ -398,20 +398,12 @@ mod tests {
         let with = |t: f64, y: f64| {
             let mut f = at(t, 1.75, -30.0 + t);
             f.objects = Some(ObjectList {
-                objects: vec![TrackedObject {
-                    id: 7,
-                    class: ObjectClass::Car,
-                    x: -1.75,
-                    y,
-                    vx: 0.0,
-                    vy: -5.0,
-                    heading: 0.0,
-                    covariance: Vec::new(),
-                    turn_signal: Default::default(),
-                    length: None,
-                    width: None,
-                    existence_probability: None,
-                }],
+                objects: vec![TrackedObject::moving(
+                    7,
+                    ObjectClass::Car,
+                    (-1.75, y),
+                    (0.0, -5.0),
+                )],
                 ..ObjectList::default()
             });
             f

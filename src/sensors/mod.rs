@@ -236,6 +236,25 @@ pub struct TrackedObject {
 }
 
 impl TrackedObject {
+    /// An object `id` of `class` at `(x, y)` moving at `(vx, vy)`, heading along its
+    /// velocity (east when still), with nothing else known: what a bare object list gives.
+    pub fn moving(id: u64, class: ObjectClass, (x, y): (f64, f64), (vx, vy): (f64, f64)) -> Self {
+        TrackedObject {
+            id,
+            class,
+            x,
+            y,
+            vx,
+            vy,
+            heading: vy.atan2(vx),
+            covariance: Vec::new(),
+            turn_signal: TurnSignal::default(),
+            length: None,
+            width: None,
+            existence_probability: None,
+        }
+    }
+
     /// Its speed, m/s.
     pub fn speed(&self) -> f64 {
         self.vx.hypot(self.vy)
