@@ -20,6 +20,7 @@ use rowguard::eval::suite::{PerceptionPath, SuiteConfig, scenario_model};
 use rowguard::eval::{ClosedLoop, DecisionRecord, ego_vehicle};
 use rowguard::pipeline::{PlannerKind, QmdpCache, SessionPipeline};
 use rowguard::pomdp::right_of_way::VehicleView;
+use rowguard::sim::DEADLOCK_TIME_CAP_S;
 use rowguard::sim::scenario::{self, GeneratorConfig, SuiteSeed};
 use rowguard::sim::stress::stress_suite;
 use std::sync::Arc;
@@ -48,13 +49,13 @@ fn main() -> anyhow::Result<()> {
         ..SuiteConfig::default()
     };
     // The suite's research readings, as its flags name them, and `--stress` for the
-    // stress suite (`rowguard suite --suite stress`, its 60 s cap).
+    // stress suite (`rowguard suite --suite stress`, with its time cap).
     let mut stress = false;
     for flag in args.iter().skip(5) {
         match flag.as_str() {
             "--stress" => {
                 stress = true;
-                config.sim.time_cap = 60.0;
+                config.sim.time_cap = DEADLOCK_TIME_CAP_S;
             }
             "--standing-yields" => config.session.perception.standing_yields = true,
             "--wave-by-place" => config.session.safety.wave_by_place = true,

@@ -851,9 +851,7 @@ fn run_suite(args: SuiteArgs) -> Result<ExitCode> {
         .at_frame_rate(args.frame_rate)
         .context("--frame-rate")?;
     if args.suite != SuiteKind::Paper {
-        // Long enough to tell a deadlock from a slow queue: the target is that whatever
-        // the oracle clears within 40 s is cleared within 60 s.
-        config.sim.time_cap = 60.0;
+        config.sim.time_cap = rowguard::sim::DEADLOCK_TIME_CAP_S;
     }
     let jobs = args.jobs.map_or_else(
         || std::thread::available_parallelism().map_or(1, |n| n.get()),

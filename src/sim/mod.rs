@@ -17,7 +17,7 @@ pub mod varied;
 mod world;
 
 pub use agents::{DriverConfig, EgoDriver};
-pub use simulation::{SimConfig, Simulation, UnsupportedFrameRate};
+pub use simulation::{DEADLOCK_TIME_CAP_S, SimConfig, Simulation, UnsupportedFrameRate};
 pub use world::{
     CAR_LENGTH, CAR_WIDTH, Encounter, Kinematics, PEDESTRIAN_COLLISION_DISTANCE, Pedestrian,
     VEHICLE_COLLISION_DISTANCE, Vehicle, World,

@@ -8,6 +8,10 @@ use crate::intersection::{ConflictTable, Layout};
 use crate::pomdp::right_of_way::RowAction;
 use serde::{Deserialize, Serialize};
 
+/// The time cap of the varied and stress suites, seconds: long enough to tell a deadlock
+/// from a slow queue (whatever the oracle clears within 40 s is cleared within 60 s).
+pub const DEADLOCK_TIME_CAP_S: f64 = 60.0;
+
 /// Settings of the closed loop.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SimConfig {

@@ -297,9 +297,7 @@ impl<M: Pomdp, P: RolloutPolicy<M>> Planner<M> for PomcpPlanner<M, P> {
         if !live {
             return Err(PlanError::TerminalBelief);
         }
-        if !self.config.reuse_tree {
-            self.tree.clear();
-        }
+        // Without reuse the tree is empty here: every search clears it once it ends.
         let root_knowledge = self
             .knowledge
             .get_or_insert_with(|| self.policy.initial_knowledge(model))
@@ -328,6 +326,9 @@ impl<M: Pomdp, P: RolloutPolicy<M>> Planner<M> for PomcpPlanner<M, P> {
         let first = self.tree.histories[0].first_action;
         if first == UNEXPANDED {
             // Only possible if every sampled root state was terminal.
+            if !self.config.reuse_tree {
+                self.tree.clear();
+            }
             return Err(PlanError::TerminalBelief);
         }
         let nodes = &self.tree.actions[first as usize..first as usize + actions.len()];
