@@ -13,6 +13,7 @@ use crate::intersection::{Approach, ConflictTable, Control, Intent, Layout, Rout
 use crate::pomdp::{GroundTruth, ObservationModel, Pomdp, Step};
 use crate::rng::{SimRng, noisy_reading};
 use rand::{Rng, RngExt};
+use rustc_hash::FxHashMap;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
@@ -686,6 +687,59 @@ impl RowModel {
             yielding: false,
         }
     }
+
+    /// Makes exactly the draws [`Self::sample_observation`] makes from `rng` for `s`, and
+    /// builds nothing: what a particle filter does with the observation a step draws, so
+    /// that its random stream is the one a step per particle draws. Only the draws that
+    /// decide which draws follow are read; a yes/no reading that is certain (p = 1) draws
+    /// nothing, as in `random_bool`. `discard_draws_as_a_sample_does` holds the two
+    /// together.
+    fn discard_observation<R: Rng + ?Sized>(&self, s: &RowState, rng: &mut R) {
+        let noise = &self.config.noise;
+        let skip_reading = |p: f64, rng: &mut R| {
+            if p != 1.0 {
+                rng.next_u64();
+            }
+        };
+        if rng.random_bool(noise.dropout) {
+            return;
+        }
+        for o in &s.others {
+            let u: f64 = rng.random::<f64>();
+            let Some(o) = o.filter(|o| !o.agent.cleared()) else {
+                continue;
+            };
+            let miss = if o.agent.zone == FAR {
+                noise.far_miss
+            } else {
+                noise.miss
+            };
+            if u < noise.occlusion || u < noise.occlusion + miss {
+                continue;
+            }
+            rng.next_u64(); // the zone's noise
+            skip_reading(noise.motion_correct, rng);
+            let right = if o.runner {
+                noise.runner_cue_correct
+            } else {
+                noise.cue_correct
+            };
+            let _ = Cue::sampled(o.route, right, rng);
+            if super::observation::Order::between(o.agent.arrival, s.ego.arrival)
+                != super::observation::Order::Unknown
+            {
+                rng.next_u64(); // the order's noise
+            }
+            match super::observation::brakes(&o) {
+                Some(_) => skip_reading(noise.braking_correct, rng),
+                None => skip_reading(noise.braking_elsewhere, rng),
+            }
+        }
+        for _ in &s.crosswalks {
+            rng.next_u64();
+        }
+        skip_reading(noise.road_hint_correct, rng);
+    }
 }
 
 impl ObservationModel for RowModel {
@@ -699,9 +753,10 @@ impl ObservationModel for RowModel {
         likelihood(&self.config.noise, obs, next)
     }
 
-    /// As the default, but the factors' outcome lists are built once per run of equal
-    /// states and the likelihood once per run of equal successors; the observation each
-    /// step would draw is still drawn (and dropped), so the random stream is the same.
+    /// As the default, but the factors' outcome lists are built once per distinct state and
+    /// the likelihood once per run of equal successors; the observation each step would
+    /// draw is not built, but its draws are made ([`RowModel::discard_observation`]), so the
+    /// random stream is the same.
     fn step_weighted<R: Rng + ?Sized>(
         &self,
         states: &[RowState],
@@ -710,16 +765,28 @@ impl ObservationModel for RowModel {
         rng: &mut R,
         weighed: &mut dyn FnMut(usize, RowState, f64),
     ) {
-        let mut factors: Option<(RowState, Factors)> = None;
+        // Resampling leaves a few distinct states in many copies, side by side or not
+        // (12-40 distinct of 500 on a typical frame): the outcome lists are built once for
+        // each, in the order the states first appear.
+        let mut index: FxHashMap<RowState, usize> = FxHashMap::default();
+        let mut built: Vec<Factors> = Vec::new();
+        let mut current: Option<(RowState, usize)> = None;
         let mut weighed_last: Option<(RowState, f64)> = None;
         for (i, s) in states.iter().enumerate() {
-            let f = match &factors {
-                Some((from, f)) if from == s => f,
-                _ => &factors.insert((*s, Factors::of(self, s, action))).1,
+            let k = match current {
+                Some((from, k)) if from == *s => k,
+                _ => {
+                    let k = *index.entry(*s).or_insert_with(|| {
+                        built.push(Factors::of(self, s, action));
+                        built.len() - 1
+                    });
+                    current = Some((*s, k));
+                    k
+                }
             };
-            let mut next = f.sample(s, rng);
+            let mut next = built[k].sample(s, rng);
             settle_state(self, s, &mut next);
-            let _ = self.sample_observation(&next, rng);
+            self.discard_observation(&next, rng);
             let l = match weighed_last {
                 Some((n, l)) if n == next => l,
                 _ => {
@@ -790,6 +857,10 @@ mod tests {
             // Runs of copies, as resampling leaves them.
             states.extend(std::iter::repeat_n(s, 1 + states.len() % 5));
         }
+        // Copies apart from their first run, and states later in an episode.
+        states.extend_from_within(0..30);
+        states.extend(stepped_states(&model, 60, &mut rng));
+        states.extend_from_within(10..20);
         let obs = model.sample_observation(&states[0], &mut rng);
         for action in RowAction::ALL {
             let (mut a, mut b) = (rng_from_seed(5), rng_from_seed(5));
@@ -812,6 +883,83 @@ mod tests {
             assert_eq!(shared, plain, "{action:?}");
             assert_eq!(a.random::<u64>(), b.random::<u64>(), "the streams part");
             assert!(plain.iter().any(|(_, _, l)| *l > 0.0));
+        }
+    }
+
+    /// States of a few episodes under random actions: vehicles at every zone, moving or
+    /// not, with arrivals, as a filter meets them.
+    fn stepped_states(model: &RowModel, n: usize, rng: &mut SimRng) -> Vec<RowState> {
+        let mut out = Vec::new();
+        while out.len() < n {
+            let mut s = model.sample_initial_state(rng);
+            for _ in 0..12 {
+                if model.is_terminal(&s) {
+                    break;
+                }
+                let action = RowAction::ALL[rng.random_range(0..RowAction::ALL.len())];
+                s = model.step(&s, action, rng).next;
+                out.push(s);
+            }
+        }
+        out
+    }
+
+    /// `discard_observation` leaves the stream where `sample_observation` leaves it, for
+    /// the default noise and for noise with certain (p = 1) and impossible (p = 0) readings.
+    #[test]
+    fn discard_draws_as_a_sample_does() {
+        let context = RowContext {
+            control: Control::PriorityEastWest,
+            ego_approach: Approach::North,
+            ego_route: Route::Straight,
+        };
+        let certain = NoiseConfig {
+            motion_correct: 1.0,
+            cue_correct: 1.0,
+            runner_cue_correct: 1.0,
+            braking_correct: 1.0,
+            braking_elsewhere: 0.0,
+            road_hint_correct: 1.0,
+            dropout: 0.0,
+            ..NoiseConfig::default()
+        };
+        let wrong = NoiseConfig {
+            cue_correct: 0.0,
+            runner_cue_correct: 0.0,
+            braking_elsewhere: 1.0,
+            occlusion: 0.0,
+            miss: 0.0,
+            far_miss: 0.0,
+            ..NoiseConfig::default()
+        };
+        let blind = NoiseConfig {
+            dropout: 1.0,
+            ..NoiseConfig::default()
+        };
+        for (name, noise) in [
+            ("default", NoiseConfig::default()),
+            ("certain", certain),
+            ("wrong", wrong),
+            ("blind", blind),
+        ] {
+            let config = RowConfig {
+                noise,
+                ..RowConfig::default()
+            };
+            let model = RowModel::new(context, config);
+            let mut rng = rng_from_seed(23);
+            let states = stepped_states(&model, 400, &mut rng);
+            assert!(
+                states
+                    .iter()
+                    .any(|s| s.active_others().count() == VEHICLE_SLOTS)
+            );
+            for (i, s) in states.iter().enumerate() {
+                let (mut a, mut b) = (rng_from_seed(i as u64), rng_from_seed(i as u64));
+                let _ = model.sample_observation(s, &mut a);
+                model.discard_observation(s, &mut b);
+                assert_eq!(a.next_u64(), b.next_u64(), "{name}: state {i} {s:?}");
+            }
         }
     }
 }
