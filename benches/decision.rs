@@ -9,8 +9,8 @@
 //! Run with `cargo bench --bench decision`; figures go in `docs/PERFORMANCE.md`.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use rowguard::eval::suite::{PerceptionPath, SuiteConfig, scenario_model};
-use rowguard::eval::{ClosedLoop, ego_vehicle};
+use rowguard::eval::ClosedLoop;
+use rowguard::eval::suite::{PerceptionPath, SuiteConfig, scenario_session};
 use rowguard::intersection::ConflictTable;
 use rowguard::pipeline::{PlannerKind, QmdpCache, SessionDefaults, SessionPipeline};
 use rowguard::sensors::{Frame, ObjectClass};
@@ -40,11 +40,14 @@ fn session(
     conflicts: &Arc<ConflictTable>,
     cache: &QmdpCache,
 ) -> SessionPipeline {
-    let defaults = SessionDefaults::default();
-    let model = scenario_model(scenario, &defaults.model, conflicts.clone());
-    SessionPipeline::new(kind, model, scenario.seed, &defaults, cache)
-        .expect("the default pipeline builds")
-        .with_ego_vehicle(ego_vehicle())
+    scenario_session(
+        scenario,
+        kind,
+        &SessionDefaults::default(),
+        conflicts.clone(),
+        cache,
+    )
+    .expect("the default pipeline builds")
 }
 
 fn decision(c: &mut Criterion) {

@@ -20,8 +20,8 @@
 //! perception stage read such vehicles from their place rather than their velocity.
 
 use anyhow::{Context, bail};
-use rowguard::eval::suite::{PerceptionPath, SuiteConfig, scenario_model};
-use rowguard::eval::{ClosedLoop, DecisionRecord, ego_vehicle};
+use rowguard::eval::suite::{PerceptionPath, SuiteConfig, scenario_session};
+use rowguard::eval::{ClosedLoop, DecisionRecord};
 use rowguard::intersection::TIE_WINDOW;
 use rowguard::pipeline::{PlannerKind, QmdpCache, SessionPipeline};
 use rowguard::pomdp::right_of_way::{Order, VehicleView};
@@ -59,10 +59,8 @@ fn main() -> anyhow::Result<()> {
     {
         let mut run = ClosedLoop::new(sc, &config);
         let conflicts = Arc::new(run.world().conflicts.clone());
-        let model = scenario_model(sc, &config.session.model, conflicts);
         let mut pipeline =
-            SessionPipeline::new(PlannerKind::Fsm, model, sc.seed, &config.session, &cache)?
-                .with_ego_vehicle(ego_vehicle());
+            scenario_session(sc, PlannerKind::Fsm, &config.session, conflicts, &cache)?;
         while run.next_decision() {
             let obs = pipeline.perceive(&run.frame());
             let step = pipeline.step(&obs, run.world().time)?;

@@ -16,9 +16,9 @@
 //! comes first, so scenario INDEX is the same one only in a suite of the same size.
 
 use anyhow::{Context, bail};
-use rowguard::eval::suite::{PerceptionPath, SuiteConfig, scenario_model};
-use rowguard::eval::{ClosedLoop, DecisionRecord, ego_vehicle};
-use rowguard::pipeline::{PlannerKind, QmdpCache, SessionPipeline};
+use rowguard::eval::suite::{PerceptionPath, ResearchReading, SuiteConfig, scenario_session};
+use rowguard::eval::{ClosedLoop, DecisionRecord};
+use rowguard::pipeline::{PlannerKind, QmdpCache};
 use rowguard::pomdp::right_of_way::VehicleView;
 use rowguard::sim::DEADLOCK_TIME_CAP_S;
 use rowguard::sim::scenario::{self, GeneratorConfig, SuiteSeed};
@@ -52,17 +52,14 @@ fn main() -> anyhow::Result<()> {
     // stress suite (`rowguard suite --suite stress`, with its time cap).
     let mut stress = false;
     for flag in args.iter().skip(5) {
-        match flag.as_str() {
-            "--stress" => {
-                stress = true;
-                config.sim.time_cap = DEADLOCK_TIME_CAP_S;
-            }
-            "--standing-yields" => config.session.perception.standing_yields = true,
-            "--wave-by-place" => config.session.safety.wave_by_place = true,
-            "--interpolate-arrivals" => config.session.perception.interpolate_arrivals = true,
-            other => bail!(
-                "{other:?} is none of --stress, --standing-yields, --interpolate-arrivals, --wave-by-place"
-            ),
+        if flag == "--stress" {
+            stress = true;
+            config.sim.time_cap = DEADLOCK_TIME_CAP_S;
+        } else if let Some(reading) = ResearchReading::ALL.iter().find(|r| r.flag() == flag) {
+            reading.enable(&mut config);
+        } else {
+            let flags: Vec<&str> = ResearchReading::ALL.iter().map(|r| r.flag()).collect();
+            bail!("{flag:?} is none of --stress, {}", flags.join(", "));
         }
     }
     let scenarios = if stress {
@@ -77,9 +74,7 @@ fn main() -> anyhow::Result<()> {
     let cache = QmdpCache::default();
     let mut run = ClosedLoop::new(sc, &config);
     let conflicts = Arc::new(run.world().conflicts.clone());
-    let model = scenario_model(sc, &config.session.model, conflicts);
-    let mut pipeline = SessionPipeline::new(planner, model, sc.seed, &config.session, &cache)?
-        .with_ego_vehicle(ego_vehicle());
+    let mut pipeline = scenario_session(sc, planner, &config.session, conflicts, &cache)?;
     let time = |t: Option<f64>| t.map_or("-".to_string(), |t| format!("{t:.2}"));
     while run.next_decision() {
         let obs = pipeline.perceive(&run.frame());

@@ -4,7 +4,7 @@
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
-use rowguard::eval::suite::{self, Column, PerceptionPath, SuiteConfig};
+use rowguard::eval::suite::{self, Column, PerceptionPath, ResearchReading, SuiteConfig};
 use rowguard::eval::validate::{self, ValidateOptions};
 use rowguard::eval::{figures, report};
 use rowguard::intersection::Control;
@@ -843,9 +843,18 @@ fn run_suite(args: SuiteArgs) -> Result<ExitCode> {
     config.session.planners.despot.budget = Budget::simulations(args.despot_trials);
     config.session.filter.particles = args.particles as usize;
     config.session.safety.enabled = !args.no_safety;
-    config.session.perception.interpolate_arrivals = args.interpolate_arrivals;
-    config.session.perception.standing_yields = args.standing_yields;
-    config.session.safety.wave_by_place = args.wave_by_place;
+    for (on, reading) in [
+        (
+            args.interpolate_arrivals,
+            ResearchReading::InterpolateArrivals,
+        ),
+        (args.standing_yields, ResearchReading::StandingYields),
+        (args.wave_by_place, ResearchReading::WaveByPlace),
+    ] {
+        if on {
+            reading.enable(&mut config);
+        }
+    }
     config.sim = config
         .sim
         .at_frame_rate(args.frame_rate)

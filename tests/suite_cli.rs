@@ -163,3 +163,22 @@ fn an_absurd_exploration_constant_is_refused_before_the_suite_runs() {
         &["-1", "nan", "inf", "1e9", "wide"],
     );
 }
+
+/// `rowguard suite` offers every research reading under the flag the library names it by
+/// (the tracing examples parse the same names).
+#[test]
+fn suite_offers_every_research_reading_by_its_flag() {
+    let help = Command::new(env!("CARGO_BIN_EXE_rowguard"))
+        .args(["suite", "--help"])
+        .output()
+        .unwrap();
+    assert!(help.status.success());
+    let help = String::from_utf8_lossy(&help.stdout);
+    for reading in rowguard::eval::suite::ResearchReading::ALL {
+        assert!(
+            help.contains(reading.flag()),
+            "{} missing from `rowguard suite --help`",
+            reading.flag()
+        );
+    }
+}

@@ -309,6 +309,65 @@ fn predicted(decision: &Decision<RowAction>, slot: usize) -> Option<Intent> {
         .map(|i| Intent::ALL[i])
 }
 
+/// The session pipeline a planner column runs for `scenario`: its model, `kind`'s planner
+/// seeded with the scenario's seed, and the suite's ego vehicle. The suite, the decision
+/// bench and the tracing examples all decide through it.
+pub fn scenario_session(
+    scenario: &Scenario,
+    kind: PlannerKind,
+    session: &SessionDefaults,
+    conflicts: Arc<ConflictTable>,
+    cache: &QmdpCache,
+) -> Result<SessionPipeline, PipelineError> {
+    let model = scenario_model(scenario, &session.model, conflicts);
+    Ok(
+        SessionPipeline::new(kind, model, scenario.seed, session, cache)?
+            .with_ego_vehicle(ego_vehicle()),
+    )
+}
+
+/// A reading under research, off by default, that a suite run may switch on
+/// (`rowguard suite --standing-yields` and the others; docs/RESULTS.md measures each).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ResearchReading {
+    /// Arrival times placed between frames (`PerceptionSettings::interpolate_arrivals`).
+    InterpolateArrivals,
+    /// A vehicle standing through its turn read as letting the ego go
+    /// (`PerceptionSettings::standing_yields`).
+    StandingYields,
+    /// A priority holder's standing read by its place (`SafetyLimits::wave_by_place`).
+    WaveByPlace,
+}
+
+impl ResearchReading {
+    /// Every reading, in the order the command line lists them.
+    pub const ALL: [ResearchReading; 3] = [
+        ResearchReading::InterpolateArrivals,
+        ResearchReading::StandingYields,
+        ResearchReading::WaveByPlace,
+    ];
+
+    /// Its flag on the command line.
+    pub fn flag(self) -> &'static str {
+        match self {
+            ResearchReading::InterpolateArrivals => "--interpolate-arrivals",
+            ResearchReading::StandingYields => "--standing-yields",
+            ResearchReading::WaveByPlace => "--wave-by-place",
+        }
+    }
+
+    /// Switches the reading on in `config`.
+    pub fn enable(self, config: &mut SuiteConfig) {
+        match self {
+            ResearchReading::InterpolateArrivals => {
+                config.session.perception.interpolate_arrivals = true
+            }
+            ResearchReading::StandingYields => config.session.perception.standing_yields = true,
+            ResearchReading::WaveByPlace => config.session.safety.wave_by_place = true,
+        }
+    }
+}
+
 /// Runs one scenario in one column.
 pub fn run_scenario(
     scenario: &Scenario,
@@ -371,10 +430,8 @@ fn run_planner(
         scenario: scenario.index,
         source,
     };
-    let model = scenario_model(scenario, &config.session.model, conflicts);
-    let mut pipeline = SessionPipeline::new(kind, model, scenario.seed, &config.session, cache)
-        .map_err(failed)?
-        .with_ego_vehicle(ego_vehicle());
+    let mut pipeline =
+        scenario_session(scenario, kind, &config.session, conflicts, cache).map_err(failed)?;
     let mut world = ClosedLoop::new(scenario, config);
     while world.next_decision() {
         let obs = match config.perception_path {
@@ -479,4 +536,33 @@ pub fn run_suite(
         config: config.clone(),
         records,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Each research reading switches on its own setting and no other, under a flag of
+    /// its own.
+    #[test]
+    fn a_research_reading_switches_on_its_own_setting() {
+        let settings = |c: &SuiteConfig| {
+            [
+                c.session.perception.interpolate_arrivals,
+                c.session.perception.standing_yields,
+                c.session.safety.wave_by_place,
+            ]
+        };
+        assert_eq!(settings(&SuiteConfig::default()), [false; 3]);
+        for (i, reading) in ResearchReading::ALL.into_iter().enumerate() {
+            let mut config = SuiteConfig::default();
+            reading.enable(&mut config);
+            let mut expected = [false; 3];
+            expected[i] = true;
+            assert_eq!(settings(&config), expected, "{reading:?}");
+        }
+        let flags: std::collections::HashSet<&str> =
+            ResearchReading::ALL.iter().map(|r| r.flag()).collect();
+        assert_eq!(flags.len(), ResearchReading::ALL.len());
+    }
 }
