@@ -26,6 +26,7 @@ pub use map::{IntersectionMap, Location};
 pub use markings::ArmMarkings;
 pub use paths::{CONFLICT_DISTANCE, ConflictPoint, ConflictTable, Path, STEP, conflict};
 pub use rules::{
-    Claim, Control, OrderClock, Precedence, TIE_WINDOW, WireName, tie_break, tie_break_on,
+    Claim, Control, OrderClock, PATIENCE_S, Precedence, TIE_WINDOW, WireName, tie_break,
+    tie_break_on,
 };
 pub use zones::{ARRIVAL_ZONE, STOPPED_SPEED, zone_of};

@@ -57,6 +57,11 @@ impl<T: Serialize> WireName for T {
 /// [`tie_break`].
 pub const TIE_WINDOW: f64 = 1.0;
 
+/// How long a vehicle with precedence holds its line while the other waits at its own
+/// before it is read as letting the other go, seconds: the default of both perception's
+/// reading and the safety check's (`SafetyLimits::patience_s`).
+pub const PATIENCE_S: f64 = 3.0;
+
 /// One vehicle as a party to the precedence rules, read by whoever asks.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Claim {

@@ -13,7 +13,8 @@
 
 use crate::intersection::zones::{CLEARED, FAR, IN_BOX, LINE, approaching};
 use crate::intersection::{
-    ARRIVAL_ZONE, Approach, IntersectionMap, Layout, Location, STOPPED_SPEED, TIE_WINDOW,
+    ARRIVAL_ZONE, Approach, IntersectionMap, Layout, Location, PATIENCE_S, STOPPED_SPEED,
+    TIE_WINDOW,
 };
 use crate::pomdp::right_of_way::{
     Agent, CrosswalkView, Cue, Order, RowModel, RowObservation, VEHICLE_SLOTS, VehicleView,
@@ -218,11 +219,6 @@ const KERB_STEPPING_OFF: f64 = 0.5;
 /// would be committed, and whoever must yield to it would wait for ever.
 const STANDING_OVERRUN: f64 = ARRIVAL_ZONE;
 
-/// How long a vehicle holds its line while the ego waits at its own before it is read as
-/// letting the ego go, seconds, unless the session sets it: the safety check's default,
-/// and the time the simulator's drivers wait before they break a standoff.
-const DEFAULT_PATIENCE_S: f64 = 3.0;
-
 /// Braking harder than this (m/s²) while approaching counts as decelerating.
 const BRAKING: f64 = -0.5;
 
@@ -278,7 +274,7 @@ impl ObjectPerception {
                 1.0
             },
             settings: PerceptionSettings::default(),
-            patience_s: DEFAULT_PATIENCE_S,
+            patience_s: PATIENCE_S,
             tracks: HashMap::new(),
             ego: EgoMemory::default(),
             ego_body: EgoVehicle::default(),

@@ -32,7 +32,7 @@ pub use corridor::{ConflictArea, CrosswalkArea, EgoCorridor};
 pub use kinematics::{GoProfile, time_to_cover};
 pub use scene::{RoadUser, SafetyScene};
 
-use crate::intersection::{Approach, Route, WireName};
+use crate::intersection::{Approach, PATIENCE_S, Route, WireName};
 use crate::pomdp::right_of_way::RowAction;
 use serde::{Deserialize, Serialize};
 
@@ -110,7 +110,7 @@ impl Default for SafetyLimits {
             lateral_margin_m: 0.3,
             runner_threshold: 0.2,
             visibility_m: 50.0,
-            patience_s: 3.0,
+            patience_s: PATIENCE_S,
             wave_by_place: false,
         }
     }
