@@ -24,6 +24,10 @@ pub struct Path {
     /// Shared by its clones: every session's safety corridor holds its junction's paths,
     /// and a clone costs a count, not a copy.
     points: Arc<[(f64, f64)]>,
+    /// The largest distance between two neighbouring points: how far the distance to a
+    /// point can shrink from one point to the next, which lets [`Path::project`] skip
+    /// points that cannot be the nearest.
+    gap: f64,
     /// Arc length at which the path enters the box.
     pub box_entry: f64,
     /// Arc length at which it leaves the box.
@@ -186,9 +190,14 @@ impl Path {
         }
         let end = box_exit + out_len;
         let (x_near, x_far) = a_out.crosswalk_band();
+        let gap = pts
+            .windows(2)
+            .map(|w| (w[1].0 - w[0].0).hypot(w[1].1 - w[0].1))
+            .fold(0.0, f64::max);
         Path {
             from,
             route,
+            gap,
             points: pts.into(),
             box_entry,
             box_exit,
@@ -239,13 +248,7 @@ impl Path {
     /// nearest point (negative before the stop line, where the path runs straight back up
     /// its lane), the distance from it, and the path's unit direction there.
     pub fn project(&self, p: (f64, f64)) -> (f64, f64, (f64, f64)) {
-        let d2 = |q: &(f64, f64)| (q.0 - p.0).powi(2) + (q.1 - p.1).powi(2);
-        let (i, _) = self
-            .points
-            .iter()
-            .enumerate()
-            .min_by(|a, b| d2(a.1).total_cmp(&d2(b.1)))
-            .expect("a path has points");
+        let i = self.nearest(p);
         let n = self.points.len();
         let (a, b) = if i + 1 < n {
             (self.points[i], self.points[i + 1])
@@ -269,10 +272,56 @@ impl Path {
         (s, (q.0 - p.0).hypot(q.1 - p.1), t)
     }
 
+    /// The index of the sample point nearest `p`, the first of equals: what a scan of
+    /// every point finds, but points that the distance to the last one looked at shows
+    /// cannot be as near as the nearest so far are skipped (the distance changes by at
+    /// most `gap` from one point to the next).
+    fn nearest(&self, p: (f64, f64)) -> usize {
+        let d2 = |q: &(f64, f64)| (q.0 - p.0).powi(2) + (q.1 - p.1).powi(2);
+        let points = &self.points;
+        if !(p.0.is_finite() && p.1.is_finite() && self.gap > 0.0) {
+            return scan_nearest(points, p);
+        }
+        let (mut best, mut best_d2) = (0, d2(&points[0]));
+        let mut best_d = best_d2.sqrt();
+        let mut i = 1;
+        while i < points.len() {
+            let d2_i = d2(&points[i]);
+            if d2_i < best_d2 {
+                (best, best_d2, best_d) = (i, d2_i, d2_i.sqrt());
+            }
+            // Point i + m lies at least d_i - m·gap away: farther than the nearest so far
+            // (with a margin for rounding) while m·gap < d_i - best_d - NEAREST_MARGIN.
+            let room = (d2_i.sqrt() - best_d - NEAREST_MARGIN) / self.gap;
+            let skip = if room > 1.0 {
+                (room.ceil() as usize - 1).min(points.len())
+            } else {
+                0
+            };
+            i += 1 + skip;
+        }
+        best
+    }
+
     /// The sample points, every [`STEP`] metres from the stop line (for drawing).
     pub fn points(&self) -> &[(f64, f64)] {
         &self.points
     }
+}
+
+/// What [`Path::project`]'s skipping leaves to rounding, metres: a point is skipped only
+/// when it must lie this much farther than the nearest so far.
+const NEAREST_MARGIN: f64 = 1e-6;
+
+/// The index of the point of `points` nearest `p`, the first of equals, by looking at every
+/// one.
+fn scan_nearest(points: &[(f64, f64)], p: (f64, f64)) -> usize {
+    let d2 = |q: &(f64, f64)| (q.0 - p.0).powi(2) + (q.1 - p.1).powi(2);
+    points
+        .iter()
+        .enumerate()
+        .min_by(|a, b| d2(a.1).total_cmp(&d2(b.1)))
+        .map_or(0, |(i, _)| i)
 }
 
 fn sample(len: f64, f: impl Fn(f64) -> (f64, f64)) -> Vec<(f64, f64)> {
@@ -390,6 +439,64 @@ impl ConflictTable {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The nearest point with skipping is the one a scan of every point finds, first of
+    /// equals included: near and far from every path of junctions of several shapes, on
+    /// the points, halfway between two, and at absurd coordinates.
+    #[test]
+    fn nearest_point_is_the_one_a_full_scan_finds() {
+        use crate::intersection::{ArmSpec, JunctionSpec};
+        use rand::RngExt;
+        let skewed = Layout::new(&JunctionSpec {
+            traffic: Some(TrafficSide::Left),
+            arms: Some(
+                [
+                    (Approach::North, 100.0),
+                    (Approach::East, 20.0),
+                    (Approach::South, 280.0),
+                    (Approach::West, 200.0),
+                ]
+                .iter()
+                .map(|&(a, h)| ArmSpec {
+                    heading_deg: Some(h),
+                    ..ArmSpec::new(a)
+                })
+                .collect(),
+            ),
+            ..JunctionSpec::default()
+        })
+        .expect("a valid junction");
+        let mut rng = crate::rng::rng_from_seed(3);
+        let mut looked = 0;
+        for layout in [Layout::default(), skewed] {
+            for a in Approach::ALL {
+                for r in Route::ALL {
+                    let path = Path::new(&layout, a, r);
+                    let pts = path.points();
+                    let mut probes: Vec<(f64, f64)> = pts.to_vec();
+                    probes.extend(
+                        pts.windows(2)
+                            .map(|w| ((w[0].0 + w[1].0) / 2.0, (w[0].1 + w[1].1) / 2.0)),
+                    );
+                    for _ in 0..2000 {
+                        let scale = [3.0, 30.0, 300.0][rng.random_range(0..3)];
+                        probes.push((
+                            rng.random_range(-scale..scale),
+                            rng.random_range(-scale..scale),
+                        ));
+                    }
+                    probes.extend([(1e300, -1e300), (f64::MAX, 0.0), (1e12, 1e12)]);
+                    for p in probes {
+                        assert_eq!(path.nearest(p), scan_nearest(pts, p), "{a:?} {r:?} {p:?}");
+                        looked += 1;
+                    }
+                    let _ = path.project((f64::NAN, 0.0));
+                    let _ = path.project((f64::INFINITY, f64::NEG_INFINITY));
+                }
+            }
+        }
+        assert!(looked > 50_000);
+    }
 
     #[test]
     fn a_clone_shares_its_points() {
