@@ -111,6 +111,11 @@ async fn recording_server(name: &str) -> (RunningServer, PathBuf) {
 }
 
 /// The finished recording of session `id` in `dir`, waiting for the writer to end it.
+///
+/// It is read from its part 0 (`<base>.mcap`, the shortest of its files' names; part k is
+/// `<base>.k.mcap`): a session whose file grew past the size cap at a flush has several
+/// parts, the directory lists them in no set order, and read from part k a recording holds
+/// only the frames from there on.
 pub fn finished_recording(dir: &Path, id: &str) -> Recording {
     let until = Instant::now() + Duration::from_secs(10);
     loop {
@@ -118,10 +123,11 @@ pub fn finished_recording(dir: &Path, id: &str) -> Recording {
             .unwrap()
             .filter_map(Result::ok)
             .map(|e| e.path())
-            .find(|p| {
+            .filter(|p| {
                 p.file_name()
                     .is_some_and(|n| n.to_string_lossy().starts_with(id))
-            });
+            })
+            .min_by_key(|p| p.as_os_str().len());
         if let Some(file) = file
             && let Ok(r) = Recording::read(&file)
             && r.truncated.is_empty()

@@ -62,6 +62,10 @@ struct Shared {
     dropped: AtomicU64,
     /// Set when the session has ended (its handle was dropped).
     closed: AtomicBool,
+    /// Set when its `Close` is in the queue, behind every record it sent: the writer then
+    /// ends the file when it reaches the `Close`, not at a flush that would come before
+    /// the records still queued (which would be lost uncounted).
+    close_queued: AtomicBool,
 }
 
 /// The counters the recorder reports in the service's metrics.
@@ -91,16 +95,7 @@ impl Recorder {
             .ok_or_else(|| std::io::Error::other("no recording directory"))?;
         std::fs::create_dir_all(&dir)?;
         let (tx, rx) = std::sync::mpsc::sync_channel(config.queue);
-        let writer = Writer {
-            dir,
-            max_file_bytes: config.max_file_mib.saturating_mul(1 << 20),
-            max_dir_bytes: config.max_dir_mib.saturating_mul(1 << 20),
-            interval: Duration::from_secs_f64(config.flush_interval_s),
-            options: write_options(config.compression),
-            files: HashMap::new(),
-            finished_bytes: None,
-            metrics: metrics.clone(),
-        };
+        let writer = Writer::new(dir, config, metrics.clone());
         std::thread::Builder::new()
             .name("rowguard-recorder".into())
             .spawn(move || writer.run(rx))?;
@@ -192,9 +187,14 @@ impl SessionRecording {
 
 impl Drop for SessionRecording {
     fn drop(&mut self) {
+        // Set first, so that a flush between the two never ends the file ahead of its
+        // queued records; if the queue is full the writer still sees `closed` at its next
+        // flush.
+        self.shared.close_queued.store(true, Ordering::Release);
         self.shared.closed.store(true, Ordering::Release);
-        // If the queue is full the writer still sees `closed` at its next flush.
-        let _ = self.tx.try_send((self.key, Command::Close));
+        if self.tx.try_send((self.key, Command::Close)).is_err() {
+            self.shared.close_queued.store(false, Ordering::Release);
+        }
     }
 }
 
@@ -564,6 +564,20 @@ struct Writer {
 impl Writer {
     /// Takes what the queue holds every [`BATCH`], never waiting on it: a session's send
     /// then wakes no thread (a wake per record cost more than the writing, measured).
+    /// A writer to `dir` under `config`'s limits, with no file open yet.
+    fn new(dir: PathBuf, config: &RecordingConfig, metrics: RecorderMetrics) -> Self {
+        Writer {
+            dir,
+            max_file_bytes: config.max_file_mib.saturating_mul(1 << 20),
+            max_dir_bytes: config.max_dir_mib.saturating_mul(1 << 20),
+            interval: Duration::from_secs_f64(config.flush_interval_s),
+            options: write_options(config.compression),
+            files: HashMap::new(),
+            finished_bytes: None,
+            metrics,
+        }
+    }
+
     fn run(mut self, rx: Receiver<(u64, Command)>) {
         let mut next_flush = Instant::now() + self.interval;
         loop {
@@ -648,11 +662,9 @@ impl Writer {
                 self.metrics.errors.inc();
                 tracing::warn!(path = %file.path.display(), error = %e, "recording: flushing");
             }
-            if file
-                .shared
-                .as_ref()
-                .is_some_and(|s| s.closed.load(Ordering::Acquire))
-            {
+            if file.shared.as_ref().is_some_and(|s| {
+                s.closed.load(Ordering::Acquire) && !s.close_queued.load(Ordering::Acquire)
+            }) {
                 ended.push(key);
             } else if file
                 .file
@@ -905,6 +917,47 @@ mod tests {
             recording.frames[&3].lidar[0].data,
             heavy_frame(3.0, 700_000).lidar[0].data
         );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// A session that ends while its last frames still wait in the queue keeps them: the
+    /// writer ends the file at the session's `Close`, behind them, not at a flush that
+    /// sees the session gone first. Under load a CI run lost a session's last three
+    /// frames so, uncounted; here the flush is put in that place by hand.
+    #[test]
+    fn frames_still_queued_when_the_session_ends_are_kept() {
+        let dir = scratch("queued");
+        std::fs::create_dir_all(&dir).unwrap();
+        let (tx, rx) = std::sync::mpsc::sync_channel(64);
+        let mut writer = Writer::new(dir.clone(), &config(&dir), RecorderMetrics::default());
+        let drain = |writer: &mut Writer| {
+            while let Ok((key, command)) = rx.try_recv() {
+                writer.handle(key, command);
+            }
+        };
+        let session = SessionRecording {
+            key: 0,
+            tx,
+            shared: Arc::new(Shared::default()),
+            dropped_metric: Counter::default(),
+        };
+        session.send(Command::Open(
+            Box::new(header("queued", 1)),
+            session.shared.clone(),
+        ));
+        drain(&mut writer);
+        for k in 0..3 {
+            session.frame(k, heavy_frame(k as f64, 1_000), step(k));
+        }
+        // The session ends with its frames queued, and a flush comes before the writer
+        // reads them.
+        drop(session);
+        writer.flush_all();
+        drain(&mut writer);
+        writer.finish_all();
+        let recording = Recording::read(&dir.join("queued-1.mcap")).unwrap();
+        assert!(recording.truncated.is_empty());
+        assert_eq!(recording.frames.len(), 3);
         let _ = std::fs::remove_dir_all(&dir);
     }
 
