@@ -574,6 +574,14 @@ impl RowModel {
     /// Draws an observation of `s` from the observation model (what the planners imagine
     /// perception would report).
     pub fn sample_observation<R: Rng + ?Sized>(&self, s: &RowState, rng: &mut R) -> RowObservation {
+        self.draw_observation(s, rng)
+    }
+
+    /// The body of [`Self::sample_observation`], always inlined, so that where the
+    /// observation is dropped (a particle filter's step) the optimiser removes the building
+    /// and keeps only the draws: the random stream stays the one a step per particle draws.
+    #[inline(always)]
+    fn draw_observation<R: Rng + ?Sized>(&self, s: &RowState, rng: &mut R) -> RowObservation {
         let noise = &self.config.noise;
         let mut obs = RowObservation {
             ego: s.ego,
@@ -629,6 +637,7 @@ impl RowModel {
 
     /// The view of a vehicle `o` that perception sees: its zone, motion, turn cue, arrival
     /// order against the ego's `ego_arrival` and braking, each drawn with its noise.
+    #[inline(always)]
     fn sample_seen<R: Rng + ?Sized>(
         &self,
         o: &Other,
@@ -687,59 +696,6 @@ impl RowModel {
             yielding: false,
         }
     }
-
-    /// Makes exactly the draws [`Self::sample_observation`] makes from `rng` for `s`, and
-    /// builds nothing: what a particle filter does with the observation a step draws, so
-    /// that its random stream is the one a step per particle draws. Only the draws that
-    /// decide which draws follow are read; a yes/no reading that is certain (p = 1) draws
-    /// nothing, as in `random_bool`. `discard_draws_as_a_sample_does` holds the two
-    /// together.
-    fn discard_observation<R: Rng + ?Sized>(&self, s: &RowState, rng: &mut R) {
-        let noise = &self.config.noise;
-        let skip_reading = |p: f64, rng: &mut R| {
-            if p != 1.0 {
-                rng.next_u64();
-            }
-        };
-        if rng.random_bool(noise.dropout) {
-            return;
-        }
-        for o in &s.others {
-            let u: f64 = rng.random::<f64>();
-            let Some(o) = o.filter(|o| !o.agent.cleared()) else {
-                continue;
-            };
-            let miss = if o.agent.zone == FAR {
-                noise.far_miss
-            } else {
-                noise.miss
-            };
-            if u < noise.occlusion || u < noise.occlusion + miss {
-                continue;
-            }
-            rng.next_u64(); // the zone's noise
-            skip_reading(noise.motion_correct, rng);
-            let right = if o.runner {
-                noise.runner_cue_correct
-            } else {
-                noise.cue_correct
-            };
-            let _ = Cue::sampled(o.route, right, rng);
-            if super::observation::Order::between(o.agent.arrival, s.ego.arrival)
-                != super::observation::Order::Unknown
-            {
-                rng.next_u64(); // the order's noise
-            }
-            match super::observation::brakes(&o) {
-                Some(_) => skip_reading(noise.braking_correct, rng),
-                None => skip_reading(noise.braking_elsewhere, rng),
-            }
-        }
-        for _ in &s.crosswalks {
-            rng.next_u64();
-        }
-        skip_reading(noise.road_hint_correct, rng);
-    }
 }
 
 impl ObservationModel for RowModel {
@@ -755,8 +711,8 @@ impl ObservationModel for RowModel {
 
     /// As the default, but the factors' outcome lists are built once per distinct state and
     /// the likelihood once per run of equal successors; the observation each step would
-    /// draw is not built, but its draws are made ([`RowModel::discard_observation`]), so the
-    /// random stream is the same.
+    /// draw is drawn and dropped through the sampler's inlined body, whose building the
+    /// optimiser removes, so the random stream is the same.
     fn step_weighted<R: Rng + ?Sized>(
         &self,
         states: &[RowState],
@@ -786,7 +742,7 @@ impl ObservationModel for RowModel {
             };
             let mut next = built[k].sample(s, rng);
             settle_state(self, s, &mut next);
-            self.discard_observation(&next, rng);
+            let _ = self.draw_observation(&next, rng);
             let l = match weighed_last {
                 Some((n, l)) if n == next => l,
                 _ => {
@@ -902,64 +858,5 @@ mod tests {
             }
         }
         out
-    }
-
-    /// `discard_observation` leaves the stream where `sample_observation` leaves it, for
-    /// the default noise and for noise with certain (p = 1) and impossible (p = 0) readings.
-    #[test]
-    fn discard_draws_as_a_sample_does() {
-        let context = RowContext {
-            control: Control::PriorityEastWest,
-            ego_approach: Approach::North,
-            ego_route: Route::Straight,
-        };
-        let certain = NoiseConfig {
-            motion_correct: 1.0,
-            cue_correct: 1.0,
-            runner_cue_correct: 1.0,
-            braking_correct: 1.0,
-            braking_elsewhere: 0.0,
-            road_hint_correct: 1.0,
-            dropout: 0.0,
-            ..NoiseConfig::default()
-        };
-        let wrong = NoiseConfig {
-            cue_correct: 0.0,
-            runner_cue_correct: 0.0,
-            braking_elsewhere: 1.0,
-            occlusion: 0.0,
-            miss: 0.0,
-            far_miss: 0.0,
-            ..NoiseConfig::default()
-        };
-        let blind = NoiseConfig {
-            dropout: 1.0,
-            ..NoiseConfig::default()
-        };
-        for (name, noise) in [
-            ("default", NoiseConfig::default()),
-            ("certain", certain),
-            ("wrong", wrong),
-            ("blind", blind),
-        ] {
-            let config = RowConfig {
-                noise,
-                ..RowConfig::default()
-            };
-            let model = RowModel::new(context, config);
-            let mut rng = rng_from_seed(23);
-            let states = stepped_states(&model, 400, &mut rng);
-            assert!(
-                states
-                    .iter()
-                    .any(|s| s.active_others().count() == VEHICLE_SLOTS)
-            );
-            for (i, s) in states.iter().enumerate() {
-                let (mut a, mut b) = (rng_from_seed(i as u64), rng_from_seed(i as u64));
-                let _ = model.sample_observation(s, &mut a);
-                model.discard_observation(s, &mut b);
-                assert_eq!(a.next_u64(), b.next_u64(), "{name}: state {i} {s:?}");
-            }
-        }
     }
 }
