@@ -3,7 +3,7 @@
 //! `serve` runs the decision service.
 
 use anyhow::{Context, Result};
-use clap::{Parser, Subcommand};
+use clap::{Arg, ArgAction, ArgMatches, Parser, Subcommand};
 use rowguard::eval::suite::{self, Column, PerceptionPath, ResearchReading, SuiteConfig};
 use rowguard::eval::validate::{self, ValidateOptions};
 use rowguard::eval::{figures, report};
@@ -674,6 +674,46 @@ enum Perception {
     Objects,
 }
 
+/// The research readings `rowguard suite` can switch on, one flag each, named by
+/// [`ResearchReading::ALL`] so that the library's list is the only one.
+#[derive(Debug, Clone, Default)]
+struct ResearchFlags(Vec<ResearchReading>);
+
+impl clap::FromArgMatches for ResearchFlags {
+    fn from_arg_matches(matches: &ArgMatches) -> Result<Self, clap::Error> {
+        Ok(ResearchFlags(
+            ResearchReading::ALL
+                .into_iter()
+                .filter(|r| matches.get_flag(r.long_name()))
+                .collect(),
+        ))
+    }
+
+    fn update_from_arg_matches(&mut self, matches: &ArgMatches) -> Result<(), clap::Error> {
+        *self = Self::from_arg_matches(matches)?;
+        Ok(())
+    }
+}
+
+impl clap::Args for ResearchFlags {
+    fn augment_args(command: clap::Command) -> clap::Command {
+        ResearchReading::ALL
+            .into_iter()
+            .fold(command, |command, reading| {
+                command.arg(
+                    Arg::new(reading.long_name())
+                        .long(reading.long_name())
+                        .action(ArgAction::SetTrue)
+                        .help(reading.help()),
+                )
+            })
+    }
+
+    fn augment_args_for_update(command: clap::Command) -> clap::Command {
+        Self::augment_args(command)
+    }
+}
+
 #[derive(clap::Args, Debug)]
 struct SuiteArgs {
     /// `paper60` for the paper's fixed suite, or any number for a fresh one.
@@ -739,17 +779,8 @@ struct SuiteArgs {
     /// what the check changes; docs/SAFETY.md).
     #[arg(long)]
     no_safety: bool,
-    /// Place arrivals between frames (research: docs/MODEL.md).
-    #[arg(long)]
-    interpolate_arrivals: bool,
-    /// Read a vehicle that stands through its turn as letting the ego go (research:
-    /// docs/MODEL.md).
-    #[arg(long)]
-    standing_yields: bool,
-    /// Research: the safety check reads a priority holder's standing by its place and keeps
-    /// its wave while the ego moves off on it (off by default; docs/RESULTS.md)
-    #[arg(long)]
-    wave_by_place: bool,
+    #[command(flatten)]
+    research: ResearchFlags,
     /// Skip the figures.
     #[arg(long)]
     no_figures: bool,
@@ -843,17 +874,8 @@ fn run_suite(args: SuiteArgs) -> Result<ExitCode> {
     config.session.planners.despot.budget = Budget::simulations(args.despot_trials);
     config.session.filter.particles = args.particles as usize;
     config.session.safety.enabled = !args.no_safety;
-    for (on, reading) in [
-        (
-            args.interpolate_arrivals,
-            ResearchReading::InterpolateArrivals,
-        ),
-        (args.standing_yields, ResearchReading::StandingYields),
-        (args.wave_by_place, ResearchReading::WaveByPlace),
-    ] {
-        if on {
-            reading.enable(&mut config);
-        }
+    for reading in &args.research.0 {
+        reading.enable(&mut config);
     }
     config.sim = config
         .sim
@@ -1006,5 +1028,31 @@ fn run() -> Result<ExitCode> {
                 Ok(ExitCode::FAILURE)
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Each research flag, alone and together, parses to exactly its readings, and a
+    /// suite run without one has none.
+    #[test]
+    fn each_research_flag_parses_to_its_reading() {
+        let parse = |flags: &[&str]| {
+            let mut line = vec!["rowguard", "suite"];
+            line.extend_from_slice(flags);
+            match Cli::try_parse_from(line).expect("the flags parse").command {
+                Command::Suite(args) => args.research.0,
+                other => panic!("not a suite command: {other:?}"),
+            }
+        };
+        assert!(parse(&[]).is_empty());
+        for reading in ResearchReading::ALL {
+            assert_eq!(parse(&[reading.flag()]), vec![reading]);
+        }
+        let every: Vec<&str> = ResearchReading::ALL.iter().map(|r| r.flag()).collect();
+        assert_eq!(parse(&every), ResearchReading::ALL.to_vec());
+        assert!(Cli::try_parse_from(["rowguard", "suite", "--wave-by-place=yes"]).is_err());
     }
 }

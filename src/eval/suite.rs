@@ -356,6 +356,29 @@ impl ResearchReading {
         }
     }
 
+    /// Its flag's long name, without the leading dashes.
+    pub fn long_name(self) -> &'static str {
+        self.flag().trim_start_matches('-')
+    }
+
+    /// What the flag does, for `--help`.
+    pub fn help(self) -> &'static str {
+        match self {
+            ResearchReading::InterpolateArrivals => {
+                "Place arrivals between frames (research: docs/MODEL.md)"
+            }
+            ResearchReading::StandingYields => {
+                "Read a vehicle that stands through its turn as letting the ego go \
+                 (research: docs/MODEL.md)"
+            }
+            ResearchReading::WaveByPlace => {
+                "Research: the safety check reads a priority holder's standing by its place \
+                 and keeps its wave while the ego moves off on it (off by default; \
+                 docs/RESULTS.md)"
+            }
+        }
+    }
+
     /// Switches the reading on in `config`.
     pub fn enable(self, config: &mut SuiteConfig) {
         match self {
