@@ -282,17 +282,21 @@ impl Path {
         if !(p.0.is_finite() && p.1.is_finite() && self.gap > 0.0) {
             return scan_nearest(points, p);
         }
+        // The nearest is chosen on squared distances, as the scan chooses it (a square root
+        // can round two of them to one distance and so change the first of equals); the
+        // distance itself bounds the skip.
         let (mut best, mut best_d2) = (0, d2(&points[0]));
         let mut best_d = best_d2.sqrt();
         let mut i = 1;
         while i < points.len() {
             let d2_i = d2(&points[i]);
+            let d_i = d2_i.sqrt();
             if d2_i < best_d2 {
-                (best, best_d2, best_d) = (i, d2_i, d2_i.sqrt());
+                (best, best_d2, best_d) = (i, d2_i, d_i);
             }
             // Point i + m lies at least d_i - m·gap away: farther than the nearest so far
             // (with a margin for rounding) while m·gap < d_i - best_d - NEAREST_MARGIN.
-            let room = (d2_i.sqrt() - best_d - NEAREST_MARGIN) / self.gap;
+            let room = (d_i - best_d - NEAREST_MARGIN) / self.gap;
             let skip = if room > 1.0 {
                 (room.ceil() as usize - 1).min(points.len())
             } else {
@@ -490,8 +494,12 @@ mod tests {
                         assert_eq!(path.nearest(p), scan_nearest(pts, p), "{a:?} {r:?} {p:?}");
                         looked += 1;
                     }
-                    let _ = path.project((f64::NAN, 0.0));
-                    let _ = path.project((f64::INFINITY, f64::NEG_INFINITY));
+                    // A point that is not a place (positions are checked at the edge, so
+                    // this is a guard) projects to no place along the path, without a panic.
+                    for p in [(f64::NAN, 0.0), (f64::INFINITY, f64::NEG_INFINITY)] {
+                        let (s, offset, _) = path.project(p);
+                        assert!(!(s.is_finite() && offset.is_finite()), "{a:?} {r:?} {p:?}");
+                    }
                 }
             }
         }
