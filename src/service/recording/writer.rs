@@ -24,7 +24,7 @@ use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU8, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, TrySendError};
 use std::time::{Duration, Instant, SystemTime};
 
@@ -56,16 +56,58 @@ enum Command {
 }
 
 /// What a session and the writer share about its recording.
-#[derive(Default)]
 struct Shared {
     /// Records the queue had no room for.
     dropped: AtomicU64,
-    /// Set when the session has ended (its handle was dropped).
-    closed: AtomicBool,
-    /// Set when its `Close` is in the queue, behind every record it sent: the writer then
-    /// ends the file when it reaches the `Close`, not at a flush that would come before
-    /// the records still queued (which would be lost uncounted).
-    close_queued: AtomicBool,
+    /// Where the session stands, a [`SessionEnd`] as its `u8`.
+    end: AtomicU8,
+}
+
+/// Whether a session has ended, and who ends its file.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u8)]
+enum SessionEnd {
+    /// The session goes on.
+    Open = 0,
+    /// It has ended, and its `Close` is in the queue behind every record it sent: the
+    /// writer ends the file when it reaches the `Close`, not at a flush that would come
+    /// before the records still queued (which would be lost uncounted).
+    CloseQueued = 1,
+    /// It has ended, and the full queue refused its `Close`. Its records may still be
+    /// queued, so the next flush only marks the refusal seen.
+    CloseRefused = 2,
+    /// A flush saw the refusal; the writer has drained its queue since, taking every
+    /// record the session queued before it, so the next flush ends the file.
+    RefusalSeen = 3,
+}
+
+impl Default for Shared {
+    fn default() -> Self {
+        Shared {
+            dropped: AtomicU64::new(0),
+            end: AtomicU8::new(SessionEnd::Open as u8),
+        }
+    }
+}
+
+impl Shared {
+    fn set_end(&self, end: SessionEnd) {
+        self.end.store(end as u8, Ordering::Release);
+    }
+
+    /// At a flush: whether the writer must end the file now. A refused `Close` is first
+    /// marked seen, and the file ended at the flush after, once a drain of the queue has
+    /// taken the records the session sent before its end.
+    fn end_at_flush(&self) -> bool {
+        match self.end.load(Ordering::Acquire) {
+            e if e == SessionEnd::RefusalSeen as u8 => true,
+            e if e == SessionEnd::CloseRefused as u8 => {
+                self.set_end(SessionEnd::RefusalSeen);
+                false
+            }
+            _ => false,
+        }
+    }
 }
 
 /// The counters the recorder reports in the service's metrics.
@@ -187,13 +229,11 @@ impl SessionRecording {
 
 impl Drop for SessionRecording {
     fn drop(&mut self) {
-        // Set first, so that a flush between the two never ends the file ahead of its
-        // queued records; if the queue is full the writer still sees `closed` at its next
-        // flush.
-        self.shared.close_queued.store(true, Ordering::Release);
-        self.shared.closed.store(true, Ordering::Release);
+        // Marked queued first, so that a flush before the send never ends the file ahead
+        // of its queued records; if the queue is full the next flush ends it.
+        self.shared.set_end(SessionEnd::CloseQueued);
         if self.tx.try_send((self.key, Command::Close)).is_err() {
-            self.shared.close_queued.store(false, Ordering::Release);
+            self.shared.set_end(SessionEnd::CloseRefused);
         }
     }
 }
@@ -662,9 +702,7 @@ impl Writer {
                 self.metrics.errors.inc();
                 tracing::warn!(path = %file.path.display(), error = %e, "recording: flushing");
             }
-            if file.shared.as_ref().is_some_and(|s| {
-                s.closed.load(Ordering::Acquire) && !s.close_queued.load(Ordering::Acquire)
-            }) {
+            if file.shared.as_ref().is_some_and(|s| s.end_at_flush()) {
                 ended.push(key);
             } else if file
                 .file
@@ -926,9 +964,30 @@ mod tests {
     /// frames so, uncounted; here the flush is put in that place by hand.
     #[test]
     fn frames_still_queued_when_the_session_ends_are_kept() {
-        let dir = scratch("queued");
+        let (recording, open_after_flushes) = end_with_three_frames_queued("queued", 64);
+        assert!(recording.truncated.is_empty());
+        assert_eq!(recording.frames.len(), 3);
+        assert_eq!(open_after_flushes, 0);
+    }
+
+    /// The same with a queue so full that it refuses the session's `Close`: the flushes
+    /// end the file, but not the first one after the end, which may come before the
+    /// writer has read the frames.
+    #[test]
+    fn frames_queued_ahead_of_a_refused_close_are_kept() {
+        let (recording, open_after_flushes) = end_with_three_frames_queued("refused", 3);
+        assert!(recording.truncated.is_empty());
+        assert_eq!(recording.frames.len(), 3);
+        assert_eq!(open_after_flushes, 0);
+    }
+
+    /// A session sends three frames into a queue of `capacity` and ends; a flush comes
+    /// before the writer reads them, then a drain and a second flush. Returns the finished
+    /// recording and how many files were still open after the second flush.
+    fn end_with_three_frames_queued(id: &str, capacity: usize) -> (Recording, usize) {
+        let dir = scratch(id);
         std::fs::create_dir_all(&dir).unwrap();
-        let (tx, rx) = std::sync::mpsc::sync_channel(64);
+        let (tx, rx) = std::sync::mpsc::sync_channel(capacity);
         let mut writer = Writer::new(dir.clone(), &config(&dir), RecorderMetrics::default());
         let drain = |writer: &mut Writer| {
             while let Ok((key, command)) = rx.try_recv() {
@@ -942,23 +1001,23 @@ mod tests {
             dropped_metric: Counter::default(),
         };
         session.send(Command::Open(
-            Box::new(header("queued", 1)),
+            Box::new(header(id, 1)),
             session.shared.clone(),
         ));
         drain(&mut writer);
         for k in 0..3 {
             session.frame(k, heavy_frame(k as f64, 1_000), step(k));
         }
-        // The session ends with its frames queued, and a flush comes before the writer
-        // reads them.
+        assert_eq!(session.dropped(), 0);
         drop(session);
         writer.flush_all();
         drain(&mut writer);
+        writer.flush_all();
+        let open_after_flushes = writer.files.len();
         writer.finish_all();
-        let recording = Recording::read(&dir.join("queued-1.mcap")).unwrap();
-        assert!(recording.truncated.is_empty());
-        assert_eq!(recording.frames.len(), 3);
+        let recording = Recording::read(&dir.join(format!("{id}-1.mcap"))).unwrap();
         let _ = std::fs::remove_dir_all(&dir);
+        (recording, open_after_flushes)
     }
 
     #[test]
