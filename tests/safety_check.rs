@@ -601,3 +601,64 @@ proptest! {
         }
     }
 }
+
+/// At 10 Hz: the ego, stopped 1.5 m past its line (on its crosswalk, short of every
+/// vehicle's path), stands from 2 s and creeps on at 0.3 m/s from 5.5 s, after the
+/// patience time; a car from the right that arrived first stands at its line (read at
+/// rest) from 2 s and, if `moves_at` comes, moves off at 1.5 m/s from there. What the
+/// check says to GO at each frame from 5.5 s to 6.5 s: each a GO the next decision, 0.1 s
+/// on, can still take back before the first vehicle's path (3.5 m past the line).
+fn creeping_off_on_a_wave(limits: SafetyLimits, moves_at: f64) -> Vec<SafetyVerdict> {
+    let t = table();
+    let mut c = check_with(&t, Control::AllWayStop, limits);
+    let mut out = Vec::new();
+    for k in 20..=65 {
+        let time = k as f64 / 10.0;
+        let ego_at = if time < 5.5 {
+            ego(&t, 1.5, 0.0)
+        } else {
+            ego(&t, 1.5 + 0.3 * (time - 5.5), 0.3)
+        };
+        let (s, speed) = if time < moves_at {
+            (-2.55, 0.0)
+        } else {
+            (-2.55 + 1.5 * (time - moves_at), 1.5)
+        };
+        let car = RoadUser {
+            arrival: Some(1.0),
+            ..on_path(&t, 5, (Approach::East, Route::Straight), s, speed, CAR)
+        };
+        let v = c.check(&scene(time, ego_at, Some(2.0), vec![car]), RowAction::Go);
+        if time >= 5.5 {
+            out.push(v);
+        }
+    }
+    out
+}
+
+#[test]
+fn by_place_a_waved_ego_creeping_off_is_stopped_when_the_holder_moves_off() {
+    // The holder keeps standing: the wave holds, and the creep is a GO the next decision
+    // can take back, so nothing is vetoed.
+    for v in creeping_off_on_a_wave(by_place(), f64::INFINITY) {
+        assert!(v.veto.is_none(), "{:?}", v.veto);
+    }
+    // It moves off at 6 s: from its first frame read moving, the creep is vetoed, though
+    // the next decision could still take it back.
+    let v = creeping_off_on_a_wave(by_place(), 6.0);
+    assert!(v[..5].iter().all(|v| v.veto.is_none()));
+    for later in &v[5..] {
+        let veto = later.veto.expect("the holder moved off");
+        assert_eq!(veto.threat, Threat::Vehicle { track_id: 5 });
+        assert_eq!(
+            veto.action,
+            RowAction::Stop,
+            "past its line only STOP holds the ego"
+        );
+    }
+    // By default no wave holds once the ego rolls, but a GO the next decision can take
+    // back is never judged: the default is as it was.
+    for v in creeping_off_on_a_wave(SafetyLimits::default(), 6.0) {
+        assert!(v.veto.is_none(), "{:?}", v.veto);
+    }
+}

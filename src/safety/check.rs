@@ -126,6 +126,10 @@ struct Reach {
     threat: Threat,
     area: AreaName,
     gap_s: f64,
+    /// A vehicle with priority by the rules moving off from its line, under
+    /// [`SafetyLimits::wave_by_place`]: it is judged even against a GO the next decision
+    /// could still take back, since that decision may come too late.
+    moving_off_with_priority: bool,
 }
 
 /// Each threat's smallest gap among `reaches`, in the order threats first appear.
@@ -257,14 +261,19 @@ impl SafetyCheck {
             self.phantom_reaches(scene, *a, &ego, &mut reaches);
         }
         let gaps = smallest_per_threat(&reaches);
+        // Nothing is committed yet by a GO the next decision can take back: only a vehicle
+        // with priority moving off from its line judges it (`wave_by_place`).
         let worst = reaches
             .into_iter()
+            .filter(|r| !revisable || r.moving_off_with_priority)
             .min_by(|a, b| a.gap_s.total_cmp(&b.gap_s));
         let verdict = match worst {
             // Only an action that enters is judged.
             _ if !enters => SafetyVerdict::default(),
-            // Nothing is committed yet: no veto, and no gap accepted.
-            _ if revisable => SafetyVerdict::default(),
+            // A revisable GO: no gap accepted, and a veto only as above.
+            Some(r) if revisable && r.gap_s >= self.limits.exit_margin_s => {
+                SafetyVerdict::default()
+            }
             Some(r) if r.gap_s < self.limits.exit_margin_s => {
                 // Past the line only STOP holds the ego.
                 let stop = matches!(r.threat, Threat::Pedestrian { .. }) || past_line;
@@ -589,10 +598,11 @@ impl SafetyCheck {
             let arrival = user
                 .arrival
                 .unwrap_or_else(|| self.expected_arrival(scene, path.from, -front, v));
-            let priority =
-                self.has_priority(scene.time, ego.arrival, (path.from, path.route), arrival)
-                    && !waved;
+            let by_the_rules =
+                self.has_priority(scene.time, ego.arrival, (path.from, path.route), arrival);
+            let priority = by_the_rules && !waved;
             let moving_off = front > -2.0 && v >= MOVING;
+            let moving_off_with_priority = l.wave_by_place && by_the_rules && moving_off;
             let suspect =
                 (user.may_not_comply || scene.suspects.contains(&path.from)) && v >= MOVING;
             for area in self.corridor.areas.iter().filter(|a| {
@@ -635,6 +645,7 @@ impl SafetyCheck {
                         route: area.route,
                     },
                     gap_s: enter - ego_out,
+                    moving_off_with_priority,
                 });
             }
         }
@@ -669,6 +680,7 @@ impl SafetyCheck {
                 threat: Threat::Pedestrian { track_id: user.id },
                 area: AreaName::Crosswalk { road: cw.road },
                 gap_s: enter - ego_out,
+                moving_off_with_priority: false,
             });
         }
     }
@@ -744,6 +756,7 @@ impl SafetyCheck {
                     route: area.route,
                 },
                 gap_s: d / v - ego_out,
+                moving_off_with_priority: false,
             });
         }
     }

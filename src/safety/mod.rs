@@ -85,8 +85,9 @@ pub struct SafetyLimits {
     pub patience_s: f64,
     /// Research, off by default (`rowguard suite --wave-by-place`): a priority holder
     /// stands while it stays within 1.5 m of where it came to rest, whatever its tracked
-    /// speed, and its wave holds while the ego moves off on it (docs/RESULTS.md, "Holding
-    /// a place, and taking the wave").
+    /// speed, its wave holds while the ego moves off on it, and a vehicle with priority
+    /// moving off its line vetoes even a GO the next decision could take back
+    /// (docs/RESULTS.md, "Holding a place, and taking the wave").
     pub wave_by_place: bool,
 }
 
