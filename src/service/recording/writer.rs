@@ -961,24 +961,17 @@ mod tests {
     /// A session that ends while its last frames still wait in the queue keeps them: the
     /// writer ends the file at the session's `Close`, behind them, not at a flush that
     /// sees the session gone first. Under load a CI run lost a session's last three
-    /// frames so, uncounted; here the flush is put in that place by hand.
+    /// frames so, uncounted; here the flush is put in that place by hand. With a queue so
+    /// full that it refuses the `Close` (capacity 3), the flushes end the file, but not
+    /// the first one after the end, which comes before the writer has read the frames.
     #[test]
     fn frames_still_queued_when_the_session_ends_are_kept() {
-        let (recording, open_after_flushes) = end_with_three_frames_queued("queued", 64);
-        assert!(recording.truncated.is_empty());
-        assert_eq!(recording.frames.len(), 3);
-        assert_eq!(open_after_flushes, 0);
-    }
-
-    /// The same with a queue so full that it refuses the session's `Close`: the flushes
-    /// end the file, but not the first one after the end, which may come before the
-    /// writer has read the frames.
-    #[test]
-    fn frames_queued_ahead_of_a_refused_close_are_kept() {
-        let (recording, open_after_flushes) = end_with_three_frames_queued("refused", 3);
-        assert!(recording.truncated.is_empty());
-        assert_eq!(recording.frames.len(), 3);
-        assert_eq!(open_after_flushes, 0);
+        for (id, capacity) in [("queued", 64), ("refused", 3)] {
+            let (recording, open_after_flushes) = end_with_three_frames_queued(id, capacity);
+            assert!(recording.truncated.is_empty(), "{id}");
+            assert_eq!(recording.frames.len(), 3, "{id}");
+            assert_eq!(open_after_flushes, 0, "{id}");
+        }
     }
 
     /// A session sends three frames into a queue of `capacity` and ends; a flush comes
