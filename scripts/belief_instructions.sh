@@ -2,8 +2,9 @@
 # Instructions the belief update executes, counted by valgrind's callgrind: a measure of
 # a change to the hot path that, unlike a time, does not move with the machine's load
 # (docs/PERFORMANCE.md). Runs 20 FSM scenarios of seed 7 under callgrind (about 20 s) and
-# prints the program's total and the inclusive count of the particle filter's update and
-# of the model's step_weighted.
+# prints the program's total and the inclusive count of the particle filter's update (the
+# figure to compare: the total varies by up to 0.4 % between runs of one binary, as the
+# suite's threads share the work differently; the update by under 0.05 %).
 # Usage: scripts/belief_instructions.sh [BIN] [OUT]
 set -euo pipefail
 bin=${1:-target/release/rowguard}
@@ -14,5 +15,5 @@ valgrind --tool=callgrind --callgrind-out-file="$out/callgrind.out" \
   > /dev/null 2> "$out/valgrind.log"
 grep "I   refs" "$out/valgrind.log" | sed 's/.*I   refs: */total /'
 callgrind_annotate --inclusive=yes "$out/callgrind.out" 2> /dev/null \
-  | grep -E "^ *[0-9,]+ .*(ParticleFilter<S>::update|::step_weighted) \[" \
-  | sed -E 's/^ *([0-9,]+) .*(ParticleFilter<S>::update|step_weighted).*/\2 \1/'
+  | grep -E "^ *[0-9,]+ .*ParticleFilter<S>::update \[" \
+  | sed -E 's/^ *([0-9,]+) .*/ParticleFilter::update \1/'

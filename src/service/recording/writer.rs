@@ -602,8 +602,6 @@ struct Writer {
 }
 
 impl Writer {
-    /// Takes what the queue holds every [`BATCH`], never waiting on it: a session's send
-    /// then wakes no thread (a wake per record cost more than the writing, measured).
     /// A writer to `dir` under `config`'s limits, with no file open yet.
     fn new(dir: PathBuf, config: &RecordingConfig, metrics: RecorderMetrics) -> Self {
         Writer {
@@ -618,6 +616,8 @@ impl Writer {
         }
     }
 
+    /// Takes what the queue holds every [`BATCH`], never waiting on it: a session's send
+    /// then wakes no thread (a wake per record cost more than the writing, measured).
     fn run(mut self, rx: Receiver<(u64, Command)>) {
         let mut next_flush = Instant::now() + self.interval;
         loop {
