@@ -10,7 +10,7 @@ use crate::planners::{
     QmdpConfig, QmdpPlanner, ValueIteration, ValueIterationConfig,
 };
 use crate::pomdp::rocksample::{
-    NearestGoodRockPolicy, RockSampleMdpBound, RockSamplePreferredActions,
+    NearestGoodRockPolicy, RockSample, RockSampleMdpBound, RockSamplePreferredActions,
 };
 use crate::pomdp::tiger::{Tiger, TigerAction, TigerCountingRollout};
 use crate::pomdp::{BlindPolicy, EnumerablePomdp, TrivialUpperBound};
@@ -20,7 +20,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// One episode's outcome.
 #[derive(Clone, Copy, Debug, Default)]
-struct Episode {
+pub(super) struct Episode {
     /// `Σ γ^t r_t` with the sampled rewards.
     discounted_return: f64,
     /// `Σ γ^t Σ_s b_t(s) R(s, a_t)`: the same expectation, with each reward replaced by its
@@ -89,63 +89,6 @@ where
         }
     }
     Ok(out)
-}
-
-/// How many episodes of a case to run, how long, from which seed, on how many threads.
-struct EpisodeRunner<'a> {
-    episodes: usize,
-    horizon: usize,
-    seed: u64,
-    jobs: usize,
-    progress: &'a indicatif::ProgressBar,
-}
-
-impl EpisodeRunner<'_> {
-    /// Runs the episodes of `model`; `make` builds a planner for an episode's seed.
-    fn run<M, P, F>(&self, model: &M, make: F) -> Result<Vec<Episode>, ValidateError>
-    where
-        M: EnumerablePomdp + Sync,
-        P: Planner<M>,
-        F: Fn(u64) -> Result<P, PlanError> + Sync,
-    {
-        let episodes = self.episodes;
-        let next = AtomicUsize::new(0);
-        let results = Mutex::new(vec![Episode::default(); episodes]);
-        let failure: Mutex<Option<ValidateError>> = Mutex::new(None);
-        std::thread::scope(|scope| {
-            for _ in 0..self.jobs.clamp(1, episodes.max(1)) {
-                scope.spawn(|| {
-                    loop {
-                        let i = next.fetch_add(1, Ordering::Relaxed);
-                        if i >= episodes || failure.lock().expect("no poisoning").is_some() {
-                            break;
-                        }
-                        let episode_seed = derive_seed(self.seed, i as u64);
-                        let outcome = make(derive_seed(episode_seed, 1))
-                            .map_err(|source| ValidateError::Plan {
-                                case: "planner".into(),
-                                source,
-                            })
-                            .and_then(|mut p| {
-                                run_episode(model, &mut p, self.horizon, episode_seed)
-                            });
-                        match outcome {
-                            Ok(e) => results.lock().expect("no poisoning")[i] = e,
-                            Err(e) => {
-                                *failure.lock().expect("no poisoning") = Some(e);
-                                break;
-                            }
-                        }
-                        self.progress.inc(1);
-                    }
-                });
-            }
-        });
-        if let Some(e) = failure.into_inner().expect("no poisoning") {
-            return Err(e);
-        }
-        Ok(results.into_inner().expect("no poisoning"))
-    }
 }
 
 /// Mean and standard error of the mean.
@@ -233,105 +176,227 @@ fn despot_config(problem: Problem, effort: &Effort, seed: u64) -> DespotConfig {
     }
 }
 
-/// Runs one case.
-pub fn run_case(
-    case: &Case,
-    options: &ValidateOptions,
-    progress: &indicatif::ProgressBar,
-) -> Result<CaseResult, ValidateError> {
-    let effort = options.effort(case);
-    let runner = EpisodeRunner {
-        episodes: effort.episodes,
-        horizon: case.horizon,
-        seed: derive_seed(options.seed, case.problem as u64 * 16 + case.planner as u64),
-        jobs: options.jobs,
-        progress,
-    };
-    let wrap = |source| ValidateError::Plan {
-        case: case.id(),
-        source,
-    };
-    let episodes = match case.problem {
-        Problem::Tiger => tiger_episodes(case.planner, &effort, &runner),
-        p => rocksample_episodes(p, case.planner, &effort, &runner),
-    }
-    .map_err(|e| match e {
-        ValidateError::Plan { source, .. } => wrap(source),
-        other => other,
-    })?;
-    Ok(summarise(case, effort, &episodes))
+/// A case made ready to run: its effort, its seed and what its solver builds once for
+/// all its episodes, so that the episodes of every case can share one pool of threads.
+pub(super) struct PreparedCase {
+    case: Case,
+    effort: Effort,
+    seed: u64,
+    setup: Setup,
 }
 
-/// Tiger's episodes under `solver`, with the budget and depth of `effort`.
-fn tiger_episodes(
-    solver: Solver,
-    effort: &Effort,
-    runner: &EpisodeRunner<'_>,
-) -> Result<Vec<Episode>, ValidateError> {
-    let t = Tiger::default();
-    let config = |s| pomcp_config(Problem::Tiger, effort, s);
-    match solver {
-        Solver::Qmdp => {
-            let qmdp = QmdpPlanner::new(&t, QmdpConfig::default()).map_err(plan_error)?;
-            runner.run(&t, |_| Ok(qmdp.clone()))
-        }
-        Solver::Pomcp => runner.run(&t, |s| {
-            PomcpPlanner::with_policy(&t, config(s), TigerCountingRollout)
-        }),
-        Solver::PomcpUniform => runner.run(&t, |s| PomcpPlanner::new(&t, config(s))),
-        Solver::Despot => runner.run(&t, |s| {
-            DespotPlanner::new(
-                despot_config(Problem::Tiger, effort, s),
-                BlindPolicy(TigerAction::Listen),
-                TrivialUpperBound,
-            )
-        }),
+/// The problem of a case and its solver's precomputed parts.
+enum Setup {
+    Tiger(Tiger, TigerSolver),
+    RockSample(RockSample, RockSolver),
+}
+
+enum TigerSolver {
+    Qmdp(QmdpPlanner),
+    Pomcp,
+    PomcpUniform,
+    Despot,
+}
+
+enum RockSolver {
+    Qmdp(QmdpPlanner),
+    Pomcp,
+    PomcpUniform,
+    Despot(RockBound),
+}
+
+/// DESPOT's upper bound on RockSample, the exact MDP value: by value iteration where it
+/// fits, else by the program over rock subsets.
+enum RockBound {
+    Solved(MdpUpperBound),
+    Subsets(RockSampleMdpBound),
+}
+
+impl PreparedCase {
+    /// Builds what `case` needs before its first episode under `options`: QMDP's Q table,
+    /// DESPOT's upper bound.
+    pub(super) fn new(case: &Case, options: &ValidateOptions) -> Result<Self, ValidateError> {
+        let wrap = |source| ValidateError::Plan {
+            case: case.id(),
+            source,
+        };
+        let setup = match case.problem {
+            Problem::Tiger => {
+                let t = Tiger::default();
+                let solver = match case.planner {
+                    Solver::Qmdp => TigerSolver::Qmdp(
+                        QmdpPlanner::new(&t, QmdpConfig::default()).map_err(wrap)?,
+                    ),
+                    Solver::Pomcp => TigerSolver::Pomcp,
+                    Solver::PomcpUniform => TigerSolver::PomcpUniform,
+                    Solver::Despot => TigerSolver::Despot,
+                };
+                Setup::Tiger(t, solver)
+            }
+            problem => {
+                let rs = problem.rocksample();
+                let solver = match case.planner {
+                    Solver::Qmdp => RockSolver::Qmdp(
+                        QmdpPlanner::new(&rs, QmdpConfig::default()).map_err(wrap)?,
+                    ),
+                    Solver::Pomcp => RockSolver::Pomcp,
+                    Solver::PomcpUniform => RockSolver::PomcpUniform,
+                    Solver::Despot
+                        if rs.num_states() <= ValueIterationConfig::default().max_states =>
+                    {
+                        let solved = ValueIteration::solve(&rs, &ValueIterationConfig::default())
+                            .map_err(wrap)?;
+                        RockSolver::Despot(RockBound::Solved(MdpUpperBound::new(solved)))
+                    }
+                    Solver::Despot => {
+                        let bound = RockSampleMdpBound::new(&rs).map_err(|e| {
+                            wrap(PlanError::InvalidConfig(format!(
+                                "the MDP upper bound of {}: {e}",
+                                problem.name()
+                            )))
+                        })?;
+                        RockSolver::Despot(RockBound::Subsets(bound))
+                    }
+                };
+                Setup::RockSample(rs, solver)
+            }
+        };
+        Ok(PreparedCase {
+            case: case.clone(),
+            effort: options.effort(case),
+            seed: derive_seed(options.seed, case.problem as u64 * 16 + case.planner as u64),
+            setup,
+        })
+    }
+
+    /// The case.
+    pub(super) fn case(&self) -> &Case {
+        &self.case
+    }
+
+    /// How many episodes the case runs.
+    pub(super) fn episodes(&self) -> usize {
+        self.effort.episodes
+    }
+
+    /// Runs episode `i`: the same seeds, so the same episode, whichever thread runs it
+    /// and whatever runs beside it.
+    pub(super) fn episode(&self, i: usize) -> Result<Episode, ValidateError> {
+        let episode_seed = derive_seed(self.seed, i as u64);
+        let planner_seed = derive_seed(episode_seed, 1);
+        let (effort, horizon) = (&self.effort, self.case.horizon);
+        let outcome = match &self.setup {
+            Setup::Tiger(t, solver) => {
+                let pomcp = pomcp_config(Problem::Tiger, effort, planner_seed);
+                match solver {
+                    TigerSolver::Qmdp(q) => run_episode(t, &mut q.clone(), horizon, episode_seed),
+                    TigerSolver::Pomcp => PomcpPlanner::with_policy(t, pomcp, TigerCountingRollout)
+                        .map_err(plan_error)
+                        .and_then(|mut p| run_episode(t, &mut p, horizon, episode_seed)),
+                    TigerSolver::PomcpUniform => PomcpPlanner::new(t, pomcp)
+                        .map_err(plan_error)
+                        .and_then(|mut p| run_episode(t, &mut p, horizon, episode_seed)),
+                    TigerSolver::Despot => DespotPlanner::new(
+                        despot_config(Problem::Tiger, effort, planner_seed),
+                        BlindPolicy(TigerAction::Listen),
+                        TrivialUpperBound,
+                    )
+                    .map_err(plan_error)
+                    .and_then(|mut p| run_episode(t, &mut p, horizon, episode_seed)),
+                }
+            }
+            Setup::RockSample(rs, solver) => {
+                let pomcp = pomcp_config(self.case.problem, effort, planner_seed);
+                let despot = despot_config(self.case.problem, effort, planner_seed);
+                match solver {
+                    RockSolver::Qmdp(q) => run_episode(rs, &mut q.clone(), horizon, episode_seed),
+                    RockSolver::Pomcp => {
+                        PomcpPlanner::with_policy(rs, pomcp, RockSamplePreferredActions)
+                            .map_err(plan_error)
+                            .and_then(|mut p| run_episode(rs, &mut p, horizon, episode_seed))
+                    }
+                    RockSolver::PomcpUniform => PomcpPlanner::new(rs, pomcp)
+                        .map_err(plan_error)
+                        .and_then(|mut p| run_episode(rs, &mut p, horizon, episode_seed)),
+                    RockSolver::Despot(RockBound::Solved(mdp)) => {
+                        DespotPlanner::new(despot, NearestGoodRockPolicy, mdp)
+                            .map_err(plan_error)
+                            .and_then(|mut p| run_episode(rs, &mut p, horizon, episode_seed))
+                    }
+                    RockSolver::Despot(RockBound::Subsets(mdp)) => {
+                        DespotPlanner::new(despot, NearestGoodRockPolicy, mdp)
+                            .map_err(plan_error)
+                            .and_then(|mut p| run_episode(rs, &mut p, horizon, episode_seed))
+                    }
+                }
+            }
+        };
+        outcome.map_err(|e| match e {
+            ValidateError::Plan { source, .. } => ValidateError::Plan {
+                case: self.case.id(),
+                source,
+            },
+            other => other,
+        })
+    }
+
+    /// The case's result from its episodes, in episode order.
+    pub(super) fn summarise(&self, episodes: &[Episode]) -> CaseResult {
+        summarise(&self.case, self.effort, episodes)
     }
 }
 
-/// RockSample's episodes under `solver`; DESPOT's upper bound is the exact MDP value: by
-/// value iteration where it fits, else by the program over rock subsets.
-fn rocksample_episodes(
-    problem: Problem,
-    solver: Solver,
-    effort: &Effort,
-    runner: &EpisodeRunner<'_>,
-) -> Result<Vec<Episode>, ValidateError> {
-    let rs = problem.rocksample();
-    let pomcp = |s| pomcp_config(problem, effort, s);
-    let despot = |s| DespotConfig {
-        seed: s,
-        ..despot_config(problem, effort, 0)
-    };
-    match solver {
-        Solver::Qmdp => {
-            let qmdp = QmdpPlanner::new(&rs, QmdpConfig::default()).map_err(plan_error)?;
-            runner.run(&rs, |_| Ok(qmdp.clone()))
+/// Runs every episode of `cases` on `jobs` threads, longest cases first, and returns
+/// each case's episodes in episode order; `done(c)` is called as an episode of case `c`
+/// ends. The first failure stops the run.
+///
+/// The threads take episodes from one queue across the cases: a case whose last
+/// episodes run long no longer leaves a core idle while it finishes. The queue starts
+/// from the end of `cases`, which [`super::cases`] lists from the cheapest problem and
+/// solver to the dearest (longest-processing-time first, so the short Tiger episodes
+/// fill the end of the run).
+pub(super) fn run_episodes(
+    cases: &[PreparedCase],
+    jobs: usize,
+    done: &(dyn Fn(usize) + Sync),
+) -> Result<Vec<Vec<Episode>>, ValidateError> {
+    let queue: Vec<(usize, usize)> = (0..cases.len())
+        .rev()
+        .flat_map(|c| (0..cases[c].episodes()).map(move |i| (c, i)))
+        .collect();
+    let next = AtomicUsize::new(0);
+    let results = Mutex::new(
+        cases
+            .iter()
+            .map(|c| vec![Episode::default(); c.episodes()])
+            .collect::<Vec<_>>(),
+    );
+    let failure: Mutex<Option<ValidateError>> = Mutex::new(None);
+    std::thread::scope(|scope| {
+        for _ in 0..jobs.clamp(1, queue.len().max(1)) {
+            scope.spawn(|| {
+                loop {
+                    let k = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(&(c, i)) = queue.get(k) else { break };
+                    if failure.lock().expect("no poisoning").is_some() {
+                        break;
+                    }
+                    match cases[c].episode(i) {
+                        Ok(e) => results.lock().expect("no poisoning")[c][i] = e,
+                        Err(e) => {
+                            failure.lock().expect("no poisoning").get_or_insert(e);
+                            break;
+                        }
+                    }
+                    done(c);
+                }
+            });
         }
-        Solver::PomcpUniform => runner.run(&rs, |s| PomcpPlanner::new(&rs, pomcp(s))),
-        Solver::Pomcp => runner.run(&rs, |s| {
-            PomcpPlanner::with_policy(&rs, pomcp(s), RockSamplePreferredActions)
-        }),
-        Solver::Despot if rs.num_states() <= ValueIterationConfig::default().max_states => {
-            let solved =
-                ValueIteration::solve(&rs, &ValueIterationConfig::default()).map_err(plan_error)?;
-            let mdp = MdpUpperBound::new(solved);
-            runner.run(&rs, |s| {
-                DespotPlanner::new(despot(s), NearestGoodRockPolicy, &mdp)
-            })
-        }
-        Solver::Despot => {
-            let mdp = RockSampleMdpBound::new(&rs).map_err(|e| {
-                plan_error(PlanError::InvalidConfig(format!(
-                    "the MDP upper bound of {}: {e}",
-                    problem.name()
-                )))
-            })?;
-            runner.run(&rs, |s| {
-                DespotPlanner::new(despot(s), NearestGoodRockPolicy, &mdp)
-            })
-        }
+    });
+    if let Some(e) = failure.into_inner().expect("no poisoning") {
+        return Err(e);
     }
+    Ok(results.into_inner().expect("no poisoning"))
 }
 
 /// A planner that could not be built (the caller names the case).
@@ -396,6 +461,57 @@ mod tests {
             };
             assert_eq!(unchanged, before, "{p:?}");
         }
+    }
+
+    /// Tiger's cases, each with `episodes` episodes.
+    fn tiger_cases(episodes: usize, options: &ValidateOptions) -> Vec<PreparedCase> {
+        cases()
+            .iter()
+            .filter(|c| c.problem == Problem::Tiger)
+            .map(|c| {
+                let mut p = PreparedCase::new(c, options).unwrap();
+                p.effort.episodes = episodes;
+                p.effort.simulations = p.effort.simulations.map(|n| n.min(200));
+                p
+            })
+            .collect()
+    }
+
+    /// An episode is the same whichever thread runs it and whatever case runs beside
+    /// it: the shared queue on two threads gives what each case run alone, in order, on
+    /// this thread gives.
+    #[test]
+    fn the_shared_queue_runs_the_episodes_each_case_runs_alone() {
+        let options = ValidateOptions::default();
+        let prepared = tiger_cases(3, &options);
+        let counted = Mutex::new(vec![0; prepared.len()]);
+        let pooled = run_episodes(&prepared, 2, &|c| counted.lock().unwrap()[c] += 1).unwrap();
+        assert_eq!(counted.into_inner().unwrap(), vec![3; prepared.len()]);
+        for (p, got) in prepared.iter().zip(&pooled) {
+            let alone: Vec<f64> = (0..3)
+                .map(|i| p.episode(i).unwrap().discounted_return)
+                .collect();
+            let pooled: Vec<f64> = got.iter().map(|e| e.discounted_return).collect();
+            assert_eq!(pooled, alone, "{}", p.case().id());
+            assert!(got.iter().all(|e| e.steps > 0), "{}", p.case().id());
+        }
+    }
+
+    /// A planner that refuses its settings stops the run with an error naming its case.
+    #[test]
+    fn a_refused_planner_names_its_case() {
+        let options = ValidateOptions::default();
+        let mut prepared = tiger_cases(2, &options);
+        let despot = prepared
+            .iter_mut()
+            .find(|p| p.case().planner == Solver::Despot)
+            .unwrap();
+        despot.effort.simulations = Some(0);
+        let e = run_episodes(&prepared, 2, &|_| {}).unwrap_err();
+        assert!(
+            matches!(&e, ValidateError::Plan { case, source: PlanError::InvalidConfig(_) } if case == "tiger/despot"),
+            "{e}"
+        );
     }
 
     #[test]

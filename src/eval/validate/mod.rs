@@ -11,7 +11,8 @@ mod cases;
 mod episodes;
 
 pub use cases::{Case, Check, Effort, Problem, Reference, Solver, cases};
-pub use episodes::run_case;
+
+use episodes::PreparedCase;
 
 use crate::belief::BeliefError;
 use crate::planners::PlanError;
@@ -234,35 +235,58 @@ impl ValidationReport {
     }
 }
 
-/// Runs every selected case.
+/// Runs every selected case: each case's setup on a thread of its own, then the
+/// episodes of all of them on `options.jobs` threads (see [`episodes::run_episodes`]).
 pub fn run(
     options: &ValidateOptions,
     show_progress: bool,
 ) -> Result<ValidationReport, ValidateError> {
     let chosen = selected_cases(options)?;
-    let mut results = Vec::new();
-    for case in &chosen {
-        let n = options.effort(case).episodes as u64;
-        let bar = if show_progress {
-            indicatif::ProgressBar::new(n)
-        } else {
-            indicatif::ProgressBar::hidden()
-        };
-        bar.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{prefix:>24} [{bar:30}] {pos}/{len} episodes {elapsed}",
-            )
-            .expect("valid template")
-            .progress_chars("=> "),
-        );
-        bar.set_prefix(case.id());
-        results.push(run_case(case, options, &bar)?);
-        bar.finish_and_clear();
-    }
+    let prepared = std::thread::scope(|scope| {
+        let setups: Vec<_> = chosen
+            .iter()
+            .map(|case| scope.spawn(|| PreparedCase::new(case, options)))
+            .collect();
+        setups
+            .into_iter()
+            .map(|s| s.join().expect("a case's setup does not panic"))
+            .collect::<Result<Vec<_>, _>>()
+    })?;
+    let bars = indicatif::MultiProgress::with_draw_target(if show_progress {
+        indicatif::ProgressDrawTarget::stderr()
+    } else {
+        indicatif::ProgressDrawTarget::hidden()
+    });
+    let style = indicatif::ProgressStyle::with_template(
+        "{prefix:>24} [{bar:30}] {pos}/{len} episodes {elapsed}",
+    )
+    .expect("valid template")
+    .progress_chars("=> ");
+    let case_bars: Vec<indicatif::ProgressBar> = prepared
+        .iter()
+        .map(|p| {
+            let bar = bars.add(indicatif::ProgressBar::new(p.episodes() as u64));
+            bar.set_style(style.clone());
+            bar.set_prefix(p.case().id());
+            bar
+        })
+        .collect();
+    let done = |c: usize| {
+        let bar = &case_bars[c];
+        bar.inc(1);
+        if bar.position() == bar.length().unwrap_or(0) {
+            bar.finish_and_clear();
+        }
+    };
+    let episodes = episodes::run_episodes(&prepared, options.jobs, &done)?;
     Ok(ValidationReport {
         quick: options.quick,
         seed: options.seed,
-        results,
+        results: prepared
+            .iter()
+            .zip(&episodes)
+            .map(|(p, e)| p.summarise(e))
+            .collect(),
     })
 }
 
