@@ -240,6 +240,7 @@ fn settle(got: &[RowAction], whole: &[RowAction], k: usize) -> usize {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sessions_survive_a_killed_and_a_drained_replica_behind_nginx() {
+    let _alone = crate::ALONE.write().await;
     let Some(nginx) = nginx_bin() else {
         assert!(
             std::env::var("ROWGUARD_REQUIRE_PROXY").is_err(),

@@ -25,6 +25,7 @@ fn quality(m: &PlannerMetrics) -> serde_json::Value {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_load_client_scores_as_the_suite_does() {
+    let _alone = crate::ALONE.read().await;
     let n = 60;
     let planners = PlannerKind::ALL.to_vec();
     let columns: Vec<Column> = planners.iter().map(|&k| k.into()).collect();
@@ -89,6 +90,7 @@ async fn the_load_client_scores_as_the_suite_does() {
 /// `rowguard suite --frame-rate 10` does; a rate the suite has no step for is refused.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn at_ten_frames_a_second_the_load_client_scores_as_the_suite_does() {
+    let _alone = crate::ALONE.read().await;
     // The FSM: no planner solve to wait for on a cold server.
     let n = 10;
     let planners = vec![PlannerKind::Fsm];

@@ -2,8 +2,7 @@
 //! the token it runs clean on both transports, with a timeline; without the token every
 //! session is refused.
 
-#[path = "../../../tests/support/pki.rs"]
-mod pki;
+use crate::pki;
 
 use rowguard::service::{self, ServeConfig};
 use rowguard_load::{LoadConfig, Transport, run};
@@ -13,6 +12,7 @@ const TOKEN: &str = "a-load-client-token-0123456789";
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_load_client_speaks_tls_and_sends_the_token() {
+    let _alone = crate::ALONE.write().await;
     let pki = pki::TestPki::new("load");
     let mut serve = ServeConfig {
         grpc_addr: "127.0.0.1:0".into(),
