@@ -6,6 +6,9 @@
 #   stage, taking the binary from the build context instead of the build stage:
 #     RUSTFLAGS='-C target-feature=+crt-static' cargo build --release --locked \
 #         --target x86_64-unknown-linux-gnu
+#   (after `cargo test --release`, `cargo rustc --release --bin rowguard -- -C
+#   target-feature=+crt-static` links the same static binary from the dependencies the
+#   tests built, in target/release; .ci/run moves it to the path the context stage reads)
 #     podman build -f deploy/Dockerfile --target runtime --build-arg BINARY_FROM=context .
 
 ARG BINARY_FROM=build
