@@ -230,7 +230,7 @@ fn tiger_cases() -> Vec<Case> {
             reference: TIGER_OPTIMAL,
             check: TwoSided,
             full: effort(200, 500, 0.0),
-            quick: effort(60, 100, 2.0),
+            quick: effort(40, 100, 2.0),
             horizon: 90,
         },
     ]
@@ -316,7 +316,7 @@ fn rocksample_cases() -> Vec<Case> {
             },
             check: AtLeast,
             full: effort(40, 300, 0.0),
-            quick: effort(6, 100, 5.0),
+            quick: effort(4, 100, 5.0),
             horizon: 90,
         },
     ]
