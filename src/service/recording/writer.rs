@@ -81,6 +81,18 @@ enum SessionEnd {
     RefusalSeen = 3,
 }
 
+impl SessionEnd {
+    /// The state stored as `v` by [`Shared::set_end`], which stores no other values.
+    fn from_u8(v: u8) -> Self {
+        match v {
+            1 => SessionEnd::CloseQueued,
+            2 => SessionEnd::CloseRefused,
+            3 => SessionEnd::RefusalSeen,
+            _ => SessionEnd::Open,
+        }
+    }
+}
+
 impl Default for Shared {
     fn default() -> Self {
         Shared {
@@ -99,13 +111,13 @@ impl Shared {
     /// marked seen, and the file ended at the flush after, once a drain of the queue has
     /// taken the records the session sent before its end.
     fn end_at_flush(&self) -> bool {
-        match self.end.load(Ordering::Acquire) {
-            e if e == SessionEnd::RefusalSeen as u8 => true,
-            e if e == SessionEnd::CloseRefused as u8 => {
+        match SessionEnd::from_u8(self.end.load(Ordering::Acquire)) {
+            SessionEnd::RefusalSeen => true,
+            SessionEnd::CloseRefused => {
                 self.set_end(SessionEnd::RefusalSeen);
                 false
             }
-            _ => false,
+            SessionEnd::Open | SessionEnd::CloseQueued => false,
         }
     }
 }
@@ -805,6 +817,21 @@ mod tests {
     use crate::pipeline::{PlannerKind, SessionDefaults};
     use crate::sensors::LidarBatch;
     use crate::service::api::{IntersectionContext, SessionSettings};
+
+    /// Each session end reads back as itself from the `u8` the writer stores.
+    #[test]
+    fn a_session_end_reads_back_from_its_byte() {
+        for end in [
+            SessionEnd::Open,
+            SessionEnd::CloseQueued,
+            SessionEnd::CloseRefused,
+            SessionEnd::RefusalSeen,
+        ] {
+            let shared = Shared::default();
+            shared.set_end(end);
+            assert_eq!(SessionEnd::from_u8(shared.end.load(Ordering::Acquire)), end);
+        }
+    }
 
     fn scratch(name: &str) -> PathBuf {
         let dir =
