@@ -284,58 +284,64 @@ impl PreparedCase {
     pub(super) fn episode(&self, i: usize) -> Result<Episode, ValidateError> {
         let episode_seed = derive_seed(self.seed, i as u64);
         let planner_seed = derive_seed(episode_seed, 1);
-        let (effort, horizon) = (&self.effort, self.case.horizon);
-        let outcome = match &self.setup {
-            Setup::Tiger(t, solver) => {
-                let pomcp = pomcp_config(Problem::Tiger, effort, planner_seed);
-                match solver {
-                    TigerSolver::Qmdp(q) => run_episode(t, &mut q.clone(), horizon, episode_seed),
-                    TigerSolver::Pomcp => PomcpPlanner::with_policy(t, pomcp, TigerCountingRollout)
-                        .map_err(plan_error)
-                        .and_then(|mut p| run_episode(t, &mut p, horizon, episode_seed)),
-                    TigerSolver::PomcpUniform => PomcpPlanner::new(t, pomcp)
-                        .map_err(plan_error)
-                        .and_then(|mut p| run_episode(t, &mut p, horizon, episode_seed)),
-                    TigerSolver::Despot => DespotPlanner::new(
-                        despot_config(Problem::Tiger, effort, planner_seed),
-                        BlindPolicy(TigerAction::Listen),
-                        TrivialUpperBound,
-                    )
-                    .map_err(plan_error)
-                    .and_then(|mut p| run_episode(t, &mut p, horizon, episode_seed)),
+        let problem = self.case.problem;
+        let pomcp = pomcp_config(problem, &self.effort, planner_seed);
+        let despot = despot_config(problem, &self.effort, planner_seed);
+        match &self.setup {
+            Setup::Tiger(t, solver) => match solver {
+                TigerSolver::Qmdp(q) => self.play(t, Ok(q.clone()), episode_seed),
+                TigerSolver::Pomcp => self.play(
+                    t,
+                    PomcpPlanner::with_policy(t, pomcp, TigerCountingRollout),
+                    episode_seed,
+                ),
+                TigerSolver::PomcpUniform => {
+                    self.play(t, PomcpPlanner::new(t, pomcp), episode_seed)
                 }
-            }
-            Setup::RockSample(rs, solver) => {
-                let pomcp = pomcp_config(self.case.problem, effort, planner_seed);
-                let despot = despot_config(self.case.problem, effort, planner_seed);
-                match solver {
-                    RockSolver::Qmdp(q) => run_episode(rs, &mut q.clone(), horizon, episode_seed),
-                    RockSolver::Pomcp => {
-                        PomcpPlanner::with_policy(rs, pomcp, RockSamplePreferredActions)
-                            .map_err(plan_error)
-                            .and_then(|mut p| run_episode(rs, &mut p, horizon, episode_seed))
-                    }
-                    RockSolver::PomcpUniform => PomcpPlanner::new(rs, pomcp)
-                        .map_err(plan_error)
-                        .and_then(|mut p| run_episode(rs, &mut p, horizon, episode_seed)),
-                    RockSolver::Despot(RockBound::Solved(mdp)) => {
-                        DespotPlanner::new(despot, NearestGoodRockPolicy, mdp)
-                            .map_err(plan_error)
-                            .and_then(|mut p| run_episode(rs, &mut p, horizon, episode_seed))
-                    }
-                    RockSolver::Despot(RockBound::Subsets(mdp)) => {
-                        DespotPlanner::new(despot, NearestGoodRockPolicy, mdp)
-                            .map_err(plan_error)
-                            .and_then(|mut p| run_episode(rs, &mut p, horizon, episode_seed))
-                    }
-                }
-            }
-        };
-        outcome.map_err(|e| match e {
-            ValidateError::Plan { source, .. } => ValidateError::Plan {
-                case: self.case.id(),
-                source,
+                TigerSolver::Despot => self.play(
+                    t,
+                    DespotPlanner::new(despot, BlindPolicy(TigerAction::Listen), TrivialUpperBound),
+                    episode_seed,
+                ),
             },
+            Setup::RockSample(rs, solver) => match solver {
+                RockSolver::Qmdp(q) => self.play(rs, Ok(q.clone()), episode_seed),
+                RockSolver::Pomcp => self.play(
+                    rs,
+                    PomcpPlanner::with_policy(rs, pomcp, RockSamplePreferredActions),
+                    episode_seed,
+                ),
+                RockSolver::PomcpUniform => {
+                    self.play(rs, PomcpPlanner::new(rs, pomcp), episode_seed)
+                }
+                RockSolver::Despot(RockBound::Solved(mdp)) => self.play(
+                    rs,
+                    DespotPlanner::new(despot, NearestGoodRockPolicy, mdp),
+                    episode_seed,
+                ),
+                RockSolver::Despot(RockBound::Subsets(mdp)) => self.play(
+                    rs,
+                    DespotPlanner::new(despot, NearestGoodRockPolicy, mdp),
+                    episode_seed,
+                ),
+            },
+        }
+    }
+
+    /// One episode of the planner just built (or its refusal), its errors naming the case.
+    fn play<M: EnumerablePomdp, P: Planner<M>>(
+        &self,
+        model: &M,
+        planner: Result<P, PlanError>,
+        seed: u64,
+    ) -> Result<Episode, ValidateError> {
+        let plan_error = |source| ValidateError::Plan {
+            case: self.case.id(),
+            source,
+        };
+        let mut planner = planner.map_err(plan_error)?;
+        run_episode(model, &mut planner, self.case.horizon, seed).map_err(|e| match e {
+            ValidateError::Plan { source, .. } => plan_error(source),
             other => other,
         })
     }
@@ -397,14 +403,6 @@ pub(super) fn run_episodes(
         return Err(e);
     }
     Ok(results.into_inner().expect("no poisoning"))
-}
-
-/// A planner that could not be built (the caller names the case).
-fn plan_error(source: PlanError) -> ValidateError {
-    ValidateError::Plan {
-        case: String::new(),
-        source,
-    }
 }
 
 #[cfg(test)]
