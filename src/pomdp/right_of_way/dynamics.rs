@@ -12,7 +12,9 @@ use super::state::{Agent, Other, RowState};
 use crate::intersection::zones::{CLEARED, EXITING, FAR, IN_BOX, LINE, NEAR};
 use crate::intersection::{Approach, Claim, Control, OrderClock, Route};
 use crate::pomdp::GroundTruth;
+use rand::{Rng, RngExt};
 use smallvec::{SmallVec, smallvec};
+use std::ops::ControlFlow;
 
 /// A factor's possible outcomes with their probabilities, kept inline: a step samples one
 /// per factor for every particle, so the lists must not touch the heap. `N` bounds the
@@ -247,12 +249,55 @@ pub(crate) fn other_outcomes(
     s: &RowState,
     k: usize,
 ) -> Outcomes<Option<Other>, 12> {
+    let mut out = Outcomes::new();
+    visit_other_outcomes(model, s, k, |next, p| {
+        out.push((next, p));
+        ControlFlow::Continue(())
+    });
+    out
+}
+
+/// One draw of slot `k`'s next state, the one the generative step makes on
+/// [`other_outcomes`] (one uniform number, the first outcome whose running sum exceeds it,
+/// else the last), without building the list: a step walks it only as far as the draw.
+pub(crate) fn draw_other<R: Rng + ?Sized>(
+    model: &RowModel,
+    s: &RowState,
+    k: usize,
+    rng: &mut R,
+) -> Option<Other> {
+    let u: f64 = rng.random::<f64>();
+    let mut acc = 0.0;
+    let mut drawn = s.others[k];
+    visit_other_outcomes(model, s, k, |next, p| {
+        acc += p;
+        drawn = next;
+        if u < acc {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
+        }
+    });
+    drawn
+}
+
+/// Hands `visit` the outcomes of slot `k` of positive probability, in list order, until it
+/// breaks: the one body behind [`other_outcomes`] and [`draw_other`].
+#[inline(always)]
+fn visit_other_outcomes(
+    model: &RowModel,
+    s: &RowState,
+    k: usize,
+    mut visit: impl FnMut(Option<Other>, f64) -> ControlFlow<()>,
+) {
     let d = &model.config.dynamics;
     let t = s.t;
     let Some(o) = s.others[k].filter(|o| !o.agent.cleared()) else {
         // An empty approach: a vehicle may come into view far out.
         let spawn = model.spawn_rate(k);
-        let mut v: Outcomes<Option<Other>, 12> = smallvec![(None, 1.0 - spawn)];
+        if 1.0 - spawn > 0.0 && visit(None, 1.0 - spawn).is_break() {
+            return;
+        }
         for (route, pr) in Route::ALL.iter().zip(model.route_prior(k)) {
             for (runner, pc) in [(false, 1.0 - d.runner_prior), (true, d.runner_prior)] {
                 let agent = Agent {
@@ -261,27 +306,25 @@ pub(crate) fn other_outcomes(
                     stopped_once: false,
                     arrival: None,
                 };
-                v.push((
-                    Some(Other {
-                        agent,
-                        route: *route,
-                        runner,
-                    }),
-                    spawn * pr * pc,
-                ));
+                let p = spawn * pr * pc;
+                let next = Some(Other {
+                    agent,
+                    route: *route,
+                    runner,
+                });
+                if p > 0.0 && visit(next, p).is_break() {
+                    return;
+                }
             }
         }
-        v.retain(|(_, p)| *p > 0.0);
-        return v;
+        return;
     };
     let a = &o.agent;
-    let with = |agent: Agent| {
-        Some(Other {
-            agent: arrive(agent, t),
-            ..o
-        })
+    let with = |agent: Agent| Other {
+        agent: arrive(agent, t),
+        ..o
     };
-    let v: Outcomes<Option<Other>, 2> = match a.zone {
+    let moves: Outcomes<Other, 2> = match a.zone {
         EXITING | IN_BOX => smallvec![
             (with(advanced(a, true)), d.advance),
             (with(*a), 1.0 - d.advance),
@@ -314,32 +357,32 @@ pub(crate) fn other_outcomes(
     // with a small probability (which also keeps a particle filter from losing them).
     let change = d.intent_change;
     if change <= 0.0 || a.entered() {
-        return v.into_iter().filter(|(_, p)| *p > 0.0).collect();
+        for (n, p) in moves {
+            if p > 0.0 && visit(Some(n), p).is_break() {
+                return;
+            }
+        }
+        return;
     }
-    let mut out = Outcomes::new();
     let prior = model.route_prior(k);
-    for (next, p) in v {
-        let Some(n) = next else { continue };
+    for (n, p) in moves {
         for (route, pr) in Route::ALL.iter().zip(prior) {
             for (runner, pc) in [(false, 1.0 - d.runner_prior), (true, d.runner_prior)] {
                 let mut q = change * pr * pc;
                 if *route == n.route && runner == n.runner {
                     q += 1.0 - change;
                 }
-                if p * q > 0.0 {
-                    out.push((
-                        Some(Other {
-                            route: *route,
-                            runner,
-                            ..n
-                        }),
-                        p * q,
-                    ));
+                let next = Other {
+                    route: *route,
+                    runner,
+                    ..n
+                };
+                if p * q > 0.0 && visit(Some(next), p * q).is_break() {
+                    return;
                 }
             }
         }
     }
-    out
 }
 
 /// The possible next states of crosswalk `c` (steps a pedestrian still needs).

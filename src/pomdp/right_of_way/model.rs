@@ -3,8 +3,8 @@
 
 use super::RowAction;
 use super::dynamics::{
-    Outcomes, crosswalk_outcomes, ego_must_yield, ego_outcomes, ego_party, must_yield, order_clock,
-    other_outcomes, other_party, runner_threat, settle, settle_state,
+    Outcomes, crosswalk_outcomes, draw_other, ego_must_yield, ego_outcomes, ego_party, must_yield,
+    order_clock, other_outcomes, other_party, runner_threat, settle, settle_state,
 };
 use super::observation::{CrosswalkView, Cue, RowObservation, VehicleView, likelihood};
 use super::state::{Agent, Other, RowState, VEHICLE_SLOTS};
@@ -513,7 +513,7 @@ impl Pomdp for RowModel {
         action: RowAction,
         rng: &mut R,
     ) -> Step<RowState, RowObservation> {
-        let mut next = Factors::of(self, s, action).sample(s, rng);
+        let mut next = Factors::draw(self, s, action, rng);
         let reward = settle(self, s, action, &mut next);
         let observation = self.sample_observation(&next, rng);
         Step {
@@ -785,6 +785,27 @@ impl Factors {
         }
         next
     }
+
+    /// The draw [`Self::sample`] makes on [`Self::of`]'s lists, with each vehicle slot's
+    /// drawn as its list is walked, not built: a single step uses its lists once.
+    fn draw<R: Rng + ?Sized>(
+        model: &RowModel,
+        s: &RowState,
+        action: RowAction,
+        rng: &mut R,
+    ) -> RowState {
+        let mut next = *s;
+        let ego = ego_outcomes(model, s, action);
+        next.ego = ego[RowModel::sample_from(&ego, rng)].0;
+        for k in 0..VEHICLE_SLOTS {
+            next.others[k] = draw_other(model, s, k, rng);
+        }
+        for c in 0..next.crosswalks.len() {
+            let o = crosswalk_outcomes(model, s, c);
+            next.crosswalks[c] = o[RowModel::sample_from(&o, rng)].0;
+        }
+        next
+    }
 }
 
 #[cfg(test)]
@@ -844,6 +865,53 @@ mod tests {
 
     /// States of a few episodes under random actions: vehicles at every zone, moving or
     /// not, with arrivals, as a filter meets them.
+    /// A step's draw, walking each vehicle slot's outcomes as far as the draw, is the draw
+    /// of the built lists, state for state and number for number: under the default
+    /// dynamics, with no change of mind, and with vehicles certain to appear or never.
+    #[test]
+    fn a_step_draws_what_the_outcome_lists_draw() {
+        let variants: [fn(&mut DynamicsConfig); 4] = [
+            |_| {},
+            |d| d.intent_change = 0.0,
+            |d| d.spawn = 1.0,
+            |d| {
+                d.spawn = 0.0;
+                d.runner_prior = 0.0;
+            },
+        ];
+        for (v, vary) in variants.iter().enumerate() {
+            let mut config = RowConfig::default();
+            vary(&mut config.dynamics);
+            let model = RowModel::new(
+                RowContext {
+                    control: [Control::AllWayStop, Control::Uncontrolled][v % 2],
+                    ego_approach: Approach::West,
+                    ego_route: Route::Straight,
+                },
+                config,
+            );
+            let mut rng = rng_from_seed(23 + v as u64);
+            let mut states: Vec<RowState> =
+                (0..40).map(|_| model.sample_initial_state(&mut rng)).collect();
+            states.extend(stepped_states(&model, 200, &mut rng));
+            let mut with_vehicles = 0;
+            for s in &states {
+                with_vehicles += s.others.iter().flatten().count();
+                for action in RowAction::ALL {
+                    let seed = rng.random::<u64>();
+                    let (mut a, mut b) = (rng_from_seed(seed), rng_from_seed(seed));
+                    assert_eq!(
+                        Factors::draw(&model, s, action, &mut a),
+                        Factors::of(&model, s, action).sample(s, &mut b),
+                        "variant {v}, {action:?} from {s:?}"
+                    );
+                    assert_eq!(a.random::<u64>(), b.random::<u64>(), "the streams part");
+                }
+            }
+            assert!(with_vehicles > 100, "variant {v}: too few vehicles to test");
+        }
+    }
+
     fn stepped_states(model: &RowModel, n: usize, rng: &mut SimRng) -> Vec<RowState> {
         let mut out = Vec::new();
         while out.len() < n {
