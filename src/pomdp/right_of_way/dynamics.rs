@@ -173,7 +173,7 @@ pub(crate) fn ego_outcomes(
     let d = &model.config.dynamics;
     let e = &s.ego;
     let t = s.t;
-    let out: Outcomes<Agent, 2> = match e.zone {
+    let mut out: Outcomes<Agent, 2> = match e.zone {
         CLEARED => smallvec![(*e, 1.0)],
         EXITING | IN_BOX if action == RowAction::Stop => smallvec![(held(e), 1.0)],
         EXITING | IN_BOX => smallvec![(advanced(e, true), d.advance), (*e, 1.0 - d.advance)],
@@ -220,10 +220,12 @@ pub(crate) fn ego_outcomes(
             ]
         }
     };
-    out.into_iter()
-        .map(|(a, p)| (arrive(a, t), p))
-        .filter(|(_, p)| *p > 0.0)
-        .collect()
+    // In place: a step builds this list for every particle.
+    out.retain(|(_, p)| *p > 0.0);
+    for (a, _) in out.iter_mut() {
+        *a = arrive(*a, t);
+    }
+    out
 }
 
 /// Whether other vehicle `k` may leave its line now.
@@ -388,14 +390,15 @@ fn visit_other_outcomes(
 /// The possible next states of crosswalk `c` (steps a pedestrian still needs).
 pub(crate) fn crosswalk_outcomes(model: &RowModel, s: &RowState, c: usize) -> Outcomes<u8, 2> {
     let d = &model.config.dynamics;
-    let v: Outcomes<u8, 2> = match s.crosswalks[c] {
+    let mut v: Outcomes<u8, 2> = match s.crosswalks[c] {
         0 => smallvec![
             (0, 1.0 - d.pedestrian_spawn),
             (d.pedestrian_steps, d.pedestrian_spawn),
         ],
         r => smallvec![(r - 1, 1.0)],
     };
-    v.into_iter().filter(|(_, p)| *p > 0.0).collect()
+    v.retain(|(_, p)| *p > 0.0);
+    v
 }
 
 /// Completes a transition: given the state before, the action and the factor outcomes
