@@ -891,8 +891,9 @@ mod tests {
                 config,
             );
             let mut rng = rng_from_seed(23 + v as u64);
-            let mut states: Vec<RowState> =
-                (0..40).map(|_| model.sample_initial_state(&mut rng)).collect();
+            let mut states: Vec<RowState> = (0..40)
+                .map(|_| model.sample_initial_state(&mut rng))
+                .collect();
             states.extend(stepped_states(&model, 200, &mut rng));
             let mut with_vehicles = 0;
             for s in &states {
