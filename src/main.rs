@@ -10,6 +10,7 @@ use rowguard::eval::{figures, report};
 use rowguard::intersection::Control;
 use rowguard::pipeline::PlannerKind;
 use rowguard::planners::Budget;
+use rowguard::safety::SafetyLimits;
 use rowguard::service::{self, LogFormat, ServeConfig};
 use rowguard::sim::scenario::{self as scenarios, GeneratorConfig, SuiteSeed};
 use std::path::PathBuf;
@@ -781,6 +782,11 @@ struct SuiteArgs {
     no_safety: bool,
     #[command(flatten)]
     research: ResearchFlags,
+    /// Research: one number of the safety check set away from its default, as NAME=VALUE
+    /// (repeatable; the names and ranges are docs/SAFETY.md's, e.g. `--safety
+    /// exit_margin_s=1.5`). Recorded in results.json's config.
+    #[arg(long = "safety", value_name = "NAME=VALUE", value_parser = safety_setting)]
+    safety: Vec<(String, f64)>,
     /// Skip the figures.
     #[arg(long)]
     no_figures: bool,
@@ -826,6 +832,20 @@ fn number_in(text: &str, lo: f64, hi: f64) -> Result<f64, String> {
         Ok(x) => Err(format!("{x} is not in [{lo}, {hi}]")),
         Err(e) => Err(format!("{text:?} is not a number: {e}")),
     }
+}
+
+/// `--safety NAME=VALUE`: a safety limit by name, checked against its range.
+fn safety_setting(text: &str) -> Result<(String, f64), String> {
+    let (name, value) = text
+        .split_once('=')
+        .ok_or_else(|| format!("{text:?} is not NAME=VALUE"))?;
+    let value: f64 = value
+        .parse()
+        .map_err(|e| format!("{value:?} is not a number: {e}"))?;
+    SafetyLimits::default()
+        .set(name, value)
+        .map_err(|e| e.to_string())?;
+    Ok((name.to_string(), value))
 }
 
 /// `--pomcp-exploration`: UCB1's constant, in `[0, 1e6]`.
@@ -876,6 +896,13 @@ fn run_suite(args: SuiteArgs) -> Result<ExitCode> {
     config.session.safety.enabled = !args.no_safety;
     for reading in &args.research.0 {
         reading.enable(&mut config);
+    }
+    for (name, value) in &args.safety {
+        config
+            .session
+            .safety
+            .set(name, *value)
+            .with_context(|| format!("--safety {name}={value}"))?;
     }
     config.sim = config
         .sim
@@ -1034,6 +1061,39 @@ fn run() -> Result<ExitCode> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `--safety NAME=VALUE` sets that limit and no other; an unknown name, a value out of
+    /// its range, a NaN or a missing `=` is refused at parse time, naming the problem.
+    #[test]
+    fn a_safety_setting_parses_to_its_limit_or_is_refused() {
+        let parse = |flags: &[&str]| {
+            let mut line = vec!["rowguard", "suite"];
+            line.extend_from_slice(flags);
+            Cli::try_parse_from(line).map(|cli| match cli.command {
+                Command::Suite(args) => args.safety,
+                other => panic!("not a suite command: {other:?}"),
+            })
+        };
+        assert_eq!(
+            parse(&["--safety", "exit_margin_s=1.5", "--safety", "patience_s=5"]).unwrap(),
+            vec![
+                ("exit_margin_s".to_string(), 1.5),
+                ("patience_s".to_string(), 5.0)
+            ]
+        );
+        assert!(parse(&[]).unwrap().is_empty());
+        for (bad, says) in [
+            ("exit_margin=1.5", "no safety limit is named"),
+            ("exit_margin_s=11", "safety.exit_margin_s: 11"),
+            ("exit_margin_s=NaN", "safety.exit_margin_s: NaN"),
+            ("exit_margin_s=inf", "safety.exit_margin_s: inf"),
+            ("exit_margin_s", "is not NAME=VALUE"),
+            ("exit_margin_s=soon", "is not a number"),
+        ] {
+            let err = parse(&["--safety", bad]).expect_err(bad).to_string();
+            assert!(err.contains(says), "{bad}: {err}");
+        }
+    }
 
     /// Each research flag, alone and together, parses to exactly its readings, and a
     /// suite run without one has none.

@@ -131,33 +131,79 @@ pub struct SafetyLimitError {
     pub max: f64,
 }
 
+/// Why [`SafetyLimits::set`] refused a setting.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum SafetySetError {
+    /// No numeric field has this name.
+    #[error("no safety limit is named {name:?} (the limits: {})", SafetyLimits::field_names().join(", "))]
+    Unknown {
+        /// The name given.
+        name: String,
+    },
+    /// The value is outside the field's range.
+    #[error(transparent)]
+    OutOfRange(SafetyLimitError),
+}
+
 impl SafetyLimits {
-    /// The fields, their values and their ranges.
-    fn ranges(&self) -> [(&'static str, f64, f64, f64); 17] {
+    /// The numeric fields by name, each with its range: the one list behind
+    /// [`Self::validate`] and [`Self::set`].
+    fn fields_mut(&mut self) -> [(&'static str, &mut f64, f64, f64); 17] {
         [
-            ("entry_margin_s", self.entry_margin_s, 0.0, 10.0),
-            ("exit_margin_s", self.exit_margin_s, 0.0, 10.0),
-            ("reaction_s", self.reaction_s, 0.0, 5.0),
-            ("ego_accel", self.ego_accel, 0.3, 10.0),
-            ("ego_speed", self.ego_speed, 1.0, 40.0),
-            ("ego_turn_speed", self.ego_turn_speed, 1.0, 40.0),
-            ("ego_max_brake", self.ego_max_brake, 1.0, 12.0),
-            ("ego_brake", self.ego_brake, 0.5, 12.0),
-            ("other_accel", self.other_accel, 0.1, 10.0),
-            ("other_brake", self.other_brake, 1.0, 12.0),
-            ("speed_limit", self.speed_limit, 1.0, 70.0),
-            ("pedestrian_speed", self.pedestrian_speed, 0.5, 10.0),
-            ("pedestrian_accel", self.pedestrian_accel, 0.1, 10.0),
-            ("lateral_margin_m", self.lateral_margin_m, 0.0, 3.0),
-            ("runner_threshold", self.runner_threshold, 0.0, 1.0),
-            ("visibility_m", self.visibility_m, 0.0, 500.0),
-            ("patience_s", self.patience_s, 0.5, 60.0),
+            ("entry_margin_s", &mut self.entry_margin_s, 0.0, 10.0),
+            ("exit_margin_s", &mut self.exit_margin_s, 0.0, 10.0),
+            ("reaction_s", &mut self.reaction_s, 0.0, 5.0),
+            ("ego_accel", &mut self.ego_accel, 0.3, 10.0),
+            ("ego_speed", &mut self.ego_speed, 1.0, 40.0),
+            ("ego_turn_speed", &mut self.ego_turn_speed, 1.0, 40.0),
+            ("ego_max_brake", &mut self.ego_max_brake, 1.0, 12.0),
+            ("ego_brake", &mut self.ego_brake, 0.5, 12.0),
+            ("other_accel", &mut self.other_accel, 0.1, 10.0),
+            ("other_brake", &mut self.other_brake, 1.0, 12.0),
+            ("speed_limit", &mut self.speed_limit, 1.0, 70.0),
+            ("pedestrian_speed", &mut self.pedestrian_speed, 0.5, 10.0),
+            ("pedestrian_accel", &mut self.pedestrian_accel, 0.1, 10.0),
+            ("lateral_margin_m", &mut self.lateral_margin_m, 0.0, 3.0),
+            ("runner_threshold", &mut self.runner_threshold, 0.0, 1.0),
+            ("visibility_m", &mut self.visibility_m, 0.0, 500.0),
+            ("patience_s", &mut self.patience_s, 0.5, 60.0),
         ]
+    }
+
+    /// The names of the numeric fields, in the order of the table in docs/SAFETY.md.
+    pub fn field_names() -> Vec<&'static str> {
+        SafetyLimits::default()
+            .fields_mut()
+            .into_iter()
+            .map(|(name, ..)| name)
+            .collect()
+    }
+
+    /// Sets the numeric field `name` to `value` (a research sweep's way in), refusing an
+    /// unknown name or a value outside the field's range.
+    pub fn set(&mut self, name: &str, value: f64) -> Result<(), SafetySetError> {
+        let Some((_, field, min, max)) = self.fields_mut().into_iter().find(|(n, ..)| *n == name)
+        else {
+            return Err(SafetySetError::Unknown {
+                name: name.to_string(),
+            });
+        };
+        if !(value.is_finite() && value >= min && value <= max) {
+            return Err(SafetySetError::OutOfRange(SafetyLimitError {
+                field: format!("safety.{name}"),
+                value,
+                min,
+                max,
+            }));
+        }
+        *field = value;
+        Ok(())
     }
 
     /// Checks every number; the error names the first out of range as `prefix.<field>`.
     pub fn validate(&self, prefix: &str) -> Result<(), SafetyLimitError> {
-        for (name, value, min, max) in self.ranges() {
+        for (name, value, min, max) in self.clone().fields_mut() {
+            let value = *value;
             if !(value.is_finite() && value >= min && value <= max) {
                 return Err(SafetyLimitError {
                     field: format!("{prefix}.{name}"),
@@ -318,6 +364,56 @@ impl std::fmt::Display for Veto {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Every numeric limit can be set by its name, to exactly the value and nothing else,
+    /// and each name's range is the one `validate` checks.
+    #[test]
+    fn each_limit_is_set_by_its_name_within_its_range() {
+        let names = SafetyLimits::field_names();
+        assert_eq!(names.len(), 17);
+        for name in &names {
+            let mut limits = SafetyLimits::default();
+            let (min, max) = limits
+                .clone()
+                .fields_mut()
+                .into_iter()
+                .find(|(n, ..)| n == name)
+                .map(|(_, _, lo, hi)| (lo, hi))
+                .expect("a named field");
+            let value = (min + max) / 2.0;
+            limits.set(name, value).expect("inside the range");
+            assert!(limits.validate("t").is_ok(), "{name}");
+            let changed: Vec<&str> = limits
+                .clone()
+                .fields_mut()
+                .into_iter()
+                .zip(SafetyLimits::default().fields_mut())
+                .filter(|((_, a, ..), (_, b, ..))| **a != **b)
+                .map(|((n, ..), _)| n)
+                .collect();
+            assert!(
+                changed.is_empty() || changed == [*name],
+                "{name}: {changed:?}"
+            );
+            assert!(
+                limits
+                    .fields_mut()
+                    .iter()
+                    .any(|(n, v, ..)| n == name && **v == value)
+            );
+            for bad in [min - 1.0, max + 1.0, f64::NAN, f64::INFINITY] {
+                let before = limits.clone();
+                let e = limits.set(name, bad).expect_err("outside the range");
+                assert!(e.to_string().contains(&format!("safety.{name}")), "{e}");
+                assert_eq!(limits, before, "a refused value changes nothing");
+            }
+        }
+        let e = SafetyLimits::default().set("exit_margin", 1.0).unwrap_err();
+        assert!(
+            e.to_string().contains("exit_margin_s"),
+            "names the limits: {e}"
+        );
+    }
 
     #[test]
     fn the_limits_are_checked_and_a_bad_one_is_named() {
