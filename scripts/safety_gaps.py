@@ -5,7 +5,8 @@ ego near miss or collision: a histogram per column, as SVG.
 
 Reads the run's steps.csv (safety_gap_s: the smallest gap of any road user the check
 tested, for each GO it let through) and results.json (each scenario's ego near misses and
-collisions). No plotting library: the SVG is written by hand.
+collisions). No plotting library: the SVG is written by hand. It also prints, per column,
+the gaps accepted in scenarios that ended in an ego collision (near misses left out).
 """
 import csv
 import json
@@ -17,19 +18,24 @@ COLUMNS = ["fsm", "qmdp", "pomcp", "despot", "oracle"]
 
 def load(run):
     results = json.load(open(f"{run}/results.json"))
-    incident = {}
+    incident, collided = {}, set()
     for s in results["per_scenario"]:
         for name, p in s["planners"].items():
-            incident[(name, str(s["scenario"]))] = (
-                p["ego_near_misses"] + p["ego_collisions"] > 0
-            )
+            key = (name, str(s["scenario"]))
+            incident[key] = p["ego_near_misses"] + p["ego_collisions"] > 0
+            if p["ego_collisions"] > 0:
+                collided.add(key)
     gaps = {c: ([], []) for c in COLUMNS}
+    in_collisions = {c: [] for c in COLUMNS}
     for r in csv.DictReader(open(f"{run}/steps.csv")):
         if not r["safety_gap_s"] or r["planner"] not in gaps:
             continue
         g = float(r["safety_gap_s"])
-        gaps[r["planner"]][incident[(r["planner"], r["scenario"])]].append(g)
-    return gaps
+        key = (r["planner"], r["scenario"])
+        gaps[r["planner"]][incident[key]].append(g)
+        if key in collided:
+            in_collisions[r["planner"]].append(g)
+    return gaps, in_collisions, collided
 
 
 def histogram(values):
@@ -74,11 +80,15 @@ def svg(gaps, title):
 
 if __name__ == "__main__":
     run, target = sys.argv[1], sys.argv[2]
-    g = load(run)
+    g, in_collisions, collided = load(run)
     open(target, "w").write(svg(g, f"Time gaps the safety check accepted: {run}"))
     for c in COLUMNS:
         quiet, incident = g[c]
         if quiet or incident:
             below = lambda xs: sum(1 for x in xs if x < 2.0) / max(len(xs), 1)
+            hit = sorted(in_collisions[c])
+            scenarios = sum(1 for (name, _) in collided if name == c)
             print(f"{c}: {len(quiet)} accepted GOs without incident ({100 * below(quiet):.0f} % under 2 s), "
-                  f"{len(incident)} with ({100 * below(incident):.0f} % under 2 s)")
+                  f"{len(incident)} with ({100 * below(incident):.0f} % under 2 s); "
+                  f"{len(hit)} in its {scenarios} collision scenarios"
+                  + (f" ({hit[0]:.2f}-{hit[-1]:.2f} s, {sum(1 for x in hit if x < 2.0)} under 2 s)" if hit else ""))

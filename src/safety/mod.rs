@@ -131,6 +131,26 @@ pub struct SafetyLimitError {
     pub max: f64,
 }
 
+impl SafetyLimitError {
+    /// `Ok` when `value` is finite and within `[min, max]`, else the error naming `field`.
+    fn check(
+        field: std::fmt::Arguments<'_>,
+        value: f64,
+        min: f64,
+        max: f64,
+    ) -> Result<(), SafetyLimitError> {
+        if value.is_finite() && value >= min && value <= max {
+            return Ok(());
+        }
+        Err(SafetyLimitError {
+            field: field.to_string(),
+            value,
+            min,
+            max,
+        })
+    }
+}
+
 /// Why [`SafetyLimits::set`] refused a setting.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum SafetySetError {
@@ -188,14 +208,8 @@ impl SafetyLimits {
                 name: name.to_string(),
             });
         };
-        if !(value.is_finite() && value >= min && value <= max) {
-            return Err(SafetySetError::OutOfRange(SafetyLimitError {
-                field: format!("safety.{name}"),
-                value,
-                min,
-                max,
-            }));
-        }
+        SafetyLimitError::check(format_args!("safety.{name}"), value, min, max)
+            .map_err(SafetySetError::OutOfRange)?;
         *field = value;
         Ok(())
     }
@@ -203,15 +217,7 @@ impl SafetyLimits {
     /// Checks every number; the error names the first out of range as `prefix.<field>`.
     pub fn validate(&self, prefix: &str) -> Result<(), SafetyLimitError> {
         for (name, value, min, max) in self.clone().fields_mut() {
-            let value = *value;
-            if !(value.is_finite() && value >= min && value <= max) {
-                return Err(SafetyLimitError {
-                    field: format!("{prefix}.{name}"),
-                    value,
-                    min,
-                    max,
-                });
-            }
+            SafetyLimitError::check(format_args!("{prefix}.{name}"), *value, min, max)?;
         }
         Ok(())
     }

@@ -21,6 +21,30 @@ use std::ops::ControlFlow;
 /// list (an other vehicle has at most 2 moves × 3 routes × 2 compliances).
 pub(crate) type Outcomes<T, const N: usize> = SmallVec<[(T, f64); N]>;
 
+/// One draw from outcomes met in list order: one uniform number, and the first outcome
+/// whose running sum of probabilities exceeds it (the last one met if none does). The one
+/// rule behind a draw from a built list and from a walked one.
+pub(crate) struct CumulativeDraw {
+    u: f64,
+    acc: f64,
+}
+
+impl CumulativeDraw {
+    /// A draw with its uniform number taken from `rng`.
+    pub(crate) fn new<R: Rng + ?Sized>(rng: &mut R) -> Self {
+        CumulativeDraw {
+            u: rng.random::<f64>(),
+            acc: 0.0,
+        }
+    }
+
+    /// Adds the next outcome's probability `p`: whether the draw lands on it.
+    pub(crate) fn lands(&mut self, p: f64) -> bool {
+        self.acc += p;
+        self.u < self.acc
+    }
+}
+
 /// A vehicle as the precedence rules see it.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct Party<'a> {
@@ -268,13 +292,11 @@ pub(crate) fn draw_other<R: Rng + ?Sized>(
     k: usize,
     rng: &mut R,
 ) -> Option<Other> {
-    let u: f64 = rng.random::<f64>();
-    let mut acc = 0.0;
+    let mut draw = CumulativeDraw::new(rng);
     let mut drawn = s.others[k];
     visit_other_outcomes(model, s, k, |next, p| {
-        acc += p;
         drawn = next;
-        if u < acc {
+        if draw.lands(p) {
             ControlFlow::Break(())
         } else {
             ControlFlow::Continue(())

@@ -3,8 +3,9 @@
 
 use super::RowAction;
 use super::dynamics::{
-    Outcomes, crosswalk_outcomes, draw_other, ego_must_yield, ego_outcomes, ego_party, must_yield,
-    order_clock, other_outcomes, other_party, runner_threat, settle, settle_state,
+    CumulativeDraw, Outcomes, crosswalk_outcomes, draw_other, ego_must_yield, ego_outcomes,
+    ego_party, must_yield, order_clock, other_outcomes, other_party, runner_threat, settle,
+    settle_state,
 };
 use super::observation::{CrosswalkView, Cue, RowObservation, VehicleView, likelihood};
 use super::state::{Agent, Other, RowState, VEHICLE_SLOTS};
@@ -325,15 +326,11 @@ impl RowModel {
     }
 
     fn sample_from(outcomes: &[(impl Copy, f64)], rng: &mut (impl Rng + ?Sized)) -> usize {
-        let u: f64 = rng.random::<f64>();
-        let mut acc = 0.0;
-        for (i, (_, p)) in outcomes.iter().enumerate() {
-            acc += p;
-            if u < acc {
-                return i;
-            }
-        }
-        outcomes.len() - 1
+        let mut draw = CumulativeDraw::new(rng);
+        outcomes
+            .iter()
+            .position(|(_, p)| draw.lands(*p))
+            .unwrap_or_else(|| outcomes.len() - 1)
     }
 
     /// `n` equally weighted particles consistent with a first observation: each seen
@@ -863,8 +860,6 @@ mod tests {
         }
     }
 
-    /// States of a few episodes under random actions: vehicles at every zone, moving or
-    /// not, with arrivals, as a filter meets them.
     /// A step's draw, walking each vehicle slot's outcomes as far as the draw, is the draw
     /// of the built lists, state for state and number for number: under the default
     /// dynamics, with no change of mind, and with vehicles certain to appear or never.
@@ -913,6 +908,8 @@ mod tests {
         }
     }
 
+    /// States of a few episodes under random actions: vehicles at every zone, moving or
+    /// not, with arrivals, as a filter meets them.
     fn stepped_states(model: &RowModel, n: usize, rng: &mut SimRng) -> Vec<RowState> {
         let mut out = Vec::new();
         while out.len() < n {
