@@ -9,7 +9,8 @@ use rowguard::service::{CoreConfig, SessionSettings};
 use std::time::Duration;
 use tonic::Code;
 
-/// A session whose search runs up to its 1 s deadline (100 000 simulations).
+/// A session whose search is long (100 000 simulations of depth 100, about 0.33 s in
+/// release on 2 cores since the walked step of issue 16; the 1 s deadline bounds it).
 fn slow_session() -> rowguard::service::CreateSession {
     let mut create = common::create(PlannerKind::Pomcp);
     create.settings = SessionSettings {
@@ -24,9 +25,10 @@ fn slow_session() -> rowguard::service::CreateSession {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_frame_retried_after_a_timeout_gets_its_answer() {
     let _one = super::ONE_AT_A_TIME.lock().await;
-    // The request timeout cuts the call off long before the search ends.
+    // The request timeout cuts the call off long before the search ends: at 0.3 s it
+    // was within 30 ms of the search's own time once the step got faster.
     let server = common::start(CoreConfig {
-        request_timeout_s: 0.3,
+        request_timeout_s: 0.1,
         ..CoreConfig::default()
     })
     .await;

@@ -21,12 +21,14 @@ async fn sigterm_drains_the_stream_and_exits_cleanly() {
     let mut c = DecisionServiceClient::connect(format!("http://{grpc}"))
         .await
         .unwrap();
-    // A slow planner, so that a frame is in flight when the signal arrives.
+    // A slow planner, so that a frame is in flight when the signal arrives. Since the
+    // walked step (issue 16), 1 000 simulations plan in about 2.4 ms in release, under the
+    // 5 ms this asserts; 20 000 take about 50 ms, ten times the 3 ms the test waits.
     let id = c
         .create_session(pb::CreateSessionRequest {
             planner: pb::Planner::Pomcp as i32,
             settings: Some(pb::PlannerSettings {
-                simulations: 1_000,
+                simulations: 20_000,
                 max_depth: 20,
                 deadline_ms: 1_000.0,
                 ..Default::default()
@@ -56,10 +58,8 @@ async fn sigterm_drains_the_stream_and_exits_cleanly() {
     .unwrap();
     let first = replies.message().await.unwrap().unwrap().decision.unwrap();
     assert_eq!(first.frame_index, 0);
-    assert!(
-        first.timings.unwrap().plan_ms > 5.0,
-        "the planner is slow enough"
-    );
+    let plan_ms = first.timings.unwrap().plan_ms;
+    assert!(plan_ms > 5.0, "the planner is slow enough: {plan_ms} ms");
     tx.send(pb::DriveRequest {
         session_id: id.clone(),
         frame: Some(frame(1.0)),
