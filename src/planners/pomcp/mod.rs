@@ -221,7 +221,7 @@ impl<M: Pomdp, P: RolloutPolicy<M>> Search<'_, M, P> {
                 let child = self.tree.push_history();
                 self.tree.actions[an]
                     .children
-                    .push((step.observation.clone(), child));
+                    .push(step.observation.clone(), child);
                 self.keep_particle(child, &step.next);
                 self.tree.histories[child as usize].visits += 1;
                 self.rollout(step.next, depth + 1, knowledge)

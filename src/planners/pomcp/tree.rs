@@ -1,6 +1,8 @@
 //! The POMCP search tree: history nodes (with their particles) and action nodes, in two
 //! arenas indexed by `u32`.
 
+use std::hash::{BuildHasher, Hash};
+
 /// Marks a history node whose action children have not been created yet.
 pub(super) const UNEXPANDED: u32 = u32::MAX;
 
@@ -21,7 +23,50 @@ pub(super) struct ActionNode<O> {
     pub visits: u64,
     pub value: f64,
     pub legal: bool,
-    pub children: Vec<(O, u32)>,
+    pub children: ObservationChildren<O>,
+}
+
+/// The history children of an action node, in the order they were first seen, each under
+/// its observation. A lookup compares 64-bit hashes before observations: a search walks
+/// about 25 children per lookup on the right-of-way model.
+#[derive(Clone, Debug)]
+pub(super) struct ObservationChildren<O> {
+    keys: Vec<u64>,
+    entries: Vec<(O, u32)>,
+}
+
+impl<O: PartialEq + Hash> ObservationChildren<O> {
+    fn new() -> Self {
+        ObservationChildren {
+            keys: Vec::new(),
+            entries: Vec::new(),
+        }
+    }
+
+    fn key(observation: &O) -> u64 {
+        rustc_hash::FxBuildHasher.hash_one(observation)
+    }
+
+    /// The history node seen after `observation`, if any.
+    pub fn get(&self, observation: &O) -> Option<u32> {
+        let key = Self::key(observation);
+        self.keys
+            .iter()
+            .zip(&self.entries)
+            .find(|(k, (o, _))| **k == key && o == observation)
+            .map(|(_, (_, h))| *h)
+    }
+
+    /// Records `history` as the node seen after `observation`, which has none yet.
+    pub fn push(&mut self, observation: O, history: u32) {
+        self.keys.push(Self::key(&observation));
+        self.entries.push((observation, history));
+    }
+
+    /// The history node indices, for renumbering.
+    fn histories_mut(&mut self) -> impl Iterator<Item = &mut u32> {
+        self.entries.iter_mut().map(|(_, h)| h)
+    }
 }
 
 /// Both arenas; node 0 of `histories` is the root.
@@ -32,7 +77,7 @@ pub(super) struct Tree<S, O> {
     pub num_actions: usize,
 }
 
-impl<S: Clone, O: Clone + PartialEq> Tree<S, O> {
+impl<S: Clone, O: Clone + PartialEq + Hash> Tree<S, O> {
     /// A tree holding only an unexpanded root.
     pub fn new(num_actions: usize) -> Self {
         let mut t = Tree {
@@ -78,7 +123,7 @@ impl<S: Clone, O: Clone + PartialEq> Tree<S, O> {
                 visits,
                 value,
                 legal,
-                children: Vec::new(),
+                children: ObservationChildren::new(),
             });
         }
         self.histories[h as usize].first_action = first;
@@ -86,11 +131,7 @@ impl<S: Clone, O: Clone + PartialEq> Tree<S, O> {
 
     /// The history child of action node `an` for `observation`, if it exists.
     pub fn child(&self, an: usize, observation: &O) -> Option<u32> {
-        self.actions[an]
-            .children
-            .iter()
-            .find(|(o, _)| o == observation)
-            .map(|(_, c)| *c)
+        self.actions[an].children.get(observation)
     }
 
     /// The history node reached from the root by `action` then `observation`.
@@ -120,7 +161,7 @@ impl<S: Clone, O: Clone + PartialEq> Tree<S, O> {
             histories[new as usize].first_action = new_first;
             for a in 0..self.num_actions {
                 let mut node = self.actions[first as usize + a].clone();
-                for (_, child) in node.children.iter_mut() {
+                for child in node.children.histories_mut() {
                     let copied = histories.len() as u32;
                     histories.push(self.histories[*child as usize].clone());
                     queue.push((*child, copied));
@@ -138,18 +179,44 @@ impl<S: Clone, O: Clone + PartialEq> Tree<S, O> {
 mod tests {
     use super::*;
 
+    /// An observation whose hash is its value modulo 4: most keys collide, so a lookup
+    /// must compare observations, not hashes only.
+    #[derive(Clone, Debug, PartialEq)]
+    struct Colliding(u32);
+
+    impl Hash for Colliding {
+        fn hash<H: std::hash::Hasher>(&self, state: &mut H) {
+            (self.0 % 4).hash(state);
+        }
+    }
+
+    #[test]
+    fn a_child_is_found_by_its_observation_in_the_order_first_seen() {
+        let mut children = ObservationChildren::new();
+        for o in 0..40 {
+            children.push(Colliding(o), 100 + o);
+        }
+        for o in 0..40 {
+            assert_eq!(children.get(&Colliding(o)), Some(100 + o), "{o}");
+        }
+        assert_eq!(children.get(&Colliding(40)), None);
+        assert_eq!(children.get(&Colliding(44)), None, "same hash as 0, 4, ..., 36");
+        let order: Vec<u32> = children.histories_mut().map(|h| *h).collect();
+        assert_eq!(order, (100..140).collect::<Vec<_>>());
+    }
+
     #[test]
     fn reroot_keeps_the_subtree_only() {
         let mut t: Tree<u8, char> = Tree::new(2);
         t.expand(0, std::iter::repeat((true, 0, 0.0)));
         let a = t.push_history();
         let b = t.push_history();
-        t.actions[0].children.push(('x', a));
-        t.actions[1].children.push(('y', b));
+        t.actions[0].children.push('x', a);
+        t.actions[1].children.push('y', b);
         t.histories[a as usize].particles.push(7);
         t.expand(a, std::iter::repeat((true, 3, 1.5)));
         let c = t.push_history();
-        t.actions[2].children.push(('z', c));
+        t.actions[2].children.push('z', c);
         assert_eq!(t.root_child(0, &'x'), Some(a));
         t.reroot(a);
         assert_eq!(t.histories.len(), 2);
