@@ -200,7 +200,11 @@ mod tests {
             assert_eq!(children.get(&Colliding(o)), Some(100 + o), "{o}");
         }
         assert_eq!(children.get(&Colliding(40)), None);
-        assert_eq!(children.get(&Colliding(44)), None, "same hash as 0, 4, ..., 36");
+        assert_eq!(
+            children.get(&Colliding(44)),
+            None,
+            "same hash as 0, 4, ..., 36"
+        );
         let order: Vec<u32> = children.histories_mut().map(|h| *h).collect();
         assert_eq!(order, (100..140).collect::<Vec<_>>());
     }
