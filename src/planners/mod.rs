@@ -239,6 +239,30 @@ impl IntentMarginal {
     }
 }
 
+/// A function of a belief's states, evaluated once per run of equal states: on the
+/// decision bench's frames the 500 particles a report walks come in about 98 runs (copies
+/// that resampling left side by side). The reports that use it still add the weights
+/// particle by particle, in order, so their sums are the ones a call per particle gives.
+struct PerRun<S, T> {
+    last: Option<(S, T)>,
+}
+
+impl<S, T> Default for PerRun<S, T> {
+    fn default() -> Self {
+        PerRun { last: None }
+    }
+}
+
+impl<S: Clone + PartialEq, T> PerRun<S, T> {
+    /// `f(s)`, worked out again only where `s` differs from the state before.
+    fn of(&mut self, s: &S, f: impl FnOnce(&S) -> T) -> &T {
+        if self.last.as_ref().is_none_or(|(last, _)| last != s) {
+            self.last = Some((s.clone(), f(s)));
+        }
+        &self.last.as_ref().expect("just set").1
+    }
+}
+
 /// The intent marginals of `belief` under `model` (empty if the model has no
 /// [`crate::pomdp::GroundTruth`]).
 pub fn intent_marginals<M: Pomdp>(model: &M, belief: &dyn Belief<M::State>) -> Vec<IntentMarginal> {
@@ -250,8 +274,9 @@ pub fn intent_marginals<M: Pomdp>(model: &M, belief: &dyn Belief<M::State>) -> V
         return Vec::new();
     }
     let mut out: Vec<IntentMarginal> = Vec::new();
+    let mut intents = PerRun::default();
     belief.for_each_weighted(&mut |s, w| {
-        for (subject, class) in truth.intents(s) {
+        for &(subject, class) in intents.of(s, |s| truth.intents(s)) {
             if class >= classes {
                 continue;
             }
@@ -428,11 +453,14 @@ pub fn oracle_confidence<M: Pomdp>(
     let truth = model.ground_truth()?;
     let mut mass = 0.0;
     let mut defined = true;
-    belief.for_each_weighted(&mut |s, w| match truth.oracle_action(s) {
-        Some(a) if a == action => mass += w,
-        Some(_) => {}
-        None => defined = false,
-    });
+    let mut oracle = PerRun::default();
+    belief.for_each_weighted(
+        &mut |s, w| match *oracle.of(s, |s| truth.oracle_action(s)) {
+            Some(a) if a == action => mass += w,
+            Some(_) => {}
+            None => defined = false,
+        },
+    );
     defined.then_some(mass.clamp(0.0, 1.0))
 }
 
@@ -453,6 +481,24 @@ pub fn argmax(values: impl IntoIterator<Item = f64>) -> Option<usize> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_run_of_equal_states_is_worked_out_once() {
+        let mut calls = 0;
+        let mut per_run = PerRun::default();
+        let seen: Vec<i32> = [1, 1, 1, 2, 2, 1, 3, 3]
+            .iter()
+            .map(|s| {
+                *per_run.of(s, |s| {
+                    calls += 1;
+                    s * 10
+                })
+            })
+            .collect();
+        assert_eq!(seen, [10, 10, 10, 20, 20, 10, 30, 30]);
+        // Runs, not distinct states: 1 comes back after 2 and is worked out again.
+        assert_eq!(calls, 4);
+    }
 
     #[test]
     fn budget_must_end() {

@@ -51,7 +51,9 @@ pub struct Step<S, O> {
 /// (as DESPOT does with its scenarios) gets the same transition.
 pub trait Pomdp {
     /// A full (hidden) state of the world.
-    type State: Clone + Debug;
+    /// Comparable: a report over a belief works out what it needs once per run of equal
+    /// particles.
+    type State: Clone + PartialEq + Debug;
     /// An action; the solver refers to actions by their position in [`Pomdp::actions`].
     type Action: Copy + Eq + Hash + Debug;
     /// An observation; solvers branch on equal observations, so it must be discrete.
