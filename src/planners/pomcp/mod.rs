@@ -213,15 +213,15 @@ impl<M: Pomdp, P: RolloutPolicy<M>> Search<'_, M, P> {
             .update_knowledge(self.model, knowledge, action, &step.observation);
         let an = self.tree.histories[h as usize].first_action as usize + a;
         let future = match self.tree.child(an, &step.observation) {
-            Some(child) => {
+            Ok(child) => {
                 self.keep_particle(child, &step.next);
                 self.simulate(&step.next, child, depth + 1, knowledge)
             }
-            None => {
+            Err(vacant) => {
                 let child = self.tree.push_history();
                 self.tree.actions[an]
                     .children
-                    .push(step.observation.clone(), child);
+                    .insert(vacant, step.observation.clone(), child);
                 self.keep_particle(child, &step.next);
                 self.tree.histories[child as usize].visits += 1;
                 self.rollout(step.next, depth + 1, knowledge)

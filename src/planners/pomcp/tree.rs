@@ -47,19 +47,21 @@ impl<O: PartialEq + Hash> ObservationChildren<O> {
         rustc_hash::FxBuildHasher.hash_one(observation)
     }
 
-    /// The history node seen after `observation`, if any.
-    pub fn get(&self, observation: &O) -> Option<u32> {
+    /// The history node seen after `observation`, or where a new one goes.
+    pub fn find(&self, observation: &O) -> Result<u32, Vacant> {
         let key = Self::key(observation);
         self.keys
             .iter()
             .zip(&self.entries)
             .find(|(k, (o, _))| **k == key && o == observation)
             .map(|(_, (_, h))| *h)
+            .ok_or(Vacant(key))
     }
 
-    /// Records `history` as the node seen after `observation`, which has none yet.
-    pub fn push(&mut self, observation: O, history: u32) {
-        self.keys.push(Self::key(&observation));
+    /// Records `history` as the node seen after `observation`, which [`Self::find`] did not
+    /// find (its hash is not worked out again).
+    pub fn insert(&mut self, at: Vacant, observation: O, history: u32) {
+        self.keys.push(at.0);
         self.entries.push((observation, history));
     }
 
@@ -68,6 +70,10 @@ impl<O: PartialEq + Hash> ObservationChildren<O> {
         self.entries.iter_mut().map(|(_, h)| h)
     }
 }
+
+/// An observation not among an action node's children: its hash, from the lookup that
+/// missed it.
+pub(super) struct Vacant(u64);
 
 /// Both arenas; node 0 of `histories` is the root.
 #[derive(Clone, Debug)]
@@ -129,9 +135,9 @@ impl<S: Clone, O: Clone + PartialEq + Hash> Tree<S, O> {
         self.histories[h as usize].first_action = first;
     }
 
-    /// The history child of action node `an` for `observation`, if it exists.
-    pub fn child(&self, an: usize, observation: &O) -> Option<u32> {
-        self.actions[an].children.get(observation)
+    /// The history child of action node `an` for `observation`, or where a new one goes.
+    pub fn child(&self, an: usize, observation: &O) -> Result<u32, Vacant> {
+        self.actions[an].children.find(observation)
     }
 
     /// The history node reached from the root by `action` then `observation`.
@@ -140,7 +146,7 @@ impl<S: Clone, O: Clone + PartialEq + Hash> Tree<S, O> {
         if first == UNEXPANDED {
             return None;
         }
-        self.child(first as usize + action, observation)
+        self.child(first as usize + action, observation).ok()
     }
 
     /// Replaces the tree by the subtree under history node `new_root` (renumbered, with
@@ -194,19 +200,25 @@ mod tests {
     fn a_child_is_found_by_its_observation_in_the_order_first_seen() {
         let mut children = ObservationChildren::new();
         for o in 0..40 {
-            children.push(Colliding(o), 100 + o);
+            let at = children.find(&Colliding(o)).expect_err("not there yet");
+            children.insert(at, Colliding(o), 100 + o);
         }
         for o in 0..40 {
-            assert_eq!(children.get(&Colliding(o)), Some(100 + o), "{o}");
+            assert_eq!(children.find(&Colliding(o)).ok(), Some(100 + o), "{o}");
         }
-        assert_eq!(children.get(&Colliding(40)), None);
-        assert_eq!(
-            children.get(&Colliding(44)),
-            None,
+        assert!(children.find(&Colliding(40)).is_err());
+        assert!(
+            children.find(&Colliding(44)).is_err(),
             "same hash as 0, 4, ..., 36"
         );
         let order: Vec<u32> = children.histories_mut().map(|h| *h).collect();
         assert_eq!(order, (100..140).collect::<Vec<_>>());
+    }
+
+    /// Makes `history` action node `an`'s child for `observation`.
+    fn add(t: &mut Tree<u8, char>, an: usize, observation: char, history: u32) {
+        let at = t.child(an, &observation).expect_err("a new child");
+        t.actions[an].children.insert(at, observation, history);
     }
 
     #[test]
@@ -215,12 +227,12 @@ mod tests {
         t.expand(0, std::iter::repeat((true, 0, 0.0)));
         let a = t.push_history();
         let b = t.push_history();
-        t.actions[0].children.push('x', a);
-        t.actions[1].children.push('y', b);
+        add(&mut t, 0, 'x', a);
+        add(&mut t, 1, 'y', b);
         t.histories[a as usize].particles.push(7);
         t.expand(a, std::iter::repeat((true, 3, 1.5)));
         let c = t.push_history();
-        t.actions[2].children.push('z', c);
+        add(&mut t, 2, 'z', c);
         assert_eq!(t.root_child(0, &'x'), Some(a));
         t.reroot(a);
         assert_eq!(t.histories.len(), 2);

@@ -9,6 +9,7 @@ use super::dynamics::{
 };
 use super::observation::{CrosswalkView, Cue, RowObservation, VehicleView, likelihood};
 use super::state::{Agent, Other, RowState, VEHICLE_SLOTS};
+use crate::belief::PerRun;
 use crate::intersection::zones::{CLEARED, FAR, IN_BOX, LINE};
 use crate::intersection::{Approach, ConflictTable, Control, Intent, Layout, Route};
 use crate::pomdp::{GroundTruth, ObservationModel, Pomdp, Step};
@@ -724,7 +725,7 @@ impl ObservationModel for RowModel {
         let mut index: FxHashMap<RowState, usize> = FxHashMap::default();
         let mut built: Vec<Factors> = Vec::new();
         let mut current: Option<(RowState, usize)> = None;
-        let mut weighed_last: Option<(RowState, f64)> = None;
+        let mut likelihoods = PerRun::default();
         for (i, s) in states.iter().enumerate() {
             let k = match current {
                 Some((from, k)) if from == *s => k,
@@ -740,14 +741,9 @@ impl ObservationModel for RowModel {
             let mut next = built[k].sample(s, rng);
             settle_state(self, s, &mut next);
             let _ = self.draw_observation(&next, rng);
-            let l = match weighed_last {
-                Some((n, l)) if n == next => l,
-                _ => {
-                    let l = likelihood(&self.config.noise, observation, &next);
-                    weighed_last = Some((next, l));
-                    l
-                }
-            };
+            let l = *likelihoods.of(&next, |next| {
+                likelihood(&self.config.noise, observation, next)
+            });
             weighed(i, next, l);
         }
     }
