@@ -5,7 +5,8 @@
 # prints the program's total and the inclusive counts of a whole decision
 # (SessionPipeline::step), its belief update (ParticleFilter::update) and its plan. The
 # total varies by up to 0.4 % between runs of one binary, as the suite's threads share the
-# work differently; the decision's parts by under 0.05 %.
+# work differently; the decision's parts by up to 0.1 % between two builds of one source.
+# The FSM's plan prints no line: callgrind lists it only as a call.
 # Usage: scripts/decision_instructions.sh [BIN] [OUT] [PLANNER] [SCENARIOS]
 set -euo pipefail
 bin=${1:-target/release/rowguard}
