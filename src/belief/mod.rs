@@ -200,52 +200,10 @@ impl<S: Clone> Belief<S> for WeightedStates<S> {
     }
 }
 
-/// A function of a particle set's states, evaluated once per run of equal states: on the
-/// decision bench's frames the 500 particles a report walks come in about 98 runs (copies
-/// that resampling left side by side). Its users still add weights particle by particle,
-/// in order, so their sums are the ones a call per particle gives.
-pub(crate) struct PerRun<S, T> {
-    last: Option<(S, T)>,
-}
-
-impl<S, T> Default for PerRun<S, T> {
-    fn default() -> Self {
-        PerRun { last: None }
-    }
-}
-
-impl<S: Clone + PartialEq, T> PerRun<S, T> {
-    /// `f(s)`, worked out again only where `s` differs from the state before.
-    pub(crate) fn of(&mut self, s: &S, f: impl FnOnce(&S) -> T) -> &T {
-        if self.last.as_ref().is_none_or(|(last, _)| last != s) {
-            self.last = Some((s.clone(), f(s)));
-        }
-        &self.last.as_ref().expect("just set").1
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::rng::rng_from_seed;
-
-    #[test]
-    fn a_run_of_equal_states_is_worked_out_once() {
-        let mut calls = 0;
-        let mut per_run = PerRun::default();
-        let seen: Vec<i32> = [1, 1, 1, 2, 2, 1, 3, 3]
-            .iter()
-            .map(|s| {
-                *per_run.of(s, |s| {
-                    calls += 1;
-                    s * 10
-                })
-            })
-            .collect();
-        assert_eq!(seen, [10, 10, 10, 20, 20, 10, 30, 30]);
-        // Runs, not distinct states: 1 comes back after 2 and is worked out again.
-        assert_eq!(calls, 4);
-    }
 
     #[test]
     fn rejects_bad_weights() {

@@ -44,7 +44,8 @@ pub use pomcp::{PomcpConfig, PomcpPlanner};
 pub use qmdp::{FactoredQmdpPlanner, QmdpConfig, QmdpPlanner};
 pub use value_iteration::{ValueIteration, ValueIterationConfig};
 
-use crate::belief::{Belief, PerRun};
+use crate::belief::Belief;
+use crate::pomdp::PerRun;
 use crate::pomdp::Pomdp;
 use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};

@@ -9,10 +9,9 @@ use super::dynamics::{
 };
 use super::observation::{CrosswalkView, Cue, RowObservation, VehicleView, likelihood};
 use super::state::{Agent, Other, RowState, VEHICLE_SLOTS};
-use crate::belief::PerRun;
 use crate::intersection::zones::{CLEARED, FAR, IN_BOX, LINE};
 use crate::intersection::{Approach, ConflictTable, Control, Intent, Layout, Route};
-use crate::pomdp::{GroundTruth, ObservationModel, Pomdp, Step};
+use crate::pomdp::{GroundTruth, ObservationModel, PerRun, Pomdp, Step};
 use crate::rng::{SimRng, noisy_reading};
 use rand::{Rng, RngExt};
 use rustc_hash::FxHashMap;
