@@ -889,10 +889,20 @@ pub struct LoadPoint {
     pub p99_ms: f64,
     /// Share of answers that were deadline fallbacks.
     pub fallback_share: f64,
+    /// Share of answers whose round trip took longer than the session's deadline.
+    #[serde(default)]
+    pub late_share: f64,
+    /// Sessions refused at capacity, against the sessions run to the end.
+    #[serde(default)]
+    pub refused: u64,
+    /// Sessions run to the end.
+    #[serde(default)]
+    pub sessions: u64,
 }
 
-/// Throughput (left) and p50 / p99 latency (right, log scale) against concurrency (log
-/// scale), one colour per planner.
+/// Throughput (left), p50 / p99 latency (middle, log scale) and the shares of answers
+/// that were deadline fallbacks or late (right) against concurrency (log scale), one
+/// colour per planner.
 fn load_sweep<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     points: &[LoadPoint],
@@ -900,7 +910,9 @@ fn load_sweep<DB: DrawingBackend>(
 ) -> DrawResult<DB> {
     root.fill(&WHITE)?;
     let root = root.titled(caption, ("sans-serif", 20))?;
-    let (left, right) = root.split_horizontally(root.dim_in_pixel().0 / 2);
+    let third = root.dim_in_pixel().0 / 3;
+    let (left, rest) = root.split_horizontally(third);
+    let (right, missed) = rest.split_horizontally(third);
     let mut planners: Vec<&str> = Vec::new();
     for p in points {
         if !planners.contains(&p.planner.as_str()) {
@@ -960,7 +972,7 @@ fn load_sweep<DB: DrawingBackend>(
         .margin(15)
         .x_label_area_size(40)
         .y_label_area_size(60)
-        .build_cartesian_2d(x.log_scale(), (low..high).log_scale())?;
+        .build_cartesian_2d(x.clone().log_scale(), (low..high).log_scale())?;
     chart
         .configure_mesh()
         .x_desc("sessions at once")
@@ -983,6 +995,43 @@ fn load_sweep<DB: DrawingBackend>(
         chart.draw_series(LineSeries::new(p50, c.stroke_width(2)))?;
         chart.draw_series(DashedLineSeries::new(p99, 6, 4, c.stroke_width(2)))?;
     }
+    let worst = points
+        .iter()
+        .map(|p| 100.0 * p.fallback_share.max(p.late_share))
+        .fold(1.0, f64::max)
+        * 1.1;
+    let mut chart = ChartBuilder::on(&missed)
+        .caption("fallbacks solid, late dashed", ("sans-serif", 17))
+        .margin(15)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(x.log_scale(), 0.0..worst)?;
+    chart
+        .configure_mesh()
+        .x_desc("sessions at once")
+        .y_desc("% of answers")
+        .x_label_formatter(&|v| format!("{v:.0}"))
+        .label_style(("sans-serif", 13))
+        .draw()?;
+    for (i, name) in planners.iter().enumerate() {
+        let c = COLORS[i % COLORS.len()];
+        let s = series(name);
+        let share = |f: fn(&LoadPoint) -> f64| -> Vec<(f64, f64)> {
+            s.iter()
+                .map(|p| (p.concurrency as f64, 100.0 * f(p)))
+                .collect()
+        };
+        chart.draw_series(LineSeries::new(
+            share(|p| p.fallback_share),
+            c.stroke_width(2),
+        ))?;
+        chart.draw_series(DashedLineSeries::new(
+            share(|p| p.late_share),
+            6,
+            4,
+            c.stroke_width(2),
+        ))?;
+    }
     root.present()
 }
 
@@ -996,7 +1045,7 @@ pub fn write_load_sweep(
         png_skipped: crate::fonts::register().err(),
         ..Written::default()
     };
-    both!(written, dir, "load_sweep", (1200, 520), |root| load_sweep(
+    both!(written, dir, "load_sweep", (1500, 520), |root| load_sweep(
         &root, points, caption
     ));
     Ok(written)
@@ -1018,6 +1067,9 @@ mod tests {
             p50_ms: 0.4 * concurrency as f64,
             p99_ms: concurrency as f64,
             fallback_share: 0.0,
+            late_share: 0.0,
+            refused: 0,
+            sessions: 10,
         };
         let points = vec![
             point("fsm", 1, 1900.0),
@@ -1029,7 +1081,13 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let written = write_load_sweep(&points, &dir, "a sweep").unwrap();
         let svg = std::fs::read_to_string(dir.join("load_sweep.svg")).unwrap();
-        for text in ["fsm", "despot", "a sweep", "sessions at once"] {
+        for text in [
+            "fsm",
+            "despot",
+            "a sweep",
+            "sessions at once",
+            "fallbacks solid",
+        ] {
             assert!(svg.contains(text), "{text}");
         }
         assert!(written.files.iter().any(|f| f.ends_with("load_sweep.svg")));

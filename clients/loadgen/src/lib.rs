@@ -193,6 +193,11 @@ pub struct PlannerLoad {
     pub deadline_misses: u64,
     /// Decisions flagged degraded for any reason.
     pub degraded: u64,
+    /// Answers whose round trip took longer than the session's deadline.
+    pub late: u64,
+    /// Frames the server skipped for a newer one (latest-frame-wins), summed over the
+    /// decisions' `frames_skipped`.
+    pub frames_skipped: u64,
 }
 
 /// Everything a run measured.
@@ -220,6 +225,12 @@ pub struct LoadReport {
     pub planners: BTreeMap<String, PlannerLoad>,
     /// Deadline fallbacks.
     pub deadline_misses: u64,
+    /// Answers whose round trip took longer than the session's deadline, all planners.
+    pub late: u64,
+    /// Sessions the server refused at capacity (`RESOURCE_EXHAUSTED` / 429). The worker
+    /// tries the same session again after the server's `Retry-After` (1 s); refusals are
+    /// not counted in `errors`.
+    pub refused: u64,
     /// Failed sessions by the status code of the call that failed them
     /// (`grpc:InvalidArgument`, `http:404`, `transport`), after any resume.
     pub errors: BTreeMap<String, u64>,
@@ -239,6 +250,9 @@ struct Tally {
     decisions: BTreeMap<PlannerKind, AtomicU64>,
     deadline_misses: BTreeMap<PlannerKind, AtomicU64>,
     degraded: BTreeMap<PlannerKind, AtomicU64>,
+    late: BTreeMap<PlannerKind, AtomicU64>,
+    frames_skipped: BTreeMap<PlannerKind, AtomicU64>,
+    refused: AtomicU64,
     errors: Mutex<BTreeMap<String, u64>>,
     records: Mutex<BTreeMap<(usize, PlannerKind), ScenarioRecord>>,
     sessions: AtomicU64,
@@ -317,6 +331,12 @@ async fn run_session(
             }
         };
         count(&tally.decisions);
+        if session.deadline_ms > 0.0 && latency.as_secs_f64() * 1e3 > session.deadline_ms {
+            count(&tally.late);
+        }
+        if let Some(c) = tally.frames_skipped.get(&planner) {
+            c.fetch_add(d.frames_skipped, Ordering::Relaxed);
+        }
         if d.degraded {
             count(&tally.degraded);
             if d.reason.contains("deadline") {
@@ -467,6 +487,9 @@ impl Tally {
             decisions: counters(),
             deadline_misses: counters(),
             degraded: counters(),
+            late: counters(),
+            frames_skipped: counters(),
+            refused: AtomicU64::new(0),
             errors: Mutex::new(BTreeMap::new()),
             records: Mutex::new(BTreeMap::new()),
             sessions: AtomicU64::new(0),
@@ -498,6 +521,10 @@ fn progress_bar(config: &LoadConfig, total_items: usize) -> ProgressBar {
     bar
 }
 
+/// How long a worker waits after a session refused at capacity: the server's
+/// `Retry-After` (docs/API.md "At capacity").
+const RETRY_AFTER: Duration = Duration::from_secs(1);
+
 /// One worker: takes the next (scenario, planner) pair and runs its session, until the
 /// suite's passes are done or the duration is up.
 async fn worker(run: Arc<Run>) {
@@ -509,20 +536,34 @@ async fn worker(run: Arc<Run>) {
             _ => {}
         }
         let (s, planner) = run.per_pass[i % run.per_pass.len()];
-        let outcome = run_session(
-            &run.client,
-            &run.scenarios[s],
-            planner,
-            &run.suite_config,
-            &run.references[s],
-            run.overrides,
-            run.history,
-            &run.tally,
-            &run.pacer,
-        )
-        .await;
-        if let Err(e) = outcome {
-            *run.tally.errors().entry(e.code).or_insert(0) += 1;
+        loop {
+            let outcome = run_session(
+                &run.client,
+                &run.scenarios[s],
+                planner,
+                &run.suite_config,
+                &run.references[s],
+                run.overrides,
+                run.history,
+                &run.tally,
+                &run.pacer,
+            )
+            .await;
+            match outcome {
+                Err(e) if e.at_capacity() => {
+                    run.tally.refused.fetch_add(1, Ordering::Relaxed);
+                    // Again after the server's `Retry-After`, unless the run ends first.
+                    let left = run.duration.map(|d| d.saturating_sub(run.start.elapsed()));
+                    if left.is_some_and(|left| left <= RETRY_AFTER) {
+                        break;
+                    }
+                    tokio::time::sleep(RETRY_AFTER).await;
+                    continue;
+                }
+                Err(e) => *run.tally.errors().entry(e.code).or_insert(0) += 1,
+                Ok(()) => {}
+            }
+            break;
         }
         match run.duration {
             Some(_) => run.bar.set_position(run.start.elapsed().as_secs()),
@@ -656,14 +697,16 @@ fn load_report(
     let tally = &run.tally;
     let mut all = new_histogram();
     let mut per_planner = BTreeMap::new();
-    let (mut decisions, mut misses) = (0, 0);
+    let (mut decisions, mut misses, mut late) = (0, 0, 0);
     for p in planners {
         let h = tally.latency[p].lock().unwrap_or_else(|e| e.into_inner());
         let _ = all.add(&*h);
         let n = tally.decisions[p].load(Ordering::Relaxed);
         let m = tally.deadline_misses[p].load(Ordering::Relaxed);
+        let l = tally.late[p].load(Ordering::Relaxed);
         decisions += n;
         misses += m;
+        late += l;
         per_planner.insert(
             p.name().to_string(),
             PlannerLoad {
@@ -672,6 +715,8 @@ fn load_report(
                 latency_ms: percentiles(&h),
                 deadline_misses: m,
                 degraded: tally.degraded[p].load(Ordering::Relaxed),
+                late: l,
+                frames_skipped: tally.frames_skipped[p].load(Ordering::Relaxed),
             },
         );
     }
@@ -700,6 +745,8 @@ fn load_report(
         latency_ms: percentiles(&all),
         planners: per_planner,
         deadline_misses: misses,
+        late,
+        refused: tally.refused.load(Ordering::Relaxed),
         errors: tally.errors().clone(),
         recreated: tally.recreated.load(Ordering::Relaxed),
         resumed_decisions: tally.resumed_decisions.load(Ordering::Relaxed),
@@ -711,12 +758,12 @@ fn load_report(
 /// The load table: one row per planner.
 pub fn load_table(report: &LoadReport) -> String {
     let mut out = String::from(
-        "| Planner | Concurrency | Decisions | Decisions/s | p50 (ms) | p90 (ms) | p99 (ms) | p99.9 (ms) | max (ms) | Deadline misses |\n|---|---|---|---|---|---|---|---|---|---|\n",
+        "| Planner | Concurrency | Decisions | Decisions/s | p50 (ms) | p90 (ms) | p99 (ms) | p99.9 (ms) | max (ms) | Deadline misses | Late | Frames skipped |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for (name, p) in &report.planners {
         let l = &p.latency_ms;
         out.push_str(&format!(
-            "| {name} | {} | {} | {:.0} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {} |\n",
+            "| {name} | {} | {} | {:.0} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {} | {} | {} |\n",
             report.concurrency,
             p.decisions,
             p.decisions_per_s,
@@ -725,7 +772,9 @@ pub fn load_table(report: &LoadReport) -> String {
             l.p99,
             l.p999,
             l.max,
-            p.deadline_misses
+            p.deadline_misses,
+            p.late,
+            p.frames_skipped
         ));
     }
     out

@@ -144,7 +144,7 @@ fn main() -> Result<()> {
     }
     let report = runtime.block_on(run(config))?;
     say!(
-        "{} sessions, {} decisions in {:.1} s over {:?}: {:.0} decisions/s; p50 {:.2} ms, p99 {:.2} ms; {} deadline misses; errors {:?}; {} sessions re-created, {} decisions resumed\n",
+        "{} sessions, {} decisions in {:.1} s over {:?}: {:.0} decisions/s; p50 {:.2} ms, p99 {:.2} ms; {} deadline misses, {} late; {} sessions refused at capacity; errors {:?}; {} sessions re-created, {} decisions resumed\n",
         report.sessions,
         report.decisions,
         report.elapsed_s,
@@ -153,6 +153,8 @@ fn main() -> Result<()> {
         report.latency_ms.p50,
         report.latency_ms.p99,
         report.deadline_misses,
+        report.late,
+        report.refused,
         report.errors,
         report.recreated,
         report.resumed_decisions
@@ -192,15 +194,21 @@ fn sweep(
                 p50_ms: r.latency_ms.p50,
                 p99_ms: r.latency_ms.p99,
                 fallback_share: r.deadline_misses as f64 / r.decisions.max(1) as f64,
+                late_share: r.late as f64 / r.decisions.max(1) as f64,
+                refused: r.refused,
+                sessions: r.sessions,
             };
             say!(
-                "{} x{}: {:.0} decisions/s, p50 {:.2} ms, p99 {:.2} ms, fallbacks {:.2} %, errors {:?}",
+                "{} x{}: {:.0} decisions/s, p50 {:.2} ms, p99 {:.2} ms, fallbacks {:.2} %, late {:.2} %, {} sessions, {} refused, errors {:?}",
                 point.planner,
                 c,
                 point.decisions_per_s,
                 point.p50_ms,
                 point.p99_ms,
                 100.0 * point.fallback_share,
+                100.0 * point.late_share,
+                point.sessions,
+                point.refused,
                 r.errors
             );
             points.push(point);

@@ -48,6 +48,12 @@ impl CallError {
         matches!(self.code.as_str(), "grpc:NotFound" | "http:404")
     }
 
+    /// The server is at capacity and refused a new session (`RESOURCE_EXHAUSTED` / 429,
+    /// docs/API.md "At capacity"): try again after its `Retry-After`.
+    pub fn at_capacity(&self) -> bool {
+        matches!(self.code.as_str(), "grpc:ResourceExhausted" | "http:429")
+    }
+
     /// A session of this id is open already where the call went.
     fn already_exists(&self) -> bool {
         matches!(self.code.as_str(), "grpc:AlreadyExists" | "http:409")
@@ -209,6 +215,8 @@ pub struct ResumingSession {
     marked: usize,
     /// What resuming took so far.
     pub resumes: Resumes,
+    /// The session's deadline as the server set it, milliseconds (0 where it said none).
+    pub deadline_ms: f64,
 }
 
 /// A new session id: 128 random bits as 32 lowercase hex digits.
@@ -268,6 +276,7 @@ impl ResumingSession {
             bound: history,
             marked: 0,
             resumes: Resumes::default(),
+            deadline_ms: 0.0,
         };
         // A replica lost while the session is made: try again, for as long as a resume.
         let mut backoff = Backoff::new();
@@ -294,16 +303,23 @@ impl ResumingSession {
         match &self.client.0 {
             Transported::Grpc(c) => {
                 let mut c = c.clone();
-                c.create_session(routed(create_session_to(&self.request), &self.id))
-                    .await?;
+                let created = c
+                    .create_session(routed(create_session_to(&self.request), &self.id))
+                    .await?
+                    .into_inner();
+                self.deadline_ms = created
+                    .session
+                    .and_then(|s| s.settings)
+                    .map_or(0.0, |s| s.deadline_ms);
             }
             Transported::Rest(http, base) => {
-                let _: serde_json::Value = rest_json(
+                let created: serde_json::Value = rest_json(
                     http.post(format!("{base}/v1/sessions"))
                         .header(SESSION_HEADER, &self.id)
                         .json(&self.request),
                 )
                 .await?;
+                self.deadline_ms = created["settings"]["deadline_ms"].as_f64().unwrap_or(0.0);
             }
         }
         Ok(())
