@@ -233,6 +233,15 @@ impl Session {
             .elapsed()
     }
 
+    /// Whether any of its frames has been answered (its load is in its client's gauge).
+    fn answered(&self) -> bool {
+        self.snapshot
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .frames
+            > 0
+    }
+
     fn snapshot(&self) -> Snapshot {
         self.snapshot
             .lock()
@@ -387,6 +396,22 @@ pub struct DecisionService {
     recorder: Option<Recorder>,
     /// The live scene, when the server serves one (set once, at the start).
     live_scene: std::sync::OnceLock<Arc<LiveScene>>,
+}
+
+/// Sessions a client may open before any of them has been answered: its load gauge has
+/// nothing to go on until then (docs/API.md "At capacity").
+pub const UNMEASURED_SESSIONS: usize = 16;
+
+/// The share of their deadline a client's frames are expected to take with one session
+/// more: its gauge's `level` over its `answered` sessions, scaled by the sessions it would
+/// have (as in a closed loop on a saturated core, where the wait grows with the sessions
+/// queued). `None` where nothing has been answered and [`UNMEASURED_SESSIONS`] already
+/// wait for their first answer.
+fn expected_level(level: f64, answered: usize, unanswered: usize) -> Option<f64> {
+    if answered == 0 {
+        return (unanswered < UNMEASURED_SESSIONS).then_some(level);
+    }
+    Some(level * (answered + unanswered + 1) as f64 / answered as f64)
 }
 
 fn ms(seconds: f64) -> f64 {
@@ -651,8 +676,11 @@ impl DecisionService {
         if !self.is_accepting() {
             return self.fail(ServiceError::Unavailable);
         }
-        self.admit_by_load(caller)?;
-        self.room_in(&self.sessions(), caller)?;
+        {
+            let sessions = self.sessions();
+            self.admit_by_load(&sessions, caller)?;
+            self.room_in(&sessions, caller)?;
+        }
         if let Some(id) = &request.session_id {
             if !routing::is_session_id(id) {
                 return self.fail(ServiceError::InvalidArgument(
@@ -728,6 +756,7 @@ impl DecisionService {
             // The limits again, with the insertion: a burst of creations must not pass
             // them together.
             let mut sessions = self.sessions();
+            self.admit_by_load(&sessions, caller)?;
             self.room_in(&sessions, caller)?;
             if sessions.contains_key(&id) {
                 drop(sessions);
@@ -1009,18 +1038,57 @@ impl DecisionService {
     }
 
     /// Refuses `caller` a new session while its recent frames take more than
-    /// `core.admit_below` of their deadline (docs/API.md "At capacity").
-    fn admit_by_load(&self, caller: &Caller) -> Result<(), ServiceError> {
-        let (level, limit) = (self.load_of(caller).level(), self.config.admit_below);
-        if limit > 0.0 && level > limit {
-            return self.fail(ServiceError::ResourceExhausted(format!(
-                "at capacity: this client's recent frames took {:.0} % of their deadline (new \
-                 sessions are admitted below {:.0} %, core.admit_below); retry later",
-                100.0 * level,
-                100.0 * limit
-            )));
+    /// `core.admit_below` of their deadline, or would with one session more, or while
+    /// too many of its sessions are still unanswered to tell (docs/API.md "At capacity").
+    /// `sessions` is the open sessions, locked so that a burst of creations is judged one
+    /// by one.
+    fn admit_by_load(
+        &self,
+        sessions: &HashMap<String, Arc<Session>>,
+        caller: &Caller,
+    ) -> Result<(), ServiceError> {
+        let limit = self.config.admit_below;
+        if limit <= 0.0 {
+            return Ok(());
         }
-        Ok(())
+        let level = self.load_of(caller).level();
+        let (mut answered, mut unanswered) = (0usize, 0usize);
+        for s in sessions
+            .values()
+            .filter(|s| s.owner.client == caller.client)
+        {
+            if s.answered() {
+                answered += 1;
+            } else {
+                unanswered += 1;
+            }
+        }
+        let refuse = |why: String| {
+            self.fail(ServiceError::ResourceExhausted(format!(
+                "at capacity: {why} (new sessions are admitted below {:.0} % of their \
+                 deadline, core.admit_below); retry later",
+                100.0 * limit
+            )))
+        };
+        if level > limit {
+            return refuse(format!(
+                "this client's recent frames took {:.0} % of their deadline",
+                100.0 * level
+            ));
+        }
+        match expected_level(level, answered, unanswered) {
+            None => refuse(format!(
+                "{unanswered} of this client's sessions are open and none has been answered \
+                 yet ({UNMEASURED_SESSIONS} may wait for their first answer)"
+            )),
+            Some(expected) if expected > limit => refuse(format!(
+                "this client's recent frames took {:.0} % of their deadline over {answered} \
+                 answered sessions; with {unanswered} unanswered and this one, {:.0} %",
+                100.0 * level,
+                100.0 * expected
+            )),
+            Some(_) => Ok(()),
+        }
     }
 
     /// The load gauge of `caller`'s client.
@@ -1283,4 +1351,20 @@ pub(crate) fn junction_of(c: &super::api::IntersectionContext) -> Result<Layout,
         .to_lowercase());
     }
     Ok(layout)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_new_session_is_expected_to_add_its_share_of_the_answered_ones() {
+        // Four answered sessions at 40 %: a fifth brings 50 %, four unanswered more 90 %.
+        assert_eq!(expected_level(0.4, 4, 0), Some(0.5));
+        assert!((expected_level(0.4, 4, 4).unwrap() - 0.9).abs() < 1e-12);
+        // Nothing answered yet: the gauge's own level, up to the unanswered bound.
+        assert_eq!(expected_level(0.0, 0, 0), Some(0.0));
+        assert_eq!(expected_level(0.1, 0, UNMEASURED_SESSIONS - 1), Some(0.1));
+        assert_eq!(expected_level(0.0, 0, UNMEASURED_SESSIONS), None);
+    }
 }

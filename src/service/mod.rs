@@ -41,7 +41,7 @@ pub use api::{
 pub use auth::token_from;
 pub use clients::{ANONYMOUS, Caller, ClientToken, ClientsError, parse_clients};
 pub use connections::ConnectionLimits;
-pub use core::DecisionService;
+pub use core::{DecisionService, UNMEASURED_SESSIONS};
 pub use error::ServiceError;
 pub use metrics::ServiceMetrics;
 pub use routing::SESSION_HEADER;

@@ -76,7 +76,7 @@ impl Default for CoreConfig {
             request_timeout_s: 30.0,
             warm_up: true,
             safety: SafetyLimits::default(),
-            admit_below: 0.8,
+            admit_below: 0.5,
             recording: RecordingConfig::default(),
         }
     }

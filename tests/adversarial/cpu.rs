@@ -8,7 +8,9 @@ use rowguard::pipeline::PlannerKind;
 use rowguard::service::grpc::create_session_to;
 use rowguard::service::proto as pb;
 use rowguard::service::proto::decision_service_client::DecisionServiceClient;
-use rowguard::service::{CoreConfig, ServeConfig, SessionSettings, parse_clients};
+use rowguard::service::{
+    CoreConfig, ServeConfig, SessionSettings, UNMEASURED_SESSIONS, parse_clients,
+};
 use std::time::{Duration, Instant};
 use tonic::transport::Channel;
 
@@ -80,7 +82,7 @@ async fn heavy_sessions_of_one_client_do_not_starve_another() {
     let mut victim = common::grpc(&server).await;
     let (missed_alone, alone) = victim_run(&mut victim, 10).await;
 
-    // 30 sessions at the worst settings allowed, each sending frame after frame.
+    // Sessions at the worst settings allowed, each sending frame after frame.
     let attacker = common::grpc(&server).await;
     let heavy = SessionSettings {
         simulations: Some(100_000),
@@ -89,13 +91,27 @@ async fn heavy_sessions_of_one_client_do_not_starve_another() {
         deadline_ms: Some(1_000.0),
         ..SessionSettings::default()
     };
-    // All 30 open before any frame: once its frames take most of their deadline, the
-    // attacker's new sessions are refused (core.admit_below).
+    // As many as it may open before any frame (UNMEASURED_SESSIONS): the next is refused
+    // until one is answered, and once its frames take most of their deadline, every new
+    // one is (core.admit_below; docs/API.md "At capacity").
     let mut ids = Vec::new();
-    for _ in 0..30 {
+    for _ in 0..UNMEASURED_SESSIONS {
         let mut a = attacker.clone();
         ids.push(open(&mut a, ATTACKER, heavy).await);
     }
+    let mut create = common::create(PlannerKind::Pomcp);
+    create.settings = heavy;
+    let e = attacker
+        .clone()
+        .create_session(signed(create_session_to(&create), ATTACKER))
+        .await
+        .expect_err("no more unanswered sessions");
+    assert_eq!(e.code(), tonic::Code::ResourceExhausted, "{e:?}");
+    assert!(
+        e.message().contains("none has been answered"),
+        "{}",
+        e.message()
+    );
     let mut attack = Vec::new();
     for id in ids {
         let mut a = attacker.clone();
