@@ -552,12 +552,13 @@ async fn worker(run: Arc<Run>) {
             match outcome {
                 Err(e) if e.at_capacity() => {
                     run.tally.refused.fetch_add(1, Ordering::Relaxed);
-                    // Again after the server's `Retry-After`, unless the run ends first.
+                    // Again after the server's `Retry-After`, unless the run ends first
+                    // (the outer loop then stops: no session is tried after the end).
                     let left = run.duration.map(|d| d.saturating_sub(run.start.elapsed()));
+                    tokio::time::sleep(left.map_or(RETRY_AFTER, |l| l.min(RETRY_AFTER))).await;
                     if left.is_some_and(|left| left <= RETRY_AFTER) {
                         break;
                     }
-                    tokio::time::sleep(RETRY_AFTER).await;
                     continue;
                 }
                 Err(e) => *run.tally.errors().entry(e.code).or_insert(0) += 1,

@@ -1,6 +1,7 @@
 //! The load client's tests against real servers, in one test binary so that the client,
 //! the server and tokio are compiled into one test crate instead of three.
 //!
+//! - `capacity`: a session refused at capacity is retried after `Retry-After`;
 //! - `equivalence`: the load client scores as `rowguard suite` does;
 //! - `proxy_failover`: sessions survive a killed and a drained replica behind nginx;
 //! - `secure`: TLS and the bearer token.
@@ -10,6 +11,7 @@
 //! two equivalence runs hold it for reading and run side by side, as they did as a binary
 //! of their own.
 
+mod capacity;
 mod equivalence;
 #[path = "../../../../tests/support/pki.rs"]
 mod pki;
