@@ -41,7 +41,10 @@ async fn a_refused_session_is_retried_after_the_servers_retry_after() {
             got.refused
         );
         assert_eq!(got.deadline_misses, got.decisions, "{transport:?}");
-        assert_eq!(got.late, got.decisions, "{transport:?}: every answer is late");
+        assert_eq!(
+            got.late, got.decisions,
+            "{transport:?}: every answer is late"
+        );
     }
     server.shutdown().await;
 }
