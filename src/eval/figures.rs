@@ -900,6 +900,13 @@ pub struct LoadPoint {
     pub sessions: u64,
 }
 
+/// One planner's points of a sweep, by concurrency.
+fn sweep_series<'a>(points: &'a [LoadPoint], name: &str) -> Vec<&'a LoadPoint> {
+    let mut v: Vec<&LoadPoint> = points.iter().filter(|p| p.planner == name).collect();
+    v.sort_by_key(|p| p.concurrency);
+    v
+}
+
 /// Throughput (left), p50 / p99 latency (middle, log scale) and the shares of answers
 /// that were deadline fallbacks or late (right) against concurrency (log scale), one
 /// colour per planner.
@@ -922,11 +929,7 @@ fn load_sweep<DB: DrawingBackend>(
     let most = points.iter().map(|p| p.concurrency).max().unwrap_or(1) as f64;
     let x = 0.8f64..most * 1.25;
     let top = points.iter().map(|p| p.decisions_per_s).fold(1.0, f64::max) * 1.1;
-    let series = |name: &str| -> Vec<&LoadPoint> {
-        let mut v: Vec<&LoadPoint> = points.iter().filter(|p| p.planner == name).collect();
-        v.sort_by_key(|p| p.concurrency);
-        v
-    };
+    let series = |name: &str| sweep_series(points, name);
     let mut chart = ChartBuilder::on(&left)
         .caption("throughput", ("sans-serif", 17))
         .margin(15)
@@ -995,12 +998,25 @@ fn load_sweep<DB: DrawingBackend>(
         chart.draw_series(LineSeries::new(p50, c.stroke_width(2)))?;
         chart.draw_series(DashedLineSeries::new(p99, 6, 4, c.stroke_width(2)))?;
     }
+    shares_panel(&missed, points, &planners, x)?;
+    root.present()
+}
+
+/// The load sweep's third panel: the shares of answers that were deadline fallbacks
+/// (solid) and that came back after their deadline (dashed), per planner.
+fn shares_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    points: &[LoadPoint],
+    planners: &[&str],
+    x: std::ops::Range<f64>,
+) -> DrawResult<DB> {
+    let series = |name: &str| sweep_series(points, name);
     let worst = points
         .iter()
         .map(|p| 100.0 * p.fallback_share.max(p.late_share))
         .fold(1.0, f64::max)
         * 1.1;
-    let mut chart = ChartBuilder::on(&missed)
+    let mut chart = ChartBuilder::on(area)
         .caption("fallbacks solid, late dashed", ("sans-serif", 17))
         .margin(15)
         .x_label_area_size(40)
@@ -1032,7 +1048,7 @@ fn load_sweep<DB: DrawingBackend>(
             c.stroke_width(2),
         ))?;
     }
-    root.present()
+    Ok(())
 }
 
 /// Writes `load_sweep.svg` and `load_sweep.png` of `points` into `dir`.

@@ -221,6 +221,10 @@ pub struct LoadReport {
     pub decisions_per_s: f64,
     /// Round-trip latency of a frame, all planners.
     pub latency_ms: Percentiles,
+    /// Of each round trip, the time outside the server's core: the round trip less the
+    /// core's own `timings.total_ms` (from the frame's arrival in the core, where its
+    /// deadline starts, to its answer), so transport and waiting on either side.
+    pub outside_core_ms: Percentiles,
     /// Per planner.
     pub planners: BTreeMap<String, PlannerLoad>,
     /// Deadline fallbacks.
@@ -263,6 +267,8 @@ struct Tally {
     resumed_decisions: AtomicU64,
     /// Latency since the last timeline point.
     window: Mutex<Histogram<u64>>,
+    /// Round trip less the core's total, every answer.
+    outside_core: Mutex<Histogram<u64>>,
 }
 
 fn new_histogram() -> Histogram<u64> {
@@ -331,6 +337,12 @@ async fn run_session(
             }
         };
         count(&tally.decisions);
+        let outside_us = (latency.as_secs_f64() * 1e6 - d.timings.total_ms * 1e3).max(0.0);
+        let _ = tally
+            .outside_core
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .record((outside_us as u64).clamp(1, 60_000_000));
         if session.deadline_ms > 0.0 && latency.as_secs_f64() * 1e3 > session.deadline_ms {
             count(&tally.late);
         }
@@ -497,6 +509,7 @@ impl Tally {
             recreated: AtomicU64::new(0),
             resumed_decisions: AtomicU64::new(0),
             window: Mutex::new(new_histogram()),
+            outside_core: Mutex::new(new_histogram()),
         }
     }
 
@@ -552,11 +565,13 @@ async fn worker(run: Arc<Run>) {
             match outcome {
                 Err(e) if e.at_capacity() => {
                     run.tally.refused.fetch_add(1, Ordering::Relaxed);
-                    // Again after the server's `Retry-After`, unless the run ends first
-                    // (the outer loop then stops: no session is tried after the end).
+                    // Again after the server's `Retry-After` and up to half as long again
+                    // (workers refused together do not all come back together), unless
+                    // the run ends first (the outer loop then stops).
+                    let wait = RETRY_AFTER.mul_f64(1.0 + rand::random::<f64>() / 2.0);
                     let left = run.duration.map(|d| d.saturating_sub(run.start.elapsed()));
-                    tokio::time::sleep(left.map_or(RETRY_AFTER, |l| l.min(RETRY_AFTER))).await;
-                    if left.is_some_and(|left| left <= RETRY_AFTER) {
+                    tokio::time::sleep(left.map_or(wait, |l| l.min(wait))).await;
+                    if left.is_some_and(|left| left <= wait) {
                         break;
                     }
                     continue;
@@ -744,6 +759,7 @@ fn load_report(
         decisions,
         decisions_per_s: decisions as f64 / elapsed,
         latency_ms: percentiles(&all),
+        outside_core_ms: percentiles(&tally.outside_core.lock().unwrap_or_else(|e| e.into_inner())),
         planners: per_planner,
         deadline_misses: misses,
         late,

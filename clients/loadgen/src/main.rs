@@ -144,7 +144,7 @@ fn main() -> Result<()> {
     }
     let report = runtime.block_on(run(config))?;
     say!(
-        "{} sessions, {} decisions in {:.1} s over {:?}: {:.0} decisions/s; p50 {:.2} ms, p99 {:.2} ms; {} deadline misses, {} late; {} sessions refused at capacity; errors {:?}; {} sessions re-created, {} decisions resumed\n",
+        "{} sessions, {} decisions in {:.1} s over {:?}: {:.0} decisions/s; p50 {:.2} ms, p99 {:.2} ms (outside the core: p50 {:.2} ms, p99 {:.2} ms); {} deadline misses, {} late; {} sessions refused at capacity; errors {:?}; {} sessions re-created, {} decisions resumed\n",
         report.sessions,
         report.decisions,
         report.elapsed_s,
@@ -152,6 +152,8 @@ fn main() -> Result<()> {
         report.decisions_per_s,
         report.latency_ms.p50,
         report.latency_ms.p99,
+        report.outside_core_ms.p50,
+        report.outside_core_ms.p99,
         report.deadline_misses,
         report.late,
         report.refused,
