@@ -19,7 +19,7 @@ use crate::belief::{BeliefError, ParticleFilter, ParticleFilterConfig, WeightedS
 use crate::fusion::{SensorFusion, SensorFusionConfig};
 use crate::intersection::zones::LINE;
 use crate::perception::{ObjectPerception, PerceptionSettings, SeenTracks};
-use crate::planners::{Decision, Interrupt, PlanError, Planner};
+use crate::planners::{Decision, IntentMarginal, Interrupt, PlanError, Planner, intent_marginals};
 use crate::pomdp::right_of_way::{RowAction, RowConfig, RowModel, RowObservation, RowState};
 use crate::rng::{SimRng, child_rng, derive_seed};
 use crate::safety::{SafetyCheck, SafetyLimits, SafetyScene, SafetyVerdict};
@@ -202,6 +202,10 @@ pub struct SessionPipeline {
     staleness_s: f64,
     last_fresh_s: Option<f64>,
     safety: SafetyCheck,
+    /// The belief's intent marginals as the last plan reported them, until the belief
+    /// moves: a session's summary (`BeliefSummary`) reads them instead of working them out
+    /// again on every frame.
+    reported_intents: Option<Vec<IntentMarginal>>,
     /// What the safety check sees of the frame being decided.
     scene: Option<SafetyScene>,
 }
@@ -237,6 +241,7 @@ impl SessionPipeline {
         );
         Ok(SessionPipeline {
             safety,
+            reported_intents: None,
             scene: None,
             kind,
             plausibility: PlausibilityCheck::new(
@@ -276,6 +281,10 @@ impl SessionPipeline {
     /// positions give (the default: a 4.5 m car, positions at its centre).
     pub fn with_ego_vehicle(mut self, ego: EgoVehicle) -> Self {
         self.perception = self.perception.with_ego_vehicle(ego);
+        if ego == self.safety.ego_body() {
+            // The check is built for this body already (most sessions keep the default).
+            return self;
+        }
         self.safety = SafetyCheck::new(
             self.safety.limits().clone(),
             self.model.conflicts(),
@@ -377,6 +386,8 @@ impl SessionPipeline {
         time_s: f64,
     ) -> Result<UpdateOutcome, BeliefError> {
         let start = Instant::now();
+        // Whatever the update does to the belief, the last plan's report is not of it.
+        self.reported_intents = None;
         let step = self.model_step(time_s);
         let mut recovered = false;
         let moved = match self.belief.as_mut() {
@@ -422,7 +433,25 @@ impl SessionPipeline {
     /// The planner's decision on the current belief (`None` before the first update).
     pub fn plan(&mut self) -> Option<Result<Decision<RowAction>, PlanError>> {
         let belief = self.belief.as_ref()?;
-        Some(self.planner.plan(&self.model, belief))
+        let planned = self.planner.plan(&self.model, belief);
+        if let Ok(d) = &planned
+            && self.kind.reports_belief_intents()
+        {
+            self.reported_intents = Some(d.intents.clone());
+        }
+        Some(planned)
+    }
+
+    /// The belief's intent marginals (empty before the first observation): as the last
+    /// plan on this belief reported them, or worked out now.
+    pub fn belief_intents(&self) -> std::borrow::Cow<'_, [IntentMarginal]> {
+        match (&self.reported_intents, &self.belief) {
+            (Some(reported), _) => std::borrow::Cow::Borrowed(reported),
+            (None, Some(b)) => {
+                std::borrow::Cow::Owned(intent_marginals(&self.model, b.particles()))
+            }
+            (None, None) => std::borrow::Cow::Owned(Vec::new()),
+        }
     }
 
     /// Lidar points of the last perceived frame dropped as non-finite or out of range.
@@ -583,6 +612,47 @@ mod tests {
     fn step(p: &mut SessionPipeline, f: &Frame) -> StepResult {
         let obs = p.perceive(f);
         p.step(&obs, f.timestamp_s).unwrap()
+    }
+
+    #[test]
+    fn the_reported_intents_are_the_beliefs_until_it_moves() {
+        use crate::sensors::{ObjectClass, TrackedObject};
+        // A car on the east arm's inbound lane, coming west: its intents are uncertain.
+        let car = |t: f64| TrackedObject {
+            id: 7,
+            class: ObjectClass::Car,
+            x: 30.0 - 8.0 * t,
+            y: 1.75,
+            vx: -8.0,
+            vy: 0.0,
+            heading: std::f64::consts::PI,
+            covariance: Vec::new(),
+            turn_signal: Default::default(),
+            length: None,
+            width: None,
+            existence_probability: None,
+        };
+        for kind in PlannerKind::ALL {
+            let mut p = pipeline(kind);
+            assert!(p.belief_intents().is_empty(), "{kind:?}: no belief yet");
+            for t in 0..3 {
+                let mut f = frame(f64::from(t), -30.0 + 3.0 * f64::from(t), true);
+                f.objects.as_mut().unwrap().objects.push(car(f64::from(t)));
+                step(&mut p, &f);
+                let fresh = intent_marginals(p.model(), p.belief().unwrap().particles());
+                assert!(fresh.iter().any(|m| m.presence > 0.0), "{kind:?}: a car");
+                assert_eq!(*p.belief_intents(), fresh[..], "{kind:?} at {t}");
+                assert_eq!(
+                    p.reported_intents.is_some(),
+                    kind.reports_belief_intents(),
+                    "{kind:?}: only a planner that reports the belief's intents is reused"
+                );
+                // An update drops the report: it was of the belief before.
+                let obs = p.perceive(&f);
+                p.update(&obs, f64::from(t) + 0.99).unwrap();
+                assert!(p.reported_intents.is_none(), "{kind:?}");
+            }
+        }
     }
 
     #[test]

@@ -198,6 +198,11 @@ impl SafetyCheck {
         &self.corridor
     }
 
+    /// The ego's body the check was built for.
+    pub fn ego_body(&self) -> EgoVehicle {
+        self.ego_body
+    }
+
     fn layout(&self) -> &Layout {
         self.map.layout()
     }

@@ -5,7 +5,7 @@
 use crate::intersection::{Approach, Control, Intent, JunctionSpec, Route};
 use crate::perception::SeenTracks;
 use crate::pipeline::{Explanation, PlannerKind, SessionPipeline, StepResult};
-use crate::planners::{IntentMarginal, intent_marginals};
+use crate::planners::IntentMarginal;
 use crate::pomdp::right_of_way::{RowAction, RowModel, VEHICLE_SLOTS};
 use crate::safety::{SafetySettings, Threat, Veto};
 use crate::sensors::EgoVehicle;
@@ -350,7 +350,7 @@ impl BeliefSummary {
         let particles = filter.particles();
         let model = pipeline.model();
         let seen = pipeline.seen_tracks();
-        let marginals = intent_marginals(model, particles);
+        let marginals = pipeline.belief_intents();
         let road_users = (0..VEHICLE_SLOTS)
             .map(|k| {
                 marginals
