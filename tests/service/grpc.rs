@@ -127,7 +127,14 @@ async fn a_stream_answers_every_frame_in_order() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_hundred_and_twenty_sessions_stream_at_once() {
-    let server = common::start(CoreConfig::default()).await;
+    // What is tested is 120 streams at once, not admission: a client that opens 120
+    // sessions together is refused part-way by default (docs/API.md "At capacity";
+    // tests/adversarial/capacity.rs).
+    let server = common::start(CoreConfig {
+        admit_below: 0.0,
+        ..CoreConfig::default()
+    })
+    .await;
     let c = common::grpc(&server).await;
     let planners = [
         PlannerKind::Fsm,

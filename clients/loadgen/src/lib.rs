@@ -30,7 +30,8 @@ use tonic::transport::Channel;
 mod session;
 
 pub use session::{
-    Answer, CallError, Connection, DEFAULT_HISTORY, Resumes, ResumingSession, new_session_id,
+    Answer, CallError, Connection, DEFAULT_HISTORY, Resumes, ResumingSession, after_refusal,
+    new_session_id,
 };
 use session::{BearerHeader, Transported};
 
@@ -231,9 +232,10 @@ pub struct LoadReport {
     pub deadline_misses: u64,
     /// Answers whose round trip took longer than the session's deadline, all planners.
     pub late: u64,
-    /// Sessions the server refused at capacity (`RESOURCE_EXHAUSTED` / 429). The worker
-    /// tries the same session again after the server's `Retry-After` (1 s); refusals are
-    /// not counted in `errors`.
+    /// Creations the server refused at capacity (`RESOURCE_EXHAUSTED` / 429, "at
+    /// capacity"): a new session's, which its worker tries again after the server's
+    /// `Retry-After` (1 s, and up to half as long again), or a re-created one's, which the
+    /// session tries again within its resume limit. Not counted in `errors`.
     pub refused: u64,
     /// Failed sessions by the status code of the call that failed them
     /// (`grpc:InvalidArgument`, `http:404`, `transport`), after any resume.
@@ -378,6 +380,9 @@ async fn run_session(
     tally
         .recreated
         .fetch_add(session.resumes.recreated, Ordering::Relaxed);
+    tally
+        .refused
+        .fetch_add(session.resumes.refused, Ordering::Relaxed);
     session.close().await?;
     tally.sessions.fetch_add(1, Ordering::Relaxed);
     tally
@@ -534,10 +539,6 @@ fn progress_bar(config: &LoadConfig, total_items: usize) -> ProgressBar {
     bar
 }
 
-/// How long a worker waits after a session refused at capacity: the server's
-/// `Retry-After` (docs/API.md "At capacity").
-const RETRY_AFTER: Duration = Duration::from_secs(1);
-
 /// One worker: takes the next (scenario, planner) pair and runs its session, until the
 /// suite's passes are done or the duration is up.
 async fn worker(run: Arc<Run>) {
@@ -568,7 +569,7 @@ async fn worker(run: Arc<Run>) {
                     // Again after the server's `Retry-After` and up to half as long again
                     // (workers refused together do not all come back together), unless
                     // the run ends first (the outer loop then stops).
-                    let wait = RETRY_AFTER.mul_f64(1.0 + rand::random::<f64>() / 2.0);
+                    let wait = after_refusal();
                     let left = run.duration.map(|d| d.saturating_sub(run.start.elapsed()));
                     tokio::time::sleep(left.map_or(wait, |l| l.min(wait))).await;
                     if left.is_some_and(|left| left <= wait) {

@@ -48,10 +48,12 @@ impl CallError {
         matches!(self.code.as_str(), "grpc:NotFound" | "http:404")
     }
 
-    /// The server is at capacity and refused a new session (`RESOURCE_EXHAUSTED` / 429,
-    /// docs/API.md "At capacity"): try again after its `Retry-After`.
+    /// The server is at capacity and refused a new session (`RESOURCE_EXHAUSTED` / 429
+    /// saying "at capacity", docs/API.md "At capacity"; not a rate limit or a session
+    /// limit, which share the code): try again after its `Retry-After`.
     pub fn at_capacity(&self) -> bool {
         matches!(self.code.as_str(), "grpc:ResourceExhausted" | "http:429")
+            && self.message.contains("at capacity")
     }
 
     /// A session of this id is open already where the call went.
@@ -149,6 +151,13 @@ struct Stream {
     replies: Box<tonic::Streaming<pb::DriveResponse>>,
 }
 
+/// How long to wait after a refusal at capacity: the server's `Retry-After` (1 s) and up
+/// to half as long again, at random, so that clients refused together do not all come
+/// back together.
+pub fn after_refusal() -> Duration {
+    Duration::from_secs(1).mul_f64(1.0 + rand::random::<f64>() / 2.0)
+}
+
 /// The pauses between tries while a replica is unavailable: 10 ms doubling to 250 ms, for
 /// at most [`RESUME_LIMIT`] in all.
 struct Backoff {
@@ -200,6 +209,8 @@ pub struct Resumes {
     pub retried: u64,
     /// When the decision after each re-creation came.
     pub resumed_at: Vec<Instant>,
+    /// Re-creations refused at capacity, each tried again after `Retry-After`.
+    pub refused: u64,
 }
 
 /// A session that re-creates itself on another replica when it is lost.
@@ -399,6 +410,12 @@ impl ResumingSession {
             match outcome {
                 Ok(d) => return Ok(d),
                 Err(e) if e.not_found() && !backoff.expired() => last = e,
+                // The replica it routes to now has no room yet for the re-created session
+                // (a failover brings many at once): again after its `Retry-After`.
+                Err(e) if e.at_capacity() && !backoff.expired() => {
+                    self.resumes.refused += 1;
+                    tokio::time::sleep(after_refusal()).await;
+                }
                 Err(e) if e.unavailable() => {
                     backoff.pause(e.clone()).await?;
                     last = e;

@@ -203,9 +203,18 @@ async fn drive(
     answered: Arc<AtomicU64>,
     every: Duration,
 ) -> Result<Driven, String> {
-    let mut s = ResumingSession::open(&connection, request, rowguard_load::DEFAULT_HISTORY)
-        .await
-        .map_err(|e| format!("open: {e}"))?;
+    // Two hundred sessions opened at once are more than a fresh server admits before it
+    // has answered any (docs/API.md "At capacity"): as a fleet's gateway would, each
+    // refused one tries again after the server's Retry-After.
+    let mut s = loop {
+        match ResumingSession::open(&connection, request.clone(), rowguard_load::DEFAULT_HISTORY)
+            .await
+        {
+            Ok(s) => break s,
+            Err(e) if e.at_capacity() => tokio::time::sleep(rowguard_load::after_refusal()).await,
+            Err(e) => return Err(format!("open: {e}")),
+        }
+    };
     let mut out = Driven::default();
     let mut pace = tokio::time::interval(every);
     pace.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
