@@ -25,21 +25,24 @@ fn create(settings: SessionSettings) -> pb::CreateSessionRequest {
     create_session_to(&c)
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_client_at_capacity_opens_no_new_sessions_until_its_load_is_gone() {
-    let _one = super::ONE_AT_A_TIME.lock().await;
-    let clients = parse_clients(&format!("busy:{BUSY}\nother:{OTHER}\n")).unwrap();
-    let server = common::start_with(ServeConfig {
-        clients,
+/// A server for the clients `tokens` names (`name:token` lines), without a frame-rate
+/// limit, so that a client's frames come as fast as they are answered.
+async fn server_for(tokens: &str) -> rowguard::service::RunningServer {
+    common::start_with(ServeConfig {
+        clients: parse_clients(tokens).unwrap(),
         core: CoreConfig {
             frame_rate_hz: 0.0,
             ..CoreConfig::default()
         },
         ..ServeConfig::default()
     })
-    .await;
-    let mut c = common::grpc(&server).await;
-    // Frames that take their whole 20 ms deadline (POMCP at 100 000 simulations).
+    .await
+}
+
+/// Opens, for the busy client, a session whose frames miss their 20 ms deadline (POMCP at
+/// 100 000 simulations), and sends it `frames` frames four a second of scenario time (the
+/// ego stays short of the junction): its id, and how many frames missed.
+async fn overload(c: &mut common::Grpc, frames: u32) -> (String, u32) {
     let heavy = SessionSettings {
         simulations: Some(100_000),
         deadline_ms: Some(20.0),
@@ -53,25 +56,50 @@ async fn a_client_at_capacity_opens_no_new_sessions_until_its_load_is_gone() {
         .session
         .unwrap()
         .session_id;
-    let decide = |t: f64| {
-        signed(
-            pb::DecideRequest {
-                session_id: id.clone(),
-                frame: Some(common::frame(t)),
-            },
-            BUSY,
-        )
-    };
     let mut missed = 0;
-    for k in 0..20 {
-        // Four frames a second: the ego stays short of the junction.
+    for k in 0..frames {
         let d = c
-            .decide(decide(f64::from(k) * 0.25))
+            .decide(decide(&id, f64::from(k) * 0.25))
             .await
             .unwrap()
             .into_inner();
         missed += u32::from(d.decision.unwrap().degraded);
     }
+    (id, missed)
+}
+
+/// The busy client's REST refusal of a new session: 429 with `Retry-After`, and its body.
+async fn rest_refusal(server: &rowguard::service::RunningServer) -> serde_json::Value {
+    let r = reqwest::Client::new()
+        .post(format!("{}/v1/sessions", common::rest(server)))
+        .bearer_auth(BUSY)
+        .json(&common::create(PlannerKind::Fsm))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 429);
+    assert!(r.headers().contains_key("retry-after"));
+    r.json().await.unwrap()
+}
+
+/// The busy client's frame at `t` for session `id`.
+fn decide(id: &str, t: f64) -> tonic::Request<pb::DecideRequest> {
+    signed(
+        pb::DecideRequest {
+            session_id: id.to_string(),
+            frame: Some(common::frame(t)),
+        },
+        BUSY,
+    )
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_client_at_capacity_opens_no_new_sessions_until_its_load_is_gone() {
+    let _one = super::ONE_AT_A_TIME.lock().await;
+    let server = server_for(&format!("busy:{BUSY}\nother:{OTHER}\n")).await;
+    let mut c = common::grpc(&server).await;
+    // Frames that take their whole 20 ms deadline.
+    let (id, missed) = overload(&mut c, 20).await;
     assert!(
         missed >= 15,
         "the frames miss their deadline: {missed} of 20"
@@ -83,21 +111,10 @@ async fn a_client_at_capacity_opens_no_new_sessions_until_its_load_is_gone() {
         .unwrap_err();
     assert_eq!(e.code(), Code::ResourceExhausted, "{e:?}");
     assert!(e.message().contains("at capacity"), "{}", e.message());
-    let http = reqwest::Client::new();
-    let base = common::rest(&server);
-    let r = http
-        .post(format!("{base}/v1/sessions"))
-        .bearer_auth(BUSY)
-        .json(&common::create(PlannerKind::Fsm))
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(r.status(), 429);
-    assert!(r.headers().contains_key("retry-after"));
-    let body: serde_json::Value = r.json().await.unwrap();
+    let body = rest_refusal(&server).await;
     assert_eq!(body["error"]["code"], "resource_exhausted", "{body}");
     // Its open session is still answered, and another client is not shut out.
-    assert!(c.decide(decide(5.0)).await.is_ok());
+    assert!(c.decide(decide(&id, 5.0)).await.is_ok());
     c.create_session(signed(create(SessionSettings::default()), OTHER))
         .await
         .expect("another client's session is admitted");
@@ -110,12 +127,7 @@ async fn a_client_at_capacity_opens_no_new_sessions_until_its_load_is_gone() {
 }
 
 /// Opens a default FSM session for `token` over gRPC, or gives the refusal.
-async fn try_open(
-    c: &mut rowguard::service::proto::decision_service_client::DecisionServiceClient<
-        tonic::transport::Channel,
-    >,
-    token: &str,
-) -> Result<String, tonic::Status> {
+async fn try_open(c: &mut common::Grpc, token: &str) -> Result<String, tonic::Status> {
     let mut create = common::create(PlannerKind::Fsm);
     create.settings = SessionSettings::default();
     Ok(c.create_session(signed(create_session_to(&create), token))
@@ -129,16 +141,7 @@ async fn try_open(
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_burst_of_new_sessions_waits_for_an_answer_to_measure_by() {
     let _one = super::ONE_AT_A_TIME.lock().await;
-    let clients = parse_clients(&format!("busy:{BUSY}\nother:{OTHER}\n")).unwrap();
-    let server = common::start_with(ServeConfig {
-        clients,
-        core: CoreConfig {
-            frame_rate_hz: 0.0,
-            ..CoreConfig::default()
-        },
-        ..ServeConfig::default()
-    })
-    .await;
+    let server = server_for(&format!("busy:{BUSY}\nother:{OTHER}\n")).await;
     let mut c = common::grpc(&server).await;
     let mut ids = Vec::new();
     for _ in 0..UNMEASURED_SESSIONS {
@@ -153,18 +156,7 @@ async fn a_burst_of_new_sessions_waits_for_an_answer_to_measure_by() {
         "{}",
         e.message()
     );
-    let http = reqwest::Client::new();
-    let base = common::rest(&server);
-    let r = http
-        .post(format!("{base}/v1/sessions"))
-        .bearer_auth(BUSY)
-        .json(&common::create(PlannerKind::Fsm))
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(r.status(), 429);
-    assert!(r.headers().contains_key("retry-after"));
-    let body: serde_json::Value = r.json().await.unwrap();
+    let body = rest_refusal(&server).await;
     assert!(
         body["error"]["message"]
             .as_str()
@@ -177,15 +169,7 @@ async fn a_burst_of_new_sessions_waits_for_an_answer_to_measure_by() {
         .expect("another client is admitted");
     // One light frame answered: its share of the deadline, scaled to every session the
     // client would have, is far below the bound, so the door opens.
-    c.decide(signed(
-        pb::DecideRequest {
-            session_id: ids[0].clone(),
-            frame: Some(common::frame(0.0)),
-        },
-        BUSY,
-    ))
-    .await
-    .expect("answered");
+    c.decide(decide(&ids[0], 0.0)).await.expect("answered");
     try_open(&mut c, BUSY)
         .await
         .expect("admitted once one is answered");
@@ -195,42 +179,9 @@ async fn a_burst_of_new_sessions_waits_for_an_answer_to_measure_by() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_new_session_is_refused_when_its_share_would_pass_the_bound() {
     let _one = super::ONE_AT_A_TIME.lock().await;
-    let clients = parse_clients(&format!("busy:{BUSY}\n")).unwrap();
-    let server = common::start_with(ServeConfig {
-        clients,
-        core: CoreConfig {
-            frame_rate_hz: 0.0,
-            ..CoreConfig::default()
-        },
-        ..ServeConfig::default()
-    })
-    .await;
+    let server = server_for(&format!("busy:{BUSY}\n")).await;
     let mut c = common::grpc(&server).await;
-    // One session whose frames miss their 20 ms deadline (POMCP at 100 000 simulations).
-    let heavy = SessionSettings {
-        simulations: Some(100_000),
-        deadline_ms: Some(20.0),
-        ..SessionSettings::default()
-    };
-    let id = c
-        .create_session(signed(create(heavy), BUSY))
-        .await
-        .expect("admitted while idle")
-        .into_inner()
-        .session
-        .unwrap()
-        .session_id;
-    for k in 0..20 {
-        c.decide(signed(
-            pb::DecideRequest {
-                session_id: id.clone(),
-                frame: Some(common::frame(f64::from(k) * 0.25)),
-            },
-            BUSY,
-        ))
-        .await
-        .unwrap();
-    }
+    overload(&mut c, 20).await;
     // Without frames the load fades (it halves every second). On its way down it passes
     // the band where it is under the bound itself but a second session would double it
     // past the bound: refused then, as "with this one", before the door opens.
