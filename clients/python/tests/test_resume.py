@@ -1,9 +1,11 @@
 """`ResumingSession` against a real server that is killed and restarted on the same ports:
 the session is gone (UNAVAILABLE while nothing listens, then NOT_FOUND), and the caller
 gets a decision, marked resumed, from a session re-created with the same id and its
-last frames replayed. Over both transports."""
+last frames replayed; a re-creation refused at capacity is tried again after the
+server's Retry-After. Over both transports."""
 from __future__ import annotations
 
+import asyncio
 import threading
 import time
 from typing import Any, Callable
@@ -12,8 +14,8 @@ import pytest
 
 from conftest import RECORDING, serve
 from rowguard_client import (AlreadyExists, AsyncGrpcClient, AsyncResumingSession,
-                             GrpcClient, NotFound, RestClient, ResumingSession,
-                             new_session_id, read_recording)
+                             GrpcClient, NotFound, ResourceExhausted, RestClient,
+                             ResumingSession, new_session_id, read_recording)
 
 HISTORY = 4
 
@@ -104,3 +106,65 @@ def test_a_chosen_id_in_use_is_refused_not_adopted(
             ResumingSession(client, {**request, "session_id": taken})
         assert e.value.code == "already_exists"
         client.close_session(taken)
+
+
+@pytest.mark.parametrize("name,make", clients(), ids=[n for n, _ in clients()])
+def test_a_recreation_refused_at_capacity_is_tried_again(
+        name: str, make: Callable[[tuple[str, str]], Any]) -> None:
+    request, frames = read_recording(RECORDING)
+    proc, addresses = serve()
+    try:
+        with make(addresses) as client:
+            session = ResumingSession(client, request, history=HISTORY)
+            for f in frames[:2]:
+                session.decide(f)
+            # The session is gone, and its client holds as many sessions as a client may
+            # before any is answered (16): the re-creation is refused at capacity.
+            client.close_session(session.session_id)
+            waiting = [client.create_session({**request, "session_id": new_session_id()})
+                       for _ in range(16)]
+            with pytest.raises(ResourceExhausted, match="at capacity"):
+                client.create_session({**request, "session_id": new_session_id()})
+            # Half a second on they are closed, and there is room again.
+            later = threading.Timer(0.5, lambda: [client.close_session(s.session_id)
+                                                  for s in waiting])
+            later.start()
+            t0 = time.monotonic()
+            resumed = session.decide(frames[2])
+            later.join()
+            # Tried again after the server's Retry-After (1 s), not at once.
+            assert time.monotonic() - t0 >= 1.0
+            assert resumed.resumed and session.recreated == 1
+            session.close()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+@pytest.mark.asyncio
+async def test_an_async_recreation_refused_at_capacity_is_tried_again() -> None:
+    request, frames = read_recording(RECORDING)
+    proc, addresses = serve()
+    try:
+        async with AsyncGrpcClient(addresses[0]) as client:
+            session = await AsyncResumingSession.open(client, request, history=HISTORY)
+            for f in frames[:2]:
+                await session.decide(f)
+            await client.close_session(session.session_id)
+            waiting = [await client.create_session({**request, "session_id": new_session_id()})
+                       for _ in range(16)]
+
+            async def room_later() -> None:
+                await asyncio.sleep(0.5)
+                for s in waiting:
+                    await client.close_session(s.session_id)
+            t0 = time.monotonic()
+            resumed, _ = await asyncio.gather(session.decide(frames[2]), room_later())
+            assert time.monotonic() - t0 >= 1.0
+            assert resumed.resumed and session.recreated == 1
+            await session.close()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()

@@ -5,7 +5,9 @@ It chooses its own id, so that a proxy routes its creation by the `x-rowguard-se
 header as it routes every later call, and keeps its last frames. When the session is gone
 (`NotFound` after a restart or a re-hash, `Unavailable` while a replica is down), it
 re-creates the session with the same id and request, replays the kept frames and decides
-the frame at hand, so that the caller sees a decision, not the failure. Decisions of the
+the frame at hand, so that the caller sees a decision, not the failure. A re-creation
+refused at capacity (`ResourceExhausted` "at capacity": the replica it lands on has no
+room yet) is tried again after the server's `Retry-After`, within the resume timeout. Decisions of the
 re-created session are marked `resumed=True` until as many frames have been decided as
 were replayed (docs/DEPLOY.md "Failover").
 """
@@ -14,13 +16,14 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import functools
+import random
 import secrets
 import time
 from collections import deque
 from types import TracebackType
 from typing import Awaitable, Callable, Protocol, TypeVar
 
-from .errors import AlreadyExists, NotFound, Unavailable
+from .errors import AlreadyExists, NotFound, ResourceExhausted, Unavailable
 from .types import ClosedSession, Decision, Frame, Session, SessionRequest
 
 __all__ = ["ResumingSession", "AsyncResumingSession", "DEFAULT_HISTORY", "new_session_id"]
@@ -100,6 +103,16 @@ class _Kept:
 
 
 
+def _after_refusal(error: ResourceExhausted, since: float, limit: float) -> float:
+    """How long to wait before re-creating again after `error`, a refusal at capacity:
+    the server's `Retry-After` (1 s) and up to half as long again, at random, so that
+    sessions refused together do not come back together. `error` is raised when it is
+    another refusal (a rate or session limit) or `limit` seconds have passed `since`."""
+    if "at capacity" not in str(error) or time.monotonic() - since > limit:
+        raise error
+    return 1.0 + random.random() / 2.0
+
+
 class _Backoff:
     """The pauses between tries after `Unavailable`, 10 ms doubling to 250 ms; the error
     is raised once `limit` seconds have passed."""
@@ -157,7 +170,13 @@ class ResumingSession(_Kept):
         try:
             decision = self._retrying(once)
         except NotFound:
-            self._retrying(self._create)
+            since = time.monotonic()
+            while True:
+                try:
+                    self._retrying(self._create)
+                    break
+                except ResourceExhausted as e:
+                    time.sleep(_after_refusal(e, since, self.resume_timeout))
             for kept in self._replaying():
                 self._retrying(functools.partial(once, kept))
             decision = self._retrying(once)
@@ -220,7 +239,13 @@ class AsyncResumingSession(_Kept):
         try:
             decision = await self._retrying(once)
         except NotFound:
-            await self._retrying(self._create)
+            since = time.monotonic()
+            while True:
+                try:
+                    await self._retrying(self._create)
+                    break
+                except ResourceExhausted as e:
+                    await asyncio.sleep(_after_refusal(e, since, self.resume_timeout))
             for kept in self._replaying():
                 await self._retrying(functools.partial(once, kept))
             decision = await self._retrying(once)
