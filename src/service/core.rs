@@ -574,24 +574,33 @@ impl DecisionService {
         }
     }
 
-    /// Refuses a session `caller` may not open beside `sessions`: over the service's limit
-    /// or the client's own.
-    fn room_in(
+    /// Refuses a session `caller` may not open beside `sessions` (locked, so that a
+    /// burst of creations is judged one by one): at capacity by the client's load
+    /// ([`Self::admit_by_load`]), or over the service's session limit or the client's own.
+    fn may_open(
         &self,
         sessions: &HashMap<String, Arc<Session>>,
         caller: &Caller,
     ) -> Result<(), ServiceError> {
+        let (mut answered, mut unanswered) = (0usize, 0usize);
+        for s in sessions
+            .values()
+            .filter(|s| s.owner.client == caller.client)
+        {
+            if s.answered() {
+                answered += 1;
+            } else {
+                unanswered += 1;
+            }
+        }
+        self.admit_by_load(caller, answered, unanswered)?;
         if sessions.len() >= self.config.max_sessions {
             return self.fail(ServiceError::ResourceExhausted(format!(
                 "session limit of {} reached",
                 self.config.max_sessions
             )));
         }
-        let own = sessions
-            .values()
-            .filter(|s| s.owner.client == caller.client)
-            .count();
-        if own >= self.config.client_max_sessions {
+        if answered + unanswered >= self.config.client_max_sessions {
             return self.fail(ServiceError::ResourceExhausted(format!(
                 "client {:?} has its limit of {} sessions open",
                 caller.client, self.config.client_max_sessions
@@ -676,11 +685,7 @@ impl DecisionService {
         if !self.is_accepting() {
             return self.fail(ServiceError::Unavailable);
         }
-        {
-            let sessions = self.sessions();
-            self.admit_by_load(&sessions, caller)?;
-            self.room_in(&sessions, caller)?;
-        }
+        self.may_open(&self.sessions(), caller)?;
         if let Some(id) = &request.session_id {
             if !routing::is_session_id(id) {
                 return self.fail(ServiceError::InvalidArgument(
@@ -756,8 +761,7 @@ impl DecisionService {
             // The limits again, with the insertion: a burst of creations must not pass
             // them together.
             let mut sessions = self.sessions();
-            self.admit_by_load(&sessions, caller)?;
-            self.room_in(&sessions, caller)?;
+            self.may_open(&sessions, caller)?;
             if sessions.contains_key(&id) {
                 drop(sessions);
                 return self.fail(ServiceError::AlreadyExists(id));
@@ -1037,32 +1041,21 @@ impl DecisionService {
         answer.or_else(|e| self.fail(e))
     }
 
-    /// Refuses `caller` a new session while its recent frames take more than
+    /// Refuses `caller`, whose open sessions are `answered` (a frame answered) and
+    /// `unanswered`, a new session while its recent frames take more than
     /// `core.admit_below` of their deadline, or would with one session more, or while
     /// too many of its sessions are still unanswered to tell (docs/API.md "At capacity").
-    /// `sessions` is the open sessions, locked so that a burst of creations is judged one
-    /// by one.
     fn admit_by_load(
         &self,
-        sessions: &HashMap<String, Arc<Session>>,
         caller: &Caller,
+        answered: usize,
+        unanswered: usize,
     ) -> Result<(), ServiceError> {
         let limit = self.config.admit_below;
         if limit <= 0.0 {
             return Ok(());
         }
         let level = self.load_of(caller).level();
-        let (mut answered, mut unanswered) = (0usize, 0usize);
-        for s in sessions
-            .values()
-            .filter(|s| s.owner.client == caller.client)
-        {
-            if s.answered() {
-                answered += 1;
-            } else {
-                unanswered += 1;
-            }
-        }
         let refuse = |why: String| {
             self.fail(ServiceError::ResourceExhausted(format!(
                 "at capacity: {why} (new sessions are admitted below {:.0} % of their \
