@@ -8,7 +8,7 @@ from __future__ import annotations
 import asyncio
 import threading
 import time
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 import pytest
 
@@ -108,63 +108,63 @@ def test_a_chosen_id_in_use_is_refused_not_adopted(
         client.close_session(taken)
 
 
+@pytest.fixture
+def fresh() -> Iterator[tuple[str, str]]:
+    """(gRPC, REST) addresses of a server of the test's own, whose sessions no other test
+    shares: admission counts a client's sessions."""
+    proc, addresses = serve()
+    yield addresses
+    if proc.poll() is None:
+        proc.kill()
+        proc.wait()
+
+
 @pytest.mark.parametrize("name,make", clients(), ids=[n for n, _ in clients()])
 def test_a_recreation_refused_at_capacity_is_tried_again(
-        name: str, make: Callable[[tuple[str, str]], Any]) -> None:
+        name: str, make: Callable[[tuple[str, str]], Any], fresh: tuple[str, str]) -> None:
     request, frames = read_recording(RECORDING)
-    proc, addresses = serve()
-    try:
-        with make(addresses) as client:
-            session = ResumingSession(client, request, history=HISTORY)
-            for f in frames[:2]:
-                session.decide(f)
-            # The session is gone, and its client holds as many sessions as a client may
-            # before any is answered (16): the re-creation is refused at capacity.
-            client.close_session(session.session_id)
-            waiting = [client.create_session({**request, "session_id": new_session_id()})
-                       for _ in range(16)]
-            with pytest.raises(ResourceExhausted, match="at capacity"):
-                client.create_session({**request, "session_id": new_session_id()})
-            # Half a second on they are closed, and there is room again.
-            later = threading.Timer(0.5, lambda: [client.close_session(s.session_id)
-                                                  for s in waiting])
-            later.start()
-            t0 = time.monotonic()
-            resumed = session.decide(frames[2])
-            later.join()
-            # Tried again after the server's Retry-After (1 s), not at once.
-            assert time.monotonic() - t0 >= 1.0
-            assert resumed.resumed and session.recreated == 1
-            session.close()
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+    with make(fresh) as client:
+        session = ResumingSession(client, request, history=HISTORY)
+        for f in frames[:2]:
+            session.decide(f)
+        # The session is gone, and its client holds as many sessions as a client may
+        # before any is answered (16): the re-creation is refused at capacity.
+        client.close_session(session.session_id)
+        waiting = [client.create_session({**request, "session_id": new_session_id()})
+                   for _ in range(16)]
+        with pytest.raises(ResourceExhausted, match="at capacity"):
+            client.create_session({**request, "session_id": new_session_id()})
+        # Half a second on they are closed, and there is room again.
+        later = threading.Timer(0.5, lambda: [client.close_session(s.session_id)
+                                              for s in waiting])
+        later.start()
+        t0 = time.monotonic()
+        resumed = session.decide(frames[2])
+        later.join()
+        # Tried again after the server's Retry-After (1 s), not at once.
+        assert time.monotonic() - t0 >= 1.0
+        assert resumed.resumed and session.recreated == 1
+        session.close()
 
 
 @pytest.mark.asyncio
-async def test_an_async_recreation_refused_at_capacity_is_tried_again() -> None:
+async def test_an_async_recreation_refused_at_capacity_is_tried_again(
+        fresh: tuple[str, str]) -> None:
     request, frames = read_recording(RECORDING)
-    proc, addresses = serve()
-    try:
-        async with AsyncGrpcClient(addresses[0]) as client:
-            session = await AsyncResumingSession.open(client, request, history=HISTORY)
-            for f in frames[:2]:
-                await session.decide(f)
-            await client.close_session(session.session_id)
-            waiting = [await client.create_session({**request, "session_id": new_session_id()})
-                       for _ in range(16)]
+    async with AsyncGrpcClient(fresh[0]) as client:
+        session = await AsyncResumingSession.open(client, request, history=HISTORY)
+        for f in frames[:2]:
+            await session.decide(f)
+        await client.close_session(session.session_id)
+        waiting = [await client.create_session({**request, "session_id": new_session_id()})
+                   for _ in range(16)]
 
-            async def room_later() -> None:
-                await asyncio.sleep(0.5)
-                for s in waiting:
-                    await client.close_session(s.session_id)
-            t0 = time.monotonic()
-            resumed, _ = await asyncio.gather(session.decide(frames[2]), room_later())
-            assert time.monotonic() - t0 >= 1.0
-            assert resumed.resumed and session.recreated == 1
-            await session.close()
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        async def room_later() -> None:
+            await asyncio.sleep(0.5)
+            for s in waiting:
+                await client.close_session(s.session_id)
+        t0 = time.monotonic()
+        resumed, _ = await asyncio.gather(session.decide(frames[2]), room_later())
+        assert time.monotonic() - t0 >= 1.0
+        assert resumed.resumed and session.recreated == 1
+        await session.close()
