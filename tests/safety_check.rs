@@ -662,3 +662,148 @@ fn by_place_a_waved_ego_creeping_off_is_stopped_when_the_holder_moves_off() {
         assert!(v.veto.is_none(), "{:?}", v.veto);
     }
 }
+
+/// Someone standing on crosswalk `cw` of the ego's path, right in the ego's lane.
+fn standing_in_the_ego_lane(id: u64, cw: &rowguard::safety::CrosswalkArea) -> RoadUser {
+    let layout = Layout::default();
+    let arm = layout.arm(cw.road);
+    let (near, far) = arm.crosswalk.unwrap();
+    RoadUser {
+        velocity: (0.0, 0.0),
+        position: arm.point((near + far) / 2.0, cw.across),
+        ..pedestrian(id, 0.0, 0.0)
+    }
+}
+
+#[test]
+fn a_pedestrian_on_the_exit_crosswalk_stops_an_ego_committed_to_the_box() {
+    let t = table();
+    let mut c = check(&t, Control::Uncontrolled);
+    let exit = *c
+        .corridor()
+        .crosswalks
+        .iter()
+        .find(|cw| !cw.entry)
+        .expect("an exit crosswalk");
+    // 3 m short of the first area shared with traffic at 8 m/s, the ego can no longer
+    // stop before it (0.5 s reaction, 6 m/s²: 9.3 m), but it can before the exit crosswalk.
+    let first_traffic = c.corridor().first_start_after(f64::NEG_INFINITY, false);
+    let front = first_traffic - 3.0;
+    assert!(front + 4.0 + 64.0 / 12.0 >= first_traffic);
+    assert!(
+        front + 4.0 + 64.0 / 12.0 < exit.ego.0,
+        "the scene needs a stoppable crosswalk"
+    );
+    let ped = standing_in_the_ego_lane(31, &exit);
+    let v = c.check(
+        &scene(0.0, ego(&t, front, 8.0), None, vec![ped]),
+        RowAction::Go,
+    );
+    let veto = v.veto.expect("the ego must stop short of the pedestrian");
+    assert_eq!(veto.threat, Threat::Pedestrian { track_id: 31 });
+    assert_eq!(veto.action, RowAction::Stop);
+    assert_eq!(veto.area, AreaName::Crosswalk { road: exit.road });
+    // Committed to the traffic areas, the ego is not stopped in them for a vehicle.
+    let mut c = check(&t, Control::Uncontrolled);
+    let car = on_path(&t, 32, (Approach::East, Route::Straight), -8.0, 8.0, CAR);
+    let v = c.check(
+        &scene(0.0, ego(&t, front, 8.0), None, vec![car]),
+        RowAction::Go,
+    );
+    assert!(v.veto.is_none(), "{:?}", v.veto);
+}
+
+#[test]
+fn an_ego_standing_with_its_front_on_a_crosswalk_waits_for_whoever_walks_in_front() {
+    let t = table();
+    let mut c = check(&t, Control::Uncontrolled);
+    let entry = *c
+        .corridor()
+        .crosswalks
+        .iter()
+        .find(|cw| cw.entry)
+        .expect("an entry crosswalk");
+    // At rest with its front half a metre onto its entry crosswalk.
+    let ped = standing_in_the_ego_lane(33, &entry);
+    let v = c.check(
+        &scene(0.0, ego(&t, entry.ego.0 + 0.5, 0.0), None, vec![ped]),
+        RowAction::Go,
+    );
+    let veto = v.veto.expect("the pedestrian in front holds the ego");
+    assert_eq!(veto.threat, Threat::Pedestrian { track_id: 33 });
+    assert_eq!(veto.action, RowAction::Stop);
+}
+
+#[test]
+fn someone_standing_at_the_kerb_waves_the_ego_on_only_after_the_ego_has_waited() {
+    let t = table();
+    let mut c = check(&t, Control::Uncontrolled);
+    let kerb = -(Layout::default().arm(Approach::South).outbound_width() + 0.5);
+    let standing = pedestrian(34, kerb, 0.0);
+    // Five seconds at the kerb while the ego drives up slowly: they have not yet been
+    // offered the crossing, so they are still tested.
+    for (time, front) in [
+        (0.0, -20.0),
+        (1.0, -17.0),
+        (2.0, -14.0),
+        (3.0, -11.0),
+        (4.0, -8.0),
+    ] {
+        let v = c.check(
+            &scene(time, ego(&t, front, 3.0), None, vec![standing]),
+            RowAction::Go,
+        );
+        assert!(
+            v.gaps
+                .iter()
+                .any(|g| g.threat == Threat::Pedestrian { track_id: 34 }),
+            "waved at {time} s before the ego stopped"
+        );
+    }
+    // The ego stands at its line from 5 s; a frame at 6 s misses them (1 Hz: 2 s unseen),
+    // which must not start their patience again.
+    let at_line = ego(&t, -0.5, 0.0);
+    for (time, users) in [(5.0, vec![standing]), (6.0, vec![]), (7.0, vec![standing])] {
+        let v = c.check(&scene(time, at_line, None, users), RowAction::Go);
+        assert!(
+            v.veto.is_some(),
+            "waved at {time} s, the ego stood {} s",
+            time - 5.0
+        );
+    }
+    let v = c.check(&scene(8.0, at_line, None, vec![standing]), RowAction::Go);
+    assert!(
+        v.veto.is_none(),
+        "after 3 s standing together: {:?}",
+        v.veto
+    );
+    // The wave holds while the ego moves off on it.
+    let v = c.check(
+        &scene(9.0, ego(&t, 0.5, 2.0), None, vec![standing]),
+        RowAction::Go,
+    );
+    assert!(v.veto.is_none(), "moving off on the wave: {:?}", v.veto);
+}
+
+#[test]
+fn a_pedestrian_on_the_crosswalk_that_frames_miss_is_kept_for_two_missed_seconds() {
+    let t = table();
+    let mut c = check(&t, Control::Uncontrolled);
+    let entry = *c.corridor().crosswalks.iter().find(|cw| cw.entry).unwrap();
+    let ped = standing_in_the_ego_lane(35, &entry);
+    let at_line = ego(&t, -0.5, 0.0);
+    assert!(
+        c.check(&scene(0.0, at_line, None, vec![ped]), RowAction::Go)
+            .veto
+            .is_some()
+    );
+    // Hidden for the next two frames (a hidden sector, a dropout): still there.
+    for time in [1.0, 2.0, 3.0] {
+        let v = c.check(&scene(time, at_line, None, vec![]), RowAction::Go);
+        let veto = v.veto.unwrap_or_else(|| panic!("forgotten after {time} s"));
+        assert_eq!(veto.threat, Threat::Pedestrian { track_id: 35 });
+    }
+    // Unseen for longer than that, they are no longer tested.
+    let v = c.check(&scene(3.5, at_line, None, vec![]), RowAction::Go);
+    assert!(v.veto.is_none(), "{:?}", v.veto);
+}

@@ -29,10 +29,33 @@ struct KerbSpot {
     at: (f64, f64),
     since: f64,
     seen: f64,
+    /// Whoever stands there has let the ego wait [`SafetyLimits::patience_s`] without
+    /// stepping out: they are not crossing, and the ego may go while they stay.
+    waved: bool,
 }
 
 /// A road user a frame lacks is carried on at its velocity for this long, seconds.
 const COAST_S: f64 = 1.5;
+
+/// A pedestrian a frame lacks is kept this long, seconds: two missed frames at 1 Hz (a
+/// hidden crosswalk, a dropout, a missed box) do not make someone on or at a crosswalk
+/// gone. They are carried on at their velocity for at most [`COAST_S`], then held there.
+const PEDESTRIAN_COAST_S: f64 = 3.0;
+
+/// How long the check carries `user` when frames lack it, seconds.
+fn coast_for(user: &RoadUser) -> f64 {
+    if user.class.crosses_on_foot() {
+        PEDESTRIAN_COAST_S
+    } else {
+        COAST_S
+    }
+}
+
+/// A kerb spot nobody has been seen at for this long is forgotten, seconds. A person
+/// standing there is missed in some frames (a hidden sector, a dropout, a missed box), and
+/// one missed frame at 1 Hz is longer than [`COAST_S`]: forgetting the spot then would
+/// start their patience again and hold the ego for it again.
+const KERB_MEMORY_S: f64 = 10.0;
 
 /// Speed above which a road user counts as moving, m/s.
 const MOVING: f64 = 1.0;
@@ -103,6 +126,8 @@ pub struct SafetyCheck {
     crossed: HashSet<u64>,
     /// Where pedestrians stand off the road at the ego's crosswalks, and since when.
     kerb: Vec<KerbSpot>,
+    /// Since when the ego has stood still (`None`: it is moving).
+    ego_stood_since: Option<f64>,
     /// Track id → when it was last seen, and as what.
     recent: HashMap<u64, (f64, RoadUser)>,
     /// The last scene's time.
@@ -181,6 +206,7 @@ impl SafetyCheck {
             speeds: HashMap::new(),
             seen: [None; 4],
             recent: HashMap::new(),
+            ego_stood_since: None,
             crossed: HashSet::new(),
             kerb: Vec::new(),
             last_time: None,
@@ -230,13 +256,14 @@ impl SafetyCheck {
         // Unable to stop before the first conflict area with traffic ahead (the driver
         // acting after the reaction time, braking hardest), the ego is committed: the way
         // out is through. Areas it can no longer stop before are not judged; a crosswalk
-        // it can still stop before is.
+        // it can still stop before is, since stopping short of a pedestrian in the box
+        // is what a driver turning into their path does.
         let reachable = ego_s
             + speed * self.limits.reaction_s
             + speed * speed / (2.0 * self.limits.ego_max_brake);
         let first = self.corridor.first_start_after(ego_s, true);
-        let first_traffic = self.corridor.first_start_after(ego_s, false);
-        if !first.is_finite() || reachable >= first_traffic {
+        let committed = reachable >= self.corridor.first_start_after(ego_s, false);
+        if !first.is_finite() || (committed && !self.corridor.crosswalk_ahead(reachable)) {
             return SafetyVerdict::default();
         }
         // A GO the next decision can still take back, braking comfortably before the
@@ -255,14 +282,14 @@ impl SafetyCheck {
         };
         let mut reaches: Vec<Reach> = Vec::new();
         for user in &users {
-            if user.class.rides_the_lanes() {
+            if user.class.rides_the_lanes() && !committed {
                 self.vehicle_reaches(scene, user, &ego, &mut reaches);
             }
             if user.class.crosses_on_foot() {
-                self.pedestrian_reaches(scene, user, &ego, &mut reaches);
+                self.pedestrian_reaches(user, &ego, &mut reaches);
             }
         }
-        for a in &scene.occluded {
+        for a in scene.occluded.iter().filter(|_| !committed) {
             self.phantom_reaches(scene, *a, &ego, &mut reaches);
         }
         let gaps = smallest_per_threat(&reaches);
@@ -307,8 +334,9 @@ impl SafetyCheck {
     }
 
     /// Updates the memory with `scene` and returns the road users to test: the scene's,
-    /// and those seen within the last [`COAST_S`] that it lacks (a missed detection, a
-    /// lost track, a dropout), carried on at their velocities.
+    /// and those seen within the last [`COAST_S`] ([`PEDESTRIAN_COAST_S`] for people on
+    /// foot) that it lacks (a missed detection, a lost track, a dropout), carried on at
+    /// their velocities.
     fn remember(&mut self, scene: &SafetyScene) -> Vec<RoadUser> {
         let t = scene.time;
         if let Some(before) = self.last_time
@@ -317,11 +345,11 @@ impl SafetyCheck {
             self.interval = (t - before).min(1.0);
         }
         self.last_time = Some(t);
-        self.recent.retain(|_, (seen, _)| t - *seen <= COAST_S);
+        self.recent.retain(|_, (seen, u)| t - *seen <= coast_for(u));
         let mut users = scene.users.clone();
         for (id, (seen, u)) in &self.recent {
             if scene.users.iter().all(|v| v.id != *id) {
-                let dt = (t - seen).max(0.0);
+                let dt = (t - seen).clamp(0.0, COAST_S);
                 users.push(RoadUser {
                     position: (
                         u.position.0 + u.velocity.0 * dt,
@@ -348,7 +376,7 @@ impl SafetyCheck {
             .collect();
         self.crossed.extend(on_road);
         self.crossed.retain(|id| self.recent.contains_key(id));
-        self.kerb.retain(|k| t - k.seen <= COAST_S);
+        self.kerb.retain(|k| t - k.seen <= KERB_MEMORY_S);
         for u in scene.users.iter().filter(|u| u.class.crosses_on_foot()) {
             if self.on_a_crossing(u.position) || !self.near_a_crossing(u.position) {
                 continue;
@@ -366,7 +394,18 @@ impl SafetyCheck {
                     at: u.position,
                     since: t,
                     seen: t,
+                    waved: false,
                 }),
+            }
+        }
+        // Someone at the kerb lets the ego go once they have stood there for the patience
+        // time while the ego stood too: a pedestrian who stands while the ego drives up
+        // has not yet been offered the crossing.
+        self.ego_stood_since =
+            (scene.ego.speed < STOPPED_SPEED).then(|| self.ego_stood_since.unwrap_or(t));
+        if let Some(stood) = self.ego_stood_since {
+            for k in self.kerb.iter_mut().filter(|k| k.seen == t) {
+                k.waved |= t - k.since.max(stood) >= self.limits.patience_s;
             }
         }
         // Held from the first frame it reads at rest for as long as it reads at rest (the
@@ -491,13 +530,12 @@ impl SafetyCheck {
         scene.time + to_line.max(0.0) / speed.max(1.0) + stop
     }
 
-    /// Since when someone has stood at the kerb spot `p` (within a metre).
-    fn kerb_since(&self, p: (f64, f64)) -> Option<f64> {
+    /// Whether someone stands at the kerb spot `p` (within a metre) who has not let the
+    /// ego go ([`KerbSpot::waved`]).
+    fn kerb_waiting(&self, p: (f64, f64)) -> bool {
         self.kerb
             .iter()
-            .filter(|k| (k.at.0 - p.0).hypot(k.at.1 - p.1) < 1.0)
-            .map(|k| k.since)
-            .reduce(f64::min)
+            .any(|k| (k.at.0 - p.0).hypot(k.at.1 - p.1) < 1.0 && !k.waved)
     }
 
     /// Whether `p` is on the road at one of the ego's crosswalks.
@@ -656,21 +694,15 @@ impl SafetyCheck {
         }
     }
 
-    fn pedestrian_reaches(
-        &self,
-        scene: &SafetyScene,
-        user: &RoadUser,
-        ego: &EgoNow,
-        out: &mut Vec<Reach>,
-    ) {
+    fn pedestrian_reaches(&self, user: &RoadUser, ego: &EgoNow, out: &mut Vec<Reach>) {
         let l = &self.limits;
         for cw in self
             .corridor
             .crosswalks
             .iter()
-            .filter(|c| c.ego.0 > ego.reachable)
+            .filter(|c| c.ahead_of(ego.reachable))
         {
-            let Some(reach) = self.pedestrian_on(cw, user, scene.time) else {
+            let Some(reach) = self.pedestrian_on(cw, user) else {
                 continue;
             };
             let (_, ego_out) = self.ego_window(ego, cw.ego);
@@ -693,7 +725,7 @@ impl SafetyCheck {
     /// A pedestrian the check tests at crosswalk `cw`: on the road there, or off it and
     /// walking towards the ego's lane. Their distance to the ego's body and their speed
     /// towards it.
-    fn pedestrian_on(&self, cw: &CrosswalkArea, user: &RoadUser, t: f64) -> Option<(f64, f64)> {
+    fn pedestrian_on(&self, cw: &CrosswalkArea, user: &RoadUser) -> Option<(f64, f64)> {
         let arm = self.layout().arm(cw.road);
         let (near, far) = arm.crosswalk?;
         let along = arm.along(user.position);
@@ -705,16 +737,14 @@ impl SafetyCheck {
         let v_across = user.velocity.0 * arm.inbound_side.0 + user.velocity.1 * arm.inbound_side.1;
         let toward = v_across * side;
         let on_road = across > -arm.outbound_width() && across < arm.inbound_width();
-        // Someone at the kerb may step out: tested while walking towards the road, or for
-        // the first [`SafetyLimits::patience_s`] they stand there (after that they are
-        // not crossing), unless they came off the road (they have crossed). Kept by where
-        // they stand, not by track id, which a tracker may change.
+        // Someone at the kerb may step out: tested while walking towards the road, or
+        // while they stand there until they have let the ego wait for
+        // [`SafetyLimits::patience_s`] (after that they are not crossing), unless they came
+        // off the road (they have crossed). Kept by where they stand, not by track id,
+        // which a tracker may change.
         if !on_road {
             let stepping_off = toward >= STEPPING_OFF;
-            let waiting = !self.crossed.contains(&user.id)
-                && self
-                    .kerb_since(user.position)
-                    .is_some_and(|since| t - since < self.limits.patience_s);
+            let waiting = !self.crossed.contains(&user.id) && self.kerb_waiting(user.position);
             if !stepping_off && !waiting {
                 return None;
             }

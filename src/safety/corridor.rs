@@ -37,6 +37,16 @@ pub struct CrosswalkArea {
     pub across: f64,
 }
 
+impl CrosswalkArea {
+    /// Whether the ego, stopping at arc length `reachable` at the latest, can still stop
+    /// short of someone on it: before its far edge, since a pedestrian crosses the ego's
+    /// path anywhere between its edges (an ego standing with its front on a crosswalk
+    /// still waits for whoever walks in front of it).
+    pub fn ahead_of(&self, reachable: f64) -> bool {
+        self.ego.1 > reachable
+    }
+}
+
 /// The ego's path and every conflict area on it.
 #[derive(Clone, Debug)]
 pub struct EgoCorridor {
@@ -80,6 +90,12 @@ impl EgoCorridor {
             areas,
             others,
         }
+    }
+
+    /// Whether the ego, stopping at arc length `reachable` at the latest, can still stop
+    /// short of someone on one of its crosswalks.
+    pub fn crosswalk_ahead(&self, reachable: f64) -> bool {
+        self.crosswalks.iter().any(|c| c.ahead_of(reachable))
     }
 
     /// The nearest start of an area on the ego's path beyond arc length `s`: of any area,

@@ -15,7 +15,10 @@
 //!   the ego moves off on it);
 //! * vehicles whose compliance the belief cannot rule out, and vehicles at their line that
 //!   are moving off;
-//! * pedestrians on the road at, or stepping towards, the ego's crosswalks;
+//! * pedestrians on the road at, or stepping towards, the ego's crosswalks, and those
+//!   standing at their kerbs until they have let the ego wait; a crosswalk is judged for
+//!   as long as the ego can stop short of its far edge, even once the ego is committed to
+//!   the areas it shares with traffic;
 //! * a phantom vehicle at the speed limit on every approach that cannot be seen, at the
 //!   edge of what was last seen clear, where it would have priority.
 //!
@@ -81,7 +84,8 @@ pub struct SafetyLimits {
     /// How far up an approach the sensors see when it is not occluded, metres. Default 50.
     pub visibility_m: f64,
     /// A vehicle with priority that has stood at its line this long while the ego waits
-    /// too is taken to be letting the ego go, seconds. Default 3.
+    /// too, or a pedestrian at the kerb of one of the ego's crosswalks, is taken to be
+    /// letting the ego go, seconds. Default 3.
     pub patience_s: f64,
     /// Research, off by default (`rowguard suite --wave-by-place`): a priority holder
     /// stands while it stays within 1.5 m of where it came to rest, whatever its tracked
