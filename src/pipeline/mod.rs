@@ -303,6 +303,12 @@ impl SessionPipeline {
         &self.safety
     }
 
+    /// The scene the safety check will judge the next step on, as perception made it from
+    /// the last frame (`None` once the step has taken it).
+    pub fn pending_scene(&self) -> Option<&SafetyScene> {
+        self.scene.as_ref()
+    }
+
     /// Hands the safety check the scene of the next step from elsewhere than a frame (the
     /// suite's ideal perception path gives the simulator's truth).
     pub fn set_scene(&mut self, scene: SafetyScene) {
