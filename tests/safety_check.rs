@@ -663,6 +663,15 @@ fn by_place_a_waved_ego_creeping_off_is_stopped_when_the_holder_moves_off() {
     }
 }
 
+/// The ego's entry (`true`) or exit crosswalk.
+fn ego_crosswalk(c: &SafetyCheck, entry: bool) -> rowguard::safety::CrosswalkArea {
+    *c.corridor()
+        .crosswalks
+        .iter()
+        .find(|cw| cw.entry == entry)
+        .expect("the crosswalk")
+}
+
 /// Someone standing on crosswalk `cw` of the ego's path, right in the ego's lane.
 fn standing_in_the_ego_lane(id: u64, cw: &rowguard::safety::CrosswalkArea) -> RoadUser {
     let layout = Layout::default();
@@ -679,12 +688,7 @@ fn standing_in_the_ego_lane(id: u64, cw: &rowguard::safety::CrosswalkArea) -> Ro
 fn a_pedestrian_on_the_exit_crosswalk_stops_an_ego_committed_to_the_box() {
     let t = table();
     let mut c = check(&t, Control::Uncontrolled);
-    let exit = *c
-        .corridor()
-        .crosswalks
-        .iter()
-        .find(|cw| !cw.entry)
-        .expect("an exit crosswalk");
+    let exit = ego_crosswalk(&c, false);
     // 3 m short of the first area shared with traffic at 8 m/s, the ego can no longer
     // stop before it (0.5 s reaction, 6 m/s²: 9.3 m), but it can before the exit crosswalk.
     let first_traffic = c.corridor().first_start_after(f64::NEG_INFINITY, false);
@@ -717,12 +721,7 @@ fn a_pedestrian_on_the_exit_crosswalk_stops_an_ego_committed_to_the_box() {
 fn an_ego_standing_with_its_front_on_a_crosswalk_waits_for_whoever_walks_in_front() {
     let t = table();
     let mut c = check(&t, Control::Uncontrolled);
-    let entry = *c
-        .corridor()
-        .crosswalks
-        .iter()
-        .find(|cw| cw.entry)
-        .expect("an entry crosswalk");
+    let entry = ego_crosswalk(&c, true);
     // At rest with its front half a metre onto its entry crosswalk.
     let ped = standing_in_the_ego_lane(33, &entry);
     let v = c.check(
@@ -789,7 +788,7 @@ fn someone_standing_at_the_kerb_waves_the_ego_on_only_after_the_ego_has_waited()
 fn a_pedestrian_on_the_crosswalk_that_frames_miss_is_kept_for_two_missed_seconds() {
     let t = table();
     let mut c = check(&t, Control::Uncontrolled);
-    let entry = *c.corridor().crosswalks.iter().find(|cw| cw.entry).unwrap();
+    let entry = ego_crosswalk(&c, true);
     let ped = standing_in_the_ego_lane(35, &entry);
     let at_line = ego(&t, -0.5, 0.0);
     assert!(
