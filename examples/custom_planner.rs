@@ -59,6 +59,7 @@ impl<M: Pomdp> Planner<M> for GreedyPlanner {
                 })
                 .collect(),
             intents: Vec::new(),
+            intents_of_belief: false,
             stats: SearchStats {
                 simulations: (self.samples * actions.len()) as u64,
                 depth_reached: 1,

@@ -441,7 +441,7 @@ impl SessionPipeline {
         let belief = self.belief.as_ref()?;
         let planned = self.planner.plan(&self.model, belief);
         if let Ok(d) = &planned
-            && self.kind.reports_belief_intents()
+            && d.intents_of_belief
         {
             self.reported_intents = Some(d.intents.clone());
         }
@@ -648,9 +648,11 @@ mod tests {
                 let fresh = intent_marginals(p.model(), p.belief().unwrap().particles());
                 assert!(fresh.iter().any(|m| m.presence > 0.0), "{kind:?}: a car");
                 assert_eq!(*p.belief_intents(), fresh[..], "{kind:?} at {t}");
+                // QMDP, POMCP and DESPOT report the belief's own marginals; the FSM its
+                // heuristic intents, which are not the belief's.
                 assert_eq!(
                     p.reported_intents.is_some(),
-                    kind.reports_belief_intents(),
+                    kind != PlannerKind::Fsm,
                     "{kind:?}: only a planner that reports the belief's intents is reused"
                 );
                 // An update drops the report: it was of the belief before.

@@ -51,13 +51,6 @@ impl PlannerKind {
         }
     }
 
-    /// Whether its decisions report the belief's own intent marginals
-    /// (`planners::intent_marginals` on the belief it planned on); the FSM reports its
-    /// heuristic intents instead.
-    pub fn reports_belief_intents(self) -> bool {
-        self != PlannerKind::Fsm
-    }
-
     /// The name in the paper's Table 1.
     pub fn title(self) -> &'static str {
         match self {

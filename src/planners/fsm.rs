@@ -159,6 +159,7 @@ impl Planner<RowModel> for FsmPlanner {
                 })
                 .collect(),
             intents: Self::heuristic_intents(model, &obs),
+            intents_of_belief: false,
             stats: SearchStats {
                 simulations: 1,
                 depth_reached: 0,

@@ -295,6 +295,11 @@ pub struct Decision<A> {
     pub action_values: Vec<ActionValue<A>>,
     /// The belief's intent marginals of the other road users (empty for models without).
     pub intents: Vec<IntentMarginal>,
+    /// Whether `intents` are exactly `intent_marginals` of the belief planned on (set by
+    /// [`Decision::reported`]), so that a caller may reuse them for that belief; a planner
+    /// with intents of its own (the FSM's heuristic ones) leaves it false. Not serialised.
+    #[serde(skip)]
+    pub intents_of_belief: bool,
     /// Search statistics.
     pub stats: SearchStats,
 }
@@ -322,6 +327,7 @@ impl<A: Copy + PartialEq> Decision<A> {
             confidence_basis,
             action_values,
             intents: intent_marginals(model, belief),
+            intents_of_belief: true,
             stats,
         }
     }
