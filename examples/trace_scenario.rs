@@ -22,7 +22,7 @@ use rowguard::eval::suite::{PerceptionPath, ResearchReading, SuiteConfig, scenar
 use rowguard::eval::{ClosedLoop, DecisionRecord};
 use rowguard::pipeline::{PlannerKind, QmdpCache, SessionPipeline, StepResult};
 use rowguard::pomdp::right_of_way::{RowObservation, VehicleView};
-use rowguard::sensors::{Frame, VehiclePose};
+use rowguard::sensors::Frame;
 use rowguard::sim::scenario::{self, GeneratorConfig, SuiteSeed};
 use rowguard::sim::stress::stress_suite;
 use rowguard::sim::{DEADLOCK_TIME_CAP_S, Encounter, World};
@@ -129,7 +129,8 @@ fn main() -> anyhow::Result<()> {
     }
     // Every collision, those after the ego's last decision (it had cleared) included; no
     // near misses.
-    for line in encounters(run.world(), 0, usize::MAX) {
+    let world = run.world();
+    for line in encounters(world, 0, world.near_misses.len()) {
         println!("in all: {line}");
     }
     Ok(())
@@ -138,7 +139,9 @@ fn main() -> anyhow::Result<()> {
 /// What fusion made of `frame` before the tracks step: each detection, the crosswalks the
 /// scan could not see, and the lidar returns on each pedestrian of `world`.
 fn sensed(pipeline: &SessionPipeline, frame: &Frame, world: &World) -> Vec<String> {
-    let fused = pipeline.fusion().detect(frame);
+    // One decoding of the frame serves the detections and the returns counted below.
+    let scan = pipeline.fusion().scan(frame);
+    let fused = pipeline.fusion().detect_scan(&scan);
     let mut lines: Vec<String> = fused
         .detections
         .iter()
@@ -155,12 +158,10 @@ fn sensed(pipeline: &SessionPipeline, frame: &Frame, world: &World) -> Vec<Strin
             fused.occluded_crosswalks
         ));
     }
-    let mut points = Vec::new();
-    pipeline.fusion().decode(frame, &mut points);
-    let pose = VehiclePose::of(&frame.ego);
     for p in 0..world.pedestrians.len() {
-        let at = pose.to_vehicle(world.pedestrian_position(p));
-        let on = points
+        let at = scan.pose.to_vehicle(world.pedestrian_position(p));
+        let on = scan
+            .points
             .iter()
             .filter(|q| (q.x as f64 - at.0).hypot(q.y as f64 - at.1) < 0.6 && q.z > 0.2)
             .count();
@@ -248,16 +249,18 @@ fn tested(pipeline: &SessionPipeline) -> Vec<String> {
 
 /// The ego's collisions and near misses of `world` from the `hits`-th and `misses`-th on.
 fn encounters(world: &World, hits: usize, misses: usize) -> Vec<String> {
-    let tail = |list: &[Encounter], from: usize| list.get(from..).unwrap_or(&[]).to_vec();
-    let kinds = tail(&world.collisions, hits)
-        .into_iter()
-        .map(|e| ("COLLISION", e))
-        .chain(
-            tail(&world.near_misses, misses)
-                .into_iter()
-                .map(|e| ("near miss", e)),
-        );
-    kinds
+    // A near miss that became a collision leaves the list, so it may be shorter now.
+    fn tail(list: &[Encounter], from: usize) -> &[Encounter] {
+        list.get(from..).unwrap_or(&[])
+    }
+    let collisions = tail(&world.collisions, hits)
+        .iter()
+        .map(|e| ("COLLISION", e));
+    let near_misses = tail(&world.near_misses, misses)
+        .iter()
+        .map(|e| ("near miss", e));
+    collisions
+        .chain(near_misses)
         .filter(|(_, e)| e.involves_ego())
         .map(|(kind, e)| {
             let with = match (e.other_vehicle, e.pedestrian) {

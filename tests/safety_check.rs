@@ -6,7 +6,7 @@ use proptest::prelude::*;
 use rowguard::intersection::{Approach, ConflictTable, Control, Layout, Route};
 use rowguard::pomdp::right_of_way::RowAction;
 use rowguard::safety::{
-    AreaName, RoadUser, SafetyCheck, SafetyLimits, SafetyScene, SafetyVerdict, Threat,
+    AreaName, RoadUser, SafetyCheck, SafetyLimits, SafetyScene, SafetyVerdict, Threat, Veto,
 };
 use rowguard::sensors::{EgoState, EgoVehicle, ObjectClass};
 
@@ -416,6 +416,14 @@ fn pedestrian(id: u64, across_east: f64, speed: f64) -> RoadUser {
     }
 }
 
+/// The veto of `v`, which must be a STOP for pedestrian `track_id` (`why` names the scene).
+fn stopped_for_pedestrian(v: &SafetyVerdict, track_id: u64, why: &str) -> Veto {
+    let veto = v.veto.unwrap_or_else(|| panic!("no veto: {why}"));
+    assert_eq!(veto.threat, Threat::Pedestrian { track_id }, "{why}");
+    assert_eq!(veto.action, RowAction::Stop, "{why}");
+    veto
+}
+
 #[test]
 fn a_pedestrian_stepping_off_the_kerb_vetoes_go_with_stop() {
     let t = table();
@@ -427,9 +435,7 @@ fn a_pedestrian_stepping_off_the_kerb_vetoes_go_with_stop() {
         &scene(0.0, ego(&t, -3.0, 0.0), None, vec![ped]),
         RowAction::Go,
     );
-    let veto = v.veto.expect("a veto");
-    assert_eq!(veto.threat, Threat::Pedestrian { track_id: 21 });
-    assert_eq!(veto.action, RowAction::Stop);
+    let veto = stopped_for_pedestrian(&v, 21, "a veto");
     assert!(matches!(
         veto.area,
         AreaName::Crosswalk {
@@ -690,12 +696,15 @@ fn a_pedestrian_on_the_exit_crosswalk_stops_an_ego_committed_to_the_box() {
     let mut c = check(&t, Control::Uncontrolled);
     let exit = ego_crosswalk(&c, false);
     // 3 m short of the first area shared with traffic at 8 m/s, the ego can no longer
-    // stop before it (0.5 s reaction, 6 m/s²: 9.3 m), but it can before the exit crosswalk.
+    // stop before it (after the reaction time, braking hardest), but it can before the
+    // exit crosswalk.
+    let l = SafetyLimits::default();
     let first_traffic = c.corridor().first_start_after(f64::NEG_INFINITY, false);
     let front = first_traffic - 3.0;
-    assert!(front + 4.0 + 64.0 / 12.0 >= first_traffic);
+    let stops_at = front + 8.0 * l.reaction_s + 64.0 / (2.0 * l.ego_max_brake);
+    assert!(stops_at >= first_traffic);
     assert!(
-        front + 4.0 + 64.0 / 12.0 < exit.ego.0,
+        stops_at < exit.ego.0,
         "the scene needs a stoppable crosswalk"
     );
     let ped = standing_in_the_ego_lane(31, &exit);
@@ -703,9 +712,7 @@ fn a_pedestrian_on_the_exit_crosswalk_stops_an_ego_committed_to_the_box() {
         &scene(0.0, ego(&t, front, 8.0), None, vec![ped]),
         RowAction::Go,
     );
-    let veto = v.veto.expect("the ego must stop short of the pedestrian");
-    assert_eq!(veto.threat, Threat::Pedestrian { track_id: 31 });
-    assert_eq!(veto.action, RowAction::Stop);
+    let veto = stopped_for_pedestrian(&v, 31, "the ego must stop short of the pedestrian");
     assert_eq!(veto.area, AreaName::Crosswalk { road: exit.road });
     // Committed to the traffic areas, the ego is not stopped in them for a vehicle.
     let mut c = check(&t, Control::Uncontrolled);
@@ -728,9 +735,7 @@ fn an_ego_standing_with_its_front_on_a_crosswalk_waits_for_whoever_walks_in_fron
         &scene(0.0, ego(&t, entry.ego.0 + 0.5, 0.0), None, vec![ped]),
         RowAction::Go,
     );
-    let veto = v.veto.expect("the pedestrian in front holds the ego");
-    assert_eq!(veto.threat, Threat::Pedestrian { track_id: 33 });
-    assert_eq!(veto.action, RowAction::Stop);
+    stopped_for_pedestrian(&v, 33, "the pedestrian in front holds the ego");
 }
 
 #[test]

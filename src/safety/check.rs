@@ -289,8 +289,10 @@ impl SafetyCheck {
                 self.pedestrian_reaches(user, &ego, &mut reaches);
             }
         }
-        for a in scene.occluded.iter().filter(|_| !committed) {
-            self.phantom_reaches(scene, *a, &ego, &mut reaches);
+        if !committed {
+            for a in &scene.occluded {
+                self.phantom_reaches(scene, *a, &ego, &mut reaches);
+            }
         }
         let gaps = smallest_per_threat(&reaches);
         // Nothing is committed yet by a GO the next decision can take back: only a vehicle
@@ -377,6 +379,11 @@ impl SafetyCheck {
         self.crossed.extend(on_road);
         self.crossed.retain(|id| self.recent.contains_key(id));
         self.kerb.retain(|k| t - k.seen <= KERB_MEMORY_S);
+        // Someone at the kerb lets the ego go once they have stood there for the patience
+        // time while the ego stood too: a pedestrian who stands while the ego drives up
+        // has not yet been offered the crossing.
+        self.ego_stood_since =
+            (scene.ego.speed < STOPPED_SPEED).then(|| self.ego_stood_since.unwrap_or(t));
         for u in scene.users.iter().filter(|u| u.class.crosses_on_foot()) {
             if self.on_a_crossing(u.position) || !self.near_a_crossing(u.position) {
                 continue;
@@ -389,6 +396,9 @@ impl SafetyCheck {
                 Some(k) => {
                     k.at = u.position;
                     k.seen = t;
+                    k.waved |= self
+                        .ego_stood_since
+                        .is_some_and(|stood| t - k.since.max(stood) >= self.limits.patience_s);
                 }
                 None => self.kerb.push(KerbSpot {
                     at: u.position,
@@ -396,16 +406,6 @@ impl SafetyCheck {
                     seen: t,
                     waved: false,
                 }),
-            }
-        }
-        // Someone at the kerb lets the ego go once they have stood there for the patience
-        // time while the ego stood too: a pedestrian who stands while the ego drives up
-        // has not yet been offered the crossing.
-        self.ego_stood_since =
-            (scene.ego.speed < STOPPED_SPEED).then(|| self.ego_stood_since.unwrap_or(t));
-        if let Some(stood) = self.ego_stood_since {
-            for k in self.kerb.iter_mut().filter(|k| k.seen == t) {
-                k.waved |= t - k.since.max(stood) >= self.limits.patience_s;
             }
         }
         // Held from the first frame it reads at rest for as long as it reads at rest (the
